@@ -1,0 +1,235 @@
+"""The visual servo ``u = −J# K e`` (eq. 7) with on-line Jacobian estimation."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from core.estimator import JacobianEstimator
+from core.exceptions import InvalidParameterError, NonFiniteError, ShapeError
+from core.potentials import (
+    JointRangePotential,
+    ManipulabilityPotential,
+    TorquePotential,
+    WeightedPotential,
+)
+from core.potentials.joint_range import JointRange
+from core.pseudo_inverse import weighted_pseudo_inverse
+from core.validation import FloatArray, as_array, frozen, positive_scalar
+
+
+class NumericalError(NonFiniteError):
+    """The loop produced a non-finite or runaway quantity (e.g. a diverged Ĵ)."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the controller may see in one control period (SPEC §1): nothing else.
+
+    Attributes:
+        features_px: image features x(k), shape (m,) [px].
+        target_px: desired features x_d(k), shape (m,) [px].
+        theta_deg: angles of the controlled joints, shape (n,) [deg].
+        tau_Nm: torques of the controlled joints over the last period, shape (n,) [N·m].
+        period_s: control period T [s].
+    """
+
+    features_px: FloatArray
+    target_px: FloatArray
+    theta_deg: FloatArray
+    tau_Nm: FloatArray
+    period_s: float
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """Everything the controller computed in one step (all arrays read-only).
+
+    Attributes:
+        k: sample index.
+        x_px: features x(k), shape (m,) [px].
+        xd_px: targets x_d(k), shape (m,) [px].
+        e_px: error e(k) = x − x_d, shape (m,) [px].
+        jhat: Ĵ(k) used for this step, shape (m, n) [px/deg].
+        phi1: Φ1(k), shape (n, n) [-].
+        phi2: Φ2(k), shape (n, n) [1/deg²].
+        phi3: Φ3(k), shape (n, n) [-].
+        phi: Φ(k) = Σ α_i Φ_i + εI, shape (n, n).
+        j_pinv: J#(Ĵ(k), Φ(k)), shape (n, m) [deg/px].
+        u_deg: commanded joint displacement u(k), shape (n,) [deg].
+        limit_scale: factor applied by strict-limit mode (1.0 when off or unused).
+    """
+
+    k: int
+    x_px: FloatArray
+    xd_px: FloatArray
+    e_px: FloatArray
+    jhat: FloatArray
+    phi1: FloatArray
+    phi2: FloatArray
+    phi3: FloatArray
+    phi: FloatArray
+    j_pinv: FloatArray
+    u_deg: FloatArray
+    limit_scale: float
+
+
+def validate_gain(gain: float | ArrayLike, m: int) -> FloatArray:
+    """Return K as an (m, m) symmetric positive-definite matrix [-].
+
+    A scalar K > 0 becomes ``K·I``.
+    """
+    if np.ndim(gain) == 0:
+        return positive_scalar(gain, "gain") * np.eye(m)  # type: ignore[arg-type]
+    K = as_array(gain, "gain", (m, m))
+    if not np.allclose(K, K.T):
+        raise InvalidParameterError("gain: matrix K must be symmetric")
+    if np.linalg.eigvalsh(K).min() <= 0:
+        raise InvalidParameterError("gain: matrix K must be positive definite")
+    return K
+
+
+class ServoController:
+    """Adaptive visual servo of Ishida, Hosoda and Asada, one ``step`` per period.
+
+    Each step: update Ĵ with the last motion (eq. 3), accumulate torque (eq. 11),
+    form Φ (eq. 13), and command ``u = −J# K e`` (eqs. 6–7).
+
+    Args:
+        estimator: the Jacobian estimator (holds Ĵ(0), ρ, W).
+        gain: K, scalar > 0 or (m, m) positive definite [-].
+        alpha: (α1, α2, α3) ≥ 0.
+        joint_ranges_deg: per controlled joint (min, max) [deg] or ``None``.
+        eps2: ε2 of Φ2 [1/deg²].
+        eps3: ε3 of Φ3 [N²·m²·s].
+        epsilon: regulariser ε of Φ [-].
+        phi2_cap: largest Φ2 weight [1/deg²].
+        strict_limits: scale each step so no joint with a range crosses a limit.
+        max_step_deg: a command larger than this [deg] is treated as divergence.
+    """
+
+    def __init__(
+        self,
+        estimator: JacobianEstimator,
+        *,
+        gain: float | ArrayLike = 0.05,
+        alpha: Sequence[float] = (1.0, 0.0, 0.0),
+        joint_ranges_deg: Sequence[JointRange] | None = None,
+        eps2: float = 1e-3,
+        eps3: float = 1e-6,
+        epsilon: float = 1e-9,
+        phi2_cap: float = 1e6,
+        strict_limits: bool = False,
+        max_step_deg: float = 90.0,
+    ) -> None:
+        self.estimator = estimator
+        m, n = estimator.shape
+        self.m, self.n = m, n
+        self._K = validate_gain(gain, m)
+        ranges = [None] * n if joint_ranges_deg is None else list(joint_ranges_deg)
+        if len(ranges) != n:
+            raise ShapeError(f"joint_ranges_deg: expected {n} entries, got {len(ranges)}")
+        self.manipulability = ManipulabilityPotential()
+        self.joint_range = JointRangePotential(ranges, eps2=eps2, cap=phi2_cap)
+        self.torque = TorquePotential(n, eps3=eps3)
+        self.weighted = WeightedPotential(alpha, epsilon=epsilon)
+        self.strict_limits = bool(strict_limits)
+        self.max_step_deg = positive_scalar(max_step_deg, "max_step_deg")
+        self.reset()
+
+    # --- live parameters ---------------------------------------------------------
+    @property
+    def gain(self) -> FloatArray:
+        """K, shape (m, m) [-] (a copy)."""
+        return self._K.copy()
+
+    def set_gain(self, gain: float | ArrayLike) -> None:
+        """Change K (validated; the old value is kept on error)."""
+        self._K = validate_gain(gain, self.m)
+
+    @property
+    def alpha(self) -> FloatArray:
+        """(α1, α2, α3) (a copy)."""
+        return self.weighted.alpha.copy()
+
+    def set_alpha(self, alpha: Sequence[float] | ArrayLike) -> None:
+        """Change (α1, α2, α3) (validated; the old value is kept on error)."""
+        self.weighted = self.weighted.with_alpha(alpha)
+
+    def set_joint_ranges(self, ranges_deg: Sequence[JointRange]) -> None:
+        """Change the Φ2 ranges, one per controlled joint [deg]."""
+        if len(ranges_deg) != self.n:
+            raise ShapeError(f"joint_ranges_deg: expected {self.n} entries, got {len(ranges_deg)}")
+        jr = self.joint_range
+        self.joint_range = JointRangePotential(ranges_deg, eps2=jr.eps2, cap=jr.cap)
+
+    def reset(self, J0: ArrayLike | None = None) -> None:
+        """Restart: Ĵ back to Ĵ(0) (or ``J0``), torque integral and history cleared."""
+        self.estimator.reset(J0)
+        self.torque.reset()
+        self._k = 0
+        self._prev_x: FloatArray | None = None
+        self._prev_u = np.zeros(self.n)
+
+    # --- the control step --------------------------------------------------------
+    def _check(self, obs: Observation) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        x = as_array(obs.features_px, "features_px", (self.m,))
+        xd = as_array(obs.target_px, "target_px", (self.m,))
+        theta = as_array(obs.theta_deg, "theta_deg", (self.n,))
+        tau = as_array(obs.tau_Nm, "tau_Nm", (self.n,))
+        return x, xd, theta, tau
+
+    def step(self, obs: Observation) -> StepRecord:
+        """Run one control period and return the command record.
+
+        Raises:
+            ShapeError, NonFiniteError: malformed observation (state unchanged).
+            NumericalError: Ĵ or u became non-finite or absurdly large.
+        """
+        x, xd, theta, tau = self._check(obs)
+        period = positive_scalar(obs.period_s, "period_s")
+        if self._prev_x is not None:
+            J = self.estimator.update(x - self._prev_x, self._prev_u)
+        else:
+            J = np.array(self.estimator.J)
+        if not np.all(np.isfinite(J)):
+            raise NumericalError(f"jhat: the Jacobian estimate diverged ({J.tolist()})")
+        if self._k > 0:
+            self.torque.accumulate(tau, period)
+        phi1 = self.manipulability.matrix(J)
+        phi2 = self.joint_range.matrix(theta, self._prev_u)
+        phi3 = self.torque.matrix()
+        phi = self.weighted.matrix(phi1, phi2, phi3)
+        j_pinv = weighted_pseudo_inverse(J, phi)
+        e = x - xd
+        u = -j_pinv @ (self._K @ e)
+        scale = 1.0
+        if self.strict_limits:
+            scale = self.joint_range.limit_scale(theta, u)
+            u = u * scale
+        if not np.all(np.isfinite(u)) or np.abs(u).max() > self.max_step_deg:
+            raise NumericalError(
+                f"u_deg: command {u.tolist()} is non-finite or exceeds "
+                f"max_step_deg={self.max_step_deg}"
+            )
+        record = StepRecord(
+            k=self._k,
+            x_px=frozen(x),
+            xd_px=frozen(xd),
+            e_px=frozen(e),
+            jhat=frozen(J),
+            phi1=frozen(phi1),
+            phi2=frozen(phi2),
+            phi3=frozen(phi3),
+            phi=frozen(phi),
+            j_pinv=frozen(j_pinv),
+            u_deg=frozen(u.copy()),
+            limit_scale=scale,
+        )
+        self._prev_x = x
+        self._prev_u = u
+        self._k += 1
+        return record

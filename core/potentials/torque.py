@@ -1,0 +1,57 @@
+"""Φ3, the torque potential of eqs. (11)–(12): accumulated squared torque, normalised."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from core.exceptions import ShapeError
+from core.validation import FloatArray, as_array, positive_scalar
+
+
+class TorquePotential:
+    """Φ3 = diag(∫ τ_i² dt + ε3) / max_i(∫ τ_i² dt + ε3) (eqs. 11–12, SPEC §6.5).
+
+    Joints that have spent little torque get small weights, so they take more of
+    the task. The entries lie in (0, 1].
+
+    Args:
+        n: number of joints.
+        eps3: ε3 > 0 [N²·m²·s].
+    """
+
+    def __init__(self, n: int, *, eps3: float = 1e-6) -> None:
+        if int(n) != n or n < 1:
+            raise ShapeError(f"n: must be a positive integer, got {n!r}")
+        self.n = int(n)
+        self.eps3 = positive_scalar(eps3, "eps3")
+        self._integral = np.zeros(self.n)
+
+    @property
+    def integral(self) -> FloatArray:
+        """∫ τ_i² dt so far, shape (n,) [N²·m²·s] (a copy)."""
+        return self._integral.copy()
+
+    def reset(self) -> None:
+        """Forget the accumulated torque."""
+        self._integral[:] = 0.0
+
+    def accumulate(self, tau_Nm: ArrayLike, dt_s: float) -> None:
+        """Add ``τ² · dt`` for one period.
+
+        Args:
+            tau_Nm: joint torques over the period, shape (n,) [N·m].
+            dt_s: period length (> 0) [s].
+        """
+        tau = as_array(tau_Nm, "tau_Nm", (self.n,))
+        dt = positive_scalar(dt_s, "dt_s")
+        self._integral += tau**2 * dt
+
+    def weights(self) -> FloatArray:
+        """Return the normalised diagonal, shape (n,), entries in (0, 1]."""
+        raw = self._integral + self.eps3
+        return raw / raw.max()
+
+    def matrix(self) -> FloatArray:
+        """Return Φ3, shape (n, n) [-]."""
+        return np.diag(self.weights())

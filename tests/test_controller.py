@@ -1,0 +1,183 @@
+"""The control law, eq. (7), and the paper's three cases on a planar model (SPEC §5)."""
+
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from core import (
+    InvalidParameterError,
+    JacobianEstimator,
+    NonFiniteError,
+    NumericalError,
+    Observation,
+    ServoController,
+    ShapeError,
+)
+from tests.planar_model import run_case
+
+CASE1 = (1.0, 0.0, 0.0)
+CASE2 = (0.0, 0.0, 1.0)
+CASE3 = (0.0, 2.0e-5, 1.0)
+
+
+def obs(x: float, xd: float = 100.0, theta: tuple[float, float] = (30.0, 50.0)) -> Observation:
+    return Observation(
+        features_px=np.array([x]),
+        target_px=np.array([xd]),
+        theta_deg=np.array(theta),
+        tau_Nm=np.array([40.0, 0.5]),
+        period_s=0.034,
+    )
+
+
+def controller(**kw: object) -> ServoController:
+    est = JacobianEstimator(np.array([[-10.0, -1.0]]), rho=0.5)
+    return ServoController(est, joint_ranges_deg=[None, (47.0, 53.0)], **kw)  # type: ignore[arg-type]
+
+
+def test_first_step_is_minus_jsharp_k_e_and_record_is_complete() -> None:
+    ctl = controller(gain=0.05, alpha=CASE1)
+    rec = ctl.step(obs(110.0))
+    J = np.array([[-10.0, -1.0]])
+    expected = -np.linalg.pinv(J) @ (0.05 * np.array([10.0]))
+    np.testing.assert_allclose(rec.u_deg, expected, rtol=1e-6)
+    np.testing.assert_allclose(rec.e_px, [10.0])
+    np.testing.assert_array_equal(rec.jhat, J)
+    assert rec.phi.shape == (2, 2) and rec.j_pinv.shape == (2, 1)
+    np.testing.assert_allclose(rec.jhat @ rec.j_pinv, [[1.0]], atol=1e-9)
+    assert rec.k == 0 and rec.limit_scale == 1.0
+    with pytest.raises(ValueError):
+        rec.u_deg[0] = 0.0  # records are read-only
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        rec.k = 3  # type: ignore[misc]
+
+
+def test_second_step_uses_the_updated_estimate() -> None:
+    ctl = controller(gain=0.05)
+    r0 = ctl.step(obs(110.0))
+    r1 = ctl.step(obs(109.0))
+    est = JacobianEstimator(np.array([[-10.0, -1.0]]), rho=0.5)
+    expected = est.update(np.array([-1.0]), r0.u_deg)
+    np.testing.assert_allclose(r1.jhat, expected)
+    assert r1.k == 1
+
+
+def test_matrix_gain_equals_scalar_gain() -> None:
+    a = controller(gain=0.05).step(obs(110.0)).u_deg
+    b = controller(gain=np.array([[0.05]])).step(obs(110.0)).u_deg
+    np.testing.assert_allclose(a, b)
+
+
+def test_live_changes_are_validated_and_keep_old_values_on_error() -> None:
+    ctl = controller(gain=0.05, alpha=CASE1)
+    with pytest.raises(InvalidParameterError, match="gain"):
+        ctl.set_gain(0.0)
+    with pytest.raises(ValueError, match="gain"):
+        ctl.set_gain(float("nan"))
+    with pytest.raises(InvalidParameterError, match="gain"):
+        ctl.set_gain(np.array([[-1.0]]))
+    with pytest.raises(InvalidParameterError, match="alpha"):
+        ctl.set_alpha((0.0, -1.0, 0.0))
+    np.testing.assert_allclose(ctl.gain, [[0.05]])
+    np.testing.assert_allclose(ctl.alpha, CASE1)
+    ctl.set_gain(0.1)
+    ctl.set_alpha(CASE2)
+    np.testing.assert_allclose(ctl.gain, [[0.1]])
+    np.testing.assert_allclose(ctl.alpha, CASE2)
+
+
+def test_malformed_observation_is_rejected_and_state_unchanged() -> None:
+    ctl = controller()
+    with pytest.raises(NonFiniteError, match="features_px"):
+        ctl.step(obs(float("nan")))
+    with pytest.raises(ShapeError, match="theta_deg"):
+        ctl.step(Observation(np.array([1.0]), np.array([0.0]), np.zeros(3), np.zeros(2), 0.034))
+    with pytest.raises(ValueError, match="period_s"):
+        ctl.step(dataclasses.replace(obs(110.0), period_s=-1.0))
+    assert ctl.step(obs(110.0)).k == 0
+
+
+def test_runaway_command_raises_numerical_error() -> None:
+    est = JacobianEstimator(np.array([[-1e-9, 1e-9]]), rho=0.5)
+    ctl = ServoController(est, gain=0.05, max_step_deg=10.0)
+    with pytest.raises(NumericalError, match="u_deg"):
+        ctl.step(obs(1e6, 0.0))
+
+
+def test_strict_limits_never_cross_a_limit() -> None:
+    ctl = controller(gain=0.5, alpha=CASE2, strict_limits=True)
+    theta = np.array([30.0, 52.5])
+    rec = ctl.step(obs(300.0, 100.0, tuple(theta)))  # type: ignore[arg-type]
+    assert theta[1] + rec.u_deg[1] <= 53.0 + 1e-12
+    assert rec.limit_scale < 1.0
+
+
+def test_rejects_bad_constructor_arguments() -> None:
+    with pytest.raises(InvalidParameterError, match="gain"):
+        controller(gain=-0.05)
+    with pytest.raises(ShapeError, match="joint_ranges_deg"):
+        ServoController(JacobianEstimator(np.ones((1, 2))), joint_ranges_deg=[None])
+
+
+# --- the paper's experiment on the planar model ---------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cases() -> dict[str, object]:
+    return {
+        "case1": run_case(CASE1, (-10.0, -1.0)),
+        "case1_flipped": run_case(CASE1, (-1.0, -10.0)),
+        "case2": run_case(CASE2, (-10.0, -1.0)),
+        "case2_flipped": run_case(CASE2, (-1.0, -10.0)),
+        "case3": run_case(CASE3, (-10.0, -1.0)),
+    }
+
+
+def test_every_case_converges(cases: dict) -> None:
+    for name, r in cases.items():
+        # settled at the end of each target segment
+        seg = len(r.e_px) // 3
+        for s in range(3):
+            assert abs(r.e_px[(s + 1) * seg - 1]) < 0.5, name
+
+
+def test_case1_goes_to_joint2_and_depends_on_j0(cases: dict) -> None:
+    assert cases["case1"].share()[0] > 0.85
+    assert cases["case1_flipped"].share()[1] > 0.85
+
+
+def test_case1_keeps_the_direction_of_j0(cases: dict) -> None:
+    jhat = cases["case1"].jhat
+    np.testing.assert_allclose(jhat[:, 0] / jhat[:, 1], 10.0, rtol=1e-6)
+
+
+def test_case2_goes_to_joint6_whatever_j0(cases: dict) -> None:
+    assert cases["case2"].share()[1] > 0.95
+    assert cases["case2_flipped"].share()[1] > 0.95
+
+
+def test_case3_keeps_joint6_near_its_range_and_hands_over_to_joint2(cases: dict) -> None:
+    r = cases["case3"]
+    w1 = r.theta_deg[:, 1]
+    assert w1.min() > 46.0 and w1.max() < 54.0
+    # both joints carry a real part of the task
+    share = r.share()
+    assert share[0] > 0.25 and share[1] > 0.25
+    # near the middle W1 takes the motion; near a limit S2 does
+    mid = np.abs(r.theta_deg[:-1, 1] - 50.0) < 2.0
+    edge = np.abs(r.theta_deg[:-1, 1] - 50.0) > 2.9
+    u = np.abs(r.u_deg)
+    assert u[mid, 1].sum() > 3 * u[mid, 0].sum()
+    assert u[edge, 0].sum() > 3 * u[edge, 1].sum()
+
+
+def test_importing_core_loads_no_simulator_or_web_stack() -> None:
+    code = (
+        "import sys, core; bad = [m for m in ('mujoco', 'viser', 'fastapi', 'cv2', 'server')"
+        " if m in sys.modules]; print(','.join(bad)); sys.exit(1 if bad else 0)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
