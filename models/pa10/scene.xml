@@ -1,0 +1,41 @@
+<mujoco model="pa10 scene">
+  <!-- The PA10 on the floor, facing a target board 0.60 m ahead of its hand camera. -->
+  <include file="pa10.xml"/>
+
+  <statistic center="0.6 0 0.7" extent="1.2"/>
+
+  <visual>
+    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
+    <rgba haze="0.15 0.25 0.35 1"/>
+    <global azimuth="-130" elevation="-20"/>
+  </visual>
+
+  <asset>
+    <texture type="skybox" builtin="gradient" rgb1="0.3 0.5 0.7" rgb2="0 0 0" width="512"
+      height="3072"/>
+    <texture type="2d" name="groundplane" builtin="checker" mark="edge" rgb1="0.2 0.3 0.4"
+      rgb2="0.1 0.2 0.3" markrgb="0.8 0.8 0.8" width="300" height="300"/>
+    <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="5 5"
+      reflectance="0"/>
+    <texture name="marker" type="2d" file="assets/marker.png"/>
+    <material name="marker" texture="marker" specular="0" shininess="0"/>
+    <material name="board" rgba="1 1 1 1" specular="0" shininess="0"/>
+  </asset>
+
+  <worldbody>
+    <light pos="0.6 0 3" dir="0 0 -1" directional="true" diffuse="0.6 0.6 0.6"/>
+    <light pos="0 0 1.5" dir="1 0 -0.2" diffuse="0.4 0.4 0.4" specular="0 0 0"/>
+    <geom name="floor" size="0 0 0.05" type="plane" material="groundplane"/>
+
+    <!-- Target board (mocap: moved by the simulation, not by physics). Its front
+         face looks at the robot (-x); the marker is a 0.12 m square on it, turned
+         about z so that the camera sees marker.png unmirrored. -->
+    <body name="target" mocap="true" pos="1.25 0 1.0744">
+      <geom name="board" type="box" size="0.005 0.2 0.15" material="board" contype="0"
+        conaffinity="0"/>
+      <geom name="marker" type="box" size="0.001 0.06 0.06" pos="-0.006 0 0"
+        quat="0 0 0 1" material="marker" contype="0" conaffinity="0"/>
+      <site name="target_marker" pos="-0.007 0 0" size="0.005" rgba="1 0 0 1" group="4"/>
+    </body>
+  </worldbody>
+</mujoco>

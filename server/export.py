@@ -1,0 +1,241 @@
+"""Pure functions turning a run's samples and metadata into CSV, JSON and NPZ downloads."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+import re
+import tempfile
+import zipfile
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Value of the "format" key in JSON documents, sidecars and NPZ ``meta_json``.
+FORMAT = "pa10-servo.run.v1"
+#: Rows formatted per CSV chunk (bounds the memory of one chunk).
+CSV_CHUNK_ROWS = 4096
+_PREFIX_UNITS = (("Jhat_", "px/deg"), ("Jtrue_", "px/deg"), ("Phi_", "-"))
+_SUFFIX_UNITS = (("_px", "px"), ("_deg", "deg"), ("_Nm", "N·m"))
+_EXACT_UNITS = {"k": "-", "t_s": "s", "track_score": "-", "track_err_px": "px"}
+_INTEGRAL = re.compile(r"\.0(?=[,\n])")
+
+
+def column_unit(name: str) -> str:
+    """Return the unit of a sample column from the naming convention.
+
+    ``k`` -> "-", ``t_s`` -> "s", ``Jhat_*``/``Jtrue_*`` -> "px/deg",
+    ``Phi_*`` -> "-", ``track_score`` -> "-", ``*_px`` -> "px",
+    ``*_deg`` -> "deg", ``*_Nm`` -> "N·m"; anything else -> "" (unknown).
+    """
+    if name in _EXACT_UNITS:
+        return _EXACT_UNITS[name]
+    for prefix, unit in _PREFIX_UNITS:
+        if name.startswith(prefix):
+            return unit
+    for suffix, unit in _SUFFIX_UNITS:
+        if name.endswith(suffix):
+            return unit
+    return ""
+
+
+def column_units(columns: Sequence[str]) -> dict[str, str]:
+    """Return ``{column: unit}`` for the given columns (see :func:`column_unit`)."""
+    return {c: column_unit(c) for c in columns}
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Convert ``obj`` to strict-JSON-ready Python values.
+
+    Mappings become dicts with string keys, sequences/sets/arrays become lists,
+    numpy scalars and dataclasses are unpacked, and non-finite floats (NaN,
+    ±inf) become None, so the result dumps with ``allow_nan=False``.
+
+    Raises:
+        TypeError: For values with no JSON equivalent.
+    """
+    if obj is None or isinstance(obj, str | bool | int):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, np.generic | np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | set | frozenset):
+        return [to_jsonable(v) for v in obj]
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return to_jsonable(dataclasses.asdict(obj))
+    raise TypeError(f"value of type {type(obj).__name__} has no JSON form")
+
+
+def _dumps(doc: Any) -> bytes:
+    return json.dumps(doc, allow_nan=False, ensure_ascii=False, separators=(",", ":")).encode()
+
+
+def _check_rows(columns: Sequence[str], rows: np.ndarray) -> np.ndarray:
+    arr = np.asarray(rows, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != len(columns):
+        raise ValueError(f"rows must have shape (N, {len(columns)}); got {arr.shape}")
+    return arr
+
+
+def _document(meta: Mapping[str, Any], columns: Sequence[str]) -> dict[str, Any]:
+    """Return ``{"format", **meta, "units", "columns"}`` as JSON-ready values."""
+    clash = {"format", "columns"} & set(meta)
+    if clash:
+        raise ValueError(f"meta must not contain the reserved keys {sorted(clash)}")
+    units = column_units(columns) | dict(meta.get("units") or {})
+    return {"format": FORMAT, **to_jsonable(meta), "units": units, "columns": list(columns)}
+
+
+def _csv_header(columns: Sequence[str]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(columns)
+    return buf.getvalue()
+
+
+def _csv_block(rows: np.ndarray) -> str:
+    """Format rows as CSV lines: shortest exact repr, '12' for 12.0, NaN as 'nan'."""
+    if rows.shape[0] == 0:
+        return ""
+    text = "\n".join(",".join(map(repr, r)) for r in rows.tolist()) + "\n"
+    return _INTEGRAL.sub("", text)
+
+
+def iter_csv_chunks(columns: Sequence[str], row_batches: Iterable[np.ndarray]) -> Iterator[bytes]:
+    """Yield a CSV file as UTF-8 chunks: the header line, then the rows of each batch.
+
+    Format: header = the column names (quoted only if they contain ``,`` ``"``
+    or a newline), ``\\n`` line ends, one line per control cycle. Each value is
+    Python's shortest round-trip ``repr`` of the float64, so ``float(text)``
+    gives back the exact value; integral values drop ``.0`` (``12`` not
+    ``12.0``), NaN is ``nan`` (not an empty field, which would make a blank
+    line of a one-column row), ±inf is ``inf``/``-inf``. numpy ``loadtxt``,
+    pandas and ``float()`` all read these back.
+
+    Args:
+        columns: Column names, C of them.
+        row_batches: Arrays of shape (N_i, C) in row order.
+
+    Raises:
+        ValueError: A batch does not have C columns (raised when reached).
+    """
+    yield _csv_header(columns).encode()
+    for batch in row_batches:
+        arr = _check_rows(columns, batch)
+        for start in range(0, arr.shape[0], CSV_CHUNK_ROWS):
+            yield _csv_block(arr[start : start + CSV_CHUNK_ROWS]).encode()
+
+
+def to_csv_bytes(columns: Sequence[str], rows: np.ndarray) -> bytes:
+    """Return the whole CSV for rows of shape (N, C); format as :func:`iter_csv_chunks`."""
+    arr = _check_rows(columns, rows)
+    return b"".join(iter_csv_chunks(columns, [arr]))
+
+
+def _column_values(col: np.ndarray) -> list[Any]:
+    if np.isfinite(col).all():
+        return col.tolist()
+    obj = col.astype(object)
+    obj[~np.isfinite(col)] = None
+    return obj.tolist()
+
+
+def to_json_bytes(meta: Mapping[str, Any], columns: Sequence[str], rows: np.ndarray) -> bytes:
+    """Return a strict JSON document (UTF-8) for a run.
+
+    Layout: ``{"format", **meta, "units": {column: unit}, "columns": [...],
+    "samples": {column: [values]}}``. ``meta`` typically holds ``id``,
+    ``config``, ``events``, ``summary`` and optionally ``units`` overrides.
+    Floats are exact (shortest repr); NaN and ±inf become ``null``.
+
+    Args:
+        meta: JSON-able run metadata (see :func:`to_jsonable`).
+        columns: Column names, C of them.
+        rows: Samples of shape (N, C).
+    """
+    arr = _check_rows(columns, rows)
+    doc = _document(meta, columns)
+    if "samples" in meta:
+        raise ValueError("meta must not contain the reserved key 'samples'")
+    doc["samples"] = {c: _column_values(arr[:, i]) for i, c in enumerate(columns)}
+    return _dumps(doc)
+
+
+def to_npz_bytes(
+    meta: Mapping[str, Any], columns: Sequence[str], rows: np.ndarray, compress: bool = True
+) -> bytes:
+    """Return a ``.npz`` archive: one float64 array (N,) per column plus ``meta_json``.
+
+    ``meta_json`` is a 0-d unicode array holding the JSON of ``{"format",
+    **meta, "units", "columns"}``, so ``np.load(f, allow_pickle=False)``
+    reads everything; ``columns`` keeps the column order.
+
+    Args:
+        meta: JSON-able run metadata.
+        columns: Column names, C of them; none may be ``meta_json``.
+        rows: Samples of shape (N, C).
+        compress: Use zip deflate (smaller, slower).
+    """
+    arr = _check_rows(columns, rows)
+    if "meta_json" in columns:
+        raise ValueError("a column must not be named 'meta_json'")
+    arrays = {c: np.ascontiguousarray(arr[:, i]) for i, c in enumerate(columns)}
+    arrays["meta_json"] = np.array(_dumps(_document(meta, columns)).decode())
+    buf = io.BytesIO()
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(buf, "w", compression=method) as zf:
+        for name, values in arrays.items():  # as np.savez, without its keyword clashes
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, values, allow_pickle=False)
+    return buf.getvalue()
+
+
+def _atomic_write(path: Path, chunks: Iterable[bytes]) -> None:
+    """Write ``chunks`` to a temporary file beside ``path``, then rename it over ``path``."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            for chunk in chunks:
+                f.write(chunk)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_run_files(
+    csv_path: Path, columns: Sequence[str], rows: np.ndarray, meta: Mapping[str, Any]
+) -> Path:
+    """Write the samples CSV and a JSON sidecar (same stem, ``.json``) for the CLI.
+
+    The sidecar is ``{"format", **meta, "units", "columns", "n_samples",
+    "csv": <CSV file name>}`` (``meta``: config, events, summary). Both files
+    are written atomically; missing parent directories are created.
+
+    Args:
+        csv_path: Target CSV file; must not end in ``.json``.
+        columns: Column names, C of them.
+        rows: Samples of shape (N, C).
+        meta: JSON-able run metadata.
+
+    Returns:
+        The path of the JSON sidecar.
+    """
+    csv_path = Path(csv_path)
+    sidecar = csv_path.with_suffix(".json")
+    if sidecar == csv_path:
+        raise ValueError("the CSV path must not end in .json (that name is the sidecar)")
+    arr = _check_rows(columns, rows)
+    doc = _document(meta, columns) | {"n_samples": int(arr.shape[0]), "csv": csv_path.name}
+    csv_path.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_write(csv_path, iter_csv_chunks(columns, [arr]))
+    _atomic_write(sidecar, [_dumps(doc), b"\n"])
+    return sidecar

@@ -1,0 +1,288 @@
+"""The simulated PA10: a MuJoCo model whose seven joints are velocity-command servos."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["DEFAULT_SCENE", "JOINT_NAMES", "MODELS_DIR", "Plant", "PlantError"]
+
+JOINT_NAMES: tuple[str, ...] = ("s1", "s2", "s3", "e1", "e2", "w1", "w2")
+"""MJCF joint (and actuator) names of PA10 joints 1..7."""
+
+MODELS_DIR: Path = Path(__file__).resolve().parents[2] / "models"
+"""The repository's `models/` folder."""
+
+DEFAULT_SCENE: Path = MODELS_DIR / "pa10" / "scene.xml"
+"""The PA10 with its hand camera, facing the target board."""
+
+TARGET_BODY = "target"
+"""Name of the mocap body carrying the target board."""
+
+
+class PlantError(ValueError):
+    """Invalid plant configuration or command; the message names the offending field."""
+
+
+class Plant:
+    """The simulated PA10. Owns MjModel/MjData; use from one thread only.
+
+    Every joint is driven by an `intvelocity` servo: the command is a joint
+    velocity, integrated into a position target that a stiff PD loop tracks
+    within the joint's torque limit. Joints outside `active_joints` are
+    commanded zero velocity, i.e. held where they are.
+
+    Attributes:
+        model: The compiled MuJoCo model.
+        data: Its simulation state.
+        active_joints: 1-based PA10 joint numbers that `command_velocity` drives.
+    """
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    active_joints: tuple[int, ...]
+
+    def __init__(
+        self,
+        scene: Path = DEFAULT_SCENE,
+        *,
+        timestep_s: float = 0.001,
+        active_joints: Sequence[int] = (2, 6),
+        keyframe: str = "home",
+    ) -> None:
+        """Load the scene and reset it to `keyframe`.
+
+        Args:
+            scene: MJCF file containing the PA10 (joints and actuators named
+                as in `JOINT_NAMES`).
+            timestep_s: Physics timestep [s]; overrides the file's.
+            active_joints: 1-based PA10 joint numbers moved by `command_velocity`.
+            keyframe: Name of the keyframe to start from.
+
+        Raises:
+            PlantError: If the scene cannot be loaded, lacks a PA10 joint or
+                actuator, or an argument is invalid.
+        """
+        scene = Path(scene)
+        if not scene.is_file():
+            raise PlantError(f"scene: no such file {scene}")
+        try:
+            self.model = mujoco.MjModel.from_xml_path(str(scene))
+        except ValueError as exc:
+            raise PlantError(f"scene: cannot load {scene}: {exc}") from exc
+        if not (math.isfinite(timestep_s) and timestep_s > 0.0):
+            raise PlantError(f"timestep_s: must be finite and > 0, got {timestep_s}")
+        self.model.opt.timestep = timestep_s
+        self.data = mujoco.MjData(self.model)
+
+        self._joint_ids = np.array([self._id(mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES])
+        self._actuator_ids = np.array(
+            [self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in JOINT_NAMES]
+        )
+        self._qpos_adr = self.model.jnt_qposadr[self._joint_ids].copy()
+        self._dof_adr = self.model.jnt_dofadr[self._joint_ids].copy()
+        self._act_adr = self.model.actuator_actadr[self._actuator_ids].copy()
+        ctrl_range = self.model.actuator_ctrlrange[self._actuator_ids]
+        self._qdot_max_rad_s = np.minimum(-ctrl_range[:, 0], ctrl_range[:, 1])
+        self._qdot_max_rad_s.setflags(write=False)
+
+        self.active_joints = self._validate_joints(active_joints)
+        self._active_idx = np.array([j - 1 for j in self.active_joints], dtype=int)
+
+        body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, TARGET_BODY)
+        self._target_mocap = int(self.model.body_mocapid[body_id]) if body_id >= 0 else -1
+        self.reset(keyframe)
+
+    def _id(self, obj: mujoco.mjtObj, name: str) -> int:
+        """Look up a named object, raising PlantError if the scene lacks it."""
+        index = mujoco.mj_name2id(self.model, obj, name)
+        if index < 0:
+            kind = "joint" if obj == mujoco.mjtObj.mjOBJ_JOINT else "actuator"
+            raise PlantError(f"scene: no {kind} named {name!r}")
+        return int(index)
+
+    @staticmethod
+    def _validate_joints(joints: Sequence[int]) -> tuple[int, ...]:
+        """Check 1-based PA10 joint numbers: known, unique, at least one."""
+        result = tuple(joints)
+        if not result:
+            raise PlantError("active_joints: at least one joint is required")
+        for joint in result:
+            if isinstance(joint, bool) or not isinstance(joint, int | np.integer):
+                raise PlantError(f"active_joints: joint {joint!r} is not an integer")
+            if not 1 <= joint <= len(JOINT_NAMES):
+                raise PlantError(
+                    f"active_joints: unknown PA10 joint {joint}; expected 1..{len(JOINT_NAMES)}"
+                )
+        if len(set(result)) != len(result):
+            raise PlantError(f"active_joints: duplicate joints in {result}")
+        return tuple(int(j) for j in result)
+
+    def reset(self, keyframe: str = "home") -> None:
+        """Load a keyframe and start in static equilibrium at exactly its angles.
+
+        Each servo's activation (its position target) is offset from the joint
+        angle so that the servo torque balances gravity: the arm holds the
+        keyframe without an initial sag.
+
+        Args:
+            keyframe: Name of the keyframe.
+
+        Raises:
+            PlantError: If the model has no such keyframe.
+        """
+        key_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, keyframe)
+        if key_id < 0:
+            raise PlantError(f"keyframe: no keyframe named {keyframe!r}")
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, key_id)
+        d.qvel[:] = 0.0
+        d.ctrl[:] = 0.0
+        mujoco.mj_forward(m, d)
+        for i, act_id in enumerate(self._actuator_ids):
+            # Servo force = gain * act + bias(q, qdot); make it equal the load.
+            gear = m.actuator_gear[act_id, 0]
+            dof = self._dof_adr[i]
+            load = (d.qfrc_bias[dof] - d.qfrc_passive[dof]) / gear
+            gain = m.actuator_gainprm[act_id, 0]
+            bias_prm = m.actuator_biasprm[act_id]
+            bias = (
+                bias_prm[0]
+                + bias_prm[1] * d.actuator_length[act_id]
+                + bias_prm[2] * d.actuator_velocity[act_id]
+            )
+            act = (load - bias) / gain
+            lo, hi = m.actuator_actrange[act_id]
+            d.act[self._act_adr[i]] = np.clip(act, lo, hi)
+        mujoco.mj_forward(m, d)
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the last reset [s]."""
+        return float(self.data.time)
+
+    def theta_deg(self) -> np.ndarray:
+        """Joint angles of PA10 joints 1..7.
+
+        Returns:
+            Shape (7,) [deg].
+        """
+        return np.degrees(self.data.qpos[self._qpos_adr])
+
+    def tau_Nm(self) -> np.ndarray:
+        """Torque each servo applies (gravity load included).
+
+        Returns:
+            Shape (7,) [N·m].
+        """
+        return self.data.actuator_force[self._actuator_ids].copy()
+
+    def joint_range_deg(self) -> np.ndarray:
+        """Mechanical joint ranges.
+
+        Returns:
+            Shape (7, 2), rows (min, max) [deg].
+        """
+        return np.degrees(self.model.jnt_range[self._joint_ids])
+
+    def velocity_limit_deg_s(self) -> np.ndarray:
+        """Servo velocity limits (commands are clipped to ±these).
+
+        Returns:
+            Shape (7,) [deg/s].
+        """
+        return np.degrees(self._qdot_max_rad_s)
+
+    def torque_limit_Nm(self) -> np.ndarray:
+        """Servo torque limits (the force range is ±these).
+
+        Returns:
+            Shape (7,) [N·m].
+        """
+        force_range = self.model.actuator_forcerange[self._actuator_ids]
+        return np.minimum(-force_range[:, 0], force_range[:, 1])
+
+    def command_velocity(self, qdot_deg_s: ArrayLike) -> None:
+        """Set the velocity command of the active joints; all others are held.
+
+        Args:
+            qdot_deg_s: Shape (len(active_joints),) [deg/s], in the order of
+                `active_joints`. Clipped to each joint's velocity limit.
+
+        Raises:
+            PlantError: If the shape is wrong or a value is not finite.
+        """
+        qdot = np.asarray(qdot_deg_s, dtype=float)
+        expected = (len(self.active_joints),)
+        if qdot.shape != expected:
+            raise PlantError(f"qdot_deg_s: expected shape {expected}, got {qdot.shape}")
+        if not np.all(np.isfinite(qdot)):
+            raise PlantError(f"qdot_deg_s: values must be finite, got {qdot.tolist()}")
+        limit = self._qdot_max_rad_s[self._active_idx]
+        ctrl = np.zeros(len(JOINT_NAMES))
+        ctrl[self._active_idx] = np.clip(np.radians(qdot), -limit, limit)
+        self.data.ctrl[self._actuator_ids] = ctrl
+
+    def advance(self, duration_s: float) -> None:
+        """Step the physics for `duration_s`, at least one step.
+
+        Args:
+            duration_s: Time to simulate [s]; rounded to whole timesteps.
+
+        Raises:
+            PlantError: If the duration is negative or not finite.
+        """
+        if not (math.isfinite(duration_s) and duration_s >= 0.0):
+            raise PlantError(f"duration_s: must be finite and >= 0, got {duration_s}")
+        steps = max(1, round(duration_s / self.model.opt.timestep))
+        mujoco.mj_step(self.model, self.data, nstep=steps)
+
+    def set_target_position(self, xyz_m: ArrayLike) -> None:
+        """Move the target board (a mocap body).
+
+        Args:
+            xyz_m: Shape (3,), position of the board's body frame, world frame [m].
+
+        Raises:
+            PlantError: If the scene has no target, or the position is invalid.
+        """
+        if self._target_mocap < 0:
+            raise PlantError(f"xyz_m: the scene has no mocap body named {TARGET_BODY!r}")
+        xyz = np.asarray(xyz_m, dtype=float)
+        if xyz.shape != (3,) or not np.all(np.isfinite(xyz)):
+            raise PlantError(f"xyz_m: expected 3 finite values, got {np.asarray(xyz_m).tolist()}")
+        self.data.mocap_pos[self._target_mocap] = xyz
+        mujoco.mj_forward(self.model, self.data)
+
+    def joint_dof(self, joint: int) -> int:
+        """Degree-of-freedom address of a PA10 joint, e.g. a Jacobian column.
+
+        Args:
+            joint: 1-based PA10 joint number.
+
+        Returns:
+            Index into `data.qvel` and the columns of `mj_jac*` Jacobians.
+
+        Raises:
+            PlantError: If the joint number is unknown.
+        """
+        if isinstance(joint, bool) or not 1 <= joint <= len(JOINT_NAMES):
+            raise PlantError(f"joint: unknown PA10 joint {joint}; expected 1..{len(JOINT_NAMES)}")
+        return int(self._dof_adr[joint - 1])
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised since the last reset.
+
+        Returns:
+            Warning name (e.g. "mjWARN_BADQACC") to count, non-zero ones only.
+        """
+        return {
+            mujoco.mjtWarning(i).name: int(stat.number)
+            for i, stat in enumerate(self.data.warning)
+            if stat.number > 0
+        }

@@ -1,0 +1,459 @@
+"""SQLite run store: runs, per-cycle samples and events (stdlib sqlite3, WAL)."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import uuid
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+STATUSES = ("queued", "running", "finished", "stopped", "failed", "interrupted")
+ACTIVE_STATUSES = ("queued", "running")
+TERMINAL_STATUSES = ("finished", "stopped", "failed", "interrupted")
+INTERRUPTED_REASON = "server stopped before the run ended"
+_F8 = np.dtype("<f8")
+_RUN_FIELDS = "id, preset, status, config_json, columns_json, created_at, started_at, ended_at, "
+_RUN_FIELDS += "reason, summary_json, n_samples"
+_STATUS_SQL = ", ".join(f"'{s}'" for s in STATUSES)
+
+#: Schema statements by target version; entry N upgrades a database at version N - 1.
+MIGRATIONS: dict[int, tuple[str, ...]] = {
+    1: (
+        f"""CREATE TABLE runs (id TEXT PRIMARY KEY, preset TEXT,
+            status TEXT NOT NULL CHECK (status IN ({_STATUS_SQL})),
+            config_json TEXT NOT NULL, columns_json TEXT, created_at TEXT NOT NULL,
+            started_at TEXT, ended_at TEXT, reason TEXT, summary_json TEXT,
+            n_samples INTEGER NOT NULL DEFAULT 0)""",
+        "CREATE INDEX runs_created ON runs (created_at)",
+        "CREATE INDEX runs_status_created ON runs (status, created_at)",
+        """CREATE TABLE samples (
+            run_id TEXT NOT NULL REFERENCES runs (id) ON DELETE CASCADE,
+            k INTEGER NOT NULL, "values" BLOB NOT NULL,
+            PRIMARY KEY (run_id, k)) WITHOUT ROWID""",
+        """CREATE TABLE events (
+            run_id TEXT NOT NULL REFERENCES runs (id) ON DELETE CASCADE,
+            seq INTEGER NOT NULL, t_s REAL, wall_time TEXT NOT NULL, kind TEXT NOT NULL,
+            payload_json TEXT NOT NULL, PRIMARY KEY (run_id, seq)) WITHOUT ROWID""",
+    ),
+}
+
+
+class StoreError(RuntimeError):
+    """A run-store failure that is not a bad argument (closed store, newer schema...)."""
+
+
+class StoreFullError(StoreError):
+    """The database or its disk is full; the failed write was rolled back."""
+
+
+class RunNotFound(KeyError):  # noqa: N818 - name fixed by the API
+    """No run with the given id exists in the store."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else "run not found"
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One stored run. Times are fixed-width ISO-8601 UTC, ``2025-01-31T12:00:00.000000Z``."""
+
+    id: str  #: store-generated id: uuid4 as 32 lowercase hex digits
+    preset: str | None  #: preset the config came from
+    status: str  #: one of STATUSES
+    config: dict[str, Any]  #: run configuration as given to create_run
+    columns: tuple[str, ...] | None  #: sample column names in row order; None until set
+    created_at: str  #: creation time
+    started_at: str | None  #: time the run was marked running
+    ended_at: str | None  #: time the run reached a terminal status
+    reason: str | None  #: why the run ended (free text)
+    summary: dict[str, Any] | None  #: summary metrics written when the run ended
+    n_samples: int  #: number of stored sample rows (control cycles)
+
+
+@dataclass(frozen=True)
+class EventRecord:
+    """One event of a run."""
+
+    run_id: str  #: owning run
+    seq: int  #: per-run sequence number 0, 1, 2, ... in append order
+    t_s: float | None  #: simulation time of the event [s]
+    wall_time: str  #: wall-clock time of the append (ISO-8601 UTC, as RunRecord)
+    kind: str  #: short event kind, e.g. "target_changed"
+    payload: dict[str, Any]  #: event data
+
+
+def utc_now() -> str:
+    """Return the current UTC time as ``YYYY-MM-DDTHH:MM:SS.ffffffZ``."""
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, tuple | set | frozenset):
+        return list(obj)
+    raise TypeError(f"value of type {type(obj).__name__} is not JSON serialisable")
+
+
+def _dumps(obj: Any) -> str:
+    return json.dumps(obj, default=_json_default, separators=(",", ":"))
+
+
+def _loads(text: str | None) -> Any:
+    return None if text is None else json.loads(text)
+
+
+def _check_status(status: str, allowed: Sequence[str] = STATUSES) -> None:
+    if status not in allowed:
+        raise ValueError(f"status must be one of {', '.join(allowed)}; got {status!r}")
+
+
+def _is_full(exc: sqlite3.OperationalError) -> bool:
+    code = getattr(exc, "sqlite_errorcode", None)
+    return code == sqlite3.SQLITE_FULL or "database or disk is full" in str(exc)
+
+
+def _row_to_run(r: tuple[Any, ...]) -> RunRecord:
+    cols = _loads(r[4])
+    columns = tuple(cols) if cols is not None else None
+    config, summary = json.loads(r[3]), _loads(r[9])
+    return RunRecord(r[0], r[1], r[2], config, columns, r[5], r[6], r[7], r[8], summary, r[10])
+
+
+def _decode_rows(blobs: Sequence[bytes], width: int) -> np.ndarray:
+    if not blobs:
+        return np.empty((0, width), dtype=np.float64)
+    flat = np.frombuffer(b"".join(blobs), dtype=_F8)
+    return flat.reshape(len(blobs), width).astype(np.float64)
+
+
+class RunStore:
+    """Thread-safe store of runs in one SQLite file.
+
+    Each thread gets its own connection (WAL journal, ``synchronous=NORMAL``,
+    foreign keys on), so readers never wait for the writer. Writes are
+    serialised by an in-process lock plus ``BEGIN IMMEDIATE`` (against other
+    processes) and are atomic: a failed write is rolled back entirely. The
+    database path must come from server settings, never from a client.
+
+    Args:
+        path: Database file; its parent directory is created if missing.
+        timeout_s: How long a write waits for another process's lock [s].
+    """
+
+    def __init__(self, path: Path, timeout_s: float = 10.0) -> None:
+        self.path = Path(path)
+        self._timeout_s = timeout_s
+        self._local = threading.local()
+        self._write_lock = threading.Lock()
+        self._conns_lock = threading.Lock()
+        self._conns: list[sqlite3.Connection] = []
+        self._closed = False
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._migrate()
+
+    def _conn(self) -> sqlite3.Connection:
+        """Return this thread's connection, opening it on first use."""
+        if self._closed:
+            raise StoreError("run store is closed")
+        conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = sqlite3.connect(
+                self.path, timeout=self._timeout_s, isolation_level=None, check_same_thread=False
+            )
+            for pragma in ("journal_mode=WAL", "synchronous=NORMAL", "foreign_keys=ON"):
+                conn.execute(f"PRAGMA {pragma}")
+            self._local.conn = conn
+            with self._conns_lock:
+                self._conns.append(conn)
+        return conn
+
+    @contextmanager
+    def _write(self, what: str) -> Iterator[sqlite3.Connection]:
+        """Run the body as one write transaction, rolled back on any error."""
+        conn = self._conn()
+        with self._write_lock:
+            try:
+                conn.execute("BEGIN IMMEDIATE")
+                yield conn
+                conn.execute("COMMIT")
+            except BaseException as exc:
+                if conn.in_transaction:
+                    conn.execute("ROLLBACK")
+                if isinstance(exc, sqlite3.OperationalError) and _is_full(exc):
+                    raise StoreFullError(
+                        f"run store {self.path.name} is full ({exc}) while {what}; nothing was"
+                        " written - free disk space or delete old runs"
+                    ) from exc
+                raise
+
+    def _migrate(self) -> None:
+        with self._write("creating the schema") as conn:
+            version = conn.execute("PRAGMA user_version").fetchone()[0]
+            if version > SCHEMA_VERSION:
+                raise StoreError(
+                    f"database schema version {version} is newer than this code supports"
+                    f" ({SCHEMA_VERSION})"
+                )
+            for target in range(version + 1, SCHEMA_VERSION + 1):
+                for statement in MIGRATIONS[target]:
+                    conn.execute(statement)
+                conn.execute(f"PRAGMA user_version = {int(target)}")
+
+    def close(self) -> None:
+        """Close all connections; later calls raise StoreError. Stop workers first."""
+        self._closed = True
+        with self._conns_lock:
+            conns, self._conns = self._conns, []
+        for conn in conns:
+            conn.close()
+
+    def __enter__(self) -> RunStore:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def _fetch_run(self, conn: sqlite3.Connection, run_id: str) -> RunRecord:
+        row = conn.execute(f"SELECT {_RUN_FIELDS} FROM runs WHERE id = ?", (run_id,)).fetchone()
+        if row is None:
+            raise RunNotFound(f"unknown run id {run_id!r}")
+        return _row_to_run(row)
+
+    def create_run(
+        self, config: Mapping[str, Any], preset: str | None = None, status: str = "queued"
+    ) -> str:
+        """Create a run from a JSON-serialisable config and return its new id."""
+        _check_status(status)
+        run_id, now = uuid.uuid4().hex, utc_now()
+        started = now if status == "running" else None
+        ended = now if status in TERMINAL_STATUSES else None
+        row = (run_id, preset, status, _dumps(dict(config)), now, started, ended)
+        with self._write(f"creating run {run_id}") as conn:
+            conn.execute(
+                "INSERT INTO runs (id, preset, status, config_json, created_at, started_at,"
+                " ended_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                row,
+            )
+        return run_id
+
+    def set_columns(self, run_id: str, columns: Sequence[str]) -> None:
+        """Set the sample column names (row order); fixed once samples exist.
+
+        Raises:
+            ValueError: Empty, duplicate or non-string names, or other columns
+                for a run that already has samples.
+        """
+        cols = list(columns)
+        valid = all(isinstance(c, str) and c for c in cols) and len(set(cols)) == len(cols)
+        if not cols or not valid:
+            raise ValueError("columns must be a non-empty sequence of unique non-empty strings")
+        with self._write(f"setting the columns of run {run_id}") as conn:
+            run = self._fetch_run(conn, run_id)
+            if run.n_samples and run.columns != tuple(cols):
+                raise ValueError(f"run {run_id} already has samples with other columns")
+            conn.execute("UPDATE runs SET columns_json = ? WHERE id = ?", (_dumps(cols), run_id))
+
+    def _update_active(self, run_id: str, verb: str, sets: str, args: tuple[Any, ...]) -> None:
+        """Apply ``UPDATE runs SET <sets>`` to a run that is still queued or running."""
+        with self._write(f"{verb} run {run_id}") as conn:
+            status = self._fetch_run(conn, run_id).status
+            if status not in ACTIVE_STATUSES:
+                raise ValueError(f"cannot {verb} run {run_id}: status is already {status!r}")
+            conn.execute(f"UPDATE runs SET {sets} WHERE id = ?", (*args, run_id))
+
+    def mark_running(self, run_id: str) -> None:
+        """Set a 'queued' (or 'running') run to 'running'; ValueError if it has ended."""
+        sets = "status = 'running', started_at = COALESCE(started_at, ?)"
+        self._update_active(run_id, "start", sets, (utc_now(),))
+
+    def finish_run(
+        self,
+        run_id: str,
+        status: str,
+        reason: str | None = None,
+        summary: Mapping[str, Any] | None = None,
+    ) -> None:
+        """End a queued/running run with a terminal status, reason and summary metrics.
+
+        Raises:
+            ValueError: ``status`` is not in TERMINAL_STATUSES, or the run has already ended.
+        """
+        _check_status(status, TERMINAL_STATUSES)
+        summary_json = _dumps(dict(summary)) if summary is not None else None
+        sets = "status = ?, reason = ?, summary_json = ?, ended_at = ?"
+        self._update_active(run_id, "finish", sets, (status, reason, summary_json, utc_now()))
+
+    def get_run(self, run_id: str) -> RunRecord | None:
+        """Return the run, or None if the id is unknown."""
+        try:
+            return self._fetch_run(self._conn(), run_id)
+        except RunNotFound:
+            return None
+
+    def list_runs(
+        self, status: str | None = None, limit: int = 100, offset: int = 0
+    ) -> list[RunRecord]:
+        """Return runs newest first, optionally only those with the given status."""
+        if status is not None:
+            _check_status(status)
+        if limit < 0 or offset < 0:
+            raise ValueError("limit and offset must be >= 0")
+        where, args = ("WHERE status = ?", (status,)) if status is not None else ("", ())
+        rows = self._conn().execute(
+            f"SELECT {_RUN_FIELDS} FROM runs {where}"
+            " ORDER BY created_at DESC, rowid DESC LIMIT ? OFFSET ?",
+            (*args, limit, offset),
+        )
+        return [_row_to_run(r) for r in rows]
+
+    def delete_run(self, run_id: str) -> bool:
+        """Delete a run with its samples and events; False if it did not exist."""
+        with self._write(f"deleting run {run_id}") as conn:
+            return conn.execute("DELETE FROM runs WHERE id = ?", (run_id,)).rowcount > 0
+
+    def mark_interrupted(self) -> list[str]:
+        """Mark runs left 'queued'/'running' (by a crash) 'interrupted', keeping their data.
+
+        Call once at server start-up, before any run starts.
+
+        Returns:
+            The ids of the runs changed, oldest first.
+        """
+        active = "status IN ('queued', 'running')"
+        with self._write("marking interrupted runs") as conn:
+            rows = conn.execute(f"SELECT id FROM runs WHERE {active} ORDER BY created_at, rowid")
+            ids = [r[0] for r in rows]
+            conn.execute(
+                f"UPDATE runs SET status = 'interrupted', reason = ?, ended_at = ? WHERE {active}",
+                (INTERRUPTED_REASON, utc_now()),
+            )
+        return ids
+
+    def append_samples(self, run_id: str, first_k: int, rows: np.ndarray) -> None:
+        """Store rows for cycles ``first_k .. first_k + N - 1`` in one transaction.
+
+        Args:
+            run_id: The run; its columns must be set.
+            first_k: Control-cycle index of the first row (>= 0).
+            rows: Array of shape (N, C) with C = len(columns); stored as float64.
+
+        Raises:
+            ValueError: Not 2-D, width mismatch, columns not set, or a cycle
+                index already stored (nothing is written).
+            StoreFullError: The database or disk is full (nothing is written).
+        """
+        arr = np.ascontiguousarray(rows, dtype=_F8)
+        if arr.ndim != 2:
+            raise ValueError(f"rows must be 2-D (N, C); got shape {arr.shape}")
+        if int(first_k) != first_k or first_k < 0:
+            raise ValueError(f"first_k must be a non-negative integer; got {first_k!r}")
+        n, k0 = arr.shape[0], int(first_k)
+        with self._write(f"appending {n} samples to run {run_id}") as conn:
+            columns = self._columns_of(conn, run_id)
+            if columns is None:
+                raise ValueError(f"run {run_id} has no columns; call set_columns first")
+            if arr.shape[1] != len(columns):
+                raise ValueError(
+                    f"rows have {arr.shape[1]} columns but run {run_id} has {len(columns)}"
+                )
+            if n == 0:
+                return
+            params = ((run_id, k0 + i, arr[i].tobytes()) for i in range(n))
+            try:
+                conn.executemany(
+                    'INSERT INTO samples (run_id, k, "values") VALUES (?, ?, ?)', params
+                )
+            except sqlite3.IntegrityError as exc:
+                raise ValueError(
+                    f"run {run_id} already has samples in k={k0}..{k0 + n - 1}"
+                ) from exc
+            conn.execute("UPDATE runs SET n_samples = n_samples + ? WHERE id = ?", (n, run_id))
+
+    def _columns_of(self, conn: sqlite3.Connection, run_id: str) -> list[str] | None:
+        """Return the run's columns (None if unset) without decoding its config."""
+        row = conn.execute("SELECT columns_json FROM runs WHERE id = ?", (run_id,)).fetchone()
+        if row is None:
+            raise RunNotFound(f"unknown run id {run_id!r}")
+        return _loads(row[0])
+
+    def samples(
+        self, run_id: str, offset: int = 0, limit: int | None = None
+    ) -> tuple[list[str], np.ndarray]:
+        """Return ``(columns, rows)``: rows in k order, skipping ``offset``, at most ``limit``.
+
+        Returns:
+            The column names and a float64 array of shape (N, len(columns)).
+        """
+        if offset < 0 or (limit is not None and limit < 0):
+            raise ValueError("offset and limit must be >= 0")
+        conn = self._conn()
+        conn.execute("BEGIN")  # one snapshot for the columns and the rows
+        try:
+            cols = self._columns_of(conn, run_id) or []
+            query = 'SELECT "values" FROM samples WHERE run_id = ? ORDER BY k LIMIT ? OFFSET ?'
+            args = (run_id, -1 if limit is None else limit, offset)
+            blobs = [r[0] for r in conn.execute(query, args)]
+        finally:
+            conn.execute("COMMIT")
+        return cols, _decode_rows(blobs, len(cols))
+
+    def iter_sample_batches(self, run_id: str, batch: int = 2000) -> Iterator[np.ndarray]:
+        """Yield the run's rows in k order as float64 arrays of shape (<= batch, C).
+
+        The id is checked now (RunNotFound before streaming starts). Each batch
+        is its own short read, so a slow consumer never holds a transaction open.
+        """
+        if batch <= 0:
+            raise ValueError("batch must be > 0")
+        width = len(self._columns_of(self._conn(), run_id) or ())
+        return self._batches(run_id, width, batch)
+
+    def _batches(self, run_id: str, width: int, batch: int) -> Iterator[np.ndarray]:
+        query = 'SELECT k, "values" FROM samples WHERE run_id = ? AND k > ? ORDER BY k LIMIT ?'
+        last_k = -1
+        while rows := self._conn().execute(query, (run_id, last_k, batch)).fetchall():
+            last_k = rows[-1][0]
+            yield _decode_rows([r[1] for r in rows], width)
+
+    def append_event(
+        self, run_id: str, t_s: float | None, kind: str, payload: Mapping[str, Any] | None = None
+    ) -> int:
+        """Append an event at simulation time ``t_s`` [s]; return its per-run ``seq``."""
+        if not isinstance(kind, str) or not kind:
+            raise ValueError("kind must be a non-empty string")
+        payload_json = _dumps(dict(payload or {}))
+        t = None if t_s is None else float(t_s)
+        with self._write(f"appending an event to run {run_id}") as conn:
+            self._fetch_run(conn, run_id)
+            seq = conn.execute(
+                "SELECT COALESCE(MAX(seq) + 1, 0) FROM events WHERE run_id = ?", (run_id,)
+            ).fetchone()[0]
+            conn.execute(
+                "INSERT INTO events (run_id, seq, t_s, wall_time, kind, payload_json)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                (run_id, seq, t, utc_now(), kind, payload_json),
+            )
+        return int(seq)
+
+    def events(self, run_id: str) -> list[EventRecord]:
+        """Return the run's events in sequence order."""
+        conn = self._conn()
+        self._fetch_run(conn, run_id)
+        rows = conn.execute(
+            "SELECT run_id, seq, t_s, wall_time, kind, payload_json FROM events"
+            " WHERE run_id = ? ORDER BY seq",
+            (run_id,),
+        )
+        return [EventRecord(r[0], r[1], r[2], r[3], r[4], json.loads(r[5])) for r in rows]

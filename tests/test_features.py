@@ -1,0 +1,216 @@
+"""Tests for the feature sources: projection (ground truth) and vision (render + track)."""
+
+import dataclasses
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+import server  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
+
+# isort: split
+import mujoco
+
+from server.sim.features import FeatureObservation, FeatureSource, ProjectionSource, VisionSource
+
+# A camera on a 2-hinge arm above a white board with a black disc marker and a site at its centre.
+SCENE_XML = """
+<mujoco>
+  <visual><headlight ambient="0.6 0.6 0.6" diffuse="0.4 0.4 0.4"/></visual>
+  <worldbody>
+    <geom type="box" size="1 1 0.005" rgba="1 1 1 1"/>
+    <body name="marker" pos="0.03 0.02 0.005">
+      <geom type="cylinder" size="0.012 0.0005" pos="0 0 0.0005" rgba="0 0 0 1"/>
+      <site name="target" pos="0 0 0.001" size="0.001"/>
+    </body>
+    <body name="link1" pos="0 0 0.6">
+      <joint name="j1" type="hinge" axis="0 1 0"/>
+      <geom type="capsule" fromto="0 0 0 0 0 -0.15" size="0.01"/>
+      <body name="link2" pos="0 0 -0.15">
+        <joint name="j2" type="hinge" axis="1 0 0"/>
+        <geom type="capsule" fromto="0 0 0 0.05 0 -0.05" size="0.01"/>
+        <camera name="hand" pos="0.05 0 -0.07" fovy="60"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.fixture(scope="module")
+def model() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(SCENE_XML)
+
+
+@pytest.fixture
+def data(model: mujoco.MjModel) -> mujoco.MjData:
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    return d
+
+
+def _motion(n: int) -> Iterator[np.ndarray]:
+    """Scripted joint motion at 30 Hz [rad], shape (2,) per step."""
+    for k in range(n):
+        t = k / 30.0
+        yield np.array([0.08 * np.sin(1.3 * t), 0.06 * np.sin(0.9 * t + 0.5) - 0.03])
+
+
+def _run(
+    source: FeatureSource, model: mujoco.MjModel, data: mujoco.MjData, n: int
+) -> list[FeatureObservation]:
+    data.qpos[:] = next(_motion(1))
+    mujoco.mj_forward(model, data)
+    source.reset(model, data)
+    out: list[FeatureObservation] = []
+    for q in _motion(n):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        out.append(source.observe(model, data))
+    return out
+
+
+def test_vision_tracks_marker_within_half_pixel(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    source = VisionSource("hand", "target")
+    try:
+        obs = _run(source, model, data, 150)
+    finally:
+        source.close()
+    err = np.array([o.xy_px - o.truth_xy_px for o in obs])
+    truth = np.array([o.truth_xy_px for o in obs])
+    assert np.ptp(truth, axis=0).min() > 15.0  # the marker really moves in the image
+    assert not any(o.lost for o in obs)
+    assert min(o.score for o in obs) > 0.8
+    assert np.sqrt((err**2).sum(axis=1).mean()) < 0.5
+    image = obs[-1].image
+    assert image is not None and image.shape == (240, 320, 3) and image.dtype == np.uint8
+
+
+def test_vision_lost_when_marker_leaves_view(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    with_source = VisionSource("hand", "target", search_margin_px=8)
+    try:
+        with_source.reset(model, data)
+        start = with_source.observe(model, data).xy_px
+        data.qpos[:] = [0.5, 0.0]  # looks far away from the marker
+        mujoco.mj_forward(model, data)
+        obs = with_source.observe(model, data)
+    finally:
+        with_source.close()
+    assert obs.lost
+    np.testing.assert_allclose(obs.xy_px, start)
+
+
+def test_projection_is_exact_and_fast_path_has_no_image(
+    model: mujoco.MjModel, data: mujoco.MjData
+) -> None:
+    obs = _run(ProjectionSource("hand", "target"), model, data, 20)
+    for o in obs:
+        assert o.xy_px.shape == (2,) and o.truth_xy_px.shape == (2,)
+        np.testing.assert_array_equal(o.xy_px, o.truth_xy_px)
+        assert o.score == 1.0 and not o.lost and o.image is None
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        obs[0].lost = True  # type: ignore[misc]
+
+
+def test_projection_renders_only_when_asked(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    source = ProjectionSource("hand", "target", width=160, height=120, render_image=True)
+    try:
+        source.reset(model, data)
+        obs = source.observe(model, data)
+    finally:
+        source.close()
+    assert obs.image is not None and obs.image.shape == (120, 160, 3)
+
+
+def test_projection_lost_outside_image(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    source = ProjectionSource("hand", "target")
+    source.reset(model, data)
+    data.qpos[:] = [0.5, 0.0]
+    mujoco.mj_forward(model, data)
+    obs = source.observe(model, data)
+    assert obs.lost and obs.score == 0.0
+    assert not 0.0 <= obs.truth_xy_px[0] < 320.0
+
+
+def test_noise_statistics_and_seed(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    source = ProjectionSource("hand", "target", noise_px=0.7, seed=5)
+    source.reset(model, data)
+    first = np.array([source.observe(model, data).xy_px for _ in range(4000)])
+    truth = source.observe(model, data).truth_xy_px
+    err = first - truth
+    np.testing.assert_allclose(err.std(axis=0), [0.7, 0.7], rtol=0.05)
+    np.testing.assert_allclose(err.mean(axis=0), [0.0, 0.0], atol=0.05)
+    assert abs(np.corrcoef(err.T)[0, 1]) < 0.05
+    source.reset(model, data)  # the generator restarts from the seed
+    again = np.array([source.observe(model, data).xy_px for _ in range(4000)])
+    np.testing.assert_array_equal(first, again)
+    other = ProjectionSource("hand", "target", noise_px=0.7, seed=6)
+    other.reset(model, data)
+    assert not np.array_equal(other.observe(model, data).xy_px, first[0])
+
+
+@pytest.mark.parametrize("latency", [0, 1, 3])
+def test_latency_delays_by_whole_cycles(
+    model: mujoco.MjModel, data: mujoco.MjData, latency: int
+) -> None:
+    obs = _run(ProjectionSource("hand", "target", latency_frames=latency), model, data, 30)
+    truth = np.array([o.truth_xy_px for o in obs])
+    xy = np.array([o.xy_px for o in obs])
+    assert np.abs(np.diff(truth, axis=0)).max() > 0.1  # consecutive truths differ
+    for k in range(len(obs)):
+        np.testing.assert_array_equal(xy[k], truth[max(k - latency, 0)])
+
+
+def test_vision_latency_delays_image_too(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    source = VisionSource("hand", "target", latency_frames=2)
+    try:
+        obs = _run(source, model, data, 12)
+    finally:
+        source.close()
+    for k in range(2, len(obs)):
+        assert np.linalg.norm(obs[k].xy_px - obs[k - 2].truth_xy_px) < 0.5
+    assert obs[0].image is obs[2].image
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"noise_px": -0.1}, "noise_px"),
+        ({"latency_frames": -1}, "latency_frames"),
+        ({"latency_frames": 1.5}, "latency_frames"),
+        ({"width": 0}, "width"),
+        ({"height": 0}, "height"),
+    ],
+)
+def test_argument_validation(kwargs: dict[str, float], name: str) -> None:
+    for cls in (ProjectionSource, VisionSource):
+        with pytest.raises(ValueError, match=name):
+            cls("hand", "target", **kwargs)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="search_margin_px"):
+        VisionSource("hand", "target", search_margin_px=0)
+
+
+def test_usage_errors(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    with pytest.raises(RuntimeError, match="reset"):
+        ProjectionSource("hand", "target").observe(model, data)
+    with pytest.raises(RuntimeError, match="reset"):
+        VisionSource("hand", "target").observe(model, data)
+    with pytest.raises(ValueError, match="nope"):
+        ProjectionSource("hand", "nope").reset(model, data)
+    with pytest.raises(ValueError, match="nope"):
+        VisionSource("nope", "target").reset(model, data)
+
+
+def test_vision_reset_after_close(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    source = VisionSource("hand", "target")
+    sources: list[FeatureSource] = [source, ProjectionSource("hand", "target")]
+    for s in sources:
+        s.reset(model, data)
+    source.close()
+    source.close()
+    with pytest.raises(RuntimeError, match="close"):
+        source.observe(model, data)
+    source.reset(model, data)
+    assert not source.observe(model, data).lost
+    for s in sources:
+        s.close()

@@ -1,0 +1,153 @@
+"""The control cycle on the MuJoCo PA10: convergence, pacing, live changes, failures."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import core
+from server.sim import run as run_module
+from server.sim.config import preset
+from server.sim.run import Command, ServoRun
+
+
+def quick(name: str = "case2", **overrides: object):
+    base = {
+        "feature_source": "projection",
+        "duration_s": 6.0,
+        "target": {"schedule": {"kind": "steps", "steps": [{"t_s": 0.5, "offset_px": [-30.0]}]}},
+    }
+    base.update(overrides)
+    return preset(name, base)
+
+
+def test_case2_converges_and_the_wrist_takes_the_task() -> None:
+    res = ServoRun(quick("case2")).execute()
+    assert res.status == "finished", res.reason
+    assert res.summary["final_error_px"] < 0.5
+    assert res.summary["settle_time_s"] is not None
+    assert res.summary["motion_share"]["w1"] > 0.9
+    assert res.rows.shape == (res.summary["n_samples"], len(res.columns))
+
+
+def test_rows_follow_the_documented_column_contract() -> None:
+    res = ServoRun(quick("case1", duration_s=1.0)).execute()
+    c = res.columns
+    rows = res.rows
+    assert c[:5] == ["k", "t_s", "x_1_px", "xd_1_px", "e_1_px"]
+    np.testing.assert_allclose(rows[:, c.index("k")], np.arange(len(rows)))
+    np.testing.assert_allclose(rows[:, c.index("t_s")], np.arange(len(rows)) * 0.034)
+    e = rows[:, c.index("x_1_px")] - rows[:, c.index("xd_1_px")]
+    np.testing.assert_allclose(rows[:, c.index("e_1_px")], e)
+    # u(k) = −J#(Ĵ(k), Φ(k)) K e(k) with the row's own Ĵ and Φ
+    for k in (0, 5, 20):
+        J = rows[k, [c.index("Jhat_1_2"), c.index("Jhat_1_6")]].reshape(1, 2)
+        Phi = rows[k, [c.index(f"Phi_{a}_{b}") for a in (2, 6) for b in (2, 6)]].reshape(2, 2)
+        u = -core.weighted_pseudo_inverse(J, Phi) @ (0.05 * rows[k, [c.index("e_1_px")]])
+        np.testing.assert_allclose(rows[k, [c.index("u_2_deg"), c.index("u_6_deg")]], u)
+    # Ĵ(k+1) is Ĵ(k) updated with x(k+1) − x(k) and u(k)
+    est = core.JacobianEstimator(np.array([[-10.0, -1.0]]), rho=0.5)
+    for k in range(10):
+        uk = rows[k, [c.index("u_2_deg"), c.index("u_6_deg")]]
+        dx = rows[k + 1, [c.index("x_1_px")]] - rows[k, [c.index("x_1_px")]]
+        J = est.update(dx, uk)
+        np.testing.assert_allclose(
+            rows[k + 1, [c.index("Jhat_1_2"), c.index("Jhat_1_6")]], J[0], rtol=1e-9
+        )
+    # the true Jacobian is negative in both joints at home (the paper's signs)
+    assert rows[0, c.index("Jtrue_1_2")] < 0 and rows[0, c.index("Jtrue_1_6")] < 0
+
+
+def test_the_controller_is_handed_only_its_observation(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[tuple] = []
+    original = core.ServoController.step
+
+    def spy(self: core.ServoController, *args: object, **kwargs: object):
+        seen.append((args, kwargs))
+        return original(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(core.ServoController, "step", spy)
+    ServoRun(quick(duration_s=0.5)).execute()
+    assert seen
+    for args, kwargs in seen:
+        assert not kwargs and len(args) == 1
+        assert type(args[0]) is core.Observation
+    ctl = run_module.make_controller(quick())
+
+    def walk(obj: object, depth: int = 0) -> None:
+        assert "mujoco" not in type(obj).__module__, type(obj)
+        if depth < 4 and hasattr(obj, "__dict__"):
+            for v in vars(obj).values():
+                walk(v, depth + 1)
+
+    walk(ctl)
+
+
+def test_vision_mode_tracks_within_half_a_pixel_of_the_projection() -> None:
+    res = ServoRun(quick("case3", feature_source="vision", duration_s=4.0)).execute()
+    assert res.status == "finished", res.reason
+    assert res.summary["rms_track_err_px"] < 0.5
+
+
+def test_realtime_pace_keeps_the_wall_clock() -> None:
+    cfg = quick("case2", pace="realtime", duration_s=5.0)
+    run = ServoRun(cfg)
+    t0 = time.perf_counter()
+    res = run.execute()
+    wall = time.perf_counter() - t0
+    assert res.status == "finished"
+    factor = res.summary["sim_time_s"] / wall
+    assert abs(factor - 1.0) < 0.05, factor
+
+
+def test_live_gain_change_is_applied_at_a_cycle_boundary_and_recorded() -> None:
+    run = ServoRun(quick("case2", pace="realtime", duration_s=3.0))
+    worker = threading.Thread(target=lambda: setattr(run, "result", run.execute()))
+    worker.start()
+    assert run.started.wait(20)
+    time.sleep(0.5)
+    run.submit(Command("set", {"gain": 0.2}))
+    run.submit(Command("set", {"gain": -1.0}))
+    time.sleep(0.3)
+    run.stop()
+    worker.join(20)
+    res = run.result  # type: ignore[attr-defined]
+    assert res.status == "stopped"
+    kinds = [(e.kind, e.payload) for e in res.events]
+    assert ("set", {"gain": 0.2}) in kinds
+    assert any(k == "rejected" and "gain" in p["error"] for k, p in kinds)
+    assert run.config.gain == 0.2
+    assert 0.5 < res.summary["sim_time_s"] < 3.0
+
+
+def test_a_diverging_estimate_fails_the_run_cleanly_and_keeps_its_data() -> None:
+    # Ĵ(0) with the wrong sign: the loop runs away until the command blows up
+    res = ServoRun(quick("case1", J0=[[10.0, 1.0]], gain=0.5, duration_s=20.0)).execute()
+    assert res.status == "failed"
+    assert res.reason and ("target lost" in res.reason or "numerical" in res.reason)
+    assert res.rows.shape[0] > 1
+
+
+def test_a_lost_target_ends_the_run_with_that_reason() -> None:
+    cfg = quick("case2", feature_source="vision", duration_s=3.0)
+    run = ServoRun(cfg)
+    worker = threading.Thread(target=lambda: setattr(run, "result", run.execute()))
+
+    original = run_module._Cycle.step
+
+    def step_then_hide(self: run_module._Cycle, k: int, *, want_image: bool):
+        if k == 10:
+            self.plant.set_target_position([0.0, 5.0, 0.2])  # out of view
+        return original(self, k, want_image=want_image)
+
+    run_module._Cycle.step = step_then_hide  # type: ignore[method-assign]
+    try:
+        worker.start()
+        worker.join(60)
+    finally:
+        run_module._Cycle.step = original  # type: ignore[method-assign]
+    res = run.result  # type: ignore[attr-defined]
+    assert res.status == "failed"
+    assert "target lost" in res.reason
+    assert 10 <= res.rows.shape[0] <= 13
