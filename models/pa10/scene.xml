@@ -13,10 +13,9 @@
   <asset>
     <texture type="skybox" builtin="gradient" rgb1="0.3 0.5 0.7" rgb2="0 0 0" width="512"
       height="3072"/>
-    <texture type="2d" name="groundplane" builtin="checker" mark="edge" rgb1="0.2 0.3 0.4"
-      rgb2="0.1 0.2 0.3" markrgb="0.8 0.8 0.8" width="300" height="300"/>
-    <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="5 5"
-      reflectance="0"/>
+    <!-- A finite, untextured floor: on CPU rendering (llvmpipe) an infinite textured
+         plane costs ~4.5 ms of the hand camera's ~7.5 ms frame (measured: 7.7 -> 3.2 ms). -->
+    <material name="groundplane" rgba="0.18 0.26 0.34 1" reflectance="0"/>
     <texture name="marker" type="2d" file="assets/marker.png"/>
     <material name="marker" texture="marker" specular="0" shininess="0"/>
     <material name="board" rgba="1 1 1 1" specular="0" shininess="0"/>
@@ -25,7 +24,7 @@
   <worldbody>
     <light pos="0.6 0 3" dir="0 0 -1" directional="true" diffuse="0.6 0.6 0.6"/>
     <light pos="0 0 1.5" dir="1 0 -0.2" diffuse="0.4 0.4 0.4" specular="0 0 0"/>
-    <geom name="floor" size="0 0 0.05" type="plane" material="groundplane"/>
+    <geom name="floor" size="3 3 0.05" type="plane" material="groundplane"/>
 
     <!-- Target board (mocap: moved by the simulation, not by physics). Its front
          face looks at the robot (-x); the marker is a 0.12 m square on it, turned

@@ -1,0 +1,58 @@
+"""The ``pa10-servo run`` command, as a user runs it."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from server.sim.columns import sample_columns
+from server.sim.config import preset
+
+
+def pa10(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "server.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def test_run_writes_csv_and_sidecar(tmp_path: Path) -> None:
+    out = pa10(
+        "run",
+        "--preset",
+        "case3",
+        "--set",
+        "feature_source=projection",
+        "--set",
+        "duration_s=2",
+        "--out",
+        "run.csv",
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    with (tmp_path / "run.csv").open() as f:
+        rows = list(csv.reader(f))
+    expected = sample_columns(preset("case3"))
+    assert rows[0] == expected
+    assert len(rows) - 1 == round(2 / 0.034)
+    side = json.loads((tmp_path / "run.json").read_text())
+    assert side["status"] == "finished"
+    assert side["config"]["alpha"] == [0.0, 2e-05, 1.0]
+    assert side["summary"]["n_samples"] == len(rows) - 1
+    assert side["units"]["theta_2_deg"] == "deg"
+    summary = json.loads(out.stdout)
+    assert summary["status"] == "finished"
+    assert set(summary["motion_share"]) == {"s2", "w1"}
+
+
+def test_bad_override_names_the_field_and_fails(tmp_path: Path) -> None:
+    out = pa10("run", "--set", "gain=-1", "--set", "alpha=[0,-1,0]", cwd=tmp_path)
+    assert out.returncode == 2
+    assert "gain" in out.stderr and "alpha.1" in out.stderr
+    assert not list(tmp_path.iterdir())
+    out = pa10("run", "--preset", "case9", cwd=tmp_path)
+    assert out.returncode == 2 and "case9" in out.stderr
