@@ -61,6 +61,7 @@ class StepRecord:
         j_pinv: J#(Ĵ(k), Φ(k)), shape (n, m) [deg/px].
         u_deg: commanded joint displacement u(k), shape (n,) [deg].
         limit_scale: factor applied by strict-limit mode (1.0 when off or unused).
+        clamped: indices of the joints strict-limit mode held at a limit this step.
     """
 
     k: int
@@ -75,6 +76,7 @@ class StepRecord:
     j_pinv: FloatArray
     u_deg: FloatArray
     limit_scale: float
+    clamped: tuple[int, ...] = ()
 
 
 def validate_gain(gain: float | ArrayLike, m: int) -> FloatArray:
@@ -107,7 +109,10 @@ class ServoController:
         eps3: ε3 of Φ3 [N²·m²·s].
         epsilon: regulariser ε of Φ [-].
         phi2_cap: largest Φ2 weight [1/deg²].
-        strict_limits: scale each step so no joint with a range crosses a limit.
+        strict_limits: no joint with a range crosses a limit: a joint whose step would
+            cross is stopped at the limit and the task is re-solved with the other
+            joints (their Φ-weighted pseudo-inverse); only if that is impossible is
+            the whole step scaled down.
         max_step_deg: a command larger than this [deg] is treated as divergence.
     """
 
@@ -205,9 +210,12 @@ class ServoController:
         phi = self.weighted.matrix(phi1, phi2, phi3)
         j_pinv = weighted_pseudo_inverse(J, phi)
         e = x - xd
-        u = -j_pinv @ (self._K @ e)
+        v = -(self._K @ e)
+        u = j_pinv @ v
         scale = 1.0
+        clamped: tuple[int, ...] = ()
         if self.strict_limits:
+            u, clamped = self._redistribute(J, phi, theta, v, u)
             scale = self.joint_range.limit_scale(theta, u)
             u = u * scale
         if not np.all(np.isfinite(u)) or np.abs(u).max() > self.max_step_deg:
@@ -228,8 +236,46 @@ class ServoController:
             j_pinv=frozen(j_pinv),
             u_deg=frozen(u.copy()),
             limit_scale=scale,
+            clamped=clamped,
         )
         self._prev_x = x
         self._prev_u = u
         self._k += 1
         return record
+
+    def _redistribute(
+        self, J: FloatArray, phi: FloatArray, theta: FloatArray, v: FloatArray, u: FloatArray
+    ) -> tuple[FloatArray, tuple[int, ...]]:
+        """Strict mode: stop joints at their limits and give their task to the others.
+
+        Args:
+            J: Ĵ, shape (m, n) [px/deg]; phi: Φ, shape (n, n); theta: angles (n,) [deg];
+            v: desired feature change −K e, shape (m,) [px]; u: unconstrained step (n,) [deg].
+
+        Returns:
+            The step (n,) [deg] and the indices of the clamped joints.
+        """
+        u = u.copy()
+        clamped: list[int] = []
+        for _ in range(self.n):
+            over = []
+            for i, r in enumerate(self.joint_range.ranges_deg):
+                if r is None or i in clamped:
+                    continue
+                lo, hi = r
+                target = theta[i] + u[i]
+                if target > hi or target < lo:
+                    bound = hi if target > hi else lo
+                    room = bound - theta[i]
+                    # already beyond the limit and pushing further: hold still
+                    u[i] = room if room * u[i] > 0 else 0.0
+                    over.append(i)
+            if not over:
+                break
+            clamped += over
+            free = [i for i in range(self.n) if i not in clamped]
+            if len(free) < self.m:
+                break
+            residual = v - J[:, clamped] @ u[clamped]
+            u[free] = weighted_pseudo_inverse(J[:, free], phi[np.ix_(free, free)]) @ residual
+        return u, tuple(sorted(clamped))

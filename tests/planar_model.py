@@ -102,12 +102,19 @@ def run_case(
     steps: int = 1500,
     schedule: tuple[float, ...] = (-60.0, 60.0, -60.0),
     period_s: float = 0.034,
+    strict_limits: bool = False,
 ) -> ClosedLoopResult:
     """Run the paper's loop on the planar model with a step target schedule [px]."""
     arm = PlanarArm()
     aim_target_at_camera(arm)
     est = JacobianEstimator(np.array([J0]), rho=0.5)
-    ctl = ServoController(est, gain=0.05, alpha=alpha, joint_ranges_deg=[None, (47.0, 53.0)])
+    ctl = ServoController(
+        est,
+        gain=0.05,
+        alpha=alpha,
+        joint_ranges_deg=[None, (47.0, 53.0)],
+        strict_limits=strict_limits,
+    )
     x0 = arm.feature_px()
     thetas, us, es, js = [arm.theta_deg.copy()], [], [], []
     seg = steps // len(schedule)

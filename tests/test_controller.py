@@ -112,7 +112,9 @@ def test_strict_limits_never_cross_a_limit() -> None:
     theta = np.array([30.0, 52.5])
     rec = ctl.step(obs(300.0, 100.0, tuple(theta)))  # type: ignore[arg-type]
     assert theta[1] + rec.u_deg[1] <= 53.0 + 1e-12
-    assert rec.limit_scale < 1.0
+    assert rec.clamped == (1,)
+    # with one feature and one joint clamped, S2 alone can still meet the task
+    assert rec.limit_scale == 1.0
 
 
 def test_rejects_bad_constructor_arguments() -> None:
@@ -172,6 +174,26 @@ def test_case3_keeps_joint6_near_its_range_and_hands_over_to_joint2(cases: dict)
     u = np.abs(r.u_deg)
     assert u[mid, 1].sum() > 3 * u[mid, 0].sum()
     assert u[edge, 0].sum() > 3 * u[edge, 1].sum()
+
+
+def test_case3_strict_limits_stays_inside_and_still_converges() -> None:
+    r = run_case(CASE3, (-10.0, -1.0), strict_limits=True)
+    w1 = r.theta_deg[:, 1]
+    assert w1.min() >= 47.0 - 1e-9 and w1.max() <= 53.0 + 1e-9
+    seg = len(r.e_px) // 3
+    for s in range(3):
+        assert abs(r.e_px[(s + 1) * seg - 1]) < 0.5
+    assert r.share()[0] > 0.4  # S2 took over at the limits
+
+
+def test_strict_limits_hands_the_blocked_joint_task_to_the_other() -> None:
+    ctl = controller(gain=0.5, alpha=CASE2, strict_limits=True)
+    rec = ctl.step(obs(300.0, 100.0, (30.0, 52.9)))
+    assert rec.clamped == (1,)
+    assert rec.u_deg[1] == pytest.approx(0.1)
+    # the task is still met exactly: Ĵ u = −K e
+    assert float((rec.jhat @ rec.u_deg)[0]) == pytest.approx(-0.5 * 200.0)
+    assert rec.limit_scale == 1.0
 
 
 def test_importing_core_loads_no_simulator_or_web_stack() -> None:
