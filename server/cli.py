@@ -68,6 +68,87 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if result.status == "finished" else 1
 
 
+def _view_factory() -> Any:
+    """The live view's factory, ``server.view.create_live_view(manager, settings)``, if present."""
+    import importlib
+
+    try:
+        module = importlib.import_module("server.view")
+    except ModuleNotFoundError as exc:
+        if exc.name != "server.view":
+            raise
+        return None
+    return getattr(module, "create_live_view", None)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """Serve the REST API (and the live view, if present) under uvicorn until interrupted."""
+    import uvicorn
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    given = {"host": args.host, "port": args.port, "data_dir": args.data}
+    overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
+    if args.allow_remote_without_token:
+        overrides["allow_remote_without_token"] = True
+    if args.no_view:
+        overrides["view_enabled"] = False
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        print(_format_validation(exc).replace("configuration", "settings"), file=sys.stderr)
+        return 2
+    problem = settings.bind_problem()
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+    factory = _view_factory() if settings.view_enabled else None
+    app = create_app(settings, view_factory=factory)
+    print(
+        f"pa10-servo: REST API on http://{settings.host}:{settings.port}/api "
+        f"(data in {settings.data_dir})",
+        file=sys.stderr,
+    )
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level)
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Run the paper's experiment; write runs, figures and the report; print the claims."""
+    from server.reproduce import reproduce
+
+    out = Path(args.out)
+    result = reproduce(
+        out,
+        feature_source=args.feature_source,
+        quick=args.quick,
+        workers=args.workers,
+        quiet=args.quiet,
+    )
+    for c in result.claims:
+        print(f"{c.verdict}  {c.id}: {c.measured}  [{c.threshold}]")
+    n_pass = sum(c.passed for c in result.claims)
+    print(f"{n_pass}/{len(result.claims)} claims hold; see {out / 'report.md'}", file=sys.stderr)
+    return 0 if result.all_passed else 1
+
+
+def _add_reproduce_parser(sub: Any) -> None:
+    """The ``reproduce`` subcommand's arguments."""
+    rep = sub.add_parser("reproduce", help="reproduce the paper's experiment (SPEC §5)")
+    rep.add_argument("--out", default="results", metavar="DIR", help="output folder (results/)")
+    rep.add_argument(
+        "--feature-source",
+        default="vision",
+        choices=["vision", "projection"],
+        help="rendered image + tracker (default) or exact projection",
+    )
+    rep.add_argument("--quick", action="store_true", help="short schedule (a few seconds)")
+    rep.add_argument("--workers", type=int, default=1, help="runs at the same time (default 1)")
+    rep.add_argument("--quiet", action="store_true", help="no progress bars")
+    rep.set_defaults(func=cmd_reproduce)
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of all subcommands."""
     parser = argparse.ArgumentParser(
@@ -85,6 +166,23 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="FILE.csv", help="write the samples CSV and a JSON sidecar")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)
+    serve = sub.add_parser("serve", help="serve the REST API (and the live view)")
+    serve.add_argument("--host", help="address to bind (default 127.0.0.1; env PA10_SERVO_HOST)")
+    serve.add_argument("--port", type=int, help="TCP port (default 8000; env PA10_SERVO_PORT)")
+    serve.add_argument(
+        "--data", metavar="DIR", help="data directory (default ./data; env PA10_SERVO_DATA)"
+    )
+    serve.add_argument(
+        "--allow-remote-without-token",
+        action="store_true",
+        help="allow a non-loopback --host without PA10_SERVO_TOKEN (unsafe)",
+    )
+    serve.add_argument("--no-view", action="store_true", help="do not start the live view")
+    serve.add_argument(
+        "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
+    )
+    serve.set_defaults(func=cmd_serve)
+    _add_reproduce_parser(sub)
     return parser
 
 

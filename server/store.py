@@ -219,6 +219,22 @@ class RunStore:
         for conn in conns:
             conn.close()
 
+    def release_connection(self) -> None:
+        """Close the calling thread's connection, if any (call before a short-lived thread ends).
+
+        Without this every finished thread would keep its connection (and file
+        descriptors) open until :meth:`close`. The next call from the same
+        thread opens a new connection.
+        """
+        conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
+        if conn is None:
+            return
+        self._local.conn = None
+        with self._conns_lock:
+            if conn in self._conns:
+                self._conns.remove(conn)
+        conn.close()
+
     def __enter__(self) -> RunStore:
         return self
 

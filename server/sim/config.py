@@ -284,16 +284,40 @@ class RunConfig(_Strict):
         return round(self.duration_s / self.control_period_s)
 
 
-PAPER_SCHEDULE = Target(
-    schedule=StepsTarget(
-        steps=[
-            TargetStep(t_s=1.0, offset_px=[-60.0]),
-            TargetStep(t_s=11.0, offset_px=[60.0]),
-            TargetStep(t_s=21.0, offset_px=[0.0]),
-        ]
+def staircase(
+    step_px: float = 10.0, dwell_s: float = 1.0, amplitude_px: float = 60.0, start_s: float = 1.0
+) -> Target:
+    """A staircase target 0 → −A → +A → 0 [px] in steps of ``step_px`` every ``dwell_s`` [s].
+
+    The first step is at ``start_s`` [s]; the last (back to 0) at
+    ``start_s + (4·A/step − 1)·dwell_s``. Values are offsets from the features at t = 0.
+
+    Raises:
+        ValueError: ``amplitude_px`` is not a whole positive multiple of ``step_px``.
+    """
+    n = round(amplitude_px / step_px)
+    if n < 1 or abs(n * step_px - amplitude_px) > 1e-9:
+        raise ValueError(f"amplitude_px={amplitude_px} is not a multiple of step_px={step_px}")
+    levels = (
+        [-step_px * i for i in range(1, n + 1)]
+        + [-amplitude_px + step_px * i for i in range(1, 2 * n + 1)]
+        + [amplitude_px - step_px * i for i in range(1, n + 1)]
     )
-)
-"""Steps of ±60 px: about 11° of W1 alone (|J_W1| ≈ 5.5 px/deg), far more than its 6° range."""
+    steps = [
+        TargetStep(t_s=round(start_s + i * dwell_s, 6), offset_px=[float(v)])
+        for i, v in enumerate(levels)
+    ]
+    return Target(schedule=StepsTarget(steps=steps))
+
+
+PAPER_SCHEDULE = staircase()
+"""Staircase 0 → −60 → +60 → 0 px in 10 px steps every 1 s (1 s … 24 s), then held to 30 s.
+
+±60 px needs about ±10° of W1 alone (|J_W1| ≈ 5.9 px/deg), i.e. ≈ 20° of travel
+against W1's 6° range (47–53°), so CASE 3 must hand the task to S2 at the limits.
+Small steps keep each command small (≈ 0.1° of W1 per cycle), so a discrete step
+crosses a limit by little before Φ2 bites (SPEC §6.4).
+"""
 
 _PAPER = {
     "J0": [[-10.0, -1.0]],

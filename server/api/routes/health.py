@@ -1,0 +1,41 @@
+"""GET /api/health: liveness, load and limits."""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+from fastapi import APIRouter, Request
+
+from server.api.deps import ManagerDep, SettingsDep
+from server.api.schemas import Health, Limits
+
+router = APIRouter(prefix="/health", tags=["health"])
+
+
+def _version() -> str:
+    try:
+        return version("pa10-servo")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        return "0+unknown"
+
+
+@router.get("", response_model=Health, summary="Liveness, load and limits")
+def health(request: Request, manager: ManagerDep, settings: SettingsDep) -> Health:
+    """The server answers; how many runs wait and run; what it accepts."""
+    counts = manager.counts()
+    return Health(
+        status="ok",
+        version=_version(),
+        queued=counts["queued"],
+        running=counts["running"],
+        live_run_id=manager.live_run_id(),
+        view=getattr(request.app.state, "view", None) is not None,
+        auth_required=settings.token is not None,
+        limits=Limits(
+            max_parallel=settings.max_parallel,
+            max_queue=settings.max_queue,
+            max_duration_s=settings.max_duration_s,
+            max_samples=settings.max_samples,
+            max_request_bytes=settings.max_request_bytes,
+        ),
+    )

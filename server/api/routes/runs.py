@@ -1,0 +1,381 @@
+"""/api/runs: start, list, inspect, change live, stop, download and delete runs."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi.responses import StreamingResponse
+from pydantic import ValidationError
+
+from server.api.deps import ManagerDep, Mutating, RunId, StoreDep
+from server.api.errors import unprocessable
+from server.api.schemas import (
+    ErrorOut,
+    EventOut,
+    FieldErrors,
+    LiveParams,
+    LiveState,
+    ParamsAccepted,
+    RunCreate,
+    RunCreated,
+    RunDetail,
+    RunInfo,
+    RunList,
+    RunState,
+    RunStatus,
+    SamplesPage,
+)
+from server.camera_image import camera_png
+from server.export import column_units, iter_csv_chunks, to_json_bytes, to_jsonable, to_npz_bytes
+from server.manager import LimitExceeded, RunManager
+from server.sim.config import RunConfig, preset
+from server.store import RunNotFound, RunRecord, RunStore
+
+router = APIRouter(prefix="/runs", tags=["runs"])
+
+_MAX_OFFSET = 1_000_000_000
+_E404 = {"model": ErrorOut, "description": "Unknown run id"}
+_E409 = {"model": ErrorOut, "description": "The run is in the wrong state"}
+_E422 = {"model": FieldErrors, "description": "Invalid input; 'loc' names the field"}
+_E401 = {"model": ErrorOut, "description": "Missing or wrong API token (if the server has one)"}
+_BODY: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorOut, "description": "The body cannot be read (not UTF-8 / JSON)"},
+    401: _E401,
+    413: {"model": ErrorOut, "description": "The body is larger than max_request_bytes"},
+}
+
+
+def _record(store: RunStore, run_id: str) -> RunRecord:
+    rec = store.get_run(run_id)
+    if rec is None:
+        raise RunNotFound(f"unknown run id {run_id!r}")
+    return rec
+
+
+def _info(rec: RunRecord) -> RunInfo:
+    return RunInfo(
+        id=rec.id,
+        preset=rec.preset,
+        status=rec.status,  # type: ignore[arg-type]
+        created_at=rec.created_at,
+        started_at=rec.started_at,
+        ended_at=rec.ended_at,
+        reason=rec.reason,
+        n_samples=rec.n_samples,
+    )
+
+
+def _live(manager: RunManager, run_id: str) -> LiveState | None:
+    config = manager.current_config(run_id)
+    if config is None:
+        return None
+    snap = manager.snapshot(run_id)
+    return LiveState(
+        paused=manager.is_paused(run_id),
+        k=snap.k if snap is not None else None,
+        t_s=snap.t_s if snap is not None else None,
+        config=config,
+    )
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=RunCreated,
+    dependencies=Mutating,
+    responses={
+        **_BODY,
+        422: _E422,
+        429: {"model": ErrorOut, "description": "The queue is full"},
+        503: {"model": ErrorOut, "description": "The server is shutting down"},
+    },
+    summary="Start a run",
+)
+def create_run(body: RunCreate, manager: ManagerDep, store: StoreDep, response: Response) -> Any:
+    """Queue a run from ``{"preset", "overrides"}`` or ``{"config"}``; it starts when it can.
+
+    One ``realtime`` run runs at a time, plus up to ``max_parallel`` ``fast``
+    runs (GET /api/health shows the limits).
+    """
+    prefix = ["body", "config"]
+    if body.config is not None:
+        config: RunConfig = body.config
+    else:
+        prefix = ["body", "overrides"]
+        try:
+            config = preset(body.preset or "", body.overrides)
+        except ValidationError as exc:
+            unprocessable(exc, prefix)
+    try:
+        run_id = manager.submit(config, preset=body.preset)
+    except LimitExceeded as exc:
+        unprocessable(exc, prefix, exc.field)
+    response.headers["Location"] = f"/api/runs/{run_id}"
+    return RunCreated(id=run_id, status=_record(store, run_id).status)  # type: ignore[arg-type]
+
+
+@router.get("", response_model=RunList, responses={422: _E422}, summary="List runs")
+def list_runs(
+    store: StoreDep,
+    status_: Annotated[
+        RunStatus | None, Query(alias="status", description="Only runs with this status")
+    ] = None,
+    limit: Annotated[int, Query(ge=1, le=1000, description="Page size [-]")] = 100,
+    offset: Annotated[int, Query(ge=0, le=_MAX_OFFSET, description="Runs to skip [-]")] = 0,
+) -> Any:
+    """Runs, newest first, optionally filtered by status."""
+    runs = [_info(r) for r in store.list_runs(status_, limit=limit, offset=offset)]
+    return RunList(runs=runs, offset=offset, limit=limit)
+
+
+@router.get(
+    "/{run_id}", response_model=RunDetail, responses={404: _E404}, summary="One run in full"
+)
+def get_run(run_id: RunId, store: StoreDep, manager: ManagerDep) -> Any:
+    """Config, status, times, reason, summary, events, and the live state while running."""
+    rec = _record(store, run_id)
+    events = [
+        EventOut(
+            seq=e.seq, t_s=e.t_s, wall_time=e.wall_time, kind=e.kind, payload=to_jsonable(e.payload)
+        )
+        for e in store.events(run_id)
+    ]
+    columns = list(rec.columns) if rec.columns is not None else None
+    return RunDetail(
+        **_info(rec).model_dump(),
+        config=RunConfig.model_validate(rec.config),
+        columns=columns,
+        units=column_units(columns or []),
+        summary=to_jsonable(rec.summary),
+        events=events,
+        live=_live(manager, run_id),
+    )
+
+
+@router.patch(
+    "/{run_id}/params",
+    response_model=ParamsAccepted,
+    dependencies=Mutating,
+    responses={**_BODY, 404: _E404, 409: _E409, 422: _E422},
+    summary="Change a running run",
+)
+def patch_params(run_id: RunId, body: LiveParams, manager: ManagerDep) -> Any:
+    """Validate a live change now; the run applies it at its next cycle and records an event.
+
+    Changeable: gain, alpha, target, joint_ranges_deg, strict_limits. 409 when
+    the run is not running.
+    """
+    changes = body.changes()
+    if not changes:
+        unprocessable(
+            ValueError("give at least one of gain, alpha, target, joint_ranges_deg, strict_limits"),
+            ["body"],
+            "",
+        )
+    try:
+        config = manager.patch(run_id, changes)
+    except ValidationError as exc:
+        unprocessable(exc, ["body"])
+    except ValueError as exc:
+        unprocessable(exc, ["body"])
+    return ParamsAccepted(id=run_id, changes=changes, config=config)
+
+
+def _state(store: StoreDep, run_id: str, detail: str) -> RunState:
+    return RunState(id=run_id, status=_record(store, run_id).status, detail=detail)  # type: ignore[arg-type]
+
+
+@router.post(
+    "/{run_id}/stop",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=RunState,
+    dependencies=Mutating,
+    responses={401: _E401, 404: _E404, 409: _E409},
+    summary="Stop a run",
+)
+def stop_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
+    """A queued run ends ``stopped`` at once; a running one at its next control cycle."""
+    manager.stop(run_id)
+    state = _state(store, run_id, "stopped")
+    if state.status == "running":
+        state.detail = "stops at the next control cycle"
+    return state
+
+
+@router.post(
+    "/{run_id}/pause",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=RunState,
+    dependencies=Mutating,
+    responses={401: _E401, 404: _E404, 409: _E409},
+    summary="Pause a running run",
+)
+def pause_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
+    """The run holds still from its next cycle on (simulated time stops too)."""
+    manager.pause(run_id)
+    return _state(store, run_id, "pauses at the next control cycle")
+
+
+@router.post(
+    "/{run_id}/resume",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=RunState,
+    dependencies=Mutating,
+    responses={401: _E401, 404: _E404, 409: _E409},
+    summary="Resume a paused run",
+)
+def resume_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
+    """The run goes on from its next cycle."""
+    manager.resume(run_id)
+    return _state(store, run_id, "resumes at the next control cycle")
+
+
+def _rows_json(rows: np.ndarray) -> list[list[float | None]]:
+    if np.isfinite(rows).all():
+        out: list[list[float | None]] = rows.tolist()
+        return out
+    obj = rows.astype(object)
+    obj[~np.isfinite(rows)] = None
+    listed: list[list[float | None]] = obj.tolist()
+    return listed
+
+
+@router.get(
+    "/{run_id}/samples",
+    response_model=SamplesPage,
+    responses={404: _E404, 422: _E422},
+    summary="A page of samples",
+)
+def get_samples(
+    run_id: RunId,
+    store: StoreDep,
+    offset: Annotated[int, Query(ge=0, le=_MAX_OFFSET, description="Rows to skip [-]")] = 0,
+    limit: Annotated[int, Query(ge=1, le=10_000, description="Most rows to return [-]")] = 1000,
+) -> Any:
+    """Rows in cycle order with the columns of the CSV export; NaN is null."""
+    rec = _record(store, run_id)
+    columns, rows = store.samples(run_id, offset=offset, limit=limit)
+    page = {
+        "columns": columns,
+        "units": column_units(columns),
+        "offset": offset,
+        "total": rec.n_samples,
+        "rows": _rows_json(rows),
+    }
+    body = json.dumps(page, allow_nan=False, separators=(",", ":"))
+    return Response(body, media_type="application/json")
+
+
+def _meta(store: RunStore, rec: RunRecord) -> dict[str, Any]:
+    events = [
+        {"seq": e.seq, "t_s": e.t_s, "wall_time": e.wall_time, "kind": e.kind, "payload": e.payload}
+        for e in store.events(rec.id)
+    ]
+    return {
+        "id": rec.id,
+        "preset": rec.preset,
+        "config": rec.config,
+        "status": rec.status,
+        "reason": rec.reason,
+        "created_at": rec.created_at,
+        "started_at": rec.started_at,
+        "ended_at": rec.ended_at,
+        "events": events,
+        "summary": rec.summary,
+    }
+
+
+_EXPORT_TYPES = {
+    "csv": "text/csv; charset=utf-8",
+    "json": "application/json",
+    "npz": "application/octet-stream",
+}
+
+
+@router.get(
+    "/{run_id}/export",
+    responses={
+        200: {
+            "description": "The file: CSV (header = column names, one row per cycle), JSON or NPZ",
+            "content": {t: {} for t in _EXPORT_TYPES.values()},
+        },
+        404: _E404,
+        409: _E409,
+        422: _E422,
+    },
+    summary="Download a run",
+)
+def export_run(
+    run_id: RunId,
+    store: StoreDep,
+    format: Annotated[
+        Literal["csv", "json", "npz"], Query(description="csv (streamed) | json | npz")
+    ] = "csv",
+) -> Response:
+    """The samples as a download; the CSV has the same columns as ``pa10-servo run --out``."""
+    rec = _record(store, run_id)
+    if rec.columns is None:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, detail=f"run {run_id} is {rec.status}: it has no samples"
+        )
+    name = f"pa10-servo-{run_id}.{format}"
+    headers = {"Content-Disposition": f'attachment; filename="{name}"'}
+    columns = list(rec.columns)
+    if format == "csv":
+        chunks = iter_csv_chunks(columns, store.iter_sample_batches(run_id))
+        return StreamingResponse(chunks, media_type=_EXPORT_TYPES["csv"], headers=headers)
+    _, rows = store.samples(run_id)
+    meta = _meta(store, rec)
+    data = (
+        to_json_bytes(meta, columns, rows)
+        if format == "json"
+        else to_npz_bytes(meta, columns, rows)
+    )
+    return Response(data, media_type=_EXPORT_TYPES[format], headers=headers)
+
+
+@router.delete(
+    "/{run_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    dependencies=Mutating,
+    responses={401: _E401, 404: _E404, 409: _E409},
+    summary="Delete a run",
+)
+def delete_run(run_id: RunId, manager: ManagerDep) -> Response:
+    """Delete an ended run with its samples and events (409 while queued or running)."""
+    manager.delete(run_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.get(
+    "/{run_id}/camera.png",
+    responses={
+        200: {"description": "PNG of the hand image", "content": {"image/png": {}}},
+        404: _E404,
+        409: {"model": ErrorOut, "description": "The run is not live or renders no image"},
+    },
+    summary="The live hand image",
+)
+def camera(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Response:
+    """Latest hand image of a running run, with the tracked point (green), the desired
+    point (red) and the error (arrow, and e [px] in the text)."""
+    rec = _record(store, run_id)
+    config = manager.current_config(run_id)
+    if config is None:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            detail=f"run {run_id} is {rec.status}: the hand image exists only while it runs",
+        )
+    snap = manager.image_snapshot(run_id)
+    if snap is None:
+        why = (
+            "feature_source 'projection' renders no image"
+            if config.feature_source == "projection"
+            else "no image yet: the run is starting"
+        )
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"run {run_id}: {why}")
+    png = camera_png(snap, config.features)
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})

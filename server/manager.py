@@ -1,0 +1,551 @@
+"""The run manager: a queue of runs, each executed in its own thread and stored as it goes.
+
+Threads: the caller's threads (REST handlers, the viser view) call the public
+methods, which hold one short lock; each running run has its own thread, which
+alone owns that run's MuJoCo objects, renderer and controller
+(:class:`ServoRun.execute`) and writes its samples and events to the store.
+No long-lived worker thread exists: a run thread is started when a slot is
+free (at :meth:`RunManager.submit` or when another run ends).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, NoReturn
+
+import numpy as np
+
+from server.sim.config import RunConfig
+from server.sim.run import Command, Event, ServoRun, Snapshot, validate_live_change
+from server.store import RunNotFound, RunStore
+
+__all__ = [
+    "LimitExceeded",
+    "ManagerClosed",
+    "QueueFull",
+    "RunActive",
+    "RunManager",
+    "RunNotFound",
+    "RunNotRunning",
+    "RunStateError",
+    "StatusCallback",
+]
+
+log = logging.getLogger(__name__)
+
+StatusCallback = Callable[[str, str], None]
+"""``callback(run_id, new_status)``, called on every status change (from any thread)."""
+
+STOP_REASON = "stopped by request"
+SHUTDOWN_REASON = "stopped: the server shut down"
+QUEUED_STOP_REASON = "stopped before it started"
+QUEUED_SHUTDOWN_REASON = "stopped: the server shut down before the run started"
+
+
+class RunStateError(RuntimeError):
+    """The run exists but is in the wrong state for the request (-> 409)."""
+
+
+class RunNotRunning(RunStateError):  # noqa: N818 - name fixed by docs/CONTRACTS.md
+    """The run is not running (queued or ended), so it cannot be changed live."""
+
+
+class RunActive(RunStateError):  # noqa: N818 - reads better at the call site
+    """The run is still queued or running (e.g. it cannot be deleted yet)."""
+
+
+class QueueFull(RuntimeError):  # noqa: N818 - name fixed by docs/CONTRACTS.md
+    """The queue holds ``max_queue`` waiting runs (-> 429)."""
+
+
+class ManagerClosed(RuntimeError):  # noqa: N818 - reads better at the call site
+    """The manager is not started or is shutting down (-> 503)."""
+
+
+class LimitExceeded(ValueError):  # noqa: N818 - reads better at the call site
+    """A config exceeds a server limit (-> 422); ``field`` names the config field."""
+
+    def __init__(self, field_name: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field_name
+
+
+@dataclass
+class _Pending:
+    """A run waiting in the queue."""
+
+    run_id: str
+    config: RunConfig
+
+
+@dataclass
+class _Active:
+    """A running run; only its thread calls ``run.execute``."""
+
+    run_id: str
+    config: RunConfig  #: the config with every accepted live change
+    run: ServoRun = field(init=False)
+    thread: threading.Thread | None = None
+    stop_reason: str | None = None  #: reason to store if the run ends 'stopped'
+    store_error: str | None = None  #: first storage failure; ends the run 'failed'
+    image_snapshot: Snapshot | None = None  #: latest snapshot that carries an image
+    done: threading.Event = field(default_factory=threading.Event)
+
+    @property
+    def realtime(self) -> bool:
+        return self.config.pace == "realtime"
+
+
+class RunManager:
+    """Queues runs, executes each in its own thread, stores samples, events and status.
+
+    Scheduling: at most one ``realtime`` run at a time, plus up to
+    ``max_parallel`` ``fast`` runs; the others wait in a FIFO queue of at most
+    ``max_queue`` runs (a run that cannot start is skipped by runs of the other
+    pace behind it). Live changes are validated at once and applied by the run
+    at its next cycle boundary, where they are recorded as events.
+
+    Args:
+        store: the run store (thread-safe); the manager writes every status to it.
+        max_parallel: concurrent ``fast`` runs [-].
+        max_queue: runs waiting to start [-].
+        max_duration_s: longest accepted ``duration_s`` [s].
+        max_samples: most control cycles per run [-] (None: no limit).
+        flush_every_s: wall-clock interval of sample writes [s].
+        image_every: keep the hand image of every N-th cycle (0: never) [-].
+    """
+
+    def __init__(
+        self,
+        store: RunStore,
+        *,
+        max_parallel: int = 2,
+        max_queue: int = 16,
+        max_duration_s: float = 3600.0,
+        max_samples: int | None = None,
+        flush_every_s: float = 0.5,
+        image_every: int = 3,
+    ) -> None:
+        if max_parallel < 1:
+            raise ValueError(f"max_parallel must be >= 1, got {max_parallel}")
+        if max_queue < 0:
+            raise ValueError(f"max_queue must be >= 0, got {max_queue}")
+        if not max_duration_s > 0:
+            raise ValueError(f"max_duration_s must be > 0, got {max_duration_s}")
+        self._store = store
+        self.max_parallel = max_parallel
+        self.max_queue = max_queue
+        self.max_duration_s = float(max_duration_s)
+        self.max_samples = max_samples
+        self._flush_every_s = flush_every_s
+        self._image_every = image_every
+        self._lock = threading.Lock()
+        self._queue: deque[_Pending] = deque()
+        self._active: dict[str, _Active] = {}  # in start order
+        self._subscribers: list[StatusCallback] = []
+        self._outbox: deque[tuple[str, str]] = deque()  # status changes not yet delivered
+        self._deliver_lock = threading.Lock()
+        self._started = False
+        self._closing = False
+
+    @property
+    def store(self) -> RunStore:
+        """The run store the manager writes to (for reading runs, samples and events)."""
+        return self._store
+
+    # --- life cycle -----------------------------------------------------------
+    def start(self) -> None:
+        """Mark runs left queued/running by a crash ``interrupted``; accept runs from now on."""
+        with self._lock:
+            if self._closing:
+                raise ManagerClosed("the run manager has been shut down")
+            if self._started:
+                return
+            interrupted = self._store.mark_interrupted()
+            self._started = True
+            for run_id in interrupted:
+                log.warning("run %s was left active by a previous server: interrupted", run_id)
+                self._emit_locked(run_id, "interrupted")
+        self._deliver()
+
+    def shutdown(self, timeout_s: float = 10.0) -> None:
+        """Stop queued runs at once and running runs at their next cycle; join their threads.
+
+        Both end ``stopped`` with a reason saying the server shut down. A run
+        thread still alive after ``timeout_s`` [s] is left behind (daemon); the
+        next start-up marks its run ``interrupted``.
+        """
+        with self._lock:
+            self._closing = True
+            pending = list(self._queue)
+            self._queue.clear()
+            for p in pending:
+                self._finish_quietly(p.run_id, "stopped", QUEUED_SHUTDOWN_REASON)
+                self._emit_locked(p.run_id, "stopped")
+            active = list(self._active.values())
+            for entry in active:
+                if entry.stop_reason is None:
+                    entry.stop_reason = SHUTDOWN_REASON
+                    entry.run.stop()
+        self._deliver()
+        deadline = time.monotonic() + timeout_s
+        for entry in active:
+            if entry.thread is not None:
+                entry.thread.join(max(0.0, deadline - time.monotonic()))
+                if entry.thread.is_alive():
+                    log.error("run %s did not stop within %.1f s", entry.run_id, timeout_s)
+
+    # --- runs -------------------------------------------------------------------
+    def submit(self, config: RunConfig, preset: str | None = None) -> str:
+        """Store a new run (status ``queued``) and start it when a slot is free.
+
+        Returns:
+            The new run id (32 lowercase hex digits).
+
+        Raises:
+            LimitExceeded: the config exceeds ``max_duration_s`` or ``max_samples``.
+            QueueFull: the run cannot start now and ``max_queue`` runs are waiting.
+            ManagerClosed: the manager is not started or is shutting down.
+        """
+        self._check_limits(config)
+        with self._lock:
+            if not self._started or self._closing:
+                raise ManagerClosed("the run manager is not accepting runs (shutting down?)")
+            if len(self._queue) >= self.max_queue and not self._slot_free(config):
+                raise QueueFull(
+                    f"the queue is full ({self.max_queue} runs waiting); retry when a run ends"
+                )
+            run_id = self._store.create_run(config.model_dump(mode="json"), preset)
+            self._queue.append(_Pending(run_id, config))
+            self._emit_locked(run_id, "queued")
+            self._dispatch_locked()
+        self._deliver()
+        return run_id
+
+    def stop(self, run_id: str) -> None:
+        """Stop a run: a queued one ends ``stopped`` at once, a running one at its next cycle.
+
+        Raises:
+            RunNotFound: unknown id. RunNotRunning: the run has already ended.
+        """
+        with self._lock:
+            entry = self._active.get(run_id)
+            if entry is not None:
+                if entry.stop_reason is None:  # one stop (and one 'stop' event) per run
+                    entry.stop_reason = STOP_REASON
+                    entry.run.stop()
+                return
+            pending = self._find_pending(run_id)
+            if pending is None:
+                self._raise_not_running(run_id)
+            self._store.finish_run(run_id, "stopped", QUEUED_STOP_REASON)
+            self._queue.remove(pending)
+            self._emit_locked(run_id, "stopped")
+        self._deliver()
+
+    def pause(self, run_id: str) -> None:
+        """Pause a running run at its next cycle (recorded as an event)."""
+        self._command(run_id, Command("pause"))
+
+    def resume(self, run_id: str) -> None:
+        """Resume a paused run at its next cycle (recorded as an event)."""
+        self._command(run_id, Command("resume"))
+
+    def patch(self, run_id: str, changes: Mapping[str, Any]) -> RunConfig:
+        """Validate a live change now; the run applies it at its next cycle as a ``set`` event.
+
+        Args:
+            run_id: a running run.
+            changes: new values of some of ``LIVE_FIELDS`` (JSON-like values).
+
+        Returns:
+            The run's config with this and every earlier accepted change.
+
+        Raises:
+            RunNotFound: unknown id. RunNotRunning: the run is not running.
+            ValueError: a field that cannot change live, or an invalid value
+                (pydantic.ValidationError names the field).
+        """
+        payload = dict(changes)
+        with self._lock:
+            entry = self._active.get(run_id)
+            if entry is None:
+                self._raise_not_running(run_id)
+            new = validate_live_change(entry.config, payload)
+            entry.config = new
+            entry.run.submit(Command("set", payload))
+        return new
+
+    def delete(self, run_id: str) -> None:
+        """Delete an ended run with its samples and events.
+
+        Raises:
+            RunNotFound: unknown id. RunActive: the run is queued or running.
+        """
+        with self._lock:
+            if run_id in self._active or self._find_pending(run_id) is not None:
+                raise RunActive(f"run {run_id} is still active: stop it first")
+            if not self._store.delete_run(run_id):
+                raise RunNotFound(f"unknown run id {run_id!r}")
+
+    # --- queries ----------------------------------------------------------------
+    def live_run_id(self) -> str | None:
+        """The running realtime run, else the newest running run, else None."""
+        with self._lock:
+            entries = list(self._active.values())
+        for entry in reversed(entries):
+            if entry.realtime:
+                return entry.run_id
+        return entries[-1].run_id if entries else None
+
+    def snapshot(self, run_id: str | None = None) -> Snapshot | None:
+        """The latest snapshot of a running run (default: the live run), else None."""
+        entry = self._entry(run_id)
+        return entry.run.snapshot if entry is not None else None
+
+    def image_snapshot(self, run_id: str | None = None) -> Snapshot | None:
+        """The latest snapshot that carries a hand image (default: the live run), else None."""
+        entry = self._entry(run_id)
+        return entry.image_snapshot if entry is not None else None
+
+    def current_config(self, run_id: str) -> RunConfig | None:
+        """A running run's config with every accepted live change, else None."""
+        entry = self._entry(run_id)
+        return entry.config if entry is not None else None
+
+    def is_paused(self, run_id: str) -> bool:
+        """True while a running run is paused."""
+        entry = self._entry(run_id)
+        return entry is not None and entry.run.paused
+
+    def is_active(self, run_id: str) -> bool:
+        """True while the run is queued or running."""
+        with self._lock:
+            return run_id in self._active or self._find_pending(run_id) is not None
+
+    def counts(self) -> dict[str, int]:
+        """``{"queued": n, "running": n, "running_realtime": n}`` right now."""
+        with self._lock:
+            realtime = sum(e.realtime for e in self._active.values())
+            return {
+                "queued": len(self._queue),
+                "running": len(self._active),
+                "running_realtime": realtime,
+            }
+
+    def wait(self, run_id: str, timeout_s: float | None = None) -> bool:
+        """Block until the run is no longer active (True) or ``timeout_s`` [s] passes (False)."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                entry = self._active.get(run_id)
+                queued = self._find_pending(run_id) is not None
+            if entry is None and not queued:
+                return True
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return False
+            if entry is not None:
+                if entry.done.wait(left):
+                    continue
+            else:
+                time.sleep(0.01 if left is None else min(0.01, left))
+
+    def subscribe(self, callback: StatusCallback) -> None:
+        """Call ``callback(run_id, new_status)`` on every status change (any thread; be quick)."""
+        with self._lock:
+            self._subscribers.append(callback)
+
+    # --- internals --------------------------------------------------------------
+    def _check_limits(self, config: RunConfig) -> None:
+        if config.duration_s > self.max_duration_s:
+            raise LimitExceeded(
+                "duration_s",
+                f"duration_s: {config.duration_s:g} s is longer than this server's limit "
+                f"of {self.max_duration_s:g} s",
+            )
+        if self.max_samples is not None and config.n_cycles > self.max_samples:
+            raise LimitExceeded(
+                "duration_s",
+                f"duration_s: {config.n_cycles} control cycles (duration_s / control_period_s)"
+                f" exceed this server's limit of {self.max_samples} samples per run",
+            )
+
+    def _slot_free(self, config: RunConfig) -> bool:
+        """Whether a run of this pace could start now (lock held)."""
+        realtime = sum(e.realtime for e in self._active.values())
+        if config.pace == "realtime":
+            return realtime == 0
+        return len(self._active) - realtime < self.max_parallel
+
+    def _dispatch_locked(self) -> None:
+        """Start the queued runs that fit (lock held)."""
+        if self._closing:
+            return
+        for pending in list(self._queue):
+            if not self._slot_free(pending.config):
+                continue
+            self._queue.remove(pending)
+            try:
+                self._launch_locked(pending)
+            except Exception as exc:  # a store or thread failure: this run fails, others go on
+                log.exception("could not start run %s", pending.run_id)
+                self._active.pop(pending.run_id, None)
+                reason = f"could not start: {type(exc).__name__}: {exc}"
+                self._finish_quietly(pending.run_id, "failed", reason)
+                self._emit_locked(pending.run_id, "failed")
+            else:
+                self._emit_locked(pending.run_id, "running")
+
+    def _launch_locked(self, pending: _Pending) -> None:
+        entry = _Active(pending.run_id, pending.config)
+        entry.run = ServoRun(
+            pending.config,
+            on_samples=lambda first_k, rows: self._on_samples(entry, first_k, rows),
+            on_event=lambda event: self._on_event(entry, event),
+            on_snapshot=lambda snap: self._on_snapshot(entry, snap),
+            image_every=self._image_every,
+            flush_every_s=self._flush_every_s,
+        )
+        self._store.set_columns(entry.run_id, entry.run.columns)
+        self._store.mark_running(entry.run_id)
+        entry.thread = threading.Thread(
+            target=self._run_thread, args=(entry,), name=f"run-{entry.run_id[:8]}", daemon=True
+        )
+        self._active[entry.run_id] = entry
+        entry.thread.start()
+
+    def _run_thread(self, entry: _Active) -> None:
+        """Body of a run's thread: execute, store the end, start what waits."""
+        status: str = "failed"
+        reason: str | None = "internal error"
+        summary: dict[str, Any] | None = None
+        try:
+            result = entry.run.execute()
+            status, reason, summary = result.status, result.reason, result.summary
+        except Exception as exc:  # never let a run take the manager down
+            log.exception("run %s crashed", entry.run_id)
+            reason = f"internal error: {type(exc).__name__}: {exc}"
+        if entry.store_error is not None:
+            status, reason = "failed", f"storing the run failed: {entry.store_error}"
+        elif status == "stopped" and entry.stop_reason is not None:
+            reason = entry.stop_reason
+        try:
+            self._finish_quietly(entry.run_id, status, reason, summary)
+        finally:
+            with self._lock:
+                self._active.pop(entry.run_id, None)
+                self._emit_locked(entry.run_id, status)
+                self._dispatch_locked()  # may write to the store from this thread
+            entry.done.set()
+            self._deliver()  # subscribers may read the store from this thread too
+            self._release_connection()
+
+    def _on_samples(self, entry: _Active, first_k: int, rows: np.ndarray) -> None:
+        if entry.store_error is not None:
+            return
+        try:
+            self._store.append_samples(entry.run_id, first_k, rows)
+        except Exception as exc:
+            self._storage_failed(entry, exc)
+
+    def _on_event(self, entry: _Active, event: Event) -> None:
+        if entry.store_error is not None:
+            return
+        try:
+            self._store.append_event(entry.run_id, event.t_s, event.kind, event.payload)
+        except Exception as exc:
+            self._storage_failed(entry, exc)
+
+    @staticmethod
+    def _on_snapshot(entry: _Active, snap: Snapshot) -> None:
+        if snap.image is not None:
+            entry.image_snapshot = snap
+
+    @staticmethod
+    def _storage_failed(entry: _Active, exc: Exception) -> None:
+        log.error("run %s: storing failed, stopping it: %s", entry.run_id, exc)
+        entry.store_error = f"{type(exc).__name__}: {exc}"
+        entry.run.stop()
+
+    def _finish_quietly(
+        self,
+        run_id: str,
+        status: str,
+        reason: str | None,
+        summary: dict[str, Any] | None = None,
+    ) -> None:
+        try:
+            self._store.finish_run(run_id, status, reason, summary)
+        except Exception:
+            log.exception("could not store the end of run %s (%s)", run_id, status)
+
+    def _release_connection(self) -> None:
+        try:
+            self._store.release_connection()
+        except Exception:
+            log.exception("could not close a run thread's store connection")
+
+    def _command(self, run_id: str, command: Command) -> None:
+        with self._lock:
+            entry = self._active.get(run_id)
+            if entry is None:
+                self._raise_not_running(run_id)
+            entry.run.submit(command)
+
+    def _entry(self, run_id: str | None) -> _Active | None:
+        rid = run_id if run_id is not None else self.live_run_id()
+        if rid is None:
+            return None
+        with self._lock:
+            return self._active.get(rid)
+
+    def _find_pending(self, run_id: str) -> _Pending | None:
+        for p in self._queue:
+            if p.run_id == run_id:
+                return p
+        return None
+
+    def _raise_not_running(self, run_id: str) -> NoReturn:
+        """Raise RunNotFound or RunNotRunning for a run that is not running (lock held)."""
+        record = self._store.get_run(run_id)
+        if record is None:
+            raise RunNotFound(f"unknown run id {run_id!r}")
+        raise RunNotRunning(f"run {run_id} is {record.status}, not running")
+
+    def _emit_locked(self, run_id: str, status: str) -> None:
+        """Queue a status change for the subscribers, in the order it happened (lock held)."""
+        if self._subscribers:
+            self._outbox.append((run_id, status))
+
+    def _deliver(self) -> None:
+        """Call the subscribers with queued status changes, in order, outside the lock.
+
+        One thread delivers at a time; a thread that finds another delivering
+        leaves its changes to it (so a callback may call the manager).
+        """
+        while True:
+            if not self._deliver_lock.acquire(blocking=False):
+                return
+            try:
+                while True:
+                    with self._lock:
+                        if not self._outbox:
+                            break
+                        run_id, status = self._outbox.popleft()
+                        callbacks = list(self._subscribers)
+                    for callback in callbacks:
+                        try:
+                            callback(run_id, status)
+                        except Exception:
+                            log.exception("status subscriber %r failed", callback)
+            finally:
+                self._deliver_lock.release()
+            with self._lock:
+                if not self._outbox:
+                    return

@@ -1,0 +1,145 @@
+"""Which runs reproduce the paper (SPEC §5), and running them headless."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from server.export import write_run_files
+from server.sim.config import RunConfig, Target, preset, staircase
+from server.sim.run import RunResult, ServoRun
+
+FeatureSource = Literal["vision", "projection"]
+
+PAPER_J0: tuple[float, float] = (-10.0, -1.0)
+"""The paper's Ĵ(0) [px/deg] (S2, W1)."""
+
+OTHER_J0: tuple[tuple[float, float], ...] = ((-1.0, -10.0), (-5.0, -5.0))
+"""The other Ĵ(0) [px/deg] that CASE 1 and CASE 2 are repeated from."""
+
+CASES: dict[str, str] = {
+    "case1": "CASE 1: Φ = Φ1",
+    "case2": "CASE 2: Φ = Φ3",
+    "case3": "CASE 3: Φ = 2e-5 Φ2 + Φ3",
+}
+"""Preset name → label of the paper's three cases."""
+
+QUICK_DURATION_S = 10.0
+"""Length of a ``--quick`` run [s]."""
+
+
+def quick_target() -> Target:
+    """The ``--quick`` schedule: the full staircase compressed, 20 px every 0.6 s [px, s]."""
+    return staircase(step_px=20.0, dwell_s=0.6, amplitude_px=60.0, start_s=0.5)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the reproduction.
+
+    Attributes:
+        key: file stem and report key, e.g. ``case1_J0_-1_-10``.
+        case: preset name (``case1`` … ``case3``).
+        J0: Ĵ(0) (S2, W1) [px/deg].
+        config: the validated run configuration.
+    """
+
+    key: str
+    case: str
+    J0: tuple[float, float]
+    config: RunConfig
+
+    @property
+    def label(self) -> str:
+        """Human label, e.g. ``CASE 1: Φ = Φ1, Ĵ(0) = [-1, -10]``."""
+        return f"{CASES[self.case]}, Ĵ(0) = [{self.J0[0]:g}, {self.J0[1]:g}] px/deg"
+
+
+def _key(case: str, J0: tuple[float, float]) -> str:
+    if J0 == PAPER_J0:
+        return case
+    return f"{case}_J0_{J0[0]:g}_{J0[1]:g}"
+
+
+def plan(feature_source: FeatureSource = "vision", quick: bool = False) -> list[RunSpec]:
+    """The runs: CASE 1, 2, 3 with the paper's settings; CASE 1 and 2 from each other Ĵ(0).
+
+    Full runs use the presets unchanged (30 s, the paper schedule); ``quick`` runs use
+    :func:`quick_target` for :data:`QUICK_DURATION_S`.
+    """
+    specs: list[RunSpec] = []
+    wanted = [(c, PAPER_J0) for c in CASES] + [
+        (c, j0) for c in ("case1", "case2") for j0 in OTHER_J0
+    ]
+    for case, J0 in wanted:
+        overrides: dict[str, object] = {"feature_source": feature_source, "J0": [list(J0)]}
+        if quick:
+            overrides |= {"target": quick_target(), "duration_s": QUICK_DURATION_S}
+        specs.append(RunSpec(_key(case, J0), case, J0, preset(case, overrides)))
+    return specs
+
+
+@dataclass
+class RunOutcome:
+    """A finished run and where its files are (names relative to the output folder)."""
+
+    spec: RunSpec
+    result: RunResult
+    csv_name: str
+    json_name: str
+
+
+ProgressFactory = Callable[[RunSpec, int], Callable[[int, int], None]]
+"""(spec, index) → a ``progress(k, n_cycles)`` callback for that run."""
+
+
+def run_one(
+    spec: RunSpec, out_dir: Path, progress: Callable[[int, int], None] | None
+) -> RunOutcome:
+    """Run ``spec`` headless and write ``<key>.csv`` + ``<key>.json`` into ``out_dir``."""
+    result = ServoRun(spec.config, progress=progress, image_every=0).execute()
+    meta: dict[str, Any] = {
+        "run": spec.key,
+        "preset": spec.case,
+        "label": spec.label,
+        "config": spec.config.model_dump(mode="json"),
+        "status": result.status,
+        "reason": result.reason,
+        "events": [e.__dict__ for e in result.events],
+        "summary": result.summary,
+    }
+    csv_path = out_dir / f"{spec.key}.csv"
+    sidecar = write_run_files(csv_path, result.columns, result.rows, meta)
+    return RunOutcome(spec, result, csv_path.name, sidecar.name)
+
+
+def run_all(
+    specs: Sequence[RunSpec],
+    out_dir: Path,
+    *,
+    workers: int = 1,
+    progress: ProgressFactory | None = None,
+) -> list[RunOutcome]:
+    """Run every spec (``workers`` at a time, each run in its own thread), in spec order.
+
+    Each run owns its MuJoCo model, renderer and controller, so runs are independent
+    and the results do not depend on ``workers``; with ``workers <= 1`` they run one
+    after the other in the calling thread.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lock = threading.Lock()
+
+    def job(indexed: tuple[int, RunSpec]) -> RunOutcome:
+        i, spec = indexed
+        with lock:
+            cb = progress(spec, i) if progress is not None else None
+        return run_one(spec, out_dir, cb)
+
+    if workers <= 1:
+        return [job(x) for x in enumerate(specs)]
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="reproduce") as pool:
+        return list(pool.map(job, enumerate(specs)))

@@ -1,0 +1,95 @@
+"""Server settings from arguments and ``PA10_SERVO_*`` environment variables (pydantic-settings)."""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+
+from pydantic import AliasChoices, Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+DB_FILE = "runs.sqlite3"
+"""Name of the SQLite file inside the data directory."""
+
+_DEFAULT_WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address or ``localhost``) only listens on the loopback interface."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:  # a host name other than localhost: may resolve to anything
+        return False
+
+
+class Settings(BaseSettings):
+    """Everything the server reads at start-up; each field also reads ``PA10_SERVO_<FIELD>``.
+
+    The data directory is ``PA10_SERVO_DATA`` (or ``PA10_SERVO_DATA_DIR``); it and
+    the web directory are the only paths the server uses: nothing a client sends
+    becomes a path.
+    """
+
+    model_config = SettingsConfigDict(
+        env_prefix="PA10_SERVO_", extra="ignore", populate_by_name=True, frozen=True
+    )
+
+    host: str = Field(default="127.0.0.1", description="Address uvicorn binds to")
+    port: int = Field(default=8000, ge=0, le=65535, description="TCP port of the REST API")
+    data_dir: Path = Field(
+        default=Path("data"),
+        validation_alias=AliasChoices("PA10_SERVO_DATA", "PA10_SERVO_DATA_DIR"),
+        description="Directory of the run database (relative paths: to the working directory)",
+    )
+    web_dir: Path | None = Field(
+        default=_DEFAULT_WEB_DIR, description="Static web client served at / (if it exists)"
+    )
+    max_parallel: int = Field(default=2, ge=1, le=64, description="Concurrent 'fast' runs [-]")
+    max_queue: int = Field(default=16, ge=0, le=10_000, description="Runs waiting to start [-]")
+    max_duration_s: float = Field(
+        default=3600.0, gt=0.0, le=3600.0, description="Longest accepted run duration [s]"
+    )
+    max_samples: int = Field(
+        default=200_000, ge=1, description="Most control cycles (sample rows) per run [-]"
+    )
+    max_request_bytes: int = Field(
+        default=1_000_000, ge=1024, description="Largest accepted request body [bytes]"
+    )
+    flush_every_s: float = Field(
+        default=0.5, gt=0.0, le=1.0, description="Interval of sample writes to the store [s]"
+    )
+    image_every: int = Field(
+        default=3, ge=0, description="Keep the hand image of every N-th cycle (0: never) [-]"
+    )
+    token: SecretStr | None = Field(
+        default=None,
+        description="If set, mutating endpoints require 'Authorization: Bearer <token>'",
+    )
+    allow_remote_without_token: bool = Field(
+        default=False, description="Allow a non-loopback host without a token (unsafe)"
+    )
+    cors_origins: list[str] = Field(
+        default_factory=list, description="Origins allowed by CORS (empty: CORS closed)"
+    )
+    view_enabled: bool = Field(default=True, description="Start the viser live view, if present")
+    view_host: str = Field(default="127.0.0.1", description="Address the viser view binds to")
+    view_port: int = Field(default=8080, ge=0, le=65535, description="TCP port of the viser view")
+    shutdown_timeout_s: float = Field(
+        default=10.0, gt=0.0, description="How long shutdown waits for running runs to stop [s]"
+    )
+
+    @property
+    def db_path(self) -> Path:
+        """The SQLite file of the run store."""
+        return self.data_dir / DB_FILE
+
+    def bind_problem(self) -> str | None:
+        """Why binding to ``host`` is refused (non-loopback without a token), else None."""
+        if is_loopback(self.host) or self.token is not None or self.allow_remote_without_token:
+            return None
+        return (
+            f"refusing to listen on {self.host!r} without an API token: set PA10_SERVO_TOKEN, "
+            "bind to 127.0.0.1, or pass --allow-remote-without-token"
+        )

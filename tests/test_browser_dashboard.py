@@ -1,0 +1,207 @@
+"""The dashboard in a real headless Chromium against a real server (uvicorn on a free port).
+
+Start a realtime case2 run from the form, watch it progress, stop it, download its CSV,
+run a second (fast) one and open the comparison of both. Needs Debian's Chromium
+(``scripts/install-system-deps.sh test``); playwright's own browsers are never used.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+import socket
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+import server.app
+from server.settings import Settings
+from server.sim.columns import sample_columns
+from server.sim.config import preset
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
+    "pa10-servo-dashboard.png"
+)
+"""Where the test leaves a full-page screenshot (directory from PA10_SERVO_SCREENSHOT)."""
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.slow,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian chromium at /usr/bin/chromium"),
+]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@pytest.fixture(scope="module")
+def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A real server (uvicorn in a thread, live view off) on a free loopback port."""
+    import uvicorn
+
+    port = _free_port()
+    settings = Settings(
+        host="127.0.0.1", port=port, data_dir=tmp_path_factory.mktemp("data"), view_enabled=False
+    )
+    app = server.app.create_app(settings)
+    assert "/api/compare.png" in app.openapi()["paths"], (
+        "register server.api.routes.figures in server/app.py"
+    )
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=srv.run, name="uvicorn", daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 20
+    while True:
+        try:
+            if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        assert time.monotonic() < deadline, "server did not start"
+        time.sleep(0.1)
+    yield url
+    srv.should_exit = True
+    thread.join(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def page(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """A Chromium page (Debian's binary, the field-notes flags, a fresh profile)."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    with sync_api.sync_playwright() as p:
+        context = p.chromium.launch_persistent_context(
+            str(profile),  # a fresh --user-data-dir
+            executable_path=str(CHROMIUM),
+            args=CHROMIUM_FLAGS,
+            accept_downloads=True,
+            viewport={"width": 1500, "height": 900},
+        )
+        pg = context.new_page()
+        pg.set_default_timeout(20_000)
+        errors: list[str] = []
+        pg.on("pageerror", lambda exc: errors.append(str(exc)))
+        pg.goto(base_url)
+        yield pg
+        context.close()
+        assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+def _start(page: Any, *, preset_name: str, source: str, pace: str, duration_s: float) -> str:
+    """Fill the start form, submit it, return the new run's id."""
+    page.wait_for_selector(f"#f-preset option[value={preset_name}]", state="attached")
+    page.select_option("#f-preset", preset_name)
+    page.select_option("#f-source", source)
+    page.select_option("#f-pace", pace)
+    page.fill("#f-duration", str(duration_s))
+    previous = page.get_attribute("#start-msg", "data-run-id")
+    page.click("#start-button")
+    page.wait_for_function(
+        "prev => { const m = document.getElementById('start-msg');"
+        " return m.dataset.runId && m.dataset.runId !== prev; }",
+        arg=previous,
+    )
+    run_id = page.get_attribute("#start-msg", "data-run-id")
+    assert run_id and re.fullmatch(r"[0-9a-f]{32}", run_id)
+    return run_id
+
+
+def _row(page: Any, run_id: str) -> Any:
+    return page.locator(f'#runs-body tr[data-run-id="{run_id}"]')
+
+
+def _progress_s(page: Any, run_id: str) -> float:
+    text = _row(page, run_id).locator(".progress span").inner_text()
+    done = text.split("/")[0].strip()
+    return float(done) if done not in {"", "—"} else 0.0
+
+
+def _wait_status(page: Any, run_id: str, status: str, timeout_ms: int = 20_000) -> None:
+    _row(page, run_id).locator(f".badge.{status}").wait_for(timeout=timeout_ms)
+
+
+def _wait_images(page: Any, selectors: list[str], timeout_ms: int = 20_000) -> None:
+    page.wait_for_function(
+        "sels => sels.every(s => { const i = document.querySelector(s);"
+        " return i && i.complete && i.naturalWidth > 0; })",
+        arg=selectors,
+        timeout=timeout_ms,
+    )
+
+
+def test_dashboard_start_stop_download_compare(page: Any) -> None:
+    # a realtime run (rendered hand image + tracking): appears, progresses, stops
+    live_id = _start(page, preset_name="case2", source="vision", pace="realtime", duration_s=30)
+    row = _row(page, live_id)
+    row.wait_for()
+    _wait_status(page, live_id, "running")
+    page.wait_for_function(
+        'id => { const r = document.querySelector(`#runs-body tr[data-run-id="${id}"]`);'
+        " const t = r && r.querySelector('.progress span').textContent.split('/')[0];"
+        " return parseFloat(t) >= 1.0; }",
+        arg=live_id,
+    )
+    first = _progress_s(page, live_id)
+    page.wait_for_timeout(1500)
+    assert _progress_s(page, live_id) > first, "the run does not progress"
+
+    # its detail while it runs: figures so far and the hand camera
+    row.locator("button", has_text="Details").click()
+    _wait_images(page, ["#d-fig-joints", "#d-fig-error", "#d-fig-jacobian", "#d-camera"])
+    page.screenshot(
+        path=str(SCREENSHOT.with_name("pa10-servo-dashboard-running.png")), full_page=True
+    )
+    row.locator("button.stop").click()
+    _wait_status(page, live_id, "stopped")
+    page.wait_for_selector("#d-stop", state="hidden")
+
+    # its CSV, through the browser's download
+    with page.expect_download() as info:
+        row.locator("a.export-csv").click()
+    download = info.value
+    text = Path(download.path()).read_text()
+    header = next(csv.reader(io.StringIO(text)))
+    config = preset("case2", {"feature_source": "vision", "pace": "realtime", "duration_s": 30})
+    assert header == sample_columns(config)
+    assert len(text.splitlines()) > 10  # header + the cycles run before the stop
+
+    # a second, fast run, then both overlaid
+    fast_id = _start(page, preset_name="case3", source="projection", pace="fast", duration_s=3)
+    _wait_status(page, fast_id, "finished", timeout_ms=30_000)
+    for run_id in (live_id, fast_id):
+        _row(page, run_id).locator("input.select").check()
+    page.click("#compare-button")
+    _wait_images(page, ["#c-fig-joints", "#c-fig-error", "#c-fig-jacobian"])
+    width = page.eval_on_selector("#c-fig-error", "img => img.naturalWidth")
+    assert width > 0
+    assert "final |e| [px]" in page.inner_text("#runs-table thead")
+    finished = _row(page, fast_id).locator("td").nth(9).inner_text()
+    assert re.fullmatch(r"[-0-9.e]+", finished), f"final |e| of the fast run: {finished!r}"
+
+    page.evaluate("window.scrollTo(0, 0)")
+    page.screenshot(path=str(SCREENSHOT), full_page=True)

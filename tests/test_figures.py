@@ -1,0 +1,162 @@
+"""Tests of the run figures (server.figures) and their routes (server.api.routes.figures)."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from matplotlib.image import imread
+
+from server.api.routes.figures import router
+from server.figures import (
+    FIGURE_KINDS,
+    FigureError,
+    RunSeries,
+    compare_figure,
+    render,
+    run_figure,
+)
+from server.sim.config import RunConfig, preset
+from server.sim.run import RunResult, ServoRun
+from server.store import RunStore
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _run(name: str) -> tuple[RunConfig, RunResult]:
+    config = preset(name, {"feature_source": "projection", "duration_s": 2})
+    return config, ServoRun(config, image_every=0).execute()
+
+
+@pytest.fixture(scope="module")
+def case2() -> tuple[RunConfig, RunResult]:
+    """A real 2 s case2 run (projection source): config and result."""
+    return _run("case2")
+
+
+@pytest.fixture(scope="module")
+def case3() -> tuple[RunConfig, RunResult]:
+    """A real 2 s case3 run (projection source): config and result."""
+    return _run("case3")
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    """Decode PNG bytes to an (H, W, channels) float array in [0, 1]."""
+    assert png.startswith(PNG_MAGIC)
+    return np.asarray(imread(io.BytesIO(png), format="png"))
+
+
+def _assert_drawn(png: bytes, width_px: int, height_px: int) -> None:
+    """The PNG has the requested size and is not blank (many distinct colours, ink)."""
+    img = _pixels(png)
+    assert img.shape[:2] == (height_px, width_px)
+    rgb = img[..., :3].reshape(-1, 3)
+    assert len(np.unique(rgb, axis=0)) > 20
+    dark = np.mean(rgb.mean(axis=1) < 0.5)  # text, axes and lines
+    assert 0.002 < dark < 0.5
+
+
+@pytest.mark.parametrize("kind", FIGURE_KINDS)
+def test_run_figure_renders_stored_run(kind: str, case2: tuple[RunConfig, RunResult]) -> None:
+    config, result = case2
+    stored_config = config.model_dump(mode="json")  # as RunStore keeps it
+    png = run_figure(kind, result.columns, result.rows, stored_config, width_px=800, height_px=400)
+    _assert_drawn(png, 800, 400)
+
+
+@pytest.mark.parametrize("kind", FIGURE_KINDS)
+def test_compare_figure_overlays_runs(
+    kind: str, case2: tuple[RunConfig, RunResult], case3: tuple[RunConfig, RunResult]
+) -> None:
+    runs = [
+        RunSeries(result.columns, result.rows, config, label=label)
+        for label, (config, result) in (("case2", case2), ("case3", case3))
+    ]
+    png = compare_figure(kind, runs, width_px=960, height_px=540)
+    _assert_drawn(png, 960, 540)
+
+
+def test_run_without_samples_still_draws(case2: tuple[RunConfig, RunResult]) -> None:
+    config, result = case2
+    empty = np.empty((0, len(result.columns)))
+    _assert_drawn(run_figure("joints", result.columns, empty, config), 960, 540)
+    _assert_drawn(run_figure("error", [], np.empty((0, 0)), config), 960, 540)
+
+
+def test_range_is_shaded_on_the_ranged_joint(case2: tuple[RunConfig, RunResult]) -> None:
+    """The W1 range (47–53°) is drawn as a green band: green pixels appear."""
+    config, result = case2
+    img = _pixels(run_figure("joints", result.columns, result.rows, config))[..., :3]
+    greenish = (img[..., 1] > img[..., 0] + 0.05) & (img[..., 1] > img[..., 2] + 0.05)
+    assert greenish.mean() > 0.02
+
+
+def test_bad_arguments_raise(case2: tuple[RunConfig, RunResult]) -> None:
+    config, result = case2
+    one = RunSeries(result.columns, result.rows, config)
+    with pytest.raises(FigureError, match="unknown figure kind 'torque'"):
+        render("torque", [one])
+    with pytest.raises(FigureError, match="at least 2 runs"):
+        compare_figure("error", [one])
+    with pytest.raises(FigureError, match="need 1"):
+        render("error", [one] * 9)
+
+
+@pytest.fixture()
+def client(
+    tmp_path: Path, case2: tuple[RunConfig, RunResult], case3: tuple[RunConfig, RunResult]
+) -> Iterator[tuple[TestClient, list[str]]]:
+    """A bare app with only the figures router and a store holding the two runs."""
+    store = RunStore(tmp_path / "runs.sqlite3")
+    ids = []
+    for name, (config, result) in (("case2", case2), ("case3", case3)):
+        run_id = store.create_run(config.model_dump(mode="json"), preset=name, status="running")
+        store.set_columns(run_id, result.columns)
+        store.append_samples(run_id, 0, result.rows)
+        store.finish_run(run_id, "finished", summary=result.summary)
+        ids.append(run_id)
+    app = FastAPI()
+    app.state.store = store
+    app.include_router(router)
+    with TestClient(app) as c:
+        yield c, ids
+    store.close()
+
+
+@pytest.mark.parametrize("kind", FIGURE_KINDS)
+def test_route_run_figure(client: tuple[TestClient, list[str]], kind: str) -> None:
+    c, ids = client
+    r = c.get(f"/api/runs/{ids[0]}/figures/{kind}.png", params={"width_px": 640, "height_px": 360})
+    assert r.status_code == 200
+    assert r.headers["content-type"] == "image/png"
+    _assert_drawn(r.content, 640, 360)
+
+
+def test_route_compare(client: tuple[TestClient, list[str]]) -> None:
+    c, ids = client
+    r = c.get("/api/compare.png", params={"ids": ",".join(ids), "kind": "joints"})
+    assert r.status_code == 200
+    _assert_drawn(r.content, 960, 540)
+
+
+def test_route_errors(client: tuple[TestClient, list[str]]) -> None:
+    c, ids = client
+    unknown = "0" * 32
+    assert c.get(f"/api/runs/{unknown}/figures/joints.png").status_code == 404
+    assert c.get("/api/runs/nope/figures/joints.png").status_code == 422  # not an id
+    r = c.get(f"/api/runs/{ids[0]}/figures/torque.png")
+    assert r.status_code == 422
+    assert "kind" in r.text
+    assert c.get("/api/compare.png", params={"ids": f"{ids[0]},{unknown}"}).status_code == 404
+    r = c.get("/api/compare.png", params={"ids": ids[0]})
+    assert r.status_code == 422
+    assert "ids" in r.text
+    many = ",".join(ids + [f"x{i}" for i in range(7)])
+    assert c.get("/api/compare.png", params={"ids": many}).status_code == 422
+    bad_kind = c.get("/api/compare.png", params={"ids": ",".join(ids), "kind": "torque"})
+    assert bad_kind.status_code == 422

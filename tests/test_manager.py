@@ -1,0 +1,377 @@
+"""The run manager: scheduling, live changes, stops, failures, crash recovery, concurrency."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from server.manager import (
+    LimitExceeded,
+    QueueFull,
+    RunActive,
+    RunManager,
+    RunNotFound,
+    RunNotRunning,
+)
+from server.sim import run as run_module
+from server.sim.columns import sample_columns
+from server.sim.config import RunConfig, preset
+from server.store import RunStore, StoreFullError
+
+ENDED = {"finished", "stopped", "failed", "interrupted"}
+
+
+def quick(duration_s: float = 1.0, **overrides: Any) -> RunConfig:
+    """A short case-3 run on the projection source, as fast as possible."""
+    base: dict[str, Any] = {
+        "feature_source": "projection",
+        "pace": "fast",
+        "duration_s": duration_s,
+    }
+    return preset("case3", base | overrides)
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> Iterator[RunStore]:
+    s = RunStore(tmp_path / "runs.sqlite3")
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def manager(store: RunStore) -> Iterator[RunManager]:
+    m = RunManager(store, max_parallel=2, max_queue=4, flush_every_s=0.1)
+    m.start()
+    yield m
+    m.shutdown(timeout_s=10.0)
+
+
+def wait_all(manager: RunManager, ids: list[str], timeout_s: float = 30.0) -> None:
+    for run_id in ids:
+        assert manager.wait(run_id, timeout_s), f"run {run_id} did not end"
+
+
+def test_a_run_is_stored_with_the_columns_of_the_cli(manager: RunManager, store: RunStore) -> None:
+    config = quick(1.0)
+    run_id = manager.submit(config, preset="case3")
+    wait_all(manager, [run_id])
+    rec = store.get_run(run_id)
+    assert rec is not None
+    assert (rec.status, rec.reason, rec.preset) == ("finished", None, "case3")
+    assert rec.columns == tuple(sample_columns(config))
+    assert rec.n_samples == config.n_cycles
+    cols, rows = store.samples(run_id)
+    np.testing.assert_array_equal(rows[:, cols.index("k")], np.arange(config.n_cycles))
+    assert rec.summary is not None and rec.summary["n_samples"] == config.n_cycles
+    assert rec.started_at is not None and rec.ended_at is not None
+    assert not manager.is_active(run_id) and manager.snapshot(run_id) is None
+
+
+def test_a_live_change_is_applied_at_a_cycle_and_recorded(
+    manager: RunManager, store: RunStore
+) -> None:
+    run_id = manager.submit(quick(60.0))
+    manager.pause(run_id)
+    new = manager.patch(run_id, {"gain": 0.1, "alpha": [0.0, 0.0, 1.0]})
+    assert new.gain == 0.1 and new.alpha == (0.0, 0.0, 1.0)
+    assert manager.current_config(run_id) == new
+    with pytest.raises(ValidationError, match="gain"):
+        manager.patch(run_id, {"gain": -1.0})
+    with pytest.raises(ValueError, match="duration_s: cannot be changed"):
+        manager.patch(run_id, {"duration_s": 1.0})
+    manager.resume(run_id)
+    manager.stop(run_id)
+    manager.stop(run_id)  # a second stop before the cycle boundary adds nothing
+    wait_all(manager, [run_id])
+    kinds = [(e.kind, e.payload) for e in store.events(run_id)]
+    assert kinds == [
+        ("pause", {}),
+        ("set", {"gain": 0.1, "alpha": [0.0, 0.0, 1.0]}),
+        ("resume", {}),
+        ("stop", {}),
+    ]
+    rec = store.get_run(run_id)
+    assert rec is not None and (rec.status, rec.reason) == ("stopped", "stopped by request")
+    with pytest.raises(RunNotRunning, match="stopped, not running"):
+        manager.patch(run_id, {"gain": 0.2})
+    with pytest.raises(RunNotRunning):
+        manager.stop(run_id)
+    with pytest.raises(RunNotFound):
+        manager.patch("0" * 32, {"gain": 0.2})
+
+
+def test_queued_runs_stop_at_once_and_the_queue_is_bounded(store: RunStore) -> None:
+    manager = RunManager(store, max_parallel=1, max_queue=1)
+    manager.start()
+    try:
+        first = manager.submit(quick(60.0))
+        manager.pause(first)
+        second = manager.submit(quick(1.0))
+        assert manager.counts() == {"queued": 1, "running": 1, "running_realtime": 0}
+        with pytest.raises(QueueFull, match="queue is full"):
+            manager.submit(quick(1.0))
+        rec = store.get_run(second)
+        assert rec is not None and rec.status == "queued"
+        with pytest.raises(RunNotRunning, match="queued"):
+            manager.patch(second, {"gain": 0.1})
+        manager.stop(second)
+        rec = store.get_run(second)
+        assert rec is not None
+        assert (rec.status, rec.reason) == ("stopped", "stopped before it started")
+        with pytest.raises(RunActive):
+            manager.delete(first)
+        manager.stop(first)
+        wait_all(manager, [first])
+        manager.delete(first)
+        assert store.get_run(first) is None
+        with pytest.raises(RunNotFound):
+            manager.delete(first)
+    finally:
+        manager.shutdown()
+
+
+def test_limits_refuse_long_runs_naming_the_field(store: RunStore) -> None:
+    manager = RunManager(store, max_duration_s=10.0, max_samples=100)
+    manager.start()
+    try:
+        with pytest.raises(LimitExceeded, match="duration_s: 20 s is longer") as exc:
+            manager.submit(quick(20.0))
+        assert exc.value.field == "duration_s"
+        with pytest.raises(LimitExceeded, match="limit of 100 samples"):
+            manager.submit(quick(5.0))  # 147 cycles
+        assert store.list_runs() == []
+    finally:
+        manager.shutdown()
+
+
+def test_one_realtime_run_at_a_time_and_fast_runs_up_to_max_parallel(store: RunStore) -> None:
+    manager = RunManager(store, max_parallel=2, max_queue=8)
+    manager.start()
+    try:
+        realtime = [manager.submit(quick(0.3, pace="realtime")) for _ in range(2)]
+        fast = [manager.submit(quick(60.0)) for _ in range(3)]
+        for run_id in fast[:2]:
+            manager.pause(run_id)
+        assert manager.counts() == {"queued": 2, "running": 3, "running_realtime": 1}
+        assert manager.live_run_id() == realtime[0]
+        wait_all(manager, realtime)
+        assert manager.is_active(fast[2]) and manager.current_config(fast[2]) is None
+        manager.stop(fast[0])
+        wait_all(manager, fast[:1])
+        deadline = time.monotonic() + 5.0
+        while manager.current_config(fast[2]) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert manager.current_config(fast[2]) is not None  # the freed slot went to it
+        for run_id in fast[1:]:
+            manager.stop(run_id)
+        wait_all(manager, fast)
+    finally:
+        manager.shutdown()
+    a, b = (store.get_run(r) for r in realtime)
+    assert a is not None and b is not None and a.status == b.status == "finished"
+    assert a.ended_at is not None and b.started_at is not None and a.ended_at <= b.started_at
+    # realtime pacing: 0.3 s of simulated time took about 0.3 s of wall time
+    assert a.summary is not None and 0.5 < a.summary["realtime_factor"] < 1.2
+    first, third = store.get_run(fast[0]), store.get_run(fast[2])
+    assert first is not None and third is not None and third.status == "stopped"
+    assert first.ended_at is not None and third.started_at is not None
+    assert first.ended_at <= third.started_at
+
+
+def test_status_changes_reach_subscribers_in_order(manager: RunManager) -> None:
+    seen: list[tuple[str, str]] = []
+    manager.subscribe(lambda run_id, status: seen.append((run_id, status)))
+
+    def broken(run_id: str, status: str) -> None:
+        raise ZeroDivisionError
+
+    manager.subscribe(broken)  # a broken subscriber changes nothing
+    ids = [manager.submit(quick(0.5)) for _ in range(3)]
+    wait_all(manager, ids)
+    time.sleep(0.05)
+    for run_id in ids:
+        assert [s for r, s in seen if r == run_id] == ["queued", "running", "finished"]
+
+
+def test_a_crash_inside_a_cycle_fails_the_run_and_keeps_its_data(
+    manager: RunManager, store: RunStore, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    original = run_module._Cycle.step
+
+    def step(self: Any, k: int, *, want_image: bool) -> Any:
+        if k == 7:
+            raise RuntimeError("boom")
+        return original(self, k, want_image=want_image)
+
+    monkeypatch.setattr(run_module._Cycle, "step", step)
+    run_id = manager.submit(quick(1.0))
+    wait_all(manager, [run_id])
+    rec = store.get_run(run_id)
+    assert rec is not None and rec.status == "failed"
+    assert rec.reason == "internal error at cycle 7: RuntimeError: boom"
+    assert rec.n_samples == 7
+
+
+def test_an_exception_escaping_the_run_never_kills_the_manager(
+    manager: RunManager, store: RunStore, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def explode(self: Any) -> Any:
+        raise MemoryError("out of memory")
+
+    monkeypatch.setattr(run_module.ServoRun, "execute", explode)
+    bad = manager.submit(quick(0.5))
+    wait_all(manager, [bad])
+    rec = store.get_run(bad)
+    assert rec is not None and rec.status == "failed"
+    assert rec.reason == "internal error: MemoryError: out of memory"
+    monkeypatch.undo()
+    good = manager.submit(quick(0.5))
+    wait_all(manager, [good])
+    assert store.get_run(good).status == "finished"  # type: ignore[union-attr]
+
+
+def test_a_full_disk_ends_the_run_failed_with_a_clear_reason(
+    manager: RunManager, store: RunStore, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls = {"n": 0}
+    original = store.append_samples
+
+    def append(run_id: str, first_k: int, rows: np.ndarray) -> None:
+        calls["n"] += 1
+        if calls["n"] > 1:
+            raise StoreFullError("run store is full")
+        original(run_id, first_k, rows)
+
+    monkeypatch.setattr(store, "append_samples", append)
+    run_id = manager.submit(quick(60.0))
+    wait_all(manager, [run_id])
+    rec = store.get_run(run_id)
+    assert rec is not None and rec.status == "failed"
+    assert rec.reason == "storing the run failed: StoreFullError: run store is full"
+    assert rec.n_samples > 0  # the first batch is kept
+
+
+def test_start_marks_runs_left_active_interrupted_with_their_data(tmp_path: Path) -> None:
+    path = tmp_path / "runs.sqlite3"
+    with RunStore(path) as old:
+        config = quick(1.0)
+        run_id = old.create_run(config.model_dump(mode="json"), status="running")
+        old.set_columns(run_id, sample_columns(config))
+        old.append_samples(run_id, 0, np.ones((5, len(sample_columns(config)))))
+        queued = old.create_run(config.model_dump(mode="json"))
+    with RunStore(path) as store:
+        manager = RunManager(store)
+        seen: list[tuple[str, str]] = []
+        manager.subscribe(lambda r, s: seen.append((r, s)))
+        manager.start()
+        manager.shutdown()
+        rec = store.get_run(run_id)
+        assert rec is not None and rec.status == "interrupted" and rec.n_samples == 5
+        assert store.get_run(queued).status == "interrupted"  # type: ignore[union-attr]
+        assert seen == [(run_id, "interrupted"), (queued, "interrupted")]
+
+
+def test_shutdown_stops_running_and_queued_runs(store: RunStore) -> None:
+    manager = RunManager(store, max_parallel=1)
+    manager.start()
+    running = manager.submit(quick(600.0))
+    queued = manager.submit(quick(1.0))
+    manager.shutdown(timeout_s=10.0)
+    a, b = store.get_run(running), store.get_run(queued)
+    assert a is not None and (a.status, a.reason) == ("stopped", "stopped: the server shut down")
+    assert b is not None and b.status == "stopped" and "before the run started" in str(b.reason)
+    with pytest.raises(RuntimeError, match="not accepting"):
+        manager.submit(quick(1.0))
+
+
+def test_run_threads_release_their_store_connections(manager: RunManager) -> None:
+    ids = [manager.submit(quick(0.2)) for _ in range(4)]
+    wait_all(manager, ids)
+    before = len(os.listdir("/proc/self/fd"))
+    for _ in range(3):
+        ids = [manager.submit(quick(0.2)) for _ in range(4)]
+        wait_all(manager, ids)
+    time.sleep(0.1)
+    assert len(os.listdir("/proc/self/fd")) <= before + 2
+
+
+def test_concurrent_submit_patch_stop_leave_consistent_state(store: RunStore) -> None:
+    manager = RunManager(store, max_parallel=2, max_queue=6, flush_every_s=0.05)
+    manager.start()
+    running_now: list[int] = []
+    lock = threading.Lock()
+    active: set[str] = set()
+
+    def track(run_id: str, status: str) -> None:
+        with lock:
+            if status == "running":
+                active.add(run_id)
+            elif status in ENDED:
+                active.discard(run_id)
+            running_now.append(len(active))
+
+    manager.subscribe(track)
+    ids: list[str] = []
+    errors: list[BaseException] = []
+
+    def client(seed: int) -> None:
+        rng = random.Random(seed)
+        try:
+            for _ in range(12):
+                action = rng.choice(["submit", "submit", "patch", "stop", "pause", "resume"])
+                with lock:
+                    known = list(ids)
+                try:
+                    if action == "submit" or not known:
+                        run_id = manager.submit(quick(rng.choice([0.3, 2.0, 20.0])))
+                        with lock:
+                            ids.append(run_id)
+                    elif action == "patch":
+                        manager.patch(rng.choice(known), {"gain": rng.uniform(0.01, 0.1)})
+                    elif action == "stop":
+                        manager.stop(rng.choice(known))
+                    elif action == "pause":
+                        manager.pause(rng.choice(known))
+                    else:
+                        manager.resume(rng.choice(known))
+                except (QueueFull, RunNotRunning):
+                    pass
+                time.sleep(rng.uniform(0.0, 0.02))
+        except BaseException as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=client, args=(i,)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    for run_id in ids:
+        with contextlib.suppress(RunNotRunning):
+            manager.stop(run_id)
+    wait_all(manager, ids)
+    manager.shutdown()
+    assert manager.counts() == {"queued": 0, "running": 0, "running_realtime": 0}
+    assert max(running_now) <= 2
+    for run_id in ids:
+        rec = store.get_run(run_id)
+        assert rec is not None and rec.status in {"finished", "stopped"}, rec
+        _, rows = store.samples(run_id)
+        assert rows.shape[0] == rec.n_samples
+        if rec.n_samples:
+            np.testing.assert_array_equal(rows[:, 0], np.arange(rec.n_samples))
+        kinds = [e.kind for e in store.events(run_id)]
+        assert "stop" not in kinds[:-1]  # one stop at most, and nothing after it
+        if rec.status == "finished":
+            config = RunConfig.model_validate(rec.config)
+            assert rec.n_samples == config.n_cycles

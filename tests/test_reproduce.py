@@ -1,0 +1,150 @@
+"""``pa10-servo reproduce --quick`` (projection): the paper's claims hold, and fail when broken."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import core
+from server.cli import main
+from server.reproduce import reproduce
+from server.reproduce.experiment import plan
+from server.reproduce.figures import FIGURES
+from server.sim.columns import sample_columns
+
+RUN_KEYS = {
+    "case1",
+    "case2",
+    "case3",
+    "case1_J0_-1_-10",
+    "case1_J0_-5_-5",
+    "case2_J0_-1_-10",
+    "case2_J0_-5_-5",
+}
+
+
+@pytest.fixture(scope="module")
+def quick_out(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, str]:
+    """Run the CLI once: ``reproduce --quick --feature-source projection``."""
+    out = tmp_path_factory.mktemp("reproduce")
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(
+            ["reproduce", "--out", str(out), "--feature-source", "projection", "--quick", "--quiet"]
+        )
+    return out, code, buf.getvalue()
+
+
+def _report(out: Path) -> dict:
+    return json.loads((out / "report.json").read_text())
+
+
+def test_every_claim_holds(quick_out: tuple[Path, int, str]) -> None:
+    out, code, stdout = quick_out
+    report = _report(out)
+    failed = [f"{c['id']}: {c['measured']} [{c['threshold']}]" for c in report["claims"]]
+    failed = [f for f, c in zip(failed, report["claims"], strict=True) if c["verdict"] != "PASS"]
+    assert not failed, "\n".join(failed)
+    assert code == 0 and report["all_passed"]
+    ids = {c["id"] for c in report["claims"]}
+    assert {
+        "case1_s2",
+        "case1_spread",
+        "case1_direction",
+        "case2_w1",
+        "case2_spread",
+        "case3_middle",
+        "case3_limit",
+        "case3_range",
+        "final_error",
+        "jacobian_explains",
+    } <= ids
+    assert stdout.count("PASS") == len(report["claims"])
+    for c in report["claims"]:
+        assert c["measured"] and c["threshold"] and c["verdict"] in ("PASS", "FAIL")
+
+
+def test_the_numbers_behind_the_claims(quick_out: tuple[Path, int, str]) -> None:
+    runs = _report(quick_out[0])["runs"]
+    assert set(runs) == RUN_KEYS
+    # CASE 1 is least-norm: the share follows Ĵ(0)'s entries, 10/11 for [−10, −1]
+    assert runs["case1"]["share"]["s2"] == pytest.approx(10 / 11, abs=0.01)
+    assert runs["case1_J0_-5_-5"]["share"]["s2"] == pytest.approx(0.5, abs=0.01)
+    # CASE 3 shares the task and W1 works both sides of its range
+    c3 = runs["case3"]
+    assert 0.2 < c3["share"]["s2"] < 0.8
+    w1 = c3["ranges"]["w1"]
+    assert w1["min_reached_deg"] < 47.2 and w1["max_reached_deg"] > 52.8
+    # Ĵ learns W1's entry where W1 moves (CASE 2): it ends near the true one
+    jm = runs["case2"]["jacobian"]
+    assert jm["jhat_final"][1] == pytest.approx(jm["jtrue_final"][1], rel=0.1)
+
+
+def test_files_exist_with_the_right_columns(quick_out: tuple[Path, int, str]) -> None:
+    out = quick_out[0]
+    specs = {s.key: s for s in plan("projection", quick=True)}
+    assert set(specs) == RUN_KEYS
+    for key, spec in specs.items():
+        with (out / f"{key}.csv").open() as f:
+            reader = csv.reader(f)
+            header = next(reader)
+            n_rows = sum(1 for _ in reader)
+        assert header == sample_columns(spec.config)
+        assert n_rows == spec.config.n_cycles
+        side = json.loads((out / f"{key}.json").read_text())
+        assert side["columns"] == header and side["n_samples"] == n_rows
+        assert side["csv"] == f"{key}.csv" and side["status"] == "finished"
+        assert side["units"]["theta_6_deg"] == "deg"
+    for name in FIGURES:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, name
+    md = (out / "report.md").read_text()
+    assert "| claim |" in md and "PASS" in md and "What differs from the paper" in md
+    for name in FIGURES:
+        assert f"]({name})" in md
+    for path in out.iterdir():  # no absolute path of this machine in any written file
+        if path.suffix in (".md", ".json"):
+            assert str(out) not in path.read_text(), path.name
+
+
+def _broken_estimator(self: core.JacobianEstimator, dx: object, u: object) -> np.ndarray:
+    return np.array(self.J)  # never learns: Ĵ stays Ĵ(0)
+
+
+def _no_torque(self: core.TorquePotential) -> np.ndarray:
+    return np.eye(self.n)  # Φ3 without torque information
+
+
+def _no_range(self: core.JointRangePotential, theta: object, u: object) -> np.ndarray:
+    return np.full(self.n, self.eps2)  # Φ2 never rises near a limit
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("target", "name", "fake", "must_fail"),
+    [
+        (core.JacobianEstimator, "update", _broken_estimator, {"jacobian_explains"}),
+        (core.TorquePotential, "matrix", _no_torque, {"case2_w1", "case2_spread"}),
+        (core.JointRangePotential, "weights", _no_range, {"case3_range", "case3_limit"}),
+    ],
+)
+def test_claims_fail_when_the_method_is_broken(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    target: type,
+    name: str,
+    fake: object,
+    must_fail: set[str],
+) -> None:
+    monkeypatch.setattr(target, name, fake)
+    result = reproduce(tmp_path, feature_source="projection", quick=True, quiet=True)
+    failed = {c.id for c in result.claims if not c.passed}
+    assert must_fail <= failed, failed
+    assert not result.all_passed

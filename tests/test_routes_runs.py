@@ -1,0 +1,292 @@
+"""/api/runs through TestClient with the lifespan running: create, inspect, change, stop, export."""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.cli import main as cli_main
+from server.export import to_csv_bytes
+from server.settings import Settings
+from server.sim.columns import sample_columns
+from server.sim.config import preset
+
+ENDED = {"finished", "stopped", "failed", "interrupted"}
+FAST = {"feature_source": "projection", "pace": "fast"}
+UNKNOWN = "0" * 32
+
+
+def settings(tmp_path: Path, **kw: Any) -> Settings:
+    base: dict[str, Any] = {
+        "data_dir": tmp_path,
+        "web_dir": None,
+        "max_duration_s": 600.0,
+        "max_queue": 2,
+        "flush_every_s": 0.1,
+    }
+    return Settings(**(base | kw))
+
+
+@pytest.fixture
+def client(tmp_path: Path) -> Iterator[TestClient]:
+    with TestClient(create_app(settings(tmp_path))) as c:
+        yield c
+
+
+def start(client: TestClient, duration_s: float = 1.0, **overrides: Any) -> str:
+    body = {"preset": "case3", "overrides": FAST | {"duration_s": duration_s} | overrides}
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 201, r.text
+    return str(r.json()["id"])
+
+
+def wait_ended(client: TestClient, run_id: str, timeout_s: float = 30.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()
+        if run["status"] in ENDED:
+            return run
+        time.sleep(0.02)
+    raise AssertionError(f"run {run_id} did not end")
+
+
+def test_a_preset_run_finishes_and_its_csv_equals_the_clis(
+    client: TestClient, tmp_path: Path
+) -> None:
+    r = client.post("/api/runs", json={"preset": "case3", "overrides": FAST | {"duration_s": 1}})
+    assert r.status_code == 201
+    run_id = r.json()["id"]
+    assert r.headers["location"] == f"/api/runs/{run_id}"
+    assert r.json()["status"] in {"queued", "running"}
+    run = wait_ended(client, run_id)
+    config = preset("case3", FAST | {"duration_s": 1})
+    assert run["status"] == "finished" and run["reason"] is None
+    assert run["columns"] == sample_columns(config)
+    assert run["units"]["t_s"] == "s" and run["units"]["theta_1_deg"] == "deg"
+    assert run["n_samples"] == config.n_cycles and run["preset"] == "case3"
+    assert run["config"] == json.loads(config.model_dump_json())
+    assert run["summary"]["n_samples"] == config.n_cycles and run["live"] is None
+    api_csv = client.get(f"/api/runs/{run_id}/export", params={"format": "csv"})
+    assert api_csv.status_code == 200
+    assert api_csv.headers["content-type"].startswith("text/csv")
+    assert "attachment" in api_csv.headers["content-disposition"]
+    out = tmp_path / "cli" / "run.csv"
+    sets = ['feature_source="projection"', "duration_s=1"]
+    argv = ["run", "--preset", "case3", "--quiet", "--out", str(out)]
+    assert cli_main(argv + [a for s in sets for a in ("--set", s)]) == 0
+    assert api_csv.content == out.read_bytes()  # same columns, same rows, same format
+
+
+def test_samples_pages_follow_the_csv_columns(client: TestClient) -> None:
+    run_id = start(client, 1.0)
+    wait_ended(client, run_id)
+    page = client.get(f"/api/runs/{run_id}/samples", params={"offset": 5, "limit": 10}).json()
+    assert page["offset"] == 5 and page["total"] == 29 and len(page["rows"]) == 10
+    assert page["units"]["Jhat_1_2"] == "px/deg"
+    k = page["columns"].index("k")
+    assert [row[k] for row in page["rows"]] == list(range(5, 15))
+    everything = client.get(f"/api/runs/{run_id}/samples", params={"limit": 10000}).json()
+    csv = to_csv_bytes(everything["columns"], np.array(everything["rows"], dtype=float))
+    assert csv == client.get(f"/api/runs/{run_id}/export").content
+    past = client.get(f"/api/runs/{run_id}/samples", params={"offset": 1000}).json()
+    assert past["rows"] == [] and past["total"] == 29
+
+
+def test_json_and_npz_exports_carry_config_events_and_summary(client: TestClient) -> None:
+    run_id = start(client, 0.5)
+    wait_ended(client, run_id)
+    doc = client.get(f"/api/runs/{run_id}/export", params={"format": "json"}).json()
+    assert doc["id"] == run_id and doc["status"] == "finished"
+    assert doc["config"]["duration_s"] == 0.5 and doc["summary"]["n_samples"] == 15
+    assert len(doc["samples"]["k"]) == 15 and doc["units"]["tau_1_Nm"] == "N·m"
+    npz = client.get(f"/api/runs/{run_id}/export", params={"format": "npz"})
+    with np.load(io.BytesIO(npz.content), allow_pickle=False) as data:
+        np.testing.assert_array_equal(data["k"], np.arange(15))
+        assert json.loads(str(data["meta_json"]))["id"] == run_id
+    assert client.get(f"/api/runs/{run_id}/export", params={"format": "xml"}).status_code == 422
+
+
+@pytest.mark.parametrize(
+    ("body", "loc"),
+    [
+        ({"preset": "case9"}, ["body", "preset"]),
+        ({"preset": "case3", "overrides": {"gain": -1}}, ["body", "overrides", "gain"]),
+        ({"preset": "case3", "overrides": {"nonsense": 1}}, ["body", "overrides", "nonsense"]),
+        ({"preset": "case3", "overrides": {"J0": [[1.0]]}}, ["body", "overrides", "J0"]),
+        (
+            {"preset": "case3", "overrides": {"duration_s": 900}},
+            ["body", "overrides", "duration_s"],
+        ),
+        ({"config": {"alpha": [1, 2]}}, ["body", "config", "alpha"]),
+        ({"config": {"duration_s": 900.0}}, ["body", "config", "duration_s"]),
+        ({"config": {"pace": "slow"}}, ["body", "config", "pace"]),
+        ({"preset": "case3", "config": {}}, ["body"]),
+        ({}, ["body"]),
+    ],
+)
+def test_invalid_runs_are_refused_with_422_naming_the_field(
+    client: TestClient, body: dict[str, Any], loc: list[str]
+) -> None:
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"][: len(loc)] == loc
+    assert client.get("/api/runs").json()["runs"] == []
+
+
+def test_unknown_ids_are_404_and_malformed_ids_422(client: TestClient) -> None:
+    for method, path in [
+        ("GET", ""),
+        ("GET", "/samples"),
+        ("GET", "/export"),
+        ("GET", "/camera.png"),
+        ("POST", "/stop"),
+        ("POST", "/pause"),
+        ("DELETE", ""),
+    ]:
+        r = client.request(method, f"/api/runs/{UNKNOWN}{path}")
+        assert r.status_code == 404, (method, path)
+        assert UNKNOWN in r.json()["detail"]
+    assert client.patch(f"/api/runs/{UNKNOWN}/params", json={"gain": 0.1}).status_code == 404
+    for bad in ["..%2F..%2Fetc", "ABC", "0" * 31, "0" * 32 + "x"]:
+        assert client.get(f"/api/runs/{bad}").status_code in {404, 422}
+
+
+def test_live_changes_pause_resume_and_stop_are_recorded_in_order(client: TestClient) -> None:
+    run_id = start(client, 300.0)
+    assert client.post(f"/api/runs/{run_id}/pause").status_code == 202
+    r = client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.1, "strict_limits": True})
+    assert r.status_code == 200, r.text
+    assert r.json()["changes"] == {"gain": 0.1, "strict_limits": True}
+    assert r.json()["config"]["gain"] == 0.1
+    target = {"schedule": {"kind": "constant", "offset_px": [10.0]}}
+    assert client.patch(f"/api/runs/{run_id}/params", json={"target": target}).status_code == 200
+    run = client.get(f"/api/runs/{run_id}").json()
+    assert run["status"] == "running" and run["live"]["config"]["gain"] == 0.1
+    assert client.post(f"/api/runs/{run_id}/resume").status_code == 202
+    r = client.post(f"/api/runs/{run_id}/stop")
+    assert r.status_code == 202 and r.json()["status"] in {"running", "stopped"}
+    run = wait_ended(client, run_id)
+    assert (run["status"], run["reason"]) == ("stopped", "stopped by request")
+    events = [(e["kind"], e["payload"]) for e in run["events"]]
+    assert events == [
+        ("pause", {}),
+        ("set", {"gain": 0.1, "strict_limits": True}),
+        ("set", {"target": {"reference": "initial", "schedule": target["schedule"]}}),
+        ("resume", {}),
+        ("stop", {}),
+    ]
+    assert [e["seq"] for e in run["events"]] == [0, 1, 2, 3, 4]
+    assert all(e["t_s"] >= 0 for e in run["events"])
+
+
+def test_invalid_live_changes_are_422_and_change_nothing(client: TestClient) -> None:
+    run_id = start(client, 300.0)
+    cases = [
+        ({"gain": 0}, ["body", "gain"]),
+        ({"duration_s": 1.0}, ["body", "duration_s"]),
+        ({"alpha": [1, 2]}, ["body", "alpha"]),
+        ({"joint_ranges_deg": {"s1": [0, 1]}}, ["body", "joint_ranges_deg"]),
+        ({"joint_ranges_deg": {"w1": [5, 1]}}, ["body", "joint_ranges_deg"]),
+        ({}, ["body"]),
+    ]
+    for body, loc in cases:
+        r = client.patch(f"/api/runs/{run_id}/params", json=body)
+        assert r.status_code == 422, (body, r.text)
+        assert r.json()["detail"][0]["loc"][: len(loc)] == loc, (body, r.json())
+    client.post(f"/api/runs/{run_id}/stop")
+    run = wait_ended(client, run_id)
+    assert [e["kind"] for e in run["events"]] == ["stop"]
+
+
+def test_wrong_states_are_409(client: TestClient) -> None:
+    run_id = start(client, 300.0)
+    r = client.delete(f"/api/runs/{run_id}")
+    assert r.status_code == 409 and "still active" in r.json()["detail"]
+    client.post(f"/api/runs/{run_id}/stop")
+    wait_ended(client, run_id)
+    for method, path, body in [
+        ("PATCH", "/params", {"gain": 0.1}),
+        ("POST", "/stop", None),
+        ("POST", "/pause", None),
+        ("POST", "/resume", None),
+        ("GET", "/camera.png", None),
+    ]:
+        r = client.request(method, f"/api/runs/{run_id}{path}", json=body)
+        assert r.status_code == 409, (method, path, r.text)
+        assert "stopped" in r.json()["detail"]
+    assert client.delete(f"/api/runs/{run_id}").status_code == 204
+    assert client.get(f"/api/runs/{run_id}").status_code == 404
+
+
+def test_a_full_queue_is_429_and_queued_runs_stop_at_once(tmp_path: Path) -> None:
+    with TestClient(create_app(settings(tmp_path, max_parallel=1, max_queue=1))) as client:
+        first = start(client, 300.0)
+        second = start(client, 1.0)
+        assert client.get(f"/api/runs/{second}").json()["status"] == "queued"
+        r = client.get(f"/api/runs/{second}/export")
+        assert r.status_code == 409 and "no samples" in r.json()["detail"]
+        r = client.post("/api/runs", json={"preset": "case1", "overrides": FAST})
+        assert r.status_code == 429 and "queue is full" in r.json()["detail"]
+        r = client.post(f"/api/runs/{second}/stop")
+        assert r.status_code == 202 and r.json()["status"] == "stopped"
+        queued = client.get("/api/runs", params={"status": "queued"}).json()["runs"]
+        assert queued == []
+        assert client.get("/api/health").json()["running"] == 1
+        client.post(f"/api/runs/{first}/stop")
+        wait_ended(client, first)
+
+
+def test_runs_are_listed_newest_first_and_filtered(client: TestClient) -> None:
+    ids = [start(client, 0.2) for _ in range(3)]
+    for run_id in ids:
+        wait_ended(client, run_id)
+    listed = client.get("/api/runs").json()
+    assert [r["id"] for r in listed["runs"]] == ids[::-1]
+    assert (
+        client.get("/api/runs", params={"status": "finished", "limit": 2}).json()["runs"]
+        == (listed["runs"][:2])
+    )
+    assert client.get("/api/runs", params={"status": "failed"}).json()["runs"] == []
+    assert client.get("/api/runs", params={"status": "bogus"}).status_code == 422
+    assert client.get("/api/runs", params={"limit": 0}).status_code == 422
+
+
+def test_camera_png_shows_the_live_hand_image(client: TestClient) -> None:
+    run_id = start(client, 300.0, feature_source="vision")
+    deadline = time.monotonic() + 20.0
+    r = client.get(f"/api/runs/{run_id}/camera.png")
+    while r.status_code == 409 and time.monotonic() < deadline:
+        assert "no image yet" in r.json()["detail"]
+        time.sleep(0.05)
+        r = client.get(f"/api/runs/{run_id}/camera.png")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    image = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
+    assert image is not None and image.shape == (240, 320, 3)
+    client.post(f"/api/runs/{run_id}/stop")
+    wait_ended(client, run_id)
+    projection = start(client, 300.0)
+    r = client.get(f"/api/runs/{projection}/camera.png")
+    assert r.status_code == 409 and "projection" in r.json()["detail"]
+    client.post(f"/api/runs/{projection}/stop")
+    wait_ended(client, projection)
+
+
+def test_a_failing_run_ends_failed_with_its_reason_and_data(client: TestClient) -> None:
+    # the target is far outside the image: the marker leaves the view, the target is lost
+    target = {"schedule": {"kind": "constant", "offset_px": [400.0]}}
+    run_id = start(client, 60.0, target=target)
+    run = wait_ended(client, run_id)
+    assert run["status"] == "failed" and "target lost" in run["reason"]
+    assert run["n_samples"] > 0
+    assert client.get(f"/api/runs/{run_id}/export").text.count("\n") == run["n_samples"] + 1
+    assert client.get("/api/health").json()["status"] == "ok"

@@ -1,0 +1,234 @@
+"""Against a real ``pa10-servo serve`` (uvicorn) on a free loopback port.
+
+Start a run, change its gain, stop it, download the CSV; concurrent clients;
+SIGKILL mid-run and restart (runs ``interrupted``, data intact); the httpx
+example script.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import random
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from server.sim.columns import sample_columns
+from server.sim.config import preset
+
+ROOT = Path(__file__).resolve().parent.parent
+ENDED = {"finished", "stopped", "failed", "interrupted"}
+FAST = {"feature_source": "projection", "pace": "fast"}
+
+pytestmark = pytest.mark.slow
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Server:
+    """One ``python -m server.cli serve`` subprocess."""
+
+    def __init__(self, data: Path, *extra: str) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        env = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
+        env.pop("PA10_SERVO_TOKEN", None)
+        argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
+        argv += ["--data", str(data), "--no-view", "--log-level", "warning", *extra]
+        self.proc = subprocess.Popen(argv, cwd=ROOT, env=env, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                err = self.proc.stderr.read().decode() if self.proc.stderr else ""
+                raise RuntimeError(f"server exited with {self.proc.returncode}: {err}")
+            try:
+                if httpx.get(f"{self.url}/api/health", timeout=1.0).status_code == 200:
+                    return
+            except httpx.TransportError:
+                time.sleep(0.1)
+        self.kill()
+        raise RuntimeError("server did not come up")
+
+    def terminate(self) -> int:
+        self.proc.send_signal(signal.SIGINT)
+        return self.proc.wait(timeout=20.0)
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait(timeout=10.0)
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[Server]:
+    srv = Server(tmp_path / "data")
+    yield srv
+    if srv.proc.poll() is None:
+        assert srv.terminate() == 0
+
+
+def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 30.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()
+        if run["status"] in ENDED:
+            return run
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not end")
+
+
+def test_start_change_gain_stop_and_download_the_csv(server: Server) -> None:
+    overrides: dict[str, object] = FAST | {"duration_s": 600.0}
+    with httpx.Client(base_url=server.url, timeout=10.0) as client:
+        created = client.post("/api/runs", json={"preset": "case3", "overrides": overrides})
+        assert created.status_code == 201
+        run_id = created.json()["id"]
+        t0 = time.perf_counter()
+        patched = client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.1})
+        latency_ms = (time.perf_counter() - t0) * 1e3
+        assert patched.status_code == 200 and patched.json()["config"]["gain"] == 0.1
+        time.sleep(0.3)
+        assert client.post(f"/api/runs/{run_id}/stop").status_code == 202
+        run = wait_ended(client, run_id)
+        assert (run["status"], run["reason"]) == ("stopped", "stopped by request")
+        assert [e["kind"] for e in run["events"]] == ["set", "stop"]
+        assert run["events"][0]["payload"] == {"gain": 0.1}
+        with client.stream("GET", f"/api/runs/{run_id}/export?format=csv") as resp:
+            assert resp.status_code == 200
+            text = b"".join(resp.iter_bytes()).decode()
+    rows = list(csv.reader(io.StringIO(text)))
+    assert rows[0] == sample_columns(preset("case3", overrides))
+    assert len(rows) - 1 == run["n_samples"] > 0
+    assert [int(r[0]) for r in rows[1:]] == list(range(run["n_samples"]))
+    assert latency_ms < 1000.0
+    # a client that disconnects mid-download disturbs nothing
+    with httpx.Client(base_url=server.url, timeout=10.0) as client:
+        with client.stream("GET", f"/api/runs/{run_id}/export?format=csv") as resp:
+            next(resp.iter_raw(64))
+        assert client.get("/api/health").json()["status"] == "ok"
+        assert client.get(f"/api/runs/{run_id}/export").text == text
+
+
+def test_concurrent_clients_leave_consistent_state(server: Server) -> None:
+    ids: list[str] = []
+    lock = threading.Lock()
+    bad: list[str] = []
+
+    def client_thread(seed: int) -> None:
+        rng = random.Random(seed)
+        with httpx.Client(base_url=server.url, timeout=20.0) as client:
+            for _ in range(10):
+                with lock:
+                    known = list(ids)
+                action = rng.choice(["start", "start", "patch", "stop", "get"])
+                if action == "start" or not known:
+                    body = {
+                        "preset": "case1",
+                        "overrides": FAST | {"duration_s": rng.choice([0.5, 5.0, 60.0])},
+                    }
+                    r = client.post("/api/runs", json=body)
+                    if r.status_code == 201:
+                        with lock:
+                            ids.append(r.json()["id"])
+                    expected = {201, 429}
+                elif action == "patch":
+                    url = f"/api/runs/{rng.choice(known)}/params"
+                    r = client.patch(url, json={"gain": rng.uniform(0.01, 0.1)})
+                    expected = {200, 409}
+                elif action == "stop":
+                    r = client.post(f"/api/runs/{rng.choice(known)}/stop")
+                    expected = {202, 409}
+                else:
+                    r = client.get(f"/api/runs/{rng.choice(known)}")
+                    expected = {200}
+                if r.status_code not in expected:
+                    bad.append(f"{action}: {r.status_code} {r.text}")
+
+    threads = [threading.Thread(target=client_thread, args=(i,)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not bad, bad
+    with httpx.Client(base_url=server.url, timeout=20.0) as client:
+        for run_id in ids:
+            client.post(f"/api/runs/{run_id}/stop")
+        runs = [wait_ended(client, run_id) for run_id in ids]
+        health = client.get("/api/health").json()
+        assert (health["queued"], health["running"]) == (0, 0)
+        for run in runs:
+            assert run["status"] in {"finished", "stopped"}, run
+            page = client.get(f"/api/runs/{run['id']}/samples", params={"limit": 10000}).json()
+            assert page["total"] == run["n_samples"] == len(page["rows"])
+            kinds = [e["kind"] for e in run["events"]]
+            assert "stop" not in kinds[:-1]  # one stop at most, and nothing after it
+            if run["status"] == "finished":
+                assert run["n_samples"] == round(run["config"]["duration_s"] / 0.034)
+
+
+def test_a_killed_server_restarts_with_runs_interrupted_and_data_intact(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    first = Server(data)
+    try:
+        with httpx.Client(base_url=first.url, timeout=10.0) as client:
+            body = {"preset": "case3", "overrides": {"pace": "realtime", "duration_s": 600.0}}
+            run_id = client.post("/api/runs", json=body).json()["id"]
+            client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.08})
+            queued = client.post("/api/runs", json=body).json()["id"]
+            deadline = time.monotonic() + 20.0
+            seen = 0
+            while seen < 20 and time.monotonic() < deadline:
+                seen = client.get(f"/api/runs/{run_id}").json()["n_samples"]
+                time.sleep(0.1)
+            assert seen >= 20
+    finally:
+        first.proc.send_signal(signal.SIGKILL)
+        first.proc.wait(timeout=10.0)
+    with sqlite3.connect(data / "runs.sqlite3") as conn:
+        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    second = Server(data)
+    try:
+        with httpx.Client(base_url=second.url, timeout=10.0) as client:
+            run = client.get(f"/api/runs/{run_id}").json()
+            assert run["status"] == "interrupted" and "server stopped" in run["reason"]
+            assert run["n_samples"] >= seen
+            assert [e["kind"] for e in run["events"]] == ["set"]
+            assert client.get(f"/api/runs/{queued}").json()["status"] == "interrupted"
+            text = client.get(f"/api/runs/{run_id}/export").text
+            rows = list(csv.reader(io.StringIO(text)))
+            assert [int(r[0]) for r in rows[1:]] == list(range(run["n_samples"]))
+            r = client.post(f"/api/runs/{run_id}/stop")
+            assert r.status_code == 409
+            body = {"preset": "case1", "overrides": FAST | {"duration_s": 0.5}}
+            again = client.post("/api/runs", json=body).json()["id"]
+            assert wait_ended(client, again)["status"] == "finished"
+    finally:
+        assert second.terminate() == 0
+
+
+def test_the_httpx_example_runs_the_three_cases(server: Server, tmp_path: Path) -> None:
+    out = tmp_path / "csv"
+    argv = [sys.executable, str(ROOT / "examples" / "api_three_cases.py"), "--url", server.url]
+    argv += ["--out", str(out), "--set", 'feature_source="projection"', "--set", "duration_s=3"]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.strip().splitlines()
+    assert [line.split('"case": "')[1][:5] for line in lines] == ["case1", "case2", "case3"]
+    for case in ("case1", "case2", "case3"):
+        header = (out / f"{case}.csv").read_text().splitlines()[0].split(",")
+        assert header == sample_columns(preset(case))
