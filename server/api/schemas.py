@@ -131,6 +131,11 @@ class RunInfo(BaseModel):
     ended_at: str | None = Field(description=f"End time: {_TIME}")
     reason: str | None = Field(description="Why the run ended, in words")
     n_samples: int = Field(description="Stored sample rows, one per control cycle [-]")
+    config: RunConfig = Field(description="Configuration as submitted (units per field)")
+    summary: dict[str, Any] | None = Field(
+        description="Summary metrics when ended; every key names its unit "
+        "(final_error_px [px], settle_time_s [s], wall_time_s [s], realtime_factor [-], …)"
+    )
 
 
 class RunList(BaseModel):
@@ -153,15 +158,10 @@ class LiveState(BaseModel):
 class RunDetail(RunInfo):
     """A run with its configuration, events and summary."""
 
-    config: RunConfig = Field(description="Configuration as submitted (units per field)")
     columns: list[str] | None = Field(
         description="Sample column names, as in the CSV export (None until it starts)"
     )
     units: dict[str, str] = Field(description="Unit of each sample column, e.g. 't_s': 's'")
-    summary: dict[str, Any] | None = Field(
-        description="Summary metrics when ended; every key names its unit "
-        "(final_error_px [px], settle_time_s [s], wall_time_s [s], realtime_factor [-], …)"
-    )
     events: list[EventOut] = Field(description="Applied live changes, in order")
     live: LiveState | None = Field(description="Current state while running, else None")
 
@@ -213,6 +213,9 @@ class Health(BaseModel):
     running: int = Field(description="Runs running [-]")
     live_run_id: str | None = Field(description="The live run (realtime first), if any")
     view: bool = Field(description="True if the viser live view is running")
+    view_port: int | None = Field(
+        description="TCP port of the live view on this host (None when it is not running)"
+    )
     auth_required: bool = Field(description="True if mutating endpoints need a Bearer token")
     limits: Limits = Field(description="Server limits")
 

@@ -7,7 +7,7 @@ Units are in every field's description and, where ambiguous, in its name.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -25,6 +25,22 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
 
 
+def _kind_required(schema: dict[str, Any]) -> None:
+    """JSON schema: the discriminator ``kind`` must be sent (it has a default in Python)."""
+    required = schema.setdefault("required", [])
+    if "kind" not in required:
+        required.insert(0, "kind")
+
+
+class _Schedule(_Strict):
+    model_config = ConfigDict(
+        extra="forbid",
+        allow_inf_nan=False,
+        validate_assignment=True,
+        json_schema_extra=_kind_required,
+    )
+
+
 class TargetStep(_Strict):
     """From ``t_s`` on, the target is ``offset_px`` (per feature)."""
 
@@ -32,7 +48,7 @@ class TargetStep(_Strict):
     offset_px: list[FiniteFloat] = Field(min_length=1, description="Target per feature [px]")
 
 
-class ConstantTarget(_Strict):
+class ConstantTarget(_Schedule):
     """A constant target."""
 
     kind: Literal["constant"] = "constant"
@@ -41,7 +57,7 @@ class ConstantTarget(_Strict):
     )
 
 
-class StepsTarget(_Strict):
+class StepsTarget(_Schedule):
     """Piecewise-constant target: 0 before the first step, then each step's value."""
 
     kind: Literal["steps"] = "steps"
@@ -58,7 +74,7 @@ class StepsTarget(_Strict):
         return steps
 
 
-class SineTarget(_Strict):
+class SineTarget(_Schedule):
     """``offset + amplitude · sin(2π t / period + phase)`` per feature."""
 
     kind: Literal["sine"] = "sine"

@@ -23,13 +23,15 @@ def _version() -> str:
 def health(request: Request, manager: ManagerDep, settings: SettingsDep) -> Health:
     """The server answers; how many runs wait and run; what it accepts."""
     counts = manager.counts()
+    view_on = getattr(request.app.state, "view", None) is not None
     return Health(
         status="ok",
         version=_version(),
         queued=counts["queued"],
         running=counts["running"],
         live_run_id=manager.live_run_id(),
-        view=getattr(request.app.state, "view", None) is not None,
+        view=view_on,
+        view_port=settings.view_port if view_on else None,
         auth_required=settings.token is not None,
         limits=Limits(
             max_parallel=settings.max_parallel,

@@ -65,6 +65,8 @@ def _info(rec: RunRecord) -> RunInfo:
         ended_at=rec.ended_at,
         reason=rec.reason,
         n_samples=rec.n_samples,
+        config=RunConfig.model_validate(rec.config),
+        summary=to_jsonable(rec.summary),
     )
 
 
@@ -145,11 +147,9 @@ def get_run(run_id: RunId, store: StoreDep, manager: ManagerDep) -> Any:
     ]
     columns = list(rec.columns) if rec.columns is not None else None
     return RunDetail(
-        **_info(rec).model_dump(),
-        config=RunConfig.model_validate(rec.config),
+        **dict(_info(rec)),
         columns=columns,
         units=column_units(columns or []),
-        summary=to_jsonable(rec.summary),
         events=events,
         live=_live(manager, run_id),
     )
