@@ -81,6 +81,22 @@ def _view_factory() -> Any:
     return getattr(module, "create_live_view", None)
 
 
+def port_taken(host: str, port: int) -> str | None:
+    """Why ``host:port`` cannot be bound now (e.g. 'address already in use'), or None."""
+    import socket
+
+    if port == 0:
+        return None
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn and viser do
+        try:
+            sock.bind((host, port))
+        except OSError as exc:
+            return exc.strerror or str(exc)
+    return None
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     """Serve the REST API (and the live view, if present) under uvicorn until interrupted."""
     import uvicorn
@@ -88,7 +104,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from server.app import create_app
     from server.settings import Settings
 
-    given = {"host": args.host, "port": args.port, "data_dir": args.data}
+    given = {
+        "host": args.host,
+        "port": args.port,
+        "data_dir": args.data,
+        "view_host": args.viser_host,
+        "view_port": args.viser_port,
+    }
     overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     if args.allow_remote_without_token:
         overrides["allow_remote_without_token"] = True
@@ -104,6 +126,14 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     factory = _view_factory() if settings.view_enabled else None
+    ports = [("REST API", settings.host, settings.port)]
+    if factory is not None:
+        ports.append(("live view", settings.view_host, settings.view_port))
+    for what, host, port in ports:
+        taken = port_taken(host, port)
+        if taken is not None:
+            print(f"error: the {what} port {host}:{port} is not free ({taken})", file=sys.stderr)
+            return 2
     app = create_app(settings, view_factory=factory)
     print(
         f"pa10-servo: REST API on http://{settings.host}:{settings.port}/api "
@@ -176,6 +206,15 @@ def make_parser() -> argparse.ArgumentParser:
         "--allow-remote-without-token",
         action="store_true",
         help="allow a non-loopback --host without PA10_SERVO_TOKEN (unsafe)",
+    )
+    serve.add_argument(
+        "--viser-host",
+        help="address of the live view (default 127.0.0.1; env PA10_SERVO_VIEW_HOST)",
+    )
+    serve.add_argument(
+        "--viser-port",
+        type=int,
+        help="port of the live view (default 8080; env PA10_SERVO_VIEW_PORT)",
     )
     serve.add_argument("--no-view", action="store_true", help="do not start the live view")
     serve.add_argument(

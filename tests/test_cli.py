@@ -56,3 +56,18 @@ def test_bad_override_names_the_field_and_fails(tmp_path: Path) -> None:
     assert not list(tmp_path.iterdir())
     out = pa10("run", "--preset", "case9", cwd=tmp_path)
     assert out.returncode == 2 and "case9" in out.stderr
+
+
+def test_serve_refuses_a_taken_port_and_names_it(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        for flag in ("--viser-port", "--port"):
+            other = "--port" if flag == "--viser-port" else "--viser-port"
+            out = pa10("serve", flag, str(port), other, "0", "--data", "d", cwd=tmp_path)
+            assert out.returncode == 2
+            assert f"127.0.0.1:{port} is not free" in out.stderr
+            assert ("live view" in out.stderr) == (flag == "--viser-port")
