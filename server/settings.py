@@ -61,7 +61,7 @@ class Settings(BaseSettings):
         default=0.5, gt=0.0, le=1.0, description="Interval of sample writes to the store [s]"
     )
     image_every: int = Field(
-        default=3, ge=0, description="Keep the hand image of every N-th cycle (0: never) [-]"
+        default=2, ge=0, description="Keep the hand image of every N-th cycle (0: never) [-]"
     )
     token: SecretStr | None = Field(
         default=None,

@@ -1,0 +1,220 @@
+"""GUI values ↔ run configuration: log-scale α sliders, the target schedule, the next run."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, Literal
+
+from pydantic import ValidationError
+
+from server.sim.config import (
+    PAPER_SCHEDULE,
+    ConstantTarget,
+    RunConfig,
+    SineTarget,
+    StepsTarget,
+    Target,
+    TargetStep,
+    preset,
+)
+
+__all__ = [
+    "ALPHA_LOG_MAX",
+    "ALPHA_LOG_MIN",
+    "ALPHA_LOG_OFF",
+    "SCHEDULES",
+    "FieldValues",
+    "alpha_to_slider",
+    "config_from_fields",
+    "describe_error",
+    "fields_from_config",
+    "gui_from_target",
+    "round_sig",
+    "slider_to_alpha",
+    "target_from_gui",
+]
+
+ALPHA_LOG_MIN = -6.0
+"""Smallest non-zero α on the slider: 10^-6."""
+ALPHA_LOG_MAX = 1.0
+"""Largest α on the slider: 10^1."""
+ALPHA_LOG_OFF = -7.0
+"""Slider position meaning α = 0 (the potential switched off)."""
+ALPHA_LOG_STEP = 0.05
+"""Slider resolution [decades]."""
+
+Schedule = Literal["constant", "paper steps", "sine"]
+SCHEDULES: tuple[Schedule, ...] = ("constant", "paper steps", "sine")
+"""Target schedules the GUI offers: x_d = x(0) + A; the paper's schedule (0 → −A → +A → 0)
+scaled so that its peak is |A|; x(0) + A sin(2π t / period)."""
+
+
+def _paper_peak_px() -> float:
+    """Largest |offset| of the paper's schedule [px]."""
+    sched = PAPER_SCHEDULE.schedule
+    assert isinstance(sched, StepsTarget)
+    return max(abs(v) for step in sched.steps for v in step.offset_px)
+
+
+def round_sig(value: float, digits: int = 3) -> float:
+    """``value`` rounded to ``digits`` significant digits (0 stays 0)."""
+    if value == 0 or not math.isfinite(value):
+        return value
+    return float(f"{value:.{digits}g}")
+
+
+def alpha_to_slider(alpha: float) -> float:
+    """Slider position (log10 α, clipped to −6 … 1) of a weight; 0 maps to `ALPHA_LOG_OFF`."""
+    if alpha <= 0:
+        return ALPHA_LOG_OFF
+    pos = min(max(math.log10(alpha), ALPHA_LOG_MIN), ALPHA_LOG_MAX)
+    return round(pos / ALPHA_LOG_STEP) * ALPHA_LOG_STEP
+
+
+def slider_to_alpha(position: float) -> float:
+    """The weight of a slider position: 10^position to 3 digits, 0 at or below `ALPHA_LOG_OFF`."""
+    if position <= ALPHA_LOG_OFF + ALPHA_LOG_STEP / 2:
+        return 0.0
+    pos = min(max(position, ALPHA_LOG_MIN), ALPHA_LOG_MAX)
+    return round_sig(10.0**pos)
+
+
+def target_from_gui(schedule: str, amount_px: float, period_s: float, n_features: int) -> Target:
+    """The target of the GUI's schedule and amount A [px] (the same A for every feature).
+
+    Args:
+        schedule: one of `SCHEDULES`.
+        amount_px: constant offset, peak of the paper's schedule, or sine amplitude A [px].
+        period_s: sine period [s] (sine only).
+        n_features: number of features m.
+
+    Raises:
+        ValueError: unknown schedule, or a non-positive period for a sine.
+    """
+    a = [float(amount_px)] * n_features
+    if schedule == "constant":
+        return Target(schedule=ConstantTarget(offset_px=a))
+    if schedule == "paper steps":
+        paper = PAPER_SCHEDULE.schedule
+        assert isinstance(paper, StepsTarget)
+        scale = float(amount_px) / _paper_peak_px()
+        steps = [
+            TargetStep(t_s=st.t_s, offset_px=[st.offset_px[0] * scale + 0.0] * n_features)
+            for st in paper.steps
+        ]
+        return Target(reference=PAPER_SCHEDULE.reference, schedule=StepsTarget(steps=steps))
+    if schedule == "sine":
+        if not period_s > 0:
+            raise ValueError(f"sine period: must be > 0 s, got {period_s}")
+        return Target(schedule=SineTarget(amplitude_px=a, period_s=period_s))
+    raise ValueError(f"schedule: unknown {schedule!r}, use one of {', '.join(SCHEDULES)}")
+
+
+def gui_from_target(target: Target) -> tuple[Schedule, float, float]:
+    """(schedule, A [px], period [s]) that best shows a target in the GUI (first feature)."""
+    s = target.schedule
+    if isinstance(s, ConstantTarget):
+        return "constant", float(s.offset_px[0]), 10.0
+    if isinstance(s, SineTarget):
+        return "sine", float(s.amplitude_px[0]), float(s.period_s)
+    values = [float(st.offset_px[0]) for st in s.steps]
+    peak = max(abs(v) for v in values)
+    paper = PAPER_SCHEDULE.schedule
+    assert isinstance(paper, StepsTarget)
+    first = next((v for v in values if v != 0.0), 0.0)
+    paper_first = next((st.offset_px[0] for st in paper.steps if st.offset_px[0] != 0.0), 1.0)
+    sign = -1.0 if first * paper_first < 0 else 1.0
+    return "paper steps", sign * peak, 10.0
+
+
+@dataclass(frozen=True)
+class FieldValues:
+    """Everything the GUI sets; Start submits `config_from_fields` of it.
+
+    Attributes:
+        preset: name of the preset the run starts from.
+        alpha: (α1 [-], α2 [deg²], α3 [-]).
+        gain: K [-].
+        schedule: target schedule (see `SCHEDULES`).
+        target_px: the schedule's amount A [px].
+        period_s: sine period [s].
+        J0: Ĵ(0), features × active joints [px/deg].
+        rho: ρ of eq. (3) [deg²].
+        duration_s: run length [s].
+        features: the features ('u'/'v'), rows of Ĵ(0).
+        joints: the active joints (1-based), columns of Ĵ(0).
+    """
+
+    preset: str
+    alpha: tuple[float, float, float]
+    gain: float
+    schedule: Schedule
+    target_px: float
+    period_s: float
+    J0: tuple[tuple[float, ...], ...]
+    rho: float
+    duration_s: float
+    features: tuple[str, ...] = ("v",)
+    joints: tuple[int, ...] = (2, 6)
+
+    def with_(self, **changes: Any) -> FieldValues:
+        """A copy with ``changes``."""
+        return replace(self, **changes)
+
+    def target(self) -> Target:
+        """The target these values describe."""
+        return target_from_gui(self.schedule, self.target_px, self.period_s, len(self.features))
+
+
+def fields_from_config(name: str, config: RunConfig) -> FieldValues:
+    """The GUI values that show ``config`` (started from preset ``name``)."""
+    schedule, amount, period = gui_from_target(config.target)
+    return FieldValues(
+        preset=name,
+        alpha=(float(config.alpha[0]), float(config.alpha[1]), float(config.alpha[2])),
+        gain=float(config.gain),
+        schedule=schedule,
+        target_px=amount,
+        period_s=period,
+        J0=tuple(tuple(float(v) for v in row) for row in config.J0),
+        rho=float(config.rho),
+        duration_s=float(config.duration_s),
+        features=tuple(str(f) for f in config.features),
+        joints=tuple(int(j) for j in config.active_joints),
+    )
+
+
+def config_from_fields(values: FieldValues, *, pace: str = "realtime") -> RunConfig:
+    """The config Start submits: the preset with the GUI's values, paced ``pace``.
+
+    Raises:
+        KeyError: unknown preset.
+        pydantic.ValidationError: a value is invalid (names the field).
+    """
+    overrides: dict[str, object] = {
+        "alpha": list(values.alpha),
+        "gain": values.gain,
+        "target": values.target().model_dump(),
+        "J0": [list(row) for row in values.J0],
+        "rho": values.rho,
+        "duration_s": values.duration_s,
+        "pace": pace,
+    }
+    base = preset(values.preset)
+    if list(values.joints) != base.active_joints or list(values.features) != base.features:
+        overrides["active_joints"] = list(values.joints)  # the shape of the run shown
+        overrides["features"] = list(values.features)
+    return preset(values.preset, overrides)
+
+
+def describe_error(exc: BaseException) -> str:
+    """A one-line message for the GUI, naming the field (pydantic errors: each field's message)."""
+    if isinstance(exc, ValidationError):
+        parts = []
+        for err in exc.errors():
+            loc = ".".join(str(p) for p in err["loc"]) or "config"
+            parts.append(f"{loc}: {err['msg']}")
+        return "; ".join(parts)
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    return text or type(exc).__name__

@@ -1,0 +1,289 @@
+"""Live uPlot plots over simulated time: joint angles with ranges, error, Ĵ vs J, diag Φ, τ."""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+from viser import uplot
+
+from server.sim.config import JOINT_NAMES
+from server.sim.run import Snapshot
+
+__all__ = ["History", "LivePlots", "PlotLayout", "PlotSpec", "plot_specs"]
+
+PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
+RANGE_RGB = "#888888"
+FEATURE_NAMES = ("u", "v")
+
+
+def _joint_label(j: int) -> str:
+    return JOINT_NAMES[j - 1].upper()
+
+
+@dataclass(frozen=True)
+class PlotLayout:
+    """Which columns a snapshot row holds; a new layout rebuilds the plots.
+
+    Attributes:
+        joints: active joints, 1-based PA10 numbers.
+        n_features: number of image features m.
+        ranged: the active joints that have a range for Φ2 (drawn on their plot).
+        features: name of each feature ('u' or 'v').
+    """
+
+    joints: tuple[int, ...]
+    n_features: int
+    ranged: tuple[int, ...]
+    features: tuple[str, ...] = ()
+
+    @classmethod
+    def of(cls, snap: Snapshot, axes: Sequence[int] | None = None) -> PlotLayout:
+        """The layout of a snapshot whose features lie on image ``axes`` (0 = u, 1 = v)."""
+        joints = tuple(int(j) for j in snap.active_joints) or tuple(
+            range(1, 1 + np.asarray(snap.jhat).shape[1])
+        )
+        names = snap.joint_ranges_deg
+        ranged = tuple(j for j in joints if JOINT_NAMES[j - 1] in names)
+        m = len(snap.x_px)
+        if axes is None or len(axes) != m:
+            axes = list(range(m)) if m == 2 else [1] * m
+        return cls(joints, m, ranged, tuple(FEATURE_NAMES[a] for a in axes))
+
+    def feature_names(self) -> list[str]:
+        """Feature names for labels (u, v; x when unknown)."""
+        if len(self.features) == self.n_features:
+            return list(self.features)
+        return [FEATURE_NAMES[i] if self.n_features == 2 else "x" for i in range(self.n_features)]
+
+    @property
+    def n(self) -> int:
+        """Number of active joints."""
+        return len(self.joints)
+
+    @property
+    def width(self) -> int:
+        """Number of values in a row (see `row`)."""
+        n, m = self.n, self.n_features
+        return n + 2 * n + m + 2 * m * n + n + n
+
+    def row(self, snap: Snapshot) -> np.ndarray:
+        """One row of plotted values: θ, range lo/hi, e, Ĵ, J, diag Φ, τ (see `columns`).
+
+        Returns:
+            Shape (width,): θ [deg] (n), range (min, max) [deg] per joint (2n, NaN
+            when none), e [px] (m), Ĵ [px/deg] (m·n, row-major), true J [px/deg]
+            (m·n), diag Φ (n), τ [N·m] (n).
+        """
+        idx = [j - 1 for j in self.joints]
+        lims = np.full((self.n, 2), np.nan)
+        for i, j in enumerate(self.joints):
+            rng = snap.joint_ranges_deg.get(JOINT_NAMES[j - 1])
+            if rng is not None:
+                lims[i] = rng
+        parts = [
+            np.asarray(snap.theta_deg, dtype=float)[idx],
+            lims.ravel(),
+            np.asarray(snap.e_px, dtype=float),
+            np.asarray(snap.jhat, dtype=float).ravel(),
+            np.asarray(snap.jtrue, dtype=float).ravel(),
+            np.diag(np.asarray(snap.phi, dtype=float)),
+            np.asarray(snap.tau_Nm, dtype=float)[idx],
+        ]
+        row = np.concatenate(parts)
+        if row.shape != (self.width,):
+            raise ValueError(f"snapshot does not match the plot layout {self}")
+        return row
+
+    def columns(self) -> dict[str, int]:
+        """Column name → index in `row` (theta_S2, lo_S2, hi_S2, e_x, Jhat_x_S2, J_x_S2, …)."""
+        n, m = self.n, self.n_features
+        names = [_joint_label(j) for j in self.joints]
+        feats = self.feature_names()
+        cols: list[str] = [f"theta_{a}" for a in names]
+        for a in names:
+            cols += [f"lo_{a}", f"hi_{a}"]
+        cols += [f"e_{f}" for f in feats]
+        cols += [f"Jhat_{f}_{a}" for f in feats for a in names]
+        cols += [f"J_{f}_{a}" for f in feats for a in names]
+        cols += [f"Phi_{a}" for a in names]
+        cols += [f"tau_{a}" for a in names]
+        assert len(cols) == self.width == n + 2 * n + m + 2 * m * n + 2 * n
+        return {c: i for i, c in enumerate(cols)}
+
+
+class History:
+    """The last ``window_s`` of simulated time, one row per distinct snapshot.
+
+    Args:
+        window_s: how much simulated time to keep [s].
+        max_rows: hard bound on the number of rows (fast runs) [-].
+    """
+
+    def __init__(self, window_s: float = 30.0, max_rows: int = 3000) -> None:
+        if window_s <= 0:
+            raise ValueError(f"window_s: must be > 0, got {window_s}")
+        self.window_s = window_s
+        self._t: deque[float] = deque(maxlen=max_rows)
+        self._rows: deque[np.ndarray] = deque(maxlen=max_rows)
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def clear(self) -> None:
+        """Forget everything."""
+        self._t.clear()
+        self._rows.clear()
+
+    def append(self, t_s: float, row: np.ndarray) -> bool:
+        """Add a row at simulated time ``t_s`` [s]; drop rows older than the window.
+
+        A time equal to the last one is ignored (the same snapshot seen twice); an
+        earlier time means a new run: the history restarts.
+
+        Returns:
+            True when the row was added.
+        """
+        if self._t:
+            last = self._t[-1]
+            if abs(t_s - last) < 1e-9:
+                return False
+            if t_s < last:
+                self.clear()
+        self._t.append(float(t_s))
+        self._rows.append(np.asarray(row, dtype=float))
+        while self._t and self._t[0] < t_s - self.window_s:
+            self._t.popleft()
+            self._rows.popleft()
+        return True
+
+    def arrays(self, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """Times (N,) [s] and rows (N, width); empty arrays when there is no data."""
+        if not self._t:
+            return np.zeros(0), np.zeros((0, width))
+        return np.fromiter(self._t, dtype=float), np.vstack(list(self._rows))
+
+
+@dataclass(frozen=True)
+class PlotSpec:
+    """One uPlot: its title, y-axis label, and (column, label, colour, dashed) per series."""
+
+    title: str
+    y_label: str
+    series: tuple[tuple[str, str, str, bool], ...]
+    log_y: bool = False
+
+
+def plot_specs(layout: PlotLayout) -> list[PlotSpec]:
+    """The plots: an angle plot per active joint (with its range), e, Ĵ vs J, diag Φ, τ."""
+    names = [_joint_label(j) for j in layout.joints]
+    feats = layout.feature_names()
+    specs: list[PlotSpec] = []
+    for i, (j, a) in enumerate(zip(layout.joints, names, strict=True)):
+        series: list[tuple[str, str, str, bool]] = [(f"theta_{a}", f"θ {a}", PALETTE[i], False)]
+        title = f"{a} angle [deg]"
+        if j in layout.ranged:
+            series += [(f"lo_{a}", "min", RANGE_RGB, True), (f"hi_{a}", "max", RANGE_RGB, True)]
+            title = f"{a} angle and its range [deg]"
+        specs.append(PlotSpec(title, "deg", tuple(series)))
+    specs.append(
+        PlotSpec(
+            "Image error e [px]",
+            "px",
+            tuple((f"e_{f}", f"e {f}", PALETTE[k], False) for k, f in enumerate(feats)),
+        )
+    )
+    jac: list[tuple[str, str, str, bool]] = []
+    for fi, f in enumerate(feats):
+        for i, a in enumerate(names):
+            color = PALETTE[(fi * len(names) + i) % len(PALETTE)]
+            jac.append((f"Jhat_{f}_{a}", f"Ĵ {f},{a}", color, False))
+            jac.append((f"J_{f}_{a}", f"J {f},{a}", color, True))
+    specs.append(PlotSpec("Ĵ (solid) vs true J (dashed) [px/deg]", "px/deg", tuple(jac)))
+    specs.append(
+        PlotSpec(
+            "diag Φ (log scale) [-]",
+            "Φ",
+            tuple((f"Phi_{a}", f"Φ {a}", PALETTE[i], False) for i, a in enumerate(names)),
+            log_y=True,
+        )
+    )
+    specs.append(
+        PlotSpec(
+            "Torque τ [N·m]",
+            "N·m",
+            tuple((f"tau_{a}", f"τ {a}", PALETTE[i], False) for i, a in enumerate(names)),
+        )
+    )
+    return specs
+
+
+def _series(spec: PlotSpec) -> tuple[uplot.Series, ...]:
+    out: list[uplot.Series] = [uplot.Series(label="t [s]")]
+    for _, label, color, dashed in spec.series:
+        s = uplot.Series(label=label, stroke=color, width=1.5)
+        if dashed:
+            s["dash"] = (6.0, 4.0)
+        out.append(s)
+    return tuple(out)
+
+
+class LivePlots:
+    """The plots in a GUI container, rebuilt when the layout changes, refreshed from a History.
+
+    Args:
+        gui: the server's GUI API.
+        container: the folder or tab that holds the plots.
+        height_px: height of each plot [px].
+    """
+
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        container: viser.GuiFolderHandle | viser.GuiTabHandle,
+        *,
+        height_px: int = 170,
+    ) -> None:
+        self._gui = gui
+        self._container = container
+        self._height_px = height_px
+        self.layout: PlotLayout | None = None
+        self._handles: list[tuple[viser.GuiUplotHandle, list[int]]] = []
+
+    def ensure(self, layout: PlotLayout) -> bool:
+        """Build the plots for ``layout`` unless they exist; return True if rebuilt."""
+        if layout == self.layout:
+            return False
+        for handle, _ in self._handles:
+            handle.remove()
+        self._handles = []
+        cols = layout.columns()
+        empty = np.zeros(0)
+        with self._container:
+            for spec in plot_specs(layout):
+                scales: dict[str, uplot.Scale] = {"x": uplot.Scale(time=False, auto=True)}
+                if spec.log_y:
+                    scales["y"] = uplot.Scale(distr=3, log=10)
+                handle = self._gui.add_uplot(
+                    tuple(empty for _ in range(len(spec.series) + 1)),
+                    _series(spec),
+                    title=spec.title,
+                    scales=scales,
+                    axes=(uplot.Axis(label="t [s]"), uplot.Axis(label=spec.y_label)),
+                    legend=uplot.Legend(show=True),
+                    height=self._height_px,
+                )
+                self._handles.append((handle, [cols[c] for c, _, _, _ in spec.series]))
+        self.layout = layout
+        return True
+
+    def update(self, history: History) -> None:
+        """Send the history's data to every plot."""
+        if self.layout is None:
+            return
+        t, rows = history.arrays(self.layout.width)
+        for handle, idx in self._handles:
+            handle.data = (t, *(np.ascontiguousarray(rows[:, i]) for i in idx))

@@ -1,0 +1,371 @@
+"""The live view: a viser server and its own thread that follows the live run at ~30 Hz.
+
+The view only reads ``manager.snapshot()``; it never steps a simulation and the
+run loop never waits on it. It draws with its own MjModel/MjData (forward
+kinematics of ``Snapshot.qpos``), never the run's.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from server.settings import is_loopback
+from server.sim.plant import DEFAULT_SCENE
+from server.sim.run import CAMERA, Snapshot
+from server.view.geoms import body_poses
+from server.view.gui import ControlPanel
+from server.view.images import annotate, feature_axes, infer_axes, placeholder_image
+from server.view.plots import History, LivePlots, PlotLayout
+from server.view.protocol import RunManagerLike
+from server.view.runs import RunCatalog, RunState
+from server.view.scene import ArmScene
+from server.view.server import ViewError, start_viser
+
+__all__ = ["LiveView", "RateMeter", "ViewSettings", "create_live_view"]
+
+log = logging.getLogger(__name__)
+
+RATE_WINDOW_S = 5.0
+"""Window of the measured stream rates [s]."""
+
+
+@dataclass(frozen=True)
+class ViewSettings:
+    """Settings of the live view.
+
+    Attributes:
+        host: address viser binds to.
+        port: viser's TCP port (pinned; 0 = any free port, for tests).
+        rate_hz: how often the view thread looks for a new snapshot [Hz]; each new
+            snapshot is drawn in one atomic pose update (at most one per control cycle).
+        image_hz: most image-panel updates per second [Hz].
+        plot_hz: plot refreshes per second [Hz].
+        gui_hz: control-panel refreshes per second [Hz].
+        window_s: plotted history [s of simulated time].
+        allow_remote: allow a non-loopback host (the view has no authentication).
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 8080
+    rate_hz: float = 60.0
+    image_hz: float = 15.0
+    plot_hz: float = 5.0
+    gui_hz: float = 10.0
+    window_s: float = 30.0
+    allow_remote: bool = False
+
+    @classmethod
+    def from_settings(cls, settings: Any) -> ViewSettings:
+        """From the app settings: ``view_host``/``view_port`` (or ``viser_host``/``viser_port``)."""
+        if isinstance(settings, ViewSettings):
+            return settings
+        host = getattr(settings, "view_host", None) or getattr(settings, "viser_host", None)
+        port = getattr(settings, "view_port", None)
+        if port is None:
+            port = getattr(settings, "viser_port", None)
+        return cls(
+            host=str(host or cls.host),
+            port=int(cls.port if port is None else port),
+            allow_remote=bool(getattr(settings, "allow_remote_without_token", False)),
+        )
+
+
+class RateMeter:
+    """Events per second over a sliding window.
+
+    Args:
+        window_s: averaging window [s].
+    """
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self.window_s = window_s
+        self._times: deque[float] = deque()
+        self._lock = threading.Lock()
+
+    def tick(self, now: float) -> None:
+        """Count one event at time ``now`` [s]."""
+        with self._lock:
+            self._times.append(now)
+            self._trim(now)
+
+    def _trim(self, now: float) -> None:
+        while self._times and self._times[0] < now - self.window_s:
+            self._times.popleft()
+
+    def rate_hz(self, now: float) -> float:
+        """Events per second in the window ending at ``now`` [Hz] (any thread)."""
+        with self._lock:
+            self._trim(now)
+            return len(self._times) / self.window_s
+
+
+class LiveView:
+    """The viser live view of the run manager's live run.
+
+    Args:
+        manager: the run manager (``server.manager.RunManager``).
+        settings: `ViewSettings`, or the app settings (see `ViewSettings.from_settings`).
+
+    Raises:
+        ViewPortInUse: the port is taken.
+        ViewError: a non-loopback host without ``allow_remote``.
+    """
+
+    def __init__(self, manager: RunManagerLike, settings: Any = None) -> None:
+        cfg = ViewSettings.from_settings(settings) if settings is not None else ViewSettings()
+        if not is_loopback(cfg.host) and not cfg.allow_remote:
+            raise ViewError(
+                f"refusing to serve the live view on {cfg.host!r}: its controls have no "
+                "authentication; bind to 127.0.0.1 or allow remote access explicitly"
+            )
+        self.settings = cfg
+        self._manager = manager
+        self.server = start_viser(cfg.host, cfg.port)
+        try:
+            self._setup()
+        except Exception:
+            self.server.stop()
+            raise
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="pa10-live-view", daemon=True)
+        self._thread.start()
+
+    @property
+    def port(self) -> int:
+        """The TCP port viser listens on."""
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        """Address of the view."""
+        return f"http://{self.settings.host}:{self.port}"
+
+    # --- set-up --------------------------------------------------------------------
+    def _setup(self) -> None:
+        self.model = mujoco.MjModel.from_xml_path(str(DEFAULT_SCENE))
+        self.data = mujoco.MjData(self.model)
+        key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self._home_qpos = self.model.key_qpos[key].copy() if key >= 0 else self.model.qpos0.copy()
+        server, gui = self.server, self.server.gui
+        gui.configure_theme(control_width="large", show_share_button=False)
+        server.scene.set_up_direction("+z")
+        # From the left front (−y): the pitch joints S2, E1, W1 move the arm in the x-z
+        # plane, and the board's marker faces the viewer; aimed right of the arm so that
+        # arm and board sit between the two docked panels.
+        server.initial_camera.position = (0.35, -2.7, 1.45)
+        server.initial_camera.look_at = (1.3, 0.0, 0.6)
+        self.scene = ArmScene(server, self.model, camera=CAMERA)
+        self._image_wh = (320, 240)
+        self.image = gui.add_image(
+            placeholder_image(*self._image_wh),
+            label="Hand camera: + tracked, ○ desired, yellow = error [px]",
+            format="jpeg",
+            jpeg_quality=85,
+        )
+        self.stream_md = gui.add_markdown("")
+        self._reset_requested = threading.Event()
+        self.catalog = RunCatalog(self._manager)
+        self._manager.subscribe(self.catalog.on_status)
+        self.panel = ControlPanel(
+            gui, self._manager, self.catalog, on_reset=self._reset_requested.set
+        )
+        panel = gui.add_panel()
+        with panel.add_tab("Live plots") as tab:
+            gui.add_markdown(
+                f"_x axis: simulated time [s], the last {self.settings.window_s:g} s._"
+            )
+        panel.dock_left()
+        panel.set_width(440)
+        self.plots = LivePlots(gui, tab)
+        self.history = History(self.settings.window_s)
+        self._followed: str | None = None
+        self._dismissed: set[str] = set()
+        self._last_snap: Snapshot | None = None
+        self._last_image_snap: Snapshot | None = None
+        self._state = RunState()
+        self._axes: list[int] | None = None
+        self.pose_rate = RateMeter(RATE_WINDOW_S)
+        self.image_rate = RateMeter(RATE_WINDOW_S)
+        self.frame_rate = RateMeter(RATE_WINDOW_S)
+        self.snapshot_rate = RateMeter(RATE_WINDOW_S)
+        self._next = {"image": 0.0, "plot": 0.0, "gui": 0.0, "stats": 0.0}
+        self.cpu_pct = 0.0
+        """CPU time of the view thread over the last second [% of one core]."""
+        self._cpu_mark = (time.monotonic(), 0.0)
+        self._show_pose(self._home_qpos)
+
+    # --- the thread ----------------------------------------------------------------
+    def _loop(self) -> None:
+        period = 1.0 / self.settings.rate_hz
+        deadline = time.monotonic()
+        errors = 0
+        while not self._stop.is_set():
+            try:
+                self._tick(time.monotonic())
+            except Exception:  # the view must outlive any bad snapshot or GUI error
+                errors += 1
+                if errors <= 5 or errors % 100 == 0:
+                    log.exception("live view tick failed (%d so far)", errors)
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay < -period:  # far behind (a VM stall): do not try to catch up
+                deadline = time.monotonic()
+            elif delay > 0:
+                self._stop.wait(delay)
+
+    def _due(self, what: str, now: float, hz: float) -> bool:
+        if now < self._next[what]:
+            return False
+        self._next[what] = max(self._next[what] + 1.0 / hz, now - 0.5 / hz)
+        return True
+
+    def _tick(self, now: float) -> None:
+        if self._reset_requested.is_set():
+            self._reset_requested.clear()
+            self._do_reset()
+        state = self._follow(now)
+        snap = state.snapshot
+        fresh = snap is not None and snap is not self._last_snap
+        if fresh:
+            assert snap is not None
+            self.snapshot_rate.tick(now)
+            self._last_snap = snap
+            layout = PlotLayout.of(snap, self._axes)
+            if self.plots.layout != layout:
+                self.history.clear()
+                self.plots.ensure(layout)
+            self.history.append(snap.t_s, layout.row(snap))
+            self._show_pose(snap.qpos)
+        self._show_image(state, now)
+        self.panel.flush(now)
+        if self._due("gui", now, self.settings.gui_hz):
+            self.panel.sync(state)
+        if self._due("plot", now, self.settings.plot_hz) and len(self.history):
+            self.plots.update(self.history)
+        if self._due("stats", now, 1.0):
+            self._show_stats(now)
+        self.frame_rate.tick(now)
+
+    def _follow(self, now: float) -> RunState:
+        """Pick the run to show (the live one; else the last one shown) and its status."""
+        m = self._manager
+        live = m.live_run_id()
+        run_id = live if live is not None and live not in self._dismissed else self._followed
+        if run_id != self._followed:
+            self._followed = run_id
+            self._last_snap = self._last_image_snap = None
+            self._axes = None
+            self.history.clear()
+        if run_id is None:
+            self._state = RunState()
+            return self._state
+        snap = m.snapshot(run_id) or self._last_snap
+        preset, config = self.catalog.lookup(run_id)
+        config = m.current_config(run_id) or config
+        try:
+            active = m.is_active(run_id)
+        except Exception:  # unknown to the manager (deleted): show it as ended
+            active = False
+        if not active:
+            status = self.catalog.status(run_id) or "ended"
+            if status in ("queued", "running"):
+                status = "ended"
+        elif snap is None:
+            status = "queued"
+        else:
+            status = "paused" if m.is_paused(run_id) else "running"
+        if self._axes is None and snap is not None:
+            self._axes = feature_axes(config.features) if config is not None else infer_axes(snap)
+        self._state = RunState(run_id, status, snap, config, preset)
+        return self._state
+
+    def _do_reset(self) -> None:
+        if self._followed is not None:
+            self._dismissed.add(self._followed)
+        self._followed = None
+        self._last_snap = self._last_image_snap = None
+        self.history.clear()
+        self.plots.update(self.history)
+        self._show_pose(self._home_qpos)
+        self.image.image = placeholder_image(*self._image_wh)
+
+    # --- drawing -------------------------------------------------------------------
+    def _show_pose(self, qpos: np.ndarray) -> None:
+        poses = body_poses(self.model, self.data, qpos)
+        with self.server.atomic():  # one atomic update per frame
+            sent = self.scene.set_poses(poses)
+        if sent:
+            self.pose_rate.tick(time.monotonic())
+
+    def _show_image(self, state: RunState, now: float) -> None:
+        """The newest hand image with its own snapshot's points (so they match the picture)."""
+        if state.run_id is None or not state.live:
+            return
+        snap = self._manager.image_snapshot(state.run_id)
+        if snap is None or snap.image is None or snap is self._last_image_snap:
+            return
+        if not self._due("image", now, self.settings.image_hz):
+            return
+        self._last_image_snap = snap
+        image = np.asarray(snap.image)
+        axes = self._axes if self._axes is not None else infer_axes(snap)
+        self.image.image = annotate(image, snap, axes)
+        self.scene.set_camera_image(image)
+        self.image_rate.tick(now)
+
+    def _show_stats(self, now: float) -> None:
+        cpu = time.thread_time()  # of the view thread
+        if now > self._cpu_mark[0]:
+            self.cpu_pct = 100.0 * (cpu - self._cpu_mark[1]) / (now - self._cpu_mark[0])
+        self._cpu_mark = (now, cpu)
+        s = self.stats(now)
+        text = (
+            f"<sub>stream: poses {s['poses_hz']:.1f} Hz · image {s['image_hz']:.1f} Hz · "
+            f"snapshots {s['snapshots_hz']:.1f} Hz · view loop {s['loop_hz']:.1f} Hz, "
+            f"{s['view_cpu_pct']:.0f}% CPU · {s['clients']:.0f} browser(s)</sub>"
+        )
+        if self.stream_md.content != text:
+            self.stream_md.content = text
+
+    def stats(self, now: float | None = None) -> dict[str, float]:
+        """Rates over the last `RATE_WINDOW_S` [Hz], the view thread's CPU [%], browsers [-]."""
+        now = time.monotonic() if now is None else now
+        return {
+            "poses_hz": self.pose_rate.rate_hz(now),
+            "image_hz": self.image_rate.rate_hz(now),
+            "snapshots_hz": self.snapshot_rate.rate_hz(now),
+            "loop_hz": self.frame_rate.rate_hz(now),
+            "view_cpu_pct": self.cpu_pct,
+            "clients": float(len(self.server.get_clients())),
+        }
+
+    @property
+    def state(self) -> RunState:
+        """The followed run as last shown."""
+        return self._state
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the view thread and the viser server (idempotent)."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout_s)
+        self.server.stop()
+
+
+def create_live_view(manager: RunManagerLike, settings: Any = None) -> LiveView:
+    """The app's ``view_factory``: a started `LiveView` of ``manager``.
+
+    Args:
+        manager: the run manager.
+        settings: the app settings (``view_host``, ``view_port``,
+            ``allow_remote_without_token``) or a `ViewSettings`.
+    """
+    return LiveView(manager, settings)

@@ -1,0 +1,235 @@
+"""What the control panel shows: every widget with its label, unit, range and hint.
+
+The behaviour (what a change does) is in `server.view.gui`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import viser
+
+from server.sim.config import JOINT_NAMES, PRESETS
+from server.view.fields import (
+    ALPHA_LOG_MAX,
+    ALPHA_LOG_OFF,
+    ALPHA_LOG_STEP,
+    SCHEDULES,
+    FieldValues,
+    alpha_to_slider,
+)
+from server.view.runs import RunState, button_states
+
+__all__ = ["DEFAULT_PRESET", "LIVE_HINT", "NEXT_RUN_HINT", "Widgets", "set_value"]
+
+DEFAULT_PRESET = "case3"
+"""The preset selected when the view starts."""
+
+ALPHA_LABELS = (
+    ("α1 manipulability Φ1 [-]", "Weight of Φ1 (manipulability), eq. (13) [-]"),
+    ("α2 joint range Φ2 [deg²]", "Weight of Φ2 (keep ranged joints mid-range), eq. (13) [deg²]"),
+    ("α3 torque Φ3 [-]", "Weight of Φ3 (accumulated squared torque), eq. (13) [-]"),
+)
+ALPHA_MARKS: tuple[tuple[float, str], ...] = (
+    (ALPHA_LOG_OFF, "0"),
+    (-6.0, "1e-6"),
+    (-4.0, "1e-4"),
+    (-2.0, "0.01"),
+    (0.0, "1"),
+    (ALPHA_LOG_MAX, "10"),
+)
+NEXT_RUN_HINT = "Sets up the run at t = 0: applies to the next run (stop the live run first)."
+LIVE_HINT = "Applies at the next control cycle and is recorded as an event of the run."
+
+
+def set_value(handle: Any, value: Any) -> None:
+    """Assign a GUI input's value from the server (shown in every browser; no user event)."""
+    handle.value = value
+
+
+class Widgets:
+    """The panel's widgets, in three folders: Run, Live (α, K, target), Next run (Ĵ(0), ρ).
+
+    Args:
+        gui: the server's GUI API (shared by every browser).
+    """
+
+    def __init__(self, gui: viser.GuiApi) -> None:
+        self._gui = gui
+        with gui.add_folder("Run"):
+            self.status_md = gui.add_markdown("**no run** — pick a preset and press Start")
+            self.preset = gui.add_dropdown(
+                "Preset",
+                tuple(PRESETS),
+                initial_value=DEFAULT_PRESET,
+                hint="The paper's three cases; sets every field below. " + NEXT_RUN_HINT,
+            )
+            self.preset_md = gui.add_markdown(PRESETS[DEFAULT_PRESET][0])
+            self.start = gui.add_button("Start", hint="Start a real-time run of the preset")
+            self.pause = gui.add_button("Pause", hint="Hold the arm; the run keeps its state")
+            self.resume = gui.add_button("Resume")
+            self.stop = gui.add_button("Stop", hint="End the live run (status 'stopped')")
+            self.reset = gui.add_button(
+                "Reset", hint="Stop the live run, restore the preset's values, show the home pose"
+            )
+            self.message = gui.add_markdown("")
+        with gui.add_folder("Live: α, K, target"):
+            gui.add_markdown("_Apply at the next control cycle; recorded as events._")
+            self.alpha_sliders: list[viser.GuiSliderHandle[float]] = []
+            self.alpha_numbers: list[viser.GuiNumberHandle[float]] = []
+            for label, hint in ALPHA_LABELS:
+                self.alpha_sliders.append(
+                    gui.add_slider(
+                        f"log₁₀ {label.split()[0]} {label.split()[-1]}",
+                        min=ALPHA_LOG_OFF,
+                        max=ALPHA_LOG_MAX,
+                        step=ALPHA_LOG_STEP,
+                        initial_value=ALPHA_LOG_OFF,
+                        marks=ALPHA_MARKS,
+                        hint=f"{hint}; log scale, far left = 0. {LIVE_HINT}",
+                    )
+                )
+                self.alpha_numbers.append(
+                    gui.add_number(
+                        label,
+                        0.0,
+                        min=0.0,
+                        max=10.0,
+                        step=1e-7,
+                        hint=f"{hint}; exact value. {LIVE_HINT}",
+                    )
+                )
+            self.gain = gui.add_slider(
+                "K gain [-]",
+                min=0.001,
+                max=1.0,
+                step=0.001,
+                initial_value=0.05,
+                hint=f"Gain K of u = −J# K e, eq. (7) [-]. {LIVE_HINT}",
+            )
+            self.schedule = gui.add_dropdown(
+                "Target schedule",
+                SCHEDULES,
+                initial_value="paper steps",
+                hint="constant: x_d = x(0) + A; paper steps: the paper's schedule 0 → −A → +A → 0; "
+                f"sine: x(0) + A sin(2πt/period). {LIVE_HINT}",
+            )
+            self.target_px = gui.add_slider(
+                "Target A [px]",
+                min=-150.0,
+                max=150.0,
+                step=1.0,
+                initial_value=60.0,
+                hint=f"Offset, peak or amplitude of the target, from x(0) [px]. {LIVE_HINT}",
+            )
+            self.period = gui.add_number(
+                "Sine period [s]",
+                10.0,
+                min=0.5,
+                max=120.0,
+                step=0.5,
+                visible=False,
+                hint=f"Period of the sine target [s]. {LIVE_HINT}",
+            )
+        with gui.add_folder("Next run: Ĵ(0), ρ"):
+            self.next_md = gui.add_markdown("")
+            self._j0_folder = gui.add_folder("Ĵ(0) [px/deg]", expand_by_default=True)
+            self.j0: list[list[viser.GuiNumberHandle[float]]] = []
+            self.rho = gui.add_number(
+                "ρ estimator [deg²]",
+                0.5,
+                min=1e-6,
+                step=0.01,
+                hint=f"ρ of the Broyden update, eq. (3) [deg²]. {NEXT_RUN_HINT}",
+            )
+            self.duration = gui.add_number(
+                "Duration [s]",
+                30.0,
+                min=1.0,
+                max=3600.0,
+                step=1.0,
+                hint=f"Length of the run in simulated time [s]. {NEXT_RUN_HINT}",
+            )
+
+    def _new_j0_field(self, handle: viser.GuiNumberHandle[float]) -> None:
+        """Hook: called for each Ĵ(0) field created (the panel wires its callback)."""
+
+    def build_j0(self, features: list[str], joints: list[int]) -> None:
+        """One number field per entry of Ĵ(0) (features × active joints), rebuilt on a new shape."""
+        labels = [
+            [f"Ĵ(0) {f}/{JOINT_NAMES[j - 1].upper()} [px/deg]" for j in joints] for f in features
+        ]
+        if [[h.label for h in row] for row in self.j0] == labels:
+            return
+        for row in self.j0:
+            for h in row:
+                h.remove()
+        self.j0 = []
+        with self._j0_folder:
+            for row_labels in labels:
+                row = []
+                for label in row_labels:
+                    h = self._gui.add_number(
+                        label,
+                        0.0,
+                        step=0.01,
+                        hint=f"Initial Jacobian estimate [px/deg]. {NEXT_RUN_HINT}",
+                    )
+                    self._new_j0_field(h)
+                    row.append(h)
+                self.j0.append(row)
+
+    def show_values(self, v: FieldValues) -> None:
+        """Put ``v`` into every widget (server-side: no callbacks act on it)."""
+        set_value(self.preset, v.preset)
+        self.preset_md.content = PRESETS[v.preset][0] if v.preset in PRESETS else ""
+        for i, a in enumerate(v.alpha):
+            set_value(self.alpha_numbers[i], a)
+            set_value(self.alpha_sliders[i], alpha_to_slider(a))
+        set_value(self.gain, min(max(v.gain, 0.001), 1.0))
+        set_value(self.schedule, v.schedule)
+        set_value(self.target_px, min(max(v.target_px, -150.0), 150.0))
+        set_value(self.period, v.period_s)
+        self.period.visible = v.schedule == "sine"
+        self.build_j0(list(v.features), list(v.joints))
+        for row_h, row_v in zip(self.j0, v.J0, strict=True):
+            for h, value in zip(row_h, row_v, strict=True):
+                set_value(h, value)
+        set_value(self.rho, v.rho)
+        set_value(self.duration, v.duration_s)
+
+    def show_status(self, state: RunState) -> None:
+        """Show the run's status; enable the buttons that apply; lock next-run fields."""
+        if state.run_id is None:
+            text = "**no run** — pick a preset and press Start"
+        else:
+            text = f"**{state.status}** · run `{state.run_id[:8]}`"
+            if state.preset:
+                text += f" ({state.preset})"
+            if state.snapshot is not None:
+                dur = f" of {state.config.duration_s:g}" if state.config is not None else ""
+                text += f" · t = {state.snapshot.t_s:.2f}{dur} s"
+        if self.status_md.content != text:
+            self.status_md.content = text
+        enabled = button_states(state.status)
+        for name, handle in (
+            ("start", self.start),
+            ("pause", self.pause),
+            ("resume", self.resume),
+            ("stop", self.stop),
+            ("reset", self.reset),
+        ):
+            if handle.disabled == enabled[name]:
+                handle.disabled = not enabled[name]
+        locked = state.live
+        for field in [self.preset, self.rho, self.duration, *(h for r in self.j0 for h in r)]:
+            if field.disabled != locked:
+                field.disabled = locked
+        note = (
+            "_A run is live: Ĵ(0), ρ, duration and the preset set up a run at t = 0, so they "
+            "apply to the next run and are locked until this one ends._"
+            if locked
+            else "_Used by the next Start._"
+        )
+        if self.next_md.content != note:
+            self.next_md.content = note

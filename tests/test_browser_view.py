@@ -1,0 +1,209 @@
+"""The viser live view in a real headless Chromium while a real-time run is live.
+
+Checks the controls are there, changes the gain K through the page and finds the
+change stored as an event of the run, shares the state with a second browser and a
+reload, measures the stream rates with a browser connected, and saves a screenshot
+whose 3-D canvas is not blank. Needs Debian's Chromium; playwright's own browsers
+are never used.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from server.view import LiveView, ViewSettings, create_live_view
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+OUT_DIR = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir()))
+SCREENSHOT = OUT_DIR / "pa10-servo-live-view.png"
+"""Where the test leaves its screenshot (directory from PA10_SERVO_SCREENSHOT)."""
+RATES = OUT_DIR / "pa10-servo-live-view-rates.json"
+"""The stream rates measured with the browser connected."""
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.slow,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian chromium at /usr/bin/chromium"),
+]
+
+CONTROLS = [
+    "Preset",
+    "Start",
+    "Pause",
+    "Resume",
+    "Stop",
+    "Reset",
+    "log₁₀ α1 [-]",
+    "α1 manipulability Φ1 [-]",
+    "α2 joint range Φ2 [deg²]",
+    "α3 torque Φ3 [-]",
+    "K gain [-]",
+    "Target schedule",
+    "Target A [px]",
+    "ρ estimator [deg²]",
+    "Duration [s]",
+    "Ĵ(0) v/S2 [px/deg]",
+    "W1 angle and its range [deg]",
+    "Image error e [px]",
+    "Torque τ [N·m]",
+]
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def live(tmp_path: Path) -> Iterator[tuple[LiveView, Any, Any]]:
+    """A real run manager and store with the live view on a free port."""
+    from server.manager import RunManager
+    from server.store import RunStore
+
+    store = RunStore(tmp_path / "runs.sqlite3")
+    manager = RunManager(store, image_every=2)
+    manager.start()
+    view = create_live_view(manager, ViewSettings(port=0))
+    try:
+        yield view, manager, store
+    finally:
+        view.close()
+        manager.shutdown()
+        store.close()
+
+
+FIELD_JS = """(label) => {
+  const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
+  if (!l) return null;
+  let el = document.getElementById(l.htmlFor);
+  if (el && el.tagName !== 'INPUT') {
+    el = el.parentElement.querySelector('input.mantine-NumberInput-input');
+  }
+  return el ? {id: l.htmlFor, value: el.value, disabled: el.disabled} : null;
+}"""
+"""The number box of a viser input by its label (for a slider: the box beside it)."""
+
+
+def field(page: Any, label: str) -> dict[str, Any]:
+    """``{id, value, disabled}`` of the input labelled ``label`` (one round trip)."""
+    found = page.evaluate(FIELD_JS, label)
+    assert found is not None, f"no input labelled {label!r}"
+    return dict(found)
+
+
+def number_box(page: Any, label: str) -> Any:
+    """A locator of the number box of the slider or number input labelled ``label``."""
+    target = field(page, label)["id"]
+    return page.locator(f'[id="{target}"] ~ div input, input[id="{target}"]').first
+
+
+BIGGEST_CANVAS_JS = """() => {
+  const rects = [...document.querySelectorAll('canvas')].map(c => c.getBoundingClientRect());
+  const r = rects.reduce((a, b) => (b.width * b.height > a.width * a.height ? b : a));
+  return {x: r.x, y: r.y, width: r.width, height: r.height};
+}"""
+
+
+def canvas_std(page: Any) -> float:
+    """Pixel standard deviation of the largest canvas (viser's 3-D view) in a screenshot."""
+    import cv2
+
+    box = page.evaluate(BIGGEST_CANVAS_JS)
+    png = page.screenshot(path=str(SCREENSHOT))
+    img = cv2.imdecode(np.frombuffer(io.BytesIO(png).getvalue(), np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None
+    x, y, w, h = (int(box[k]) for k in ("x", "y", "width", "height"))
+    region = img[max(0, y) : y + h, max(0, x) : x + w]
+    return float(region.std())
+
+
+def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
+    from playwright.sync_api import sync_playwright
+
+    view, manager, store = live
+    from server.sim.config import preset
+
+    run_id = manager.submit(preset("case3", {"pace": "realtime", "duration_s": 90.0}), "case3")
+    wait_for(lambda: view.state.status == "running", 20, "the run to be live")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(view.url)
+            page.get_by_text("K gain [-]").first.wait_for(timeout=20_000)
+            text = wait_for(
+                lambda: (t := page.evaluate("document.body.innerText")) and "Torque" in t and t,
+                20,
+                "the plots",
+            )
+            missing = [c for c in CONTROLS if c not in text]
+            assert not missing, f"controls missing from the page: {missing}"
+            assert page.get_by_role("button", name="Reset", exact=True).count() == 1
+            assert field(page, "ρ estimator [deg²]")["disabled"]  # next run only
+            assert "apply to the next run" in text
+
+            # stream rates with a browser connected
+            wait_for(lambda: view.stats()["clients"] >= 1, 10, "the browser to connect")
+            time.sleep(5.5)  # the rates are averages over the last 5 s
+            rates = view.stats()
+            RATES.write_text(json.dumps(rates, indent=2))
+            print(f"\nlive view rates with a browser connected: {rates}")
+            # every cycle the run publishes is drawn (1/T = 29.4 Hz unless the VM lags)
+            assert rates["poses_hz"] >= 0.95 * rates["snapshots_hz"] - 0.5, rates
+            assert rates["poses_hz"] >= 20.0, rates
+            # every 2nd cycle carries an image: 14.7 Hz; ≥ 10 Hz unless the run itself lags
+            assert rates["image_hz"] >= 10.0 or rates["snapshots_hz"] < 25.0, rates
+
+            # the gain through the GUI, recorded as an event of the run
+            box = number_box(page, "K gain [-]")
+            box.fill("0.12", force=True)  # a real input event; skip waiting for a still frame
+            box.press("Enter")
+            wait_for(
+                lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
+                10,
+                "the gain change stored as an event",
+            )
+            wait_for(lambda: manager.snapshot(run_id).gain == 0.12, 5, "the run to use K")
+
+            # the 3-D canvas is drawn (viser fades in; SwiftShader is slow)
+            std = wait_for(lambda: (s := canvas_std(page)) > 25.0 and s, 20, "a drawn canvas")
+            print(f"3-D canvas pixel std {std:.1f}; screenshot {SCREENSHOT}")
+
+            # shared with a second browser, and kept over a reload
+            other = browser.new_page(viewport={"width": 800, "height": 600})
+            other.goto(view.url)
+            other.get_by_text("K gain [-]").first.wait_for(timeout=20_000)
+            wait_for(lambda: field(other, "K gain [-]")["value"] == "0.12", 10, "K")
+            other.close()
+            page.reload()
+            page.get_by_text("K gain [-]").first.wait_for(timeout=20_000)
+            wait_for(lambda: field(page, "K gain [-]")["value"] == "0.12", 10, "K")
+            assert view.state.status == "running"
+        finally:
+            browser.close()

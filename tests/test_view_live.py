@@ -1,0 +1,360 @@
+"""The live view on a running ServoRun: port pinning, following the run, controls → events."""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import mujoco
+import numpy as np
+import pytest
+import viser
+
+from server.sim.config import PRESETS
+from server.view import LiveView, ViewError, ViewPortInUse, ViewSettings, create_live_view
+from server.view.fields import slider_to_alpha
+from server.view.geoms import body_poses
+from server.view.gui import ControlPanel
+from server.view.runs import RunCatalog, RunState, button_states
+from server.view.server import port_is_free, start_viser
+from server.view.view import RateMeter
+from tests.test_view_fakes import FakeManager, quick_config
+
+
+def wait_for(cond: Callable[[], object], timeout_s: float = 10.0, what: str = "") -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what or cond}")
+
+
+def user_sets(handle: Any, value: Any) -> None:
+    """What a browser does: change the value, then the callbacks run with a client id."""
+    handle._impl.value = value
+    for cb in list(handle._impl.update_cb):
+        cb(viser.GuiEvent(client=None, client_id=7, target=handle))
+
+
+def user_clicks(button: Any) -> None:
+    for cb in list(button._impl.update_cb):
+        cb(viser.GuiEvent(client=None, client_id=7, target=button))
+
+
+@pytest.fixture
+def manager() -> Iterator[FakeManager]:
+    m = FakeManager()
+    yield m
+    m.shutdown()
+
+
+@pytest.fixture
+def view(manager: FakeManager) -> Iterator[LiveView]:
+    v = create_live_view(manager, ViewSettings(port=0))
+    yield v
+    v.close()
+
+
+def set_events(manager: FakeManager, run_id: str) -> list[dict[str, Any]]:
+    return [e.payload for e in manager.events[run_id] if e.kind == "set"]
+
+
+# --- the server ---------------------------------------------------------------------
+def test_a_taken_port_fails_clearly_and_never_drifts(manager: FakeManager) -> None:
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        port = holder.getsockname()[1]
+        assert not port_is_free("127.0.0.1", port)
+        with pytest.raises(ViewPortInUse, match=f"port {port} on 127.0.0.1 is already in use"):
+            start_viser("127.0.0.1", port)
+        with pytest.raises(ViewPortInUse, match=str(port)):
+            LiveView(manager, ViewSettings(port=port))
+
+
+def test_the_view_listens_on_exactly_the_requested_port(manager: FakeManager) -> None:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    v = LiveView(manager, ViewSettings(port=port))
+    try:
+        assert v.port == port and v.url == f"http://127.0.0.1:{port}"
+        assert not port_is_free("127.0.0.1", port)
+    finally:
+        v.close()
+        v.close()  # idempotent
+    assert wait_for(lambda: port_is_free("127.0.0.1", port), 5.0, "the port to be released")
+
+
+def test_a_non_loopback_host_is_refused_without_explicit_permission(manager: FakeManager) -> None:
+    with pytest.raises(ViewError, match="no authentication"):
+        LiveView(manager, ViewSettings(host="0.0.0.0", port=0))
+
+
+def test_settings_are_read_from_the_app_settings() -> None:
+    class AppSettings:
+        view_host = "127.0.0.1"
+        view_port = 8123
+        allow_remote_without_token = False
+
+    class OtherNames:
+        viser_host = "localhost"
+        viser_port = 0
+
+    assert ViewSettings.from_settings(AppSettings()) == ViewSettings(port=8123)
+    assert ViewSettings.from_settings(OtherNames()) == ViewSettings(host="localhost", port=0)
+
+
+def test_rate_meter() -> None:
+    meter = RateMeter(window_s=2.0)
+    for i in range(60):
+        meter.tick(i / 30)
+    assert meter.rate_hz(2.0) == pytest.approx(30.0, abs=0.5)
+    assert meter.rate_hz(10.0) == 0.0
+
+
+def test_button_states() -> None:
+    assert button_states("none") == dict(
+        start=True, pause=False, resume=False, stop=False, reset=True
+    )
+    assert button_states("running")["pause"] and not button_states("running")["start"]
+    assert button_states("paused")["resume"] and button_states("paused")["stop"]
+    assert button_states("finished")["start"]
+
+
+# --- following a run ------------------------------------------------------------------
+def test_the_view_follows_the_live_run_and_draws_its_poses(
+    manager: FakeManager, view: LiveView
+) -> None:
+    run_id = manager.submit(quick_config(duration_s=20.0), preset="case3")
+    wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, what="an image")
+    assert view.state.run_id == run_id and view.state.preset == "case3"
+    wait_for(lambda: len(view.history) > 10, what="ten plotted cycles")
+    manager.pause(run_id)
+    wait_for(lambda: view.state.status == "paused", what="paused")
+    time.sleep(0.2)
+    snap = manager.snapshot(run_id)
+    assert snap is not None
+    poses = body_poses(view.model, mujoco.MjData(view.model), snap.qpos)
+    for b, frame in enumerate(view.scene._frames):
+        # viser (and the view) skip changes within np.allclose of the last pose sent
+        np.testing.assert_allclose(frame.position, poses.pos_m[b], rtol=1e-5, atol=1e-8)
+        np.testing.assert_allclose(frame.wxyz, poses.wxyz[b], rtol=1e-5, atol=1e-8)
+    assert view.plots.layout is not None
+    assert view.panel.pause.disabled and not view.panel.resume.disabled
+    manager.resume(run_id)
+    wait_for(lambda: view.state.status == "running", what="running again")
+    manager.stop(run_id)
+    wait_for(lambda: view.state.status == "stopped", what="stopped")
+    wait_for(lambda: not view.panel.start.disabled, what="Start enabled")
+
+
+def test_gui_gain_change_is_a_patch_recorded_as_one_event(
+    manager: FakeManager, view: LiveView
+) -> None:
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    wait_for(lambda: view.state.status == "running", what="running")
+    for value in (0.08, 0.09, 0.1, 0.11, 0.12):  # a drag: debounced into one change
+        user_sets(view.panel.gain, value)
+        time.sleep(0.02)
+    wait_for(lambda: set_events(manager, run_id), what="the set event")
+    time.sleep(0.4)
+    assert set_events(manager, run_id) == [{"gain": 0.12}]
+    wait_for(lambda: (s := manager.snapshot(run_id)) is not None and s.gain == 0.12)
+
+
+def test_alpha_slider_is_log_scale_and_its_number_follows(
+    manager: FakeManager, view: LiveView
+) -> None:
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    wait_for(lambda: view.state.status == "running", what="running")
+    user_sets(view.panel.alpha_sliders[0], -2.0)
+    assert view.panel.alpha_numbers[0].value == 0.01
+    wait_for(lambda: set_events(manager, run_id), what="the alpha event")
+    assert set_events(manager, run_id) == [{"alpha": [0.01, 2e-5, 1.0]}]
+    user_sets(view.panel.alpha_numbers[2], 0.5)
+    assert view.panel.alpha_sliders[2].value == pytest.approx(np.log10(0.5), abs=0.03)
+    wait_for(lambda: len(set_events(manager, run_id)) == 2, what="the second event")
+    assert set_events(manager, run_id)[1] == {"alpha": [0.01, 2e-5, 0.5]}
+    assert slider_to_alpha(view.panel.alpha_sliders[1].value) == pytest.approx(2e-5, rel=0.01)
+
+
+def test_target_changes_live_and_invalid_values_are_reported(
+    manager: FakeManager, view: LiveView
+) -> None:
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    wait_for(lambda: view.state.status == "running", what="running")
+    user_sets(view.panel.schedule, "constant")
+    user_sets(view.panel.target_px, -20.0)
+    wait_for(lambda: set_events(manager, run_id), what="the target event")
+    (payload,) = set_events(manager, run_id)
+    assert payload["target"]["schedule"] == {"kind": "constant", "offset_px": [-20.0]}
+    user_sets(view.panel.alpha_numbers[0], -1.0)  # below the field's minimum
+    wait_for(lambda: "⚠" in view.panel.message_text, what="an error message")
+    assert "alpha" in view.panel.message_text
+
+
+def test_next_run_fields_are_locked_while_running_and_say_why(
+    manager: FakeManager, view: LiveView
+) -> None:
+    panel = view.panel
+    assert not panel.rho.disabled and not panel.preset.disabled
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: panel.rho.disabled and "next run" in panel.next_md.content, what="locked")
+    assert panel.preset.disabled and panel.duration.disabled
+    assert all(h.disabled for row in panel.j0 for h in row)
+    assert "next run" in (panel.rho.hint or "") and "next run" in panel.next_md.content
+    assert panel.start.disabled
+    manager.stop(run_id)
+    wait_for(lambda: not panel.rho.disabled, what="unlocked fields")
+
+
+def test_start_submits_a_realtime_run_of_the_preset_with_the_gui_values(
+    manager: FakeManager, view: LiveView
+) -> None:
+    panel = view.panel
+    user_sets(panel.preset, "case2")
+    assert panel.alpha_numbers[2].value == 1.0 and panel.alpha_numbers[1].value == 0.0
+    user_sets(panel.rho, 0.25)
+    user_sets(panel.duration, 5.0)
+    user_sets(panel.j0[0][0], -8.0)
+    user_clicks(panel.start)
+    kind, config = manager.calls[-1]
+    assert kind == "submit"
+    assert config.pace == "realtime" and config.rho == 0.25 and config.duration_s == 5.0
+    assert config.J0 == [[-8.0, -1.0]] and config.alpha == PRESETS["case2"][1].alpha
+    run_id = manager.live_run_id()
+    assert run_id is not None and manager.presets[run_id] == "case2"
+    wait_for(lambda: view.state.status == "running", what="running")
+    user_clicks(panel.start)  # a second start while live: refused, said why
+    assert "stop it first" in panel.message_text
+    user_clicks(panel.pause)
+    wait_for(lambda: view.state.status == "paused", what="paused")
+    user_clicks(panel.resume)
+    wait_for(lambda: view.state.status == "running", what="running again")
+    user_clicks(panel.stop)
+    wait_for(lambda: view.state.status == "stopped", what="stopped")
+    kinds = [e.kind for e in manager.events[run_id]]
+    assert kinds == ["pause", "resume", "stop"]
+
+
+def test_reset_stops_the_run_and_restores_the_preset(manager: FakeManager, view: LiveView) -> None:
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    wait_for(lambda: view.state.status == "running", what="running")
+    user_sets(view.panel.gain, 0.2)
+    user_clicks(view.panel.reset)
+    wait_for(lambda: view.state.run_id is None, what="the view to let go of the run")
+    wait_for(lambda: manager.status[run_id] == "stopped", what="stopped")
+    assert view.panel.gain.value == PRESETS["case3"][1].gain
+    home = view.model.key("home").qpos
+    poses = body_poses(view.model, mujoco.MjData(view.model), home)
+    np.testing.assert_allclose(view.scene._frames[-2].position, poses.pos_m[-2], atol=1e-6)
+    assert len(view.history) == 0
+
+
+def test_a_panel_adopts_gain_changed_elsewhere() -> None:
+    class Manager(FakeManager):
+        pass
+
+    m = Manager()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        panel = ControlPanel(server.gui, m, RunCatalog(m))
+        run_id = m.submit(quick_config(feature_source="projection", duration_s=3.0))
+        snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
+        panel.sync(RunState(run_id, "running", snap))
+        m.patch(run_id, {"gain": 0.3})  # e.g. from the REST API
+        wait_for(lambda: (s := m.snapshot(run_id)) is not None and s.gain == 0.3, what="K")
+        panel.sync(RunState(run_id, "running", m.snapshot(run_id)))
+        assert panel.gain.value == 0.3 and panel.values().gain == 0.3
+        assert panel.flush(time.monotonic() + 10) == []  # nothing of its own to send
+        # with the run's current config, the target is followed too
+        target = {"schedule": {"kind": "sine", "amplitude_px": [15.0], "period_s": 4.0}}
+        config = m.patch(run_id, {"target": target})
+        panel.sync(RunState(run_id, "running", m.snapshot(run_id), config))
+        assert (panel.schedule.value, panel.target_px.value, panel.period.value) == (
+            "sine",
+            15.0,
+            4.0,
+        )
+        assert panel.period.visible
+    finally:
+        server.stop()
+        m.shutdown()
+
+
+# --- with the real run manager and app --------------------------------------------------
+def test_with_the_real_manager_gui_changes_are_stored_as_events(tmp_path: Any) -> None:
+    from server.manager import RunManager
+    from server.store import RunStore
+
+    store = RunStore(tmp_path / "runs.sqlite3")
+    manager = RunManager(store, image_every=2)
+    manager.start()
+    view = create_live_view(manager, ViewSettings(port=0))
+    try:
+        user_sets(view.panel.duration, 20.0)
+        user_clicks(view.panel.start)
+        wait_for(lambda: view.state.status == "running", 20.0, "running")
+        run_id = view.state.run_id
+        assert run_id is not None and view.state.preset == "case3"
+        wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, 10.0, "an image")
+        user_sets(view.panel.gain, 0.12)
+        wait_for(
+            lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
+            10.0,
+            "the stored event",
+        )
+        user_clicks(view.panel.pause)
+        wait_for(lambda: view.state.status == "paused", 10.0, "paused")
+        user_clicks(view.panel.stop)
+        wait_for(lambda: view.state.status == "stopped", 10.0, "stopped")
+        assert [e.kind for e in store.events(run_id)] == ["set", "pause", "stop"]
+    finally:
+        view.close()
+        manager.shutdown()
+        store.close()
+
+
+def test_the_app_starts_and_closes_the_view(tmp_path: Any) -> None:
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    settings = Settings(data_dir=tmp_path / "data", web_dir=None, view_port=port)
+    app = create_app(settings, view_factory=create_live_view)
+    with TestClient(app):
+        view = app.state.view
+        assert isinstance(view, LiveView) and view.port == port
+        assert not port_is_free("127.0.0.1", port)
+    assert wait_for(lambda: port_is_free("127.0.0.1", port), 5.0, "the port to be released")
+
+
+def test_a_run_of_another_shape_is_shown_with_its_own_fields(
+    manager: FakeManager, view: LiveView
+) -> None:
+    config = quick_config(
+        feature_source="projection",
+        active_joints=[2, 4, 6],
+        J0=[[-10.0, -3.0, -1.0]],
+        joint_ranges_deg={},
+    )
+    manager.submit(config, preset="case3")  # e.g. through the REST API
+    wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: len(view.panel.j0[0]) == 3, what="three Ĵ(0) fields")
+    assert [h.label for h in view.panel.j0[0]] == [
+        "Ĵ(0) v/S2 [px/deg]",
+        "Ĵ(0) v/E1 [px/deg]",
+        "Ĵ(0) v/W1 [px/deg]",
+    ]
+    wait_for(lambda: view.plots.layout is not None and view.plots.layout.joints == (2, 4, 6))

@@ -1,0 +1,140 @@
+"""Plot buffers and layout: rows from snapshots, a bounded history over simulated time."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from server.sim.run import Snapshot
+from server.view.plots import History, LivePlots, PlotLayout, plot_specs
+
+
+def snap(t_s: float = 0.0, **changes: object) -> Snapshot:
+    base: dict[str, object] = dict(
+        k=round(t_s / 0.034),
+        t_s=t_s,
+        theta_deg=np.array([0.0, 30.0, 0.0, 10.0, 0.0, 50.0, 0.0]),
+        tau_Nm=np.arange(7, dtype=float),
+        qpos=np.zeros(7),
+        x_px=np.array([120.0]),
+        xd_px=np.array([100.0]),
+        e_px=np.array([20.0]),
+        tracked_xy_px=np.array([160.0, 120.0]),
+        truth_xy_px=np.array([160.0, 120.0]),
+        jhat=np.array([[-10.0, -1.0]]),
+        jtrue=np.array([[-11.0, -5.5]]),
+        phi=np.array([[2.0, 0.1], [0.1, 3.0]]),
+        u_deg=np.zeros(2),
+        track_score=1.0,
+        image=None,
+        active_joints=(2, 6),
+        joint_ranges_deg={"w1": (47.0, 53.0)},
+        alpha=(0.0, 2e-5, 1.0),
+        gain=0.05,
+    )
+    base.update(changes)
+    return Snapshot(**base)  # type: ignore[arg-type]
+
+
+def test_row_holds_the_plotted_values_by_name() -> None:
+    layout = PlotLayout.of(snap(), axes=[1])
+    assert layout == PlotLayout((2, 6), 1, (6,), ("v",))
+    cols = layout.columns()
+    row = layout.row(snap())
+    assert row.shape == (layout.width,) == (len(cols),)
+    assert row[cols["theta_S2"]] == 30.0 and row[cols["theta_W1"]] == 50.0
+    assert np.isnan(row[cols["lo_S2"]]) and np.isnan(row[cols["hi_S2"]])
+    assert (row[cols["lo_W1"]], row[cols["hi_W1"]]) == (47.0, 53.0)
+    assert row[cols["e_v"]] == 20.0
+    assert (row[cols["Jhat_v_S2"]], row[cols["Jhat_v_W1"]]) == (-10.0, -1.0)
+    assert (row[cols["J_v_S2"]], row[cols["J_v_W1"]]) == (-11.0, -5.5)
+    assert (row[cols["Phi_S2"]], row[cols["Phi_W1"]]) == (2.0, 3.0)
+    assert (row[cols["tau_S2"]], row[cols["tau_W1"]]) == (1.0, 5.0)
+
+
+def test_a_snapshot_of_another_shape_is_refused() -> None:
+    layout = PlotLayout.of(snap())
+    other = snap(
+        x_px=np.array([1.0, 2.0]),
+        e_px=np.array([1.0, 2.0]),
+        xd_px=np.zeros(2),
+        jhat=np.zeros((2, 2)),
+        jtrue=np.zeros((2, 2)),
+    )
+    assert PlotLayout.of(other) != layout
+    with pytest.raises(ValueError, match="does not match the plot layout"):
+        layout.row(other)
+
+
+def test_plots_show_each_joint_with_its_range_and_the_paper_quantities() -> None:
+    specs = plot_specs(PlotLayout.of(snap(), axes=[1]))
+    titles = [s.title for s in specs]
+    assert titles[0] == "S2 angle [deg]"
+    assert titles[1] == "W1 angle and its range [deg]"
+    assert [c for c, *_ in specs[1].series] == ["theta_W1", "lo_W1", "hi_W1"]
+    assert any("Ĵ" in t for t in titles) and any("Φ" in t for t in titles)
+    assert any("N·m" in t for t in titles) and any("[px]" in t for t in titles)
+    phi = next(s for s in specs if "Φ" in s.title)
+    assert phi.log_y
+    jac = next(s for s in specs if "Ĵ" in s.title)
+    assert [dashed for *_, dashed in jac.series] == [False, True, False, True]
+
+
+def test_history_keeps_the_last_window_of_simulated_time() -> None:
+    h = History(window_s=1.0)
+    for k in range(100):
+        assert h.append(k * 0.034, np.array([k]))
+    t, rows = h.arrays(1)
+    assert t[-1] == pytest.approx(99 * 0.034)
+    assert t[0] >= t[-1] - 1.0 - 1e-9
+    assert t[0] - 0.034 < t[-1] - 1.0
+    np.testing.assert_array_equal(rows[:, 0], np.round(t / 0.034))
+
+
+def test_history_ignores_a_repeated_snapshot_and_restarts_on_a_new_run() -> None:
+    h = History(window_s=30.0)
+    h.append(1.0, np.array([1.0]))
+    assert not h.append(1.0, np.array([1.0]))
+    h.append(2.0, np.array([2.0]))
+    assert len(h) == 2
+    h.append(0.0, np.array([0.0]))  # time went back: a new run
+    t, rows = h.arrays(1)
+    assert t.tolist() == [0.0] and rows.tolist() == [[0.0]]
+
+
+def test_history_is_bounded_in_rows_too() -> None:
+    h = History(window_s=30.0, max_rows=10)
+    for k in range(50):
+        h.append(k * 1e-3, np.zeros(2))
+    assert len(h) == 10
+    assert h.arrays(2)[1].shape == (10, 2)
+    with pytest.raises(ValueError, match="window_s"):
+        History(window_s=0.0)
+
+
+def test_empty_history_gives_empty_arrays() -> None:
+    t, rows = History().arrays(5)
+    assert t.shape == (0,) and rows.shape == (0, 5)
+
+
+def test_live_plots_rebuild_only_for_a_new_layout() -> None:
+    viser = pytest.importorskip("viser")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        folder = server.gui.add_folder("plots")
+        plots = LivePlots(server.gui, folder)
+        layout = PlotLayout.of(snap(), axes=[1])
+        assert plots.ensure(layout)
+        assert not plots.ensure(layout)
+        h = History()
+        for k in range(5):
+            h.append(k * 0.034, layout.row(snap(k * 0.034)))
+        plots.update(h)
+        handle, _ = plots._handles[0]
+        t, theta = handle.data
+        np.testing.assert_allclose(t, np.arange(5) * 0.034)
+        np.testing.assert_allclose(theta, 30.0)
+        assert handle.scales is not None and handle.scales["x"]["time"] is False
+        assert plots.ensure(PlotLayout.of(snap(active_joints=(2, 6), joint_ranges_deg={})))
+    finally:
+        server.stop()

@@ -1,0 +1,176 @@
+"""The 3-D scene: the MJCF's own geoms, poses by forward kinematics of Snapshot.qpos, the camera."""
+
+from __future__ import annotations
+
+import cv2
+import mujoco
+import numpy as np
+import pytest
+
+from server.sim.camera import project_point
+from server.sim.plant import DEFAULT_SCENE, MODELS_DIR, Plant
+from server.view.geoms import (
+    VISIBLE_GROUPS,
+    body_poses,
+    camera_spec,
+    geom_world_pose,
+    visual_geoms,
+)
+from server.view.scene import TEXTURE_FACE_WXYZ, ArmScene
+
+
+def quat_mat(q: np.ndarray | tuple[float, ...]) -> np.ndarray:
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(q, dtype=float))
+    return out.reshape(3, 3)
+
+
+@pytest.fixture(scope="module")
+def model() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(DEFAULT_SCENE))
+
+
+def moved_plant() -> Plant:
+    """The run's plant after some motion of every joint."""
+    plant = Plant(active_joints=(1, 2, 3, 4, 5, 6, 7))
+    plant.command_velocity([10.0, -8.0, 15.0, 12.0, -20.0, 25.0, 30.0])
+    plant.advance(0.5)
+    return plant
+
+
+def test_visual_geoms_are_the_default_visible_groups_of_the_mjcf(model: mujoco.MjModel) -> None:
+    specs = visual_geoms(model)
+    expected = [g for g in range(model.ngeom) if model.geom_group[g] in VISIBLE_GROUPS]
+    assert [s.geom_id for s in specs] == expected
+    assert all(model.geom_group[s.geom_id] != 3 for s in specs)  # no collision capsules
+    kinds = {s.kind for s in specs}
+    assert kinds == {"plane", "cylinder", "box"}
+    for s in specs:
+        np.testing.assert_allclose(s.size_m, model.geom_size[s.geom_id])
+        np.testing.assert_allclose(s.pos_m, model.geom_pos[s.geom_id])
+        assert not s.pos_m.flags.writeable
+
+
+def test_colours_come_from_the_materials(model: mujoco.MjModel) -> None:
+    by_name = {
+        mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, s.geom_id): s
+        for s in visual_geoms(model)
+    }
+    lens = by_name["camera_lens"]
+    mat = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, "blue")
+    np.testing.assert_allclose(lens.rgba, model.mat_rgba[mat], atol=1e-6)
+
+
+def test_the_marker_texture_is_the_png(model: mujoco.MjModel) -> None:
+    marker = next(s for s in visual_geoms(model) if s.geom_id == model.geom("marker").id)
+    assert marker.texture is not None
+    png = cv2.imread(str(MODELS_DIR / "pa10" / "assets" / "marker.png"))
+    np.testing.assert_array_equal(marker.texture, png)
+
+
+def test_geom_poses_for_a_snapshot_match_mujoco_forward_kinematics(model: mujoco.MjModel) -> None:
+    plant = moved_plant()
+    mujoco.mj_forward(plant.model, plant.data)
+    view_data = mujoco.MjData(model)  # the view's own copy, never the run's
+    poses = body_poses(model, view_data, plant.data.qpos.copy())
+    for spec in visual_geoms(model):
+        pos, rot = geom_world_pose(spec, poses)
+        np.testing.assert_allclose(pos, plant.data.geom_xpos[spec.geom_id], atol=1e-9)
+        np.testing.assert_allclose(rot, plant.data.geom_xmat[spec.geom_id].reshape(3, 3), atol=1e-9)
+
+
+def test_body_poses_rejects_a_wrong_qpos(model: mujoco.MjModel) -> None:
+    with pytest.raises(ValueError, match="qpos: expected shape"):
+        body_poses(model, mujoco.MjData(model), np.zeros(3))
+
+
+def test_the_frustum_frame_projects_like_the_hand_camera(model: mujoco.MjModel) -> None:
+    plant = moved_plant()
+    m, d = plant.model, plant.data
+    mujoco.mj_forward(m, d)
+    cam = camera_spec(model, "hand_camera")
+    poses = body_poses(model, mujoco.MjData(model), d.qpos.copy())
+    r_body = quat_mat(poses.wxyz[cam.body_id])
+    center = poses.pos_m[cam.body_id] + r_body @ cam.pos_m
+    r_cv = r_body @ quat_mat(cam.wxyz_cv)  # columns: image right, image down, forward
+    target = d.site_xpos[m.site("target_marker").id]
+    # the point 0.6 m straight ahead of the camera, and the marker
+    for p in (center + 0.6 * r_cv[:, 2], target):
+        x, y, z = r_cv.T @ (p - center)
+        f = 0.5 * 240 / np.tan(cam.fovy_rad / 2)
+        uv = np.array([159.5 + f * x / z, 119.5 + f * y / z])
+        np.testing.assert_allclose(uv, project_point(m, d, "hand_camera", p), atol=1e-6)
+
+
+def test_camera_spec_names_a_missing_camera(model: mujoco.MjModel) -> None:
+    with pytest.raises(ValueError, match="no camera named 'nope'"):
+        camera_spec(model, "nope")
+
+
+def test_the_marker_image_faces_the_camera_as_mujoco_renders_it(model: mujoco.MjModel) -> None:
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+    g = model.geom("marker").id
+    r_img = data.geom_xmat[g].reshape(3, 3) @ quat_mat(TEXTURE_FACE_WXYZ)
+    r_cam = data.cam_xmat[model.camera("hand_camera").id].reshape(3, 3)
+    np.testing.assert_allclose(r_img[:, 0], r_cam[:, 0], atol=1e-6)  # image right
+    np.testing.assert_allclose(r_img[:, 1], -r_cam[:, 1], atol=1e-6)  # image down
+    cols = np.array([[0, 0, -1], [1, 0, 0], [0, -1, 0]], dtype=float)
+    np.testing.assert_allclose(quat_mat(TEXTURE_FACE_WXYZ), cols, atol=1e-12)
+
+
+TINY = """
+<mujoco>
+  <asset>
+    <mesh name="tet" vertex="0 0 0  0.1 0 0  0 0.1 0  0 0 0.1"/>
+  </asset>
+  <worldbody>
+    <geom type="plane" size="1 1 0.1" rgba="0.2 0.2 0.2 1"/>
+    <body name="a">
+      <joint type="hinge" axis="0 0 1"/>
+      <geom type="capsule" size="0.02 0.1" rgba="1 0 0 1"/>
+      <geom type="ellipsoid" size="0.02 0.03 0.04" rgba="0 1 0 0.5"/>
+      <geom type="sphere" size="0.03" pos="0 0 0.2"/>
+      <geom type="mesh" mesh="tet"/>
+      <geom type="box" size="0.1 0.1 0.1" group="3"/>
+      <camera name="cam" pos="0 0 0.3"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_every_primitive_kind_is_drawn() -> None:
+    viser = pytest.importorskip("viser")
+    m = mujoco.MjModel.from_xml_string(TINY)
+    specs = visual_geoms(m)
+    assert [s.kind for s in specs] == ["plane", "capsule", "ellipsoid", "sphere", "mesh"]
+    mesh = specs[-1]
+    assert mesh.mesh_vertices_m is not None and mesh.mesh_faces is not None
+    assert mesh.mesh_faces.shape == (4, 3)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = ArmScene(server, m, camera="cam", image_size_px=(64, 48))
+        d = mujoco.MjData(m)
+        poses = body_poses(m, d, np.array([0.3]))
+        assert scene.set_poses(poses) == 2  # world + body a, first time
+        assert scene.set_poses(poses) == 0  # nothing moved
+        poses2 = body_poses(m, d, np.array([0.4]))
+        assert scene.set_poses(poses2) == 1
+        scene.set_camera_image(np.zeros((48, 64, 3), dtype=np.uint8))
+    finally:
+        server.stop()
+
+
+def test_the_pa10_scene_builds_one_frame_per_body(model: mujoco.MjModel) -> None:
+    viser = pytest.importorskip("viser")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = ArmScene(server, model)
+        assert scene.body_names[:3] == ["world", "base", "s1_link"]
+        assert "target" in scene.body_names
+        poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos.copy())
+        assert scene.set_poses(poses) == model.nbody
+    finally:
+        server.stop()
