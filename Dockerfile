@@ -34,8 +34,9 @@ RUN make setup \
     && chown 10001:10001 /data
 
 # Inside the container only, bind every interface: the published ports decide who can connect
-# (publish on 127.0.0.1 as above), hence --allow-remote-without-token below; give the container
-# PA10_SERVO_TOKEN (docker run -e) to require a token for every change instead.
+# (publish on 127.0.0.1 as above), hence --allow-remote-without-token below. PA10_SERVO_TOKEN
+# (docker run -e) guards the REST API's changes; the live view on 8080 has no authentication,
+# so never publish 8080 beyond 127.0.0.1.
 ENV PATH=/app/.venv/bin:$PATH \
     HOME=/home/pa10 \
     PA10_SERVO_HOST=0.0.0.0 \

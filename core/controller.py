@@ -264,11 +264,12 @@ class ServoController:
                     continue
                 lo, hi = r
                 target = theta[i] + u[i]
-                if target > hi or target < lo:
-                    bound = hi if target > hi else lo
-                    room = bound - theta[i]
-                    # already beyond the limit and pushing further: hold still
-                    u[i] = room if room * u[i] > 0 else 0.0
+                if lo <= theta[i] <= hi:
+                    if target > hi or target < lo:  # would cross: stop at the limit
+                        u[i] = (hi if target > hi else lo) - theta[i]
+                        over.append(i)
+                elif (theta[i] > hi) == (u[i] > 0) and u[i] != 0.0:
+                    u[i] = 0.0  # already beyond a limit and pushing further out: hold
                     over.append(i)
             if not over:
                 break

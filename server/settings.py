@@ -86,10 +86,23 @@ class Settings(BaseSettings):
         return self.data_dir / DB_FILE
 
     def bind_problem(self) -> str | None:
-        """Why binding to ``host`` is refused (non-loopback without a token), else None."""
-        if is_loopback(self.host) or self.token is not None or self.allow_remote_without_token:
+        """Why the bind addresses are refused, else None.
+
+        A non-loopback REST ``host`` needs a token (or the force flag). The live view has
+        no authentication at all, so a non-loopback ``view_host`` always needs the force
+        flag, token or not.
+        """
+        if self.allow_remote_without_token:
             return None
-        return (
-            f"refusing to listen on {self.host!r} without an API token: set PA10_SERVO_TOKEN, "
-            "bind to 127.0.0.1, or pass --allow-remote-without-token"
-        )
+        if not is_loopback(self.host) and self.token is None:
+            return (
+                f"refusing to listen on {self.host!r} without an API token: set "
+                "PA10_SERVO_TOKEN, bind to 127.0.0.1, or pass --allow-remote-without-token"
+            )
+        if self.view_enabled and not is_loopback(self.view_host):
+            return (
+                f"refusing to serve the live view on {self.view_host!r}: it has no "
+                "authentication (anyone reaching it controls runs); bind it to 127.0.0.1, "
+                "use --no-view, or pass --allow-remote-without-token"
+            )
+        return None

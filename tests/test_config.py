@@ -43,6 +43,23 @@ def test_every_field_documents_its_unit_or_meaning() -> None:
         ({"control_period_s": 0.0345}, ""),
         ({"pace": "slow"}, "pace"),
         ({"no_such_field": 1}, "no_such_field"),
+        ({"J0": [[0.0, 0.0]]}, ""),
+        ({"phi2_cap": 1e-4}, ""),
+        ({"W_diag": [0.0, 0.0]}, ""),
+        ({"image_width_px": 1280}, "image_width_px"),
+        (
+            {
+                "target": {
+                    "schedule": {
+                        "kind": "sine",
+                        "amplitude_px": [5.0],
+                        "offset_px": [1.0, 2.0],
+                        "period_s": 1.0,
+                    }
+                }
+            },
+            "",
+        ),
     ],
 )
 def test_bad_values_are_rejected_naming_the_field(overrides: dict, field: str) -> None:

@@ -196,6 +196,25 @@ def test_strict_limits_hands_the_blocked_joint_task_to_the_other() -> None:
     assert rec.limit_scale == 1.0
 
 
+def test_strict_limits_let_a_joint_outside_its_range_move_back_unchanged() -> None:
+    est = JacobianEstimator(np.array([[-10.0, -1.0]]), rho=0.5)
+    free = ServoController(est, gain=0.05, alpha=CASE1, joint_ranges_deg=[None, (55.0, 60.0)])
+    est2 = JacobianEstimator(np.array([[-10.0, -1.0]]), rho=0.5)
+    strict = ServoController(
+        est2, gain=0.05, alpha=CASE1, joint_ranges_deg=[None, (55.0, 60.0)], strict_limits=True
+    )
+    # θ6 = 50 is below the range; the task moves it up (back toward the range)
+    a = free.step(obs(110.0, 100.0, (30.0, 50.0))).u_deg
+    b = strict.step(obs(110.0, 100.0, (30.0, 50.0)))
+    assert a[1] > 0
+    np.testing.assert_allclose(b.u_deg, a)
+    assert b.clamped == ()
+    # pushing further out instead: held, and S2 takes the whole task
+    c = strict.step(obs(90.0, 100.0, (30.0, 50.0)))
+    assert c.u_deg[1] == 0.0 and c.clamped == (1,)
+    assert float((c.jhat @ c.u_deg)[0]) == pytest.approx(0.05 * 10.0)
+
+
 def test_importing_core_loads_no_simulator_or_web_stack() -> None:
     code = (
         "import sys, core; bad = [m for m in ('mujoco', 'viser', 'fastapi', 'cv2', 'server')"

@@ -49,6 +49,25 @@ def test_every_servo_holds_home_under_gravity(plant: Plant) -> None:
     assert plant.warnings() == {}
 
 
+def test_servos_are_stiff_under_a_changed_gravity_load(plant: Plant) -> None:
+    """After a 5° shoulder move the load changes; stiff servos hold the new pose.
+
+    (The equilibrium reset makes holding *home* trivial, so this checks stiffness.)
+    """
+    start = plant.theta_deg()
+    plant.command_velocity([5.0, 0.0])
+    plant.advance(1.0)
+    plant.command_velocity([0.0, 0.0])
+    plant.advance(0.5)
+    moved = plant.theta_deg()
+    plant.advance(5.0)
+    held = plant.theta_deg()
+    assert moved[1] - start[1] == pytest.approx(5.0, abs=0.1)
+    others = np.delete(moved - start, 1)
+    assert np.abs(others).max() < 0.05  # the held joints sag by less than 0.05°
+    assert np.abs(held - moved).max() < 0.05
+
+
 def test_velocity_command_moves_only_the_commanded_joint(plant: Plant) -> None:
     plant.command_velocity([5.0, 0.0])
     plant.advance(1.0)

@@ -68,3 +68,12 @@ def test_serve_parses_its_options() -> None:
     args = cli.make_parser().parse_args(["serve", "--port", "8123", "--data", "d", "--no-view"])
     assert (args.host, args.port, args.data, args.no_view) == (None, 8123, "d", True)
     assert args.func is cli.cmd_serve
+
+
+def test_a_public_live_view_is_refused_even_with_a_token() -> None:
+    s = Settings(host="127.0.0.1", view_host="0.0.0.0", token="secret")
+    problem = s.bind_problem()
+    assert problem is not None and "live view" in problem and "0.0.0.0" in problem
+    assert Settings(view_host="0.0.0.0", view_enabled=False).bind_problem() is None
+    forced = Settings(view_host="0.0.0.0", allow_remote_without_token=True)
+    assert forced.bind_problem() is None

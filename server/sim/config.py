@@ -83,6 +83,15 @@ class SineTarget(_Schedule):
     offset_px: list[FiniteFloat] | None = Field(default=None, description="Mean [px]")
     phase_deg: FiniteFloat = Field(default=0.0, description="Phase [deg]")
 
+    @model_validator(mode="after")
+    def _lengths(self) -> SineTarget:
+        if self.offset_px is not None and len(self.offset_px) != len(self.amplitude_px):
+            raise ValueError(
+                f"offset_px: needs one value per amplitude ({len(self.amplitude_px)}), "
+                f"got {len(self.offset_px)}"
+            )
+        return self
+
 
 TargetSchedule = Annotated[ConstantTarget | StepsTarget | SineTarget, Field(discriminator="kind")]
 
@@ -215,8 +224,12 @@ class RunConfig(_Strict):
         description="'vision': rendered image + template tracking; 'projection': pinhole "
         "projection (ground truth)",
     )
-    image_width_px: int = Field(default=320, ge=64, le=1280, description="Hand image width [px]")
-    image_height_px: int = Field(default=240, ge=48, le=960, description="Hand image height [px]")
+    image_width_px: int = Field(
+        default=320, ge=64, le=640, description="Hand image width [px] (≤ the model's 640)"
+    )
+    image_height_px: int = Field(
+        default=240, ge=48, le=480, description="Hand image height [px] (≤ the model's 480)"
+    )
     tracker: TrackerConfig = Field(
         default_factory=TrackerConfig, description="Template tracker of the vision source"
     )
@@ -266,6 +279,13 @@ class RunConfig(_Strict):
                 f"J0: expected {m} row(s) × {n} column(s) (features × active_joints), "
                 f"got {[len(r) for r in self.J0]}"
             )
+        for i, row in enumerate(self.J0):
+            if not any(row):
+                raise ValueError(f"J0: row {i + 1} is all zeros: Ĵ(0) must move the feature")
+        if self.phi2_cap <= self.eps2:
+            raise ValueError(f"phi2_cap: must be > eps2 ({self.phi2_cap} ≤ {self.eps2})")
+        if self.W_diag is not None and not any(self.W_diag):
+            raise ValueError("W_diag: all zeros would keep Ĵ from ever learning")
         if self.W_diag is not None and len(self.W_diag) != n:
             raise ValueError(f"W_diag: expected {n} values, got {len(self.W_diag)}")
         active_names = {JOINT_NAMES[j - 1] for j in self.active_joints}
