@@ -26,29 +26,14 @@ import server.app
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
+from tests.browser_support import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-]
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
     "pa10-servo-dashboard.png"
 )
 """Where the test leaves a full-page screenshot (directory from PA10_SERVO_SCREENSHOT)."""
 
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.slow,
-    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian chromium at /usr/bin/chromium"),
-]
+pytestmark = BROWSER_MARKS
 
 
 def _free_port() -> int:
@@ -92,7 +77,8 @@ def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 @pytest.fixture(scope="module")
 def page(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     """A Chromium page (Debian's binary, the field-notes flags, a fresh profile)."""
-    sync_api = pytest.importorskip("playwright.sync_api")
+    from playwright import sync_api
+
     profile = tmp_path_factory.mktemp("chromium-profile")
     with sync_api.sync_playwright() as p:
         context = p.chromium.launch_persistent_context(

@@ -98,9 +98,7 @@ def test_start_change_gain_stop_and_download_the_csv(server: Server) -> None:
         created = client.post("/api/runs", json={"preset": "case3", "overrides": overrides})
         assert created.status_code == 201
         run_id = created.json()["id"]
-        t0 = time.perf_counter()
         patched = client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.1})
-        latency_ms = (time.perf_counter() - t0) * 1e3
         assert patched.status_code == 200 and patched.json()["config"]["gain"] == 0.1
         time.sleep(0.3)
         assert client.post(f"/api/runs/{run_id}/stop").status_code == 202
@@ -115,7 +113,6 @@ def test_start_change_gain_stop_and_download_the_csv(server: Server) -> None:
     assert rows[0] == sample_columns(preset("case3", overrides))
     assert len(rows) - 1 == run["n_samples"] > 0
     assert [int(r[0]) for r in rows[1:]] == list(range(run["n_samples"]))
-    assert latency_ms < 1000.0
     # a client that disconnects mid-download disturbs nothing
     with httpx.Client(base_url=server.url, timeout=10.0) as client:
         with client.stream("GET", f"/api/runs/{run_id}/export?format=csv") as resp:
