@@ -5,6 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 HOST    ?= 127.0.0.1
 PORT    ?= 8000
+VIEW_PORT ?= 8080
 
 .PHONY: setup setup-test serve test lint typecheck pytest reproduce bench clean
 
@@ -21,7 +22,7 @@ setup-test: setup
 	bash scripts/install-system-deps.sh test
 
 serve: setup
-	$(BIN)/pa10-servo serve --host $(HOST) --port $(PORT)
+	$(BIN)/pa10-servo serve --host $(HOST) --port $(PORT) --viser-port $(VIEW_PORT)
 
 lint: setup
 	$(BIN)/ruff check .

@@ -132,12 +132,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
     for what, host, port in ports:
         taken = port_taken(host, port)
         if taken is not None:
-            print(f"error: the {what} port {host}:{port} is not free ({taken})", file=sys.stderr)
+            flag = "--viser-port / PA10_SERVO_VIEW_PORT" if what == "live view" else "--port"
+            print(
+                f"error: the {what} port {host}:{port} is not free ({taken}); "
+                f"choose another with {flag} (make serve PORT=… VIEW_PORT=…)",
+                file=sys.stderr,
+            )
             return 2
     app = create_app(settings, view_factory=factory)
+    view = f", live view on http://{settings.view_host}:{settings.view_port}/" if factory else ""
     print(
-        f"pa10-servo: REST API on http://{settings.host}:{settings.port}/api "
-        f"(data in {settings.data_dir})",
+        f"pa10-servo: dashboard on http://{settings.host}:{settings.port}/ "
+        f"(REST API under /api{view}); data in {settings.data_dir}",
         file=sys.stderr,
     )
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level)

@@ -203,6 +203,25 @@ def test_invalid_live_changes_are_422_and_change_nothing(client: TestClient) -> 
         r = client.patch(f"/api/runs/{run_id}/params", json=body)
         assert r.status_code == 422, (body, r.text)
         assert r.json()["detail"][0]["loc"][: len(loc)] == loc, (body, r.json())
+    # non-finite numbers (not JSON, but what Python and JS clients send) are 422, not 500
+    for raw, loc in [
+        ('{"gain": NaN}', ["body", "gain"]),
+        ('{"gain": 1e999}', ["body", "gain"]),
+        ('{"alpha": [1, 0, Infinity]}', ["body", "alpha", 2]),
+        (
+            '{"target": {"schedule": {"kind": "sine", "amplitude_px": [5],'
+            ' "offset_px": [1, 2], "period_s": 1}}}',
+            ["body", "target"],
+        ),
+    ]:
+        r = client.patch(
+            f"/api/runs/{run_id}/params",
+            content=raw,
+            headers={"content-type": "application/json"},
+        )
+        assert r.status_code == 422, (raw, r.text)
+        assert r.json()["detail"][0]["loc"][: len(loc)] == loc, (raw, r.json())
+    assert client.get(f"/api/runs/{run_id}").json()["status"] == "running"
     client.post(f"/api/runs/{run_id}/stop")
     run = wait_ended(client, run_id)
     assert [e["kind"] for e in run["events"]] == ["stop"]

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from fastapi import FastAPI, HTTPException, Request, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import ValidationError
 
@@ -13,7 +14,7 @@ from server.manager import LimitExceeded, ManagerClosed, QueueFull, RunStateErro
 from server.sim.config import RunConfig
 from server.store import RunNotFound, StoreFullError
 
-__all__ = ["field_errors", "install_error_handlers", "unprocessable"]
+__all__ = ["field_errors", "install_error_handlers", "request_errors", "unprocessable"]
 
 
 def field_errors(exc: ValidationError, prefix: Sequence[str | int]) -> list[dict[str, Any]]:
@@ -25,6 +26,22 @@ def field_errors(exc: ValidationError, prefix: Sequence[str | int]) -> list[dict
             named = _named_field(err["msg"])
             loc += [named] if named else []
         out.append({"loc": loc, "msg": err["msg"], "type": err["type"]})
+    return out
+
+
+def request_errors(errors: Sequence[Any]) -> list[dict[str, Any]]:
+    """FastAPI's request errors without the echoed input (NaN/inf are not JSON), fields named.
+
+    A whole-config check (``loc`` ending at ``config``) gets the field its message names.
+    """
+    out = []
+    for err in errors:
+        loc = list(err.get("loc", ()))
+        msg = str(err.get("msg", ""))
+        named = _named_field(msg)
+        if named and (not loc or loc[-1] in ("config", "body")):
+            loc.append(named)
+        out.append({"loc": loc, "msg": msg, "type": err.get("type", "value_error")})
     return out
 
 
@@ -79,6 +96,11 @@ def install_error_handlers(app: FastAPI) -> None:
         detail = [{"loc": ["body", field], "msg": str(exc), "type": "limit_exceeded"}]
         return JSONResponse({"detail": detail}, status_code=422)
 
+    async def invalid_request(request: Request, exc: Exception) -> Any:
+        errors = exc.errors() if isinstance(exc, RequestValidationError) else []
+        return JSONResponse({"detail": request_errors(errors)}, status_code=422)
+
+    app.add_exception_handler(RequestValidationError, invalid_request)
     app.add_exception_handler(RunNotFound, not_found)
     app.add_exception_handler(RunStateError, conflict)
     app.add_exception_handler(QueueFull, too_many)

@@ -190,7 +190,13 @@ class RunConfig(_Strict):
     forgetting: FiniteFloat = Field(
         default=1.0, gt=0.0, le=1.0, description="Forgetting factor λ of the rls mode [-]"
     )
-    gain: FiniteFloat = Field(default=0.05, gt=0.0, description="Gain K of eq. (7) [-]")
+    gain: FiniteFloat = Field(
+        default=0.05,
+        gt=0.0,
+        le=2.0,
+        description="Gain K of eq. (7) [-] (per sample; above 2 the loop diverges even with "
+        "a perfect Ĵ)",
+    )
     alpha: tuple[NonNegFloat, NonNegFloat, NonNegFloat] = Field(
         default=(1.0, 0.0, 0.0),
         description="(α1, α2, α3): weights of Φ1 [-], Φ2 [deg²], Φ3 [-] in eq. (13)",
