@@ -36,6 +36,10 @@ MAX_POINTS = 4000
 MAX_COMPARE = 8
 """Most runs one comparison figure overlays."""
 
+MIN_JOINT_SPAN_DEG = 2.0
+"""Smallest y span of a joint-angle axis [deg]: a joint that hardly moves is drawn flat
+(centred in at least this span), not autoscaled until µ-degree noise looks like motion."""
+
 _TITLES = {
     "joints": "Joint angles θ of the active joints [deg]",
     "error": "Image feature x, target x_d and error e = x − x_d [px]",
@@ -128,6 +132,15 @@ def _no_data(ax: Axes) -> None:
     )
 
 
+def _ensure_span(ax: Axes, span: float) -> None:
+    """Widen the y limits of ``ax`` to at least ``span`` (data units), centred on them."""
+    lo, hi = ax.get_ylim()
+    if not (np.isfinite(lo) and np.isfinite(hi)) or hi - lo >= span:
+        return
+    mid = 0.5 * (lo + hi)
+    ax.set_ylim(mid - 0.5 * span, mid + 0.5 * span)
+
+
 def _draw_joints(fig: Figure, runs: Sequence[RunSeries]) -> None:
     joints = _union([r.active_joints() for r in runs]) or [1]
     axes = fig.subplots(len(joints), 1, sharex=True, squeeze=False)[:, 0]
@@ -154,6 +167,8 @@ def _draw_joints(fig: Figure, runs: Sequence[RunSeries]) -> None:
             ax.plot(t, theta, color=color, lw=_width(idx, len(runs)))
         if not any_data:
             _no_data(ax)
+        else:
+            _ensure_span(ax, MIN_JOINT_SPAN_DEG)
         ax.set_ylabel(f"{_joint_label(j)}\nθ [deg]")
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.grid(True, alpha=0.3)
@@ -359,6 +374,7 @@ __all__ = [
     "FIGURE_KINDS",
     "MAX_COMPARE",
     "MAX_POINTS",
+    "MIN_JOINT_SPAN_DEG",
     "FigureError",
     "FigureKind",
     "RunSeries",

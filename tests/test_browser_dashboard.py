@@ -140,7 +140,7 @@ def _wait_images(page: Any, selectors: list[str], timeout_ms: int = 20_000) -> N
     )
 
 
-def test_dashboard_start_stop_download_compare(page: Any) -> None:
+def test_dashboard_start_stop_download_compare(page: Any, base_url: str) -> None:
     # a realtime run (rendered hand image + tracking): appears, progresses, stops
     live_id = _start(page, preset_name="case2", source="vision", pace="realtime", duration_s=30)
     row = _row(page, live_id)
@@ -156,9 +156,19 @@ def test_dashboard_start_stop_download_compare(page: Any) -> None:
     page.wait_for_timeout(1500)
     assert _progress_s(page, live_id) > first, "the run does not progress"
 
-    # its detail while it runs: figures so far and the hand camera
+    # the row has the full id for copying, and shows a live change of α with its time
+    assert row.locator("a.run-id").get_attribute("title").startswith(live_id)
+    assert row.locator("button.copy-id").get_attribute("data-run-id") == live_id
+    r = httpx.patch(f"{base_url}/api/runs/{live_id}/params", json={"alpha": [0.0, 0.0, 0.5]})
+    assert r.status_code == 200, r.text
+    row.locator("td.alpha .changed", has_text="α3 1→0.5 at").wait_for()
+    assert row.locator("td.alpha").inner_text().startswith("(0, 0, 0.5)")
+
+    # its detail while it runs: figures so far (with their time) and the hand camera
     row.locator("button", has_text="Details").click()
     _wait_images(page, ["#d-fig-joints", "#d-fig-error", "#d-fig-jacobian", "#d-camera"])
+    assert re.match(r"figures at t = [0-9.]+ s", page.inner_text("#d-fig-time"))
+    assert page.inner_text("#d-id") == live_id
     page.screenshot(
         path=str(SCREENSHOT.with_name("pa10-servo-dashboard-running.png")), full_page=True
     )
@@ -191,3 +201,44 @@ def test_dashboard_start_stop_download_compare(page: Any) -> None:
 
     page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(SCREENSHOT), full_page=True)
+
+
+def test_bad_run_id_shows_no_such_run(page: Any, base_url: str) -> None:
+    """#run=<not an id> and an unknown 32-hex id: a message, no (broken) figures."""
+    for bad in ("nope", "0" * 32):
+        page.goto(f"{base_url}/#run={bad}")
+        page.wait_for_selector("#d-missing", state="visible")
+        assert "no such run" in page.inner_text("#d-missing")
+        assert not page.is_visible("#d-figures")
+        assert not page.is_visible("#d-fig-joints")
+    page.click("#d-close")
+
+
+def _inside(page: Any, selector: str, width: int) -> bool:
+    box = page.locator(selector).bounding_box()
+    return box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width
+
+
+def test_narrow_viewport_and_form_checks(page: Any, base_url: str) -> None:
+    """At 800 px the whole form and the Runs toolbar fit; K = 0 is refused in words."""
+    page.set_viewport_size({"width": 800, "height": 900})
+    try:
+        page.goto(base_url)
+        page.wait_for_selector("#runs-body tr")
+        assert page.evaluate("document.documentElement.scrollWidth") <= 800
+        for selector in ("#f-pace", "#f-source", "#f-a3", "#status-filter", "#compare-button"):
+            assert _inside(page, selector, 800), f"{selector} is outside the 800 px viewport"
+        header = page.locator("header.top").bounding_box()
+        assert header is not None and header["width"] >= 799
+
+        n_runs = page.locator("#runs-body tr").count()
+        page.fill("#f-gain", "0")
+        page.click("#start-button")
+        page.wait_for_function(
+            "() => document.getElementById('start-msg').textContent.includes('gain: must be > 0')"
+        )
+        assert "bad" in (page.get_attribute("#start-msg", "class") or "")
+        assert page.get_attribute("#start-msg", "data-run-id") is None
+        assert page.locator("#runs-body tr").count() == n_runs
+    finally:
+        page.set_viewport_size({"width": 1500, "height": 900})

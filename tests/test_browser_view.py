@@ -2,8 +2,9 @@
 
 Checks the controls are there, changes the gain K through the page and finds the
 change stored as an event of the run, shares the state with a second browser and a
-reload, measures the stream rates with a browser connected, and saves a screenshot
-whose 3-D canvas is not blank. Needs Debian's Chromium; playwright's own browsers
+reload, refuses a bad typed value with a message, measures the stream rates with a
+browser connected, and saves a screenshot whose 3-D canvas is not blank (and one of the
+panel showing the message). Needs Debian's Chromium; playwright's own browsers
 are never used.
 """
 
@@ -27,6 +28,8 @@ from tests.browser_support import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
 OUT_DIR = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir()))
 SCREENSHOT = OUT_DIR / "pa10-servo-live-view.png"
 """Where the test leaves its screenshot (directory from PA10_SERVO_SCREENSHOT)."""
+PANEL_SCREENSHOT = OUT_DIR / "pa10-servo-live-view-panel.png"
+"""The control panel after a bad value was typed (its message shown)."""
 RATES = OUT_DIR / "pa10-servo-live-view-rates.json"
 """The stream rates measured with the browser connected."""
 
@@ -43,6 +46,7 @@ CONTROLS = [
     "α1 manipulability Φ1 [-]",
     "α2 joint range Φ2 [deg²]",
     "α3 torque Φ3 [-]",
+    "K slider [-]",
     "K gain [-]",
     "Target schedule",
     "Target A [px]",
@@ -87,12 +91,16 @@ FIELD_JS = """(label) => {
   const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
   if (!l) return null;
   let el = document.getElementById(l.htmlFor);
-  if (el && el.tagName !== 'INPUT') {
-    el = el.parentElement.querySelector('input.mantine-NumberInput-input');
+  if (!el || el.tagName !== 'INPUT') {
+    // a text input has no id; a slider's box sits beside it: the row's visible input
+    const row = l.parentElement.parentElement.parentElement;
+    el = row.querySelector('input:not([type=hidden])');
   }
-  return el ? {id: l.htmlFor, value: el.value, disabled: el.disabled} : null;
+  if (!el) return null;
+  el.setAttribute('data-field', label);
+  return {id: l.htmlFor, value: el.value, disabled: el.disabled};
 }"""
-"""The number box of a viser input by its label (for a slider: the box beside it)."""
+"""The box of a viser input by its label (for a slider: the number box beside it)."""
 
 
 def field(page: Any, label: str) -> dict[str, Any]:
@@ -103,9 +111,9 @@ def field(page: Any, label: str) -> dict[str, Any]:
 
 
 def number_box(page: Any, label: str) -> Any:
-    """A locator of the number box of the slider or number input labelled ``label``."""
-    target = field(page, label)["id"]
-    return page.locator(f'[id="{target}"] ~ div input, input[id="{target}"]').first
+    """A locator of the box of the text, number or slider input labelled ``label``."""
+    field(page, label)
+    return page.locator(f'input[data-field="{label}"]').first
 
 
 BIGGEST_CANVAS_JS = """() => {
@@ -163,9 +171,9 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
             # measured by bench/live_timing.py, not asserted: these VMs stall at times)
             assert rates["poses_hz"] > 0 and rates["image_hz"] > 0, rates
 
-            # the gain through the GUI, recorded as an event of the run
+            # the gain through the GUI, typed in scientific notation, recorded as an event
             box = number_box(page, "K gain [-]")
-            box.fill("0.12", force=True)  # a real input event; skip waiting for a still frame
+            box.fill("1.2e-1", force=True)  # a real input event; skip waiting for a still frame
             box.press("Enter")
             wait_for(
                 lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
@@ -173,8 +181,22 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
                 "the gain change stored as an event",
             )
             wait_for(lambda: manager.snapshot(run_id).gain == 0.12, 5, "the run to use K")
+            wait_for(lambda: field(page, "K slider [-]")["value"] == "0.12", 5, "the K slider")
+
+            # a bad value is refused with a message naming the field and its range
+            alpha3 = number_box(page, "α3 torque Φ3 [-]")
+            alpha3.fill("1e9", force=True)
+            message = "α3 [-]: 1e9 is out of range (allowed 0 ≤ α3 ≤ 10); not applied"
+            wait_for(lambda: message in page.evaluate("document.body.innerText"), 10, message)
+            alpha3.scroll_into_view_if_needed()
+            page.screenshot(path=str(PANEL_SCREENSHOT))
+            alpha3.fill("1", force=True)
+            wait_for(lambda: message not in page.evaluate("document.body.innerText"), 10, "fixed")
+            assert not any("alpha" in e.payload for e in store.events(run_id))
 
             # the 3-D canvas is drawn (viser fades in; SwiftShader is slow)
+            # ... with the hand camera in view at the top of the control panel
+            page.get_by_text("Hand camera").first.evaluate("e => e.scrollIntoView(true)")
             std = wait_for(lambda: (s := canvas_std(page)) > 25.0 and s, 20, "a drawn canvas")
             print(f"3-D canvas pixel std {std:.1f}; screenshot {SCREENSHOT}")
 
@@ -182,11 +204,11 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
             other = browser.new_page(viewport={"width": 800, "height": 600})
             other.goto(view.url)
             other.get_by_text("K gain [-]").first.wait_for(timeout=20_000)
-            wait_for(lambda: field(other, "K gain [-]")["value"] == "0.12", 10, "K")
+            wait_for(lambda: field(other, "K gain [-]")["value"] == "1.2e-1", 10, "K")
             other.close()
             page.reload()
             page.get_by_text("K gain [-]").first.wait_for(timeout=20_000)
-            wait_for(lambda: field(page, "K gain [-]")["value"] == "0.12", 10, "K")
+            wait_for(lambda: field(page, "K gain [-]")["value"] == "1.2e-1", 10, "K")
             assert view.state.status == "running"
         finally:
             browser.close()

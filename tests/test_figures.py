@@ -10,11 +10,14 @@ import numpy as np
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
+from matplotlib.figure import Figure
 from matplotlib.image import imread
 
 from server.api.routes.figures import router
 from server.figures import (
+    _DRAW,
     FIGURE_KINDS,
+    MIN_JOINT_SPAN_DEG,
     FigureError,
     RunSeries,
     compare_figure,
@@ -94,6 +97,24 @@ def test_range_is_shaded_on_the_ranged_joint(case2: tuple[RunConfig, RunResult])
     img = _pixels(run_figure("joints", result.columns, result.rows, config))[..., :3]
     greenish = (img[..., 1] > img[..., 0] + 0.05) & (img[..., 1] > img[..., 2] + 0.05)
     assert greenish.mean() > 0.02
+
+
+def test_joint_axes_have_a_minimum_span(case2: tuple[RunConfig, RunResult]) -> None:
+    """A joint that stays at 30° ± µ-degree noise is drawn flat in ≥ 2°, not autoscaled."""
+    config, result = case2
+    columns = list(result.columns)
+    rows = np.array(result.rows, dtype=np.float64)
+    s2 = columns.index("theta_2_deg")
+    rng = np.random.default_rng(0)
+    rows[:, s2] = 30.0 - 1.5e-5 * rng.random(rows.shape[0])  # 29.999985 … 30.000000
+    fig = Figure()
+    _DRAW["joints"](fig, [RunSeries(columns, rows, config)])
+    axes = {ax.get_ylabel().split(" ")[0]: ax for ax in fig.axes}
+    lo, hi = axes["S2"].get_ylim()
+    assert hi - lo >= MIN_JOINT_SPAN_DEG - 1e-9
+    assert lo < 29.999985 and hi > 30.0  # still around the data
+    w_lo, w_hi = axes["W1"].get_ylim()  # a moving joint with its 47–53° range keeps autoscale
+    assert w_lo <= 47.0 and w_hi >= 53.0 and w_hi - w_lo < 30.0
 
 
 def test_bad_arguments_raise(case2: tuple[RunConfig, RunResult]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 from hypothesis import given
@@ -14,11 +15,19 @@ from server.view.fields import (
     ALPHA_LOG_MAX,
     ALPHA_LOG_MIN,
     ALPHA_LOG_OFF,
+    ALPHA_MAX,
+    GAIN_MAX,
+    FieldError,
     alpha_to_slider,
+    changed_fields,
     config_from_fields,
     describe_error,
     fields_from_config,
+    format_number,
     gui_from_target,
+    parse_alpha,
+    parse_gain,
+    preset_fields,
     round_sig,
     slider_to_alpha,
     target_from_gui,
@@ -134,3 +143,85 @@ def test_start_keeps_the_shape_of_a_run_shown_from_elsewhere() -> None:
     assert values.joints == (2, 4, 6) and values.features == ("v",)
     config = config_from_fields(values.with_(J0=((-9.0, -3.0, -1.0),)))
     assert config.active_joints == [2, 4, 6] and config.J0 == [[-9.0, -3.0, -1.0]]
+
+
+# --- typed values: parsed with float(), validated, never mangled -------------------------
+@pytest.mark.parametrize(
+    ("text", "i", "value"),
+    [("2e-5", 1, 2e-5), ("1E-6", 0, 1e-6), (" 0.5 ", 2, 0.5), ("0", 0, 0.0), ("10", 2, 10.0)],
+)
+def test_alpha_boxes_read_scientific_notation(text: str, i: int, value: float) -> None:
+    assert parse_alpha(text, i) == value
+
+
+@pytest.mark.parametrize(
+    ("text", "i", "why"),
+    [
+        ("1e9", 2, "α3 [-]: 1e9 is out of range (allowed 0 ≤ α3 ≤ 10)"),
+        ("-1", 0, "α1 [-]: -1 is out of range (allowed 0 ≤ α1 ≤ 10)"),
+        ("10.5", 1, "α2 [deg²]: 10.5 is out of range"),
+        ("nan", 1, "α2 [deg²]: 'nan' is not a finite number (allowed 0 ≤ α2 ≤ 10)"),
+        ("inf", 0, "not a finite number"),
+        ("abc", 2, "α3 [-]: 'abc' is not a number (allowed 0 ≤ α3 ≤ 10"),
+        ("1,5", 2, "'1,5' is not a number"),
+        ("", 0, "α1 [-] is empty"),
+    ],
+)
+def test_bad_alpha_text_is_refused_naming_the_field_and_range(text: str, i: int, why: str) -> None:
+    with pytest.raises(FieldError, match=re.escape(why)) as info:
+        parse_alpha(text, i)
+    assert info.value.field == f"α{i + 1}"
+
+
+def test_the_gain_box_allows_0_lt_k_le_2() -> None:
+    assert parse_gain("5e-3") == 0.005
+    assert parse_gain("2") == GAIN_MAX == 2.0
+    for bad in ("0", "-0.1", "2.01", "1e9", "x"):
+        with pytest.raises(FieldError, match=r"K \[-\].*0 < K ≤ 2"):
+            parse_gain(bad)
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [(0.0, "0"), (-0.0, "0"), (2e-5, "2e-5"), (0.05, "0.05"), (1.0, "1"), (10.0, "10")],
+)
+def test_numbers_are_shown_as_typed(value: float, text: str) -> None:
+    assert format_number(value) == text
+
+
+@given(st.floats(min_value=0.0, max_value=ALPHA_MAX))
+def test_a_shown_alpha_reads_back_exactly(alpha: float) -> None:
+    assert parse_alpha(format_number(alpha), 0) == alpha
+
+
+# --- the log slider: every allowed α has a position that reads back ----------------------
+def test_every_allowed_alpha_is_on_the_slider_and_zero_is_its_far_left() -> None:
+    assert alpha_to_slider(0.0) == ALPHA_LOG_OFF == -7.0  # the box beside it shows −7
+    assert slider_to_alpha(ALPHA_LOG_OFF) == 0.0
+    assert alpha_to_slider(ALPHA_MAX) == ALPHA_LOG_MAX  # the right end: no clipping
+    for alpha in (1e-6, 1e-4, 0.01, 1.0, 10.0):
+        assert slider_to_alpha(alpha_to_slider(alpha)) == alpha  # every mark reads back
+
+
+@given(st.floats(min_value=0.0, max_value=ALPHA_MAX))
+def test_slider_positions_of_allowed_alphas_are_within_the_slider(alpha: float) -> None:
+    assert ALPHA_LOG_OFF <= alpha_to_slider(alpha) <= ALPHA_LOG_MAX
+
+
+# --- presets ---------------------------------------------------------------------------
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_a_preset_loads_its_own_values_and_is_unchanged(name: str) -> None:
+    values = preset_fields(name)
+    assert values == fields_from_config(name, PRESETS[name][1])
+    assert values.alpha == PRESETS[name][1].alpha
+    assert changed_fields(values, values) == []
+    assert config_from_fields(values) == preset(name, {"pace": "realtime"})
+
+
+def test_changed_fields_name_what_differs_from_the_preset() -> None:
+    case1 = preset_fields("case1")
+    edited = case1.with_(alpha=(0.0, 0.0, 0.0), gain=0.1, rho=0.25)
+    assert changed_fields(edited, case1) == ["α1", "K", "ρ"]
+    assert changed_fields(preset_fields("case3"), case1) == ["α1", "α2", "α3"]
+    assert changed_fields(case1.with_(schedule="constant"), case1) == ["target"]
+    assert changed_fields(case1.with_(period_s=3.0), case1) == []  # not a sine: unused

@@ -5,12 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from server.view.images import (
+    BAND_PX,
     DESIRED_RGB,
+    ERROR_RGB,
     TRACKED_RGB,
     annotate,
+    caption,
     desired_point_px,
     feature_axes,
     infer_axes,
+    legend_items,
     placeholder_image,
 )
 from tests.test_view_plots import snap
@@ -55,7 +59,7 @@ def test_annotate_draws_both_points_and_leaves_the_input_alone() -> None:
     assert np.all(image == 128)
     assert near(out, (200, 150), TRACKED_RGB)
     assert near(out, (200, 80), DESIRED_RGB)
-    assert near(out, (10, 80), DESIRED_RGB, r=2)  # the desired row, across the image
+    assert near(out, (4, 80), DESIRED_RGB, r=2)  # the desired row (dashed), across the image
     assert not near(out, (60, 200), DESIRED_RGB)
 
 
@@ -68,3 +72,29 @@ def test_annotate_survives_a_lost_target() -> None:
 def test_placeholder() -> None:
     img = placeholder_image(64, 48, "idle")
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8
+
+
+def test_on_the_white_board_the_caption_and_legend_sit_on_dark_bands() -> None:
+    white = np.full((240, 320, 3), 255, dtype=np.uint8)
+    s = snap(t_s=3.21, e_px=np.array([-7.04]), tracked_xy_px=np.array([160.0, 150.0]))
+    out = annotate(white, s, [1]).astype(float)
+    top, bottom = out[:BAND_PX], out[-BAND_PX:]
+    for band in (top, bottom):
+        assert np.median(band) < 100  # dark behind the text
+        assert band.max() > 200  # light text on it
+    assert np.median(out[BAND_PX:-BAND_PX]) == 255  # the picture itself is not darkened
+    # the error line is edged in black: visible on white
+    line = out[125:145, 150:170].reshape(-1, 3)
+    assert np.any(np.all(np.abs(line - ERROR_RGB) < 40, axis=1))
+    assert np.any(line.sum(axis=1) < 60)
+
+
+def test_caption_and_legend_are_ascii() -> None:
+    assert caption(snap(t_s=3.21, e_px=np.array([-7.04]))) == "t = 3.2 s   e = -7.0 px"
+    two = snap(e_px=np.array([1.0, np.nan]))
+    assert caption(two) == "t = 0.0 s   e = (+1.0, lost) px"
+    assert caption(snap(e_px=np.array([-0.04]))) == "t = 0.0 s   e = +0.0 px"
+    assert legend_items([1]) == ["tracked", "desired", "error", "desired v row"]
+    assert legend_items([0, 1]) == ["tracked", "desired", "error"]
+    for text in (caption(two), *legend_items([0])):
+        assert text.isascii()

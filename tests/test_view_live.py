@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import viser
 
-from server.sim.config import PRESETS
+from server.sim.config import PRESETS, preset
 from server.view import LiveView, ViewError, ViewPortInUse, ViewSettings, create_live_view
-from server.view.fields import slider_to_alpha
+from server.view.fields import ALPHA_LOG_OFF, slider_to_alpha
 from server.view.geoms import body_poses
 from server.view.gui import ControlPanel
 from server.view.runs import RunCatalog, RunState, button_states
@@ -160,7 +160,7 @@ def test_gui_gain_change_is_a_patch_recorded_as_one_event(
     run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
     for value in (0.08, 0.09, 0.1, 0.11, 0.12):  # a drag: debounced into one change
-        user_sets(view.panel.gain, value)
+        user_sets(view.panel.gain_slider, value)
         time.sleep(0.02)
     wait_for(lambda: set_events(manager, run_id), what="the set event")
     time.sleep(0.4)
@@ -174,10 +174,10 @@ def test_alpha_slider_is_log_scale_and_its_number_follows(
     run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
     user_sets(view.panel.alpha_sliders[0], -2.0)
-    assert view.panel.alpha_numbers[0].value == 0.01
+    assert view.panel.alpha_boxes[0].value == "0.01"
     wait_for(lambda: set_events(manager, run_id), what="the alpha event")
     assert set_events(manager, run_id) == [{"alpha": [0.01, 2e-5, 1.0]}]
-    user_sets(view.panel.alpha_numbers[2], 0.5)
+    user_sets(view.panel.alpha_boxes[2], "0.5")
     assert view.panel.alpha_sliders[2].value == pytest.approx(np.log10(0.5), abs=0.03)
     wait_for(lambda: len(set_events(manager, run_id)) == 2, what="the second event")
     assert set_events(manager, run_id)[1] == {"alpha": [0.01, 2e-5, 0.5]}
@@ -194,9 +194,11 @@ def test_target_changes_live_and_invalid_values_are_reported(
     wait_for(lambda: set_events(manager, run_id), what="the target event")
     (payload,) = set_events(manager, run_id)
     assert payload["target"]["schedule"] == {"kind": "constant", "offset_px": [-20.0]}
-    user_sets(view.panel.alpha_numbers[0], -1.0)  # below the field's minimum
-    wait_for(lambda: "⚠" in view.panel.message_text, what="an error message")
-    assert "alpha" in view.panel.message_text
+    user_sets(view.panel.alpha_boxes[0], "-1")  # below the field's minimum
+    assert "⚠" in view.panel.input_text and "α1" in view.panel.input_text
+    assert "0 ≤ α1 ≤ 10" in view.panel.input_text
+    time.sleep(0.4)
+    assert len(set_events(manager, run_id)) == 1  # never applied
 
 
 def test_next_run_fields_are_locked_while_running_and_say_why(
@@ -220,7 +222,7 @@ def test_start_submits_a_realtime_run_of_the_preset_with_the_gui_values(
 ) -> None:
     panel = view.panel
     user_sets(panel.preset, "case2")
-    assert panel.alpha_numbers[2].value == 1.0 and panel.alpha_numbers[1].value == 0.0
+    assert panel.alpha_boxes[2].value == "1" and panel.alpha_boxes[1].value == "0"
     user_sets(panel.rho, 0.25)
     user_sets(panel.duration, 5.0)
     user_sets(panel.j0[0][0], -8.0)
@@ -247,11 +249,11 @@ def test_start_submits_a_realtime_run_of_the_preset_with_the_gui_values(
 def test_reset_stops_the_run_and_restores_the_preset(manager: FakeManager, view: LiveView) -> None:
     run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
-    user_sets(view.panel.gain, 0.2)
+    user_sets(view.panel.gain, "0.2")
     user_clicks(view.panel.reset)
     wait_for(lambda: view.state.run_id is None, what="the view to let go of the run")
     wait_for(lambda: manager.status[run_id] == "stopped", what="stopped")
-    assert view.panel.gain.value == PRESETS["case3"][1].gain
+    assert float(view.panel.gain.value) == PRESETS["case3"][1].gain
     home = view.model.key("home").qpos
     poses = body_poses(view.model, mujoco.MjData(view.model), home)
     np.testing.assert_allclose(view.scene._frames[-2].position, poses.pos_m[-2], atol=1e-6)
@@ -272,7 +274,8 @@ def test_a_panel_adopts_gain_changed_elsewhere() -> None:
         m.patch(run_id, {"gain": 0.3})  # e.g. from the REST API
         wait_for(lambda: (s := m.snapshot(run_id)) is not None and s.gain == 0.3, what="K")
         panel.sync(RunState(run_id, "running", m.snapshot(run_id)))
-        assert panel.gain.value == 0.3 and panel.values().gain == 0.3
+        assert panel.gain.value == "0.3" and panel.values().gain == 0.3
+        assert panel.gain_slider.value == 0.3
         assert panel.flush(time.monotonic() + 10) == []  # nothing of its own to send
         # with the run's current config, the target is followed too
         target = {"schedule": {"kind": "sine", "amplitude_px": [15.0], "period_s": 4.0}}
@@ -305,7 +308,7 @@ def test_with_the_real_manager_gui_changes_are_stored_as_events(tmp_path: Any) -
         run_id = view.state.run_id
         assert run_id is not None and view.state.preset == "case3"
         wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, 10.0, "an image")
-        user_sets(view.panel.gain, 0.12)
+        user_sets(view.panel.gain, "1.2e-1")
         wait_for(
             lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
             10.0,
@@ -358,3 +361,90 @@ def test_a_run_of_another_shape_is_shown_with_its_own_fields(
         "Ĵ(0) v/W1 [px/deg]",
     ]
     wait_for(lambda: view.plots.layout is not None and view.plots.layout.joints == (2, 4, 6))
+
+
+# --- what the panel shows is what is used ------------------------------------------------
+def test_re_picking_the_preset_restores_its_values_and_changes_are_marked(
+    manager: FakeManager, view: LiveView
+) -> None:
+    panel = view.panel
+    user_sets(panel.preset, "case1")
+    assert [b.value for b in panel.alpha_boxes] == ["1", "0", "0"] and panel.changed == []
+    assert panel.preset.options == tuple(PRESETS)
+    user_sets(panel.alpha_boxes[0], "0")
+    assert panel.preset.value == "case1 (modified)" and panel.changed == ["α1"]
+    assert "modified from case1" in panel.preset_md.content and "α1" in panel.preset_md.content
+    assert panel.config_for_start().alpha == (0.0, 0.0, 0.0)  # what the panel shows
+    user_sets(panel.preset, "case1")  # picking the preset again restores it
+    assert [b.value for b in panel.alpha_boxes] == ["1", "0", "0"]
+    assert panel.preset.value == "case1" and panel.preset.options == tuple(PRESETS)
+    assert "modified" not in panel.preset_md.content
+    assert panel.config_for_start().alpha == (1.0, 0.0, 0.0)
+    user_sets(panel.alpha_boxes[2], "abc")  # Start refuses invalid text and says why
+    user_clicks(panel.start)
+    assert "not started" in panel.message_text and "α3" in panel.message_text
+    assert not [c for c in manager.calls if c[0] == "submit"]
+    assert panel.preset.value == "case1 (modified)"
+
+
+def test_after_a_run_the_preset_picked_again_is_what_starts(
+    manager: FakeManager, view: LiveView
+) -> None:
+    panel = view.panel
+    edited = preset(
+        "case1", {"pace": "realtime", "feature_source": "projection", "alpha": [0.0, 0.0, 0.0]}
+    )
+    run_id = manager.submit(edited, preset="case1")  # e.g. through the REST API
+    wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: panel.alpha_boxes[0].value == "0", what="the run's α shown")
+    manager.stop(run_id)
+    wait_for(lambda: not panel.start.disabled, what="Start enabled")
+    assert panel.preset.value == "case1 (modified)" and "α1" in panel.changed
+    user_sets(panel.preset, "case1")
+    user_clicks(panel.start)
+    kind, config = manager.calls[-1]
+    assert kind == "submit" and config.alpha == (1.0, 0.0, 0.0)
+    assert "(case1, real time)" in panel.message_text
+    user_clicks(panel.stop)
+
+
+def test_typed_alpha_and_k_are_validated_and_applied_exactly(
+    manager: FakeManager, view: LiveView
+) -> None:
+    panel = view.panel
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    wait_for(lambda: view.state.status == "running", what="running")
+    user_sets(panel.alpha_boxes[2], "1e9")
+    assert "α3 [-]: 1e9 is out of range (allowed 0 ≤ α3 ≤ 10); not applied" in panel.input_text
+    assert panel.alpha_sliders[2].value == 0.0  # still α3 = 1
+    for bad in ("nan", "abc", "", "-1"):
+        user_sets(panel.alpha_boxes[2], bad)
+        assert "⚠ α3 [-]" in panel.input_text, bad
+    user_sets(panel.alpha_boxes[1], "3e-5")
+    time.sleep(0.4)
+    assert set_events(manager, run_id) == []  # α3 still invalid: nothing of α is sent
+    user_sets(panel.alpha_boxes[2], "1e-1")
+    assert panel.input_text == ""
+    wait_for(lambda: set_events(manager, run_id), what="the alpha event")
+    assert set_events(manager, run_id) == [{"alpha": [0.0, 3e-5, 0.1]}]
+    assert panel.alpha_sliders[1].value == pytest.approx(np.log10(3e-5), abs=0.03)
+    assert panel.alpha_boxes[1].value == "3e-5"  # left as typed
+    user_sets(panel.gain, "0")
+    assert "K [-]: 0 is out of range (allowed 0 < K ≤ 2)" in panel.input_text
+    user_sets(panel.gain, "5e-3")
+    wait_for(lambda: len(set_events(manager, run_id)) == 2, what="the gain event")
+    assert set_events(manager, run_id)[1] == {"gain": 0.005}
+    assert panel.gain_slider.value == 0.005 and panel.input_text == ""
+    # numbers typed into the sliders' own boxes beyond their ends: refused, slider put back
+    user_sets(panel.alpha_sliders[0], 5.0)
+    assert "log₁₀ α1 box: 5 is out of range" in panel.input_text
+    assert panel.alpha_sliders[0].value == ALPHA_LOG_OFF
+    user_sets(panel.gain_slider, 19.0)
+    assert "K [-]: 19 is out of range" in panel.input_text
+    assert panel.gain_slider.value == 0.005
+    time.sleep(0.4)
+    assert len(set_events(manager, run_id)) == 2
+    # the "applied … at the next cycle" line goes when the run ends
+    assert panel.message_text.startswith("applied")
+    manager.stop(run_id)
+    wait_for(lambda: panel.message_text == "", what="the message to clear")

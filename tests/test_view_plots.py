@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from server.sim.run import Snapshot
-from server.view.plots import History, LivePlots, PlotLayout, plot_specs
+from server.view.plots import (
+    History,
+    LivePlots,
+    PlotLayout,
+    plot_specs,
+    range_label,
+    series_labels,
+)
 
 
 def snap(t_s: float = 0.0, **changes: object) -> Snapshot:
@@ -136,5 +143,34 @@ def test_live_plots_rebuild_only_for_a_new_layout() -> None:
         np.testing.assert_allclose(theta, 30.0)
         assert handle.scales is not None and handle.scales["x"]["time"] is False
         assert plots.ensure(PlotLayout.of(snap(active_joints=(2, 6), joint_ranges_deg={})))
+    finally:
+        server.stop()
+
+
+def test_range_lines_are_labelled_with_their_values() -> None:
+    layout = PlotLayout.of(snap(), axes=[1])
+    w1 = plot_specs(layout)[1]
+    assert series_labels(w1, layout.columns(), None) == ["θ W1", "W1 min", "W1 max"]
+    row = layout.row(snap())
+    assert series_labels(w1, layout.columns(), row) == ["θ W1", "W1 min 47°", "W1 max 53°"]
+    assert range_label("W1 min", float("nan")) == "W1 min"
+
+
+def test_live_plots_label_the_range_and_have_dense_y_ticks() -> None:
+    viser = pytest.importorskip("viser")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        plots = LivePlots(server.gui, server.gui.add_folder("plots"))
+        layout = PlotLayout.of(snap(), axes=[1])
+        plots.ensure(layout)
+        h = History()
+        h.append(0.0, layout.row(snap()))
+        plots.update(h)
+        handle, _ = plots._handles[1]
+        assert [s["label"] for s in handle.series[1:]] == ["θ W1", "W1 min 47°", "W1 max 53°"]
+        h.append(0.1, layout.row(snap(0.1, joint_ranges_deg={"w1": (45.0, 55.0)})))  # live
+        plots.update(h)
+        assert [s["label"] for s in handle.series[2:]] == ["W1 min 45°", "W1 max 55°"]
+        assert handle.axes is not None and handle.axes[1]["space"] < 30  # uPlot's default: 30
     finally:
         server.stop()

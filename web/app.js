@@ -4,7 +4,9 @@
 const POLL_ACTIVE_MS = 1000;   // refresh period while a run is queued or running [ms]
 const POLL_IDLE_MS = 5000;     // refresh period otherwise [ms]
 const FIGURE_ACTIVE_MS = 3000; // figure refresh period of a running run [ms]
+const COPIED_MS = 1500;        // how long a copy button says "copied" [ms]
 const ACTIVE = new Set(["queued", "running"]);
+const RUN_ID_RE = /^[0-9a-f]{32}$/; // run ids: a uuid4 as 32 lowercase hex digits
 const JOINTS = ["s1", "s2", "s3", "e1", "e2", "w1", "w2"];
 const KINDS = ["joints", "error", "jacobian"];
 const TOKEN_KEY = "pa10-servo-token";
@@ -18,9 +20,18 @@ const state = {
   detailId: null,
   compareIds: null,
   pollTimer: null,
-  figureTimer: null,
+  detailMissing: false, // the detail id names no run (bad or unknown id)
+  figureId: null,       // run whose figures the detail shows
+  figureBusy: false,    // a batch of detail figures is loading
+  figureAgain: false,   // load another batch once the current one is in
   lastFigureAt: 0,      // when the detail figures were last requested [ms]
   wasActive: false,     // the detail run was queued/running at the previous refresh
+  copied: { id: null, until: 0 }, // run id copied last, for the button's feedback
+  // bounds of the start form's number fields (RunConfig's; refined from /openapi.json)
+  bounds: {
+    gain: { min: 0, minExclusive: true, max: 2, maxExclusive: false },
+    duration_s: { min: 0, minExclusive: true, max: 3600, maxExclusive: false },
+  },
 };
 
 const $ = (id) => document.getElementById(id);
@@ -48,13 +59,44 @@ class ApiError extends Error {
   constructor(status, message) { super(message); this.status = status; }
 }
 
+const LOC_CONTAINERS = new Set(["body", "overrides", "config", "query", "path"]);
+
+/** The field a 422 entry's loc names, in words: ["body", "overrides", "alpha", 2] -> "α3". */
+function fieldName(loc) {
+  const parts = (loc || []).filter((p) => !LOC_CONTAINERS.has(p));
+  if (parts[0] === "alpha" && Number.isInteger(parts[1])) return [`α${parts[1] + 1}`, ...parts.slice(2)].join(".");
+  if (parts[0] === "run_id") return "run id";
+  return parts.join(".");
+}
+
+/** pydantic's message in short words: "Input should be greater than 0" -> "must be > 0". */
+function humanMessage(msg, field) {
+  let m = String(msg || "").replace(/^Value error, /, "");
+  if (field && m.startsWith(`${field}: `)) m = m.slice(field.length + 2);
+  const rules = [
+    [/^Input should be greater than or equal to (.+)$/, "must be ≥ $1"],
+    [/^Input should be greater than (.+)$/, "must be > $1"],
+    [/^Input should be less than or equal to (.+)$/, "must be ≤ $1"],
+    [/^Input should be less than (.+)$/, "must be < $1"],
+    [/^Input should be a finite number$/, "must be a finite number"],
+    [/^Input should be a valid (number|integer).*$/, "must be a $1"],
+    [/^String should match pattern .*$/, "has the wrong format"],
+    [/^Input should be (.+)$/, "must be $1"],
+    [/^Field required$/, "is required"],
+    [/^Extra inputs are not permitted$/, "is not a known setting"],
+  ];
+  for (const [re, out] of rules) if (re.test(m)) return m.replace(re, out);
+  return m;
+}
+
 /** Human-readable text of a FastAPI error body (422 lists name the field). */
 function errorText(status, body) {
   const detail = body && body.detail !== undefined ? body.detail : body;
   if (Array.isArray(detail)) {
     return detail.map((d) => {
-      const loc = (d.loc || []).filter((p) => p !== "body").join(".");
-      return loc ? `${loc}: ${d.msg}` : d.msg;
+      const field = fieldName(d.loc);
+      const msg = humanMessage(d.msg, field);
+      return field ? `${field}: ${msg}` : msg;
     }).join("; ");
   }
   if (detail && typeof detail === "object") return detail.message || JSON.stringify(detail);
@@ -89,17 +131,77 @@ function askToken() {
 
 // ---------------------------------------------------------------- formatting
 
+/** A setting or count: up to `digits` significant digits, trailing zeros dropped (0.05, 2e-5). */
 function num(x, digits = 3) {
   if (x === null || x === undefined || Number.isNaN(Number(x))) return "—";
   const v = Number(x);
   if (v === 0) return "0";
-  if (Math.abs(v) >= 1e4 || Math.abs(v) < 1e-3) return v.toExponential(2);
+  if (Math.abs(v) >= 1e4 || Math.abs(v) < 1e-3) return v.toExponential(2).replace(/\.?0+e/, "e").replace("e+", "e");
   return String(Number(v.toPrecision(digits)));
+}
+
+/**
+ * A measured value (final |e|, RMS, factors): always 3 significant digits, in one
+ * notation per magnitude: exponent below 0.01 (7.31e-4, 1.45e-3), plain from there (0.0512, 2.00, 123).
+ */
+function sig3(x) {
+  if (x === null || x === undefined || !Number.isFinite(Number(x))) return "—";
+  const v = Number(x);
+  if (v === 0) return "0";
+  const a = Math.abs(v);
+  if (a < 1e-2 || a >= 1e6) return v.toExponential(2).replace("e+", "e");
+  if (a >= 1e3) return String(Math.round(v));
+  return v.toPrecision(3);
 }
 
 function fmtAlpha(cfg) {
   const a = (cfg && cfg.alpha) || [];
   return a.length ? `(${a.map((v) => num(v)).join(", ")})` : "—";
+}
+
+/**
+ * Current α and K of a run and their live changes. Applied changes come from the
+ * 'set' events (with the simulated time they took effect); while the run runs,
+ * live.config also holds changes accepted but not yet applied (t_s null: pending).
+ * Returns {alpha, gain, changes: [{name: "α3" | "K", from, to, t_s}]}.
+ */
+function currentParams(run) {
+  const cfg = run.config || {};
+  let alpha = [...(cfg.alpha || [])];
+  let gain = cfg.gain;
+  const changes = [];
+  const diff = (newAlpha, newGain, t_s) => {
+    if (Array.isArray(newAlpha)) {
+      newAlpha.forEach((v, i) => {
+        if (Number(v) !== Number(alpha[i])) changes.push({ name: `α${i + 1}`, from: alpha[i], to: v, t_s });
+      });
+      alpha = [...newAlpha];
+    }
+    if (newGain !== undefined && newGain !== null) {
+      if (Number(newGain) !== Number(gain)) changes.push({ name: "K", from: gain, to: newGain, t_s });
+      gain = newGain;
+    }
+  };
+  for (const e of run.events || []) {
+    if (e.kind === "set" && e.payload) diff(e.payload.alpha, e.payload.gain, e.t_s ?? null);
+  }
+  const live = run.live && run.live.config;
+  if (live && ACTIVE.has(run.status)) diff(live.alpha, live.gain, null);
+  return { alpha, gain, changes };
+}
+
+function fmtChange(c) {
+  const when = c.t_s === null || c.t_s === undefined ? "(pending)" : `at ${Number(c.t_s).toFixed(1)} s`;
+  return `${c.name} ${num(c.from)}→${num(c.to)} ${when}`;
+}
+
+/** A note under a changed value: the last change, "+n" more; the tooltip lists all. */
+function changeNote(changes, started) {
+  if (!changes.length) return null;
+  const last = changes[changes.length - 1];
+  const more = changes.length > 1 ? ` (+${changes.length - 1})` : "";
+  const title = `Changed live during the run (started with ${started}):\n${changes.map(fmtChange).join("\n")}`;
+  return el("span", { class: "changed", title }, fmtChange(last) + more);
 }
 
 function fmtJ0(cfg) {
@@ -152,6 +254,43 @@ function progressOf(run) {
 }
 
 function shortId(id) { return id.slice(0, 8); }
+
+/** Put `text` on the clipboard (the async API needs a secure context: else execCommand, else a prompt). */
+async function copyText(text) {
+  try {
+    if (navigator.clipboard && window.isSecureContext) {
+      await navigator.clipboard.writeText(text);
+      return true;
+    }
+  } catch { /* fall back below */ }
+  const area = el("textarea", { readonly: true, style: "position:fixed;top:0;left:0;opacity:0" });
+  area.value = text;
+  document.body.append(area);
+  area.select();
+  let ok = false;
+  try { ok = document.execCommand("copy"); } catch { ok = false; }
+  area.remove();
+  if (!ok) window.prompt("Copy the run id:", text);
+  return ok;
+}
+
+/** A small button copying the full run id; it says "copied" for a moment after a click. */
+function copyButton(id) {
+  const copied = state.copied.id === id && Date.now() < state.copied.until;
+  return el("button", {
+    type: "button", class: `copy-id${copied ? " copied" : ""}`, dataset: { runId: id },
+    title: `Copy the full run id ${id}`, "aria-label": `copy the full run id ${id}`,
+    onclick: async (e) => {
+      const button = e.currentTarget;
+      if (await copyText(id)) {
+        state.copied = { id, until: Date.now() + COPIED_MS };
+        button.textContent = "copied";
+        button.classList.add("copied");
+        setTimeout(() => { button.textContent = "copy"; button.classList.remove("copied"); }, COPIED_MS);
+      }
+    },
+  }, copied ? "copied" : "copy");
+}
 
 function exportLinks(id) {
   return el("span", { class: "exports" }, ...["csv", "json", "npz"].map((fmt) =>
@@ -216,12 +355,89 @@ function fillForm() {
   $("f-source").value = cfg.feature_source || "vision";
   $("f-pace").value = "realtime";
   $("f-duration").value = cfg.duration_s;
+  checkForm();
+}
+
+// ---------------------------------------------------------------- start form checks
+
+const FORM_FIELDS = [ // input id, name in messages, bounds key (else: ≥ 0)
+  ["f-gain", "gain", "gain"],
+  ["f-a1", "α1", null], ["f-a2", "α2", null], ["f-a3", "α3", null],
+  ["f-duration", "duration_s", "duration_s"],
+];
+
+/** Bounds of a number property of the RunConfig JSON schema (/openapi.json), or null. */
+function schemaBounds(prop) {
+  if (!prop || typeof prop !== "object") return null;
+  const b = {};
+  if (typeof prop.exclusiveMinimum === "number") Object.assign(b, { min: prop.exclusiveMinimum, minExclusive: true });
+  else if (typeof prop.minimum === "number") Object.assign(b, { min: prop.minimum, minExclusive: false });
+  if (typeof prop.exclusiveMaximum === "number") Object.assign(b, { max: prop.exclusiveMaximum, maxExclusive: true });
+  else if (typeof prop.maximum === "number") Object.assign(b, { max: prop.maximum, maxExclusive: false });
+  return Object.keys(b).length ? b : null;
+}
+
+/** Take the form's bounds from the server's schema, so the form checks what the server checks. */
+async function loadBounds() {
+  try {
+    const doc = await api("GET", "/openapi.json");
+    const props = doc.components.schemas.RunConfig.properties;
+    for (const key of Object.keys(state.bounds)) {
+      const b = schemaBounds(props[key]);
+      if (b) state.bounds[key] = { ...state.bounds[key], ...b };
+    }
+  } catch { /* keep the built-in bounds */ }
+  const g = state.bounds.gain;
+  if (g.max !== undefined) $("f-gain").max = String(g.max);
+  $("f-gain").closest("label").title = `Gain K of the control law u = −J# K e (eq. 7): ${boundsText(g)}`;
+  checkForm();
+}
+
+function boundsText(b) {
+  const lo = b.min === undefined ? "" : `${b.minExclusive ? ">" : "≥"} ${b.min}`;
+  const hi = b.max === undefined ? "" : `${b.maxExclusive ? "<" : "≤"} ${b.max}`;
+  return [lo, hi].filter(Boolean).join(" and ");
+}
+
+/** What is wrong with a number field's value ("" if nothing), e.g. "must be > 0". */
+function fieldProblem(value, b) {
+  if (String(value).trim() === "" || !Number.isFinite(Number(value))) return "must be a number";
+  const v = Number(value);
+  if (b.min !== undefined && (b.minExclusive ? v <= b.min : v < b.min)) return `must be ${b.minExclusive ? ">" : "≥"} ${b.min}`;
+  if (b.max !== undefined && (b.maxExclusive ? v >= b.max : v > b.max)) return `must be ${b.maxExclusive ? "<" : "≤"} ${b.max}`;
+  return "";
+}
+
+/** Mark the invalid fields (the browser then refuses to submit); return their messages. */
+function checkForm() {
+  const problems = [];
+  for (const [id, name, key] of FORM_FIELDS) {
+    const input = $(id);
+    const problem = fieldProblem(input.value, key ? state.bounds[key] : { min: 0, minExclusive: false });
+    input.setCustomValidity(problem ? `${name}: ${problem}` : "");
+    if (problem) problems.push(`${name}: ${problem}`);
+  }
+  return problems;
+}
+
+/** The start message: ok (with the new run), bad, or progress; a failure drops the old run id. */
+function startMessage(kind, text, runId = null) {
+  const msg = $("start-msg");
+  msg.className = kind ? `msg ${kind}` : "msg";
+  if (runId) {
+    msg.dataset.runId = runId;
+    msg.replaceChildren("started run ", el("a", { href: `#run=${runId}`, title: runId }, el("code", {}, shortId(runId))), ` ${text}`);
+  } else {
+    delete msg.dataset.runId;
+    msg.textContent = text;
+  }
 }
 
 async function startRun(event) {
   event.preventDefault();
-  const msg = $("start-msg");
   const button = $("start-button");
+  const problems = checkForm();
+  if (problems.length) { startMessage("bad", `not started: ${problems.join("; ")}`); return; }
   const overrides = {
     gain: Number($("f-gain").value),
     alpha: [Number($("f-a1").value), Number($("f-a2").value), Number($("f-a3").value)],
@@ -230,17 +446,13 @@ async function startRun(event) {
     duration_s: Number($("f-duration").value),
   };
   button.disabled = true;
-  msg.className = "msg";
-  msg.textContent = "starting…";
+  startMessage("", "starting…");
   try {
     const run = await api("POST", "/api/runs", { preset: $("f-preset").value, overrides });
-    msg.textContent = `started run ${shortId(run.id)} (${run.status})`;
-    msg.dataset.runId = run.id;
-    msg.className = "msg ok";
+    startMessage("ok", `(${run.status})`, run.id);
     await refreshRuns();
   } catch (err) {
-    msg.textContent = err.status === 429 ? `queue full: ${err.message}` : `not started: ${err.message}`;
-    msg.className = "msg bad";
+    startMessage("bad", err.status === 429 ? `queue full: ${err.message}` : `not started: ${err.message}`);
   } finally {
     button.disabled = false;
   }
@@ -266,12 +478,12 @@ async function refreshRuns() {
 }
 
 /**
- * Fetch GET /api/runs/{id} for list entries that lack their config/summary: new runs,
- * runs whose status changed, and active runs (progress); ended runs are fetched once.
+ * Fetch GET /api/runs/{id} (events, and live.config while running: the live changes of
+ * α and K) for new runs, runs whose status changed, and active runs at every refresh;
+ * an ended run is fetched once.
  */
 async function hydrate(list, prune) {
   const need = list.filter((r) => {
-    if (r.config && r.summary !== undefined) return false;
     const d = state.details.get(r.id);
     return !d || d.status !== r.status || ACTIVE.has(r.status);
   });
@@ -319,6 +531,9 @@ function fillRow(tr, run) {
   const active = ACTIVE.has(run.status);
   const prog = progressOf(run);
   const w1 = w1Interval(run);
+  const now = currentParams(run);
+  const alphaChanges = now.changes.filter((c) => c.name !== "K");
+  const gainChanges = now.changes.filter((c) => c.name === "K");
   const pct = prog.duration && prog.done !== null ? Math.min(100, (100 * prog.done) / prog.duration) : 0;
   const progress = el("div", { class: "progress", title: `${num(pct, 3)} %` },
     el("div", { class: "bar", style: `width:${pct.toFixed(1)}%` }),
@@ -332,21 +547,23 @@ function fillRow(tr, run) {
   });
   check.checked = state.selected.has(run.id);
   const actions = el("span", { class: "actions" },
-    el("button", { type: "button", class: "button small", onclick: () => openDetail(run.id) }, "Details"),
+    el("button", { type: "button", class: "button small", title: `Details of run ${run.id}`, onclick: () => openDetail(run.id) }, "Details"),
     active
       ? el("button", { type: "button", class: "button small danger stop", onclick: () => stopRun(run.id) }, "Stop")
       : el("button", { type: "button", class: "button small delete", onclick: () => deleteRun(run.id) }, "Delete"));
   const cells = [
     el("td", {}, check),
-    el("td", {}, el("a", { href: `#run=${run.id}`, class: "run-id", title: run.id }, el("code", {}, shortId(run.id)))),
+    el("td", { class: "id-cell" },
+      el("a", { href: `#run=${run.id}`, class: "run-id", title: `${run.id} (details)` }, el("code", {}, shortId(run.id))),
+      copyButton(run.id)),
     el("td", {}, run.preset || "custom"),
     el("td", {}, el("span", { class: `badge ${run.status}`, title: run.reason || "" }, run.status)),
     el("td", { class: "nowrap" }, fmtTime(run.created_at)),
     el("td", { class: "progress-cell" }, progress),
-    el("td", { class: "nowrap" }, fmtAlpha(cfg)),
-    el("td", { class: "num" }, num(cfg.gain)),
+    el("td", { class: "nowrap alpha" }, fmtAlpha({ alpha: now.alpha }), changeNote(alphaChanges, fmtAlpha(cfg))),
+    el("td", { class: "num gain" }, num(now.gain), changeNote(gainChanges, `K = ${num(cfg.gain)}`)),
     el("td", { class: "nowrap" }, fmtJ0(cfg)),
-    el("td", { class: "num" }, active ? "…" : num(s.final_error_px)),
+    el("td", { class: "num" }, active ? "…" : sig3(s.final_error_px)),
     el("td", { class: "num" }, active ? "…" : (s.settle_time_s === null ? "not settled" : num(s.settle_time_s))),
     el("td", { class: "nowrap" }, active ? "…" : fmtShare(s)),
     el("td", { class: `nowrap${w1.bad ? " outside" : ""}`, title: w1.title }, active ? "…" : w1.text),
@@ -394,27 +611,105 @@ function loadImage(img, url, onDone) {
   next.src = url;
 }
 
-function figureUrl(id, kind) {
-  return `/api/runs/${encodeURIComponent(id)}/figures/${kind}.png?width_px=800&height_px=440&t=${Date.now()}`;
+/** Load `url` off-screen; resolves to true once it is in the image cache, false on an error. */
+function preload(url) {
+  return new Promise((resolve) => {
+    const next = new Image();
+    next.onload = () => resolve(true);
+    next.onerror = () => resolve(false);
+    next.src = url;
+  });
+}
+
+function figureUrl(id, kind, stamp) {
+  return `/api/runs/${encodeURIComponent(id)}/figures/${kind}.png?width_px=800&height_px=440&t=${stamp}`;
+}
+
+/**
+ * Load the three detail figures of `run` as one batch (the same request time, so the same
+ * stored samples) and show them together once all are in, with the simulated time they
+ * reach. While a batch loads, a further request waits for it (no pile-up on a slow server).
+ */
+async function loadFigures(run) {
+  if (state.figureBusy) { state.figureAgain = true; return; }
+  state.figureBusy = true;
+  state.figureAgain = false;
+  const id = run.id;
+  state.figureId = id;
+  const stamp = Date.now();
+  state.lastFigureAt = stamp;
+  const period = Number((run.config || {}).control_period_s) || 0.034;
+  const n = Number(run.n_samples) || 0;
+  const active = ACTIVE.has(run.status);
+  try {
+    const urls = KINDS.map((kind) => figureUrl(id, kind, stamp));
+    const ok = await Promise.all(urls.map(preload));
+    if (state.detailId !== id) return;
+    KINDS.forEach((kind, i) => {
+      const img = $(`d-fig-${kind}`);
+      if (ok[i]) { img.src = urls[i]; img.classList.remove("failed"); } else img.classList.add("failed");
+    });
+    const reach = n > 0 ? `t = ${((n - 1) * period).toFixed(1)} s` : "no samples yet";
+    $("d-fig-time").textContent = active
+      ? `figures at ${reach} (simulated; redrawn every ${FIGURE_ACTIVE_MS / 1000} s while the run runs, drawn ${new Date(stamp).toLocaleTimeString()})`
+      : `figures of the whole run: ${n > 0 ? `t = 0 … ${((n - 1) * period).toFixed(1)} s` : "no samples"}`;
+    $("d-fig-time").title = `${n} samples of period ${period} s`;
+  } finally {
+    state.figureBusy = false;
+    if (state.figureAgain && state.detailId) {
+      const latest = state.details.get(state.detailId);
+      state.figureAgain = false;
+      if (latest) loadFigures(latest);
+    }
+  }
 }
 
 function openDetail(id) {
   if (location.hash !== `#run=${id}`) { location.hash = `run=${id}`; return; }
   state.detailId = id;
+  state.detailMissing = false;
   state.compareIds = null;
   $("compare-card").classList.add("hidden");
   $("detail-card").classList.remove("hidden");
+  $("d-body").classList.add("hidden");
+  $("d-missing").classList.add("hidden");
+  $("d-id").textContent = id;
+  $("d-id").title = id;
+  $("d-status").textContent = "";
+  $("d-status").className = "badge hidden";
+  $("d-copy").classList.add("hidden");
+  $("d-exports").replaceChildren();
+  $("d-stop").classList.add("hidden");
   for (const kind of KINDS) $(`d-fig-${kind}`).removeAttribute("src");
+  $("d-fig-time").textContent = "";
+  state.figureId = null;
+  state.figureAgain = false;
   state.lastFigureAt = 0;
   state.wasActive = false;
   $("d-camera").removeAttribute("src");
-  refreshDetail();
+  $("d-camera-box").classList.add("hidden");
+  if (RUN_ID_RE.test(id)) refreshDetail();
+  else showMissing(id, "run ids are 32 hex digits, 0-9 and a-f");
   renderRuns();
   $("detail-card").scrollIntoView({ behavior: "smooth", block: "start" });
 }
 
+/** The detail card of an id that names no run: a message, no figures. */
+function showMissing(id, why) {
+  state.detailMissing = true;
+  $("d-body").classList.add("hidden");
+  $("d-copy").classList.add("hidden");
+  $("d-status").className = "badge hidden";
+  $("d-stop").classList.add("hidden");
+  $("d-exports").replaceChildren();
+  const box = $("d-missing");
+  box.replaceChildren(`no such run: `, el("code", {}, id), why ? ` (${why})` : "");
+  box.classList.remove("hidden");
+}
+
 function closeDetail() {
   state.detailId = null;
+  state.detailMissing = false;
   $("detail-card").classList.add("hidden");
   if (location.hash.startsWith("#run=")) history.replaceState(null, "", location.pathname);
   renderRuns();
@@ -426,18 +721,32 @@ function kv(dl, pairs) {
 
 async function refreshDetail() {
   const id = state.detailId;
+  if (!id || state.detailMissing) return;
   let run;
   try { run = await api("GET", `/api/runs/${encodeURIComponent(id)}`); } catch (err) {
-    $("d-reason").textContent = err.status === 404 ? "this run no longer exists" : err.message;
+    if (id !== state.detailId) return;
+    if (err.status === 404) showMissing(id, state.figureId ? "it was deleted" : "unknown id");
+    else if (err.status === 422) showMissing(id, "run ids are 32 hex digits, 0-9 and a-f");
+    else $("d-reason").textContent = `refresh failed: ${err.message}`;
     return;
   }
   if (id !== state.detailId) return;
   state.details.set(run.id, run);
+  $("d-missing").classList.add("hidden");
+  $("d-body").classList.remove("hidden");
   const cfg = run.config || {};
   const s = run.summary || {};
   const active = ACTIVE.has(run.status);
-  $("d-id").textContent = shortId(run.id);
-  $("d-id").title = run.id;
+  const params = currentParams(run);
+  $("d-id").textContent = run.id;
+  $("d-id").title = `run id ${run.id}`;
+  $("d-copy").classList.remove("hidden");
+  $("d-copy").onclick = async () => {
+    if (await copyText(run.id)) {
+      $("d-copy").textContent = "copied";
+      setTimeout(() => { $("d-copy").textContent = "copy id"; }, COPIED_MS);
+    }
+  };
   $("d-status").textContent = run.status;
   $("d-status").className = `badge ${run.status}`;
   $("d-reason").textContent = [
@@ -452,11 +761,15 @@ async function refreshDetail() {
   $("d-stop").onclick = () => stopRun(run.id);
   const ranges = Object.entries(cfg.joint_ranges_deg || {})
     .map(([j, [lo, hi]]) => `${j.toUpperCase()} ${num(lo)}–${num(hi)}`).join(", ") || "none";
+  const alphaChanges = params.changes.filter((c) => c.name !== "K");
+  const gainChanges = params.changes.filter((c) => c.name === "K");
   kv($("d-config"), [
     ["active joints", (cfg.active_joints || []).map((j) => JOINTS[j - 1].toUpperCase()).join(", ")],
     ["features", (cfg.features || []).join(", ") + " [px]"],
-    ["α = (α1, α2, α3)", `${fmtAlpha(cfg)} [-, deg², -]`],
-    ["gain K [-]", num(cfg.gain)],
+    ["α = (α1, α2, α3)", el("span", {}, `${fmtAlpha({ alpha: params.alpha })} [-, deg², -]`,
+      alphaChanges.length ? `, started ${fmtAlpha(cfg)}` : null, changeNote(alphaChanges, fmtAlpha(cfg)))],
+    ["gain K [-]", el("span", {}, num(params.gain),
+      gainChanges.length ? `, started ${num(cfg.gain)}` : null, changeNote(gainChanges, `K = ${num(cfg.gain)}`))],
     ["Ĵ(0) [px/deg]", fmtJ0(cfg)],
     ["ρ [deg²]", num(cfg.rho)],
     ["Φ2 ranges [deg]", ranges],
@@ -469,14 +782,14 @@ async function refreshDetail() {
   const prog = progressOf(run);
   kv($("d-summary"), [
     ["simulated [s]", prog.done === null ? "—" : `${prog.done.toFixed(2)} of ${num(prog.duration)}`],
-    ["final |e| [px]", num(s.final_error_px)],
+    ["final |e| [px]", sig3(s.final_error_px)],
     ["settle time [s]", s.settle_time_s === null ? "not settled" : num(s.settle_time_s)],
     ["motion share [%]", fmtShare(s)],
     ["total motion [deg]", s.total_motion_deg ? Object.entries(s.total_motion_deg).map(([k, v]) => `${k.toUpperCase()} ${num(v)}`).join(" · ") : "—"],
     ["W1 interval [deg]", w1.text],
     ["samples outside W1 range", s.joint_ranges && s.joint_ranges.w1 ? String(s.joint_ranges.w1.samples_outside) : "—"],
-    ["RMS tracking error [px]", num(s.rms_track_err_px)],
-    ["real-time factor [-]", num(s.realtime_factor)],
+    ["RMS tracking error [px]", sig3(s.rms_track_err_px)],
+    ["real-time factor [-]", sig3(s.realtime_factor)],
   ]);
   const events = run.events || [];
   $("d-events").replaceChildren(...(events.length ? events.map((e) => el("tr", {},
@@ -486,10 +799,7 @@ async function refreshDetail() {
   const now = Date.now();
   const ended = state.wasActive && !active;  // reload once more with the final samples
   const elapsed = now - state.lastFigureAt >= FIGURE_ACTIVE_MS;
-  if (!$("d-fig-joints").getAttribute("src") || ended || (active && elapsed)) {
-    state.lastFigureAt = now;
-    for (const kind of KINDS) loadImage($(`d-fig-${kind}`), figureUrl(run.id, kind));
-  }
+  if (state.figureId !== run.id || ended || (active && elapsed)) loadFigures(run);
   state.wasActive = active;
   // the hand image exists while a 'vision' run runs ('projection' renders none)
   const camera = run.status === "running" && cfg.feature_source !== "projection";
@@ -513,13 +823,29 @@ function openCompare(ids) {
   $("c-count").textContent = String(ids.length);
   $("c-runs").textContent = ids.map((id) => {
     const r = state.runs.get(id);
-    return r ? `${shortId(id)} ${r.preset || "custom"} α=${fmtAlpha(r.config)} K=${num(r.config.gain)} (${r.status})` : shortId(id);
+    if (!r) return shortId(id);
+    const p = currentParams(r);
+    const changed = p.changes.length ? ` (α, K changed live: started α=${fmtAlpha(r.config)} K=${num(r.config.gain)})` : "";
+    return `${shortId(id)} ${r.preset || "custom"} α=${fmtAlpha({ alpha: p.alpha })} K=${num(p.gain)}${changed} (${r.status})`;
   }).join(" | ");
+  const bad = ids.filter((id) => !RUN_ID_RE.test(id));
+  for (const kind of KINDS) $(`c-fig-${kind}`).removeAttribute("src");
+  $("c-figures").classList.toggle("hidden", bad.length > 0 || ids.length < 2);
+  if (bad.length || ids.length < 2) {
+    $("c-runs").textContent = bad.length ? `no such run: ${bad.join(", ")} (a run id has 32 hex digits)` : "tick two or more runs to compare";
+    $("c-runs").className = "msg bad";
+    return;
+  }
+  $("c-runs").className = "hint";
   const q = encodeURIComponent(ids.join(","));
+  const stamp = Date.now();
   for (const kind of KINDS) {
-    const img = $(`c-fig-${kind}`);
-    img.removeAttribute("src");
-    loadImage(img, `/api/compare.png?ids=${q}&kind=${kind}&width_px=800&height_px=440&t=${Date.now()}`);
+    loadImage($(`c-fig-${kind}`), `/api/compare.png?ids=${q}&kind=${kind}&width_px=800&height_px=440&t=${stamp}`, (ok) => {
+      if (!ok && state.compareIds === ids) {
+        $("c-runs").textContent = `no figure: one of these ids names no run (${ids.map(shortId).join(", ")})`;
+        $("c-runs").className = "msg bad";
+      }
+    });
   }
   $("compare-card").scrollIntoView({ behavior: "smooth", block: "start" });
 }
@@ -540,6 +866,11 @@ function route() {
 
 function init() {
   $("start-form").addEventListener("submit", startRun);
+  // the browser refuses to submit invalid fields: say why in the form's message too
+  $("start-form").addEventListener("invalid", () => {
+    startMessage("bad", `not started: ${checkForm().join("; ")}`);
+  }, true);
+  $("start-form").addEventListener("input", () => { checkForm(); });
   $("f-preset").addEventListener("change", fillForm);
   $("status-filter").addEventListener("change", refreshRuns);
   $("compare-button").addEventListener("click", () => {
@@ -552,10 +883,8 @@ function init() {
   window.addEventListener("hashchange", route);
   loadHealth();
   setInterval(loadHealth, 15000);
-  loadPresets().catch((err) => {
-    $("start-msg").textContent = `presets unavailable: ${err.message}`;
-    $("start-msg").className = "msg bad";
-  });
+  loadPresets().catch((err) => startMessage("bad", `presets unavailable: ${err.message}`));
+  loadBounds();
   refreshRuns().then(route);
 }
 

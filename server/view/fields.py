@@ -23,13 +23,23 @@ __all__ = [
     "ALPHA_LOG_MAX",
     "ALPHA_LOG_MIN",
     "ALPHA_LOG_OFF",
+    "ALPHA_MAX",
+    "GAIN_MAX",
     "SCHEDULES",
+    "FieldError",
     "FieldValues",
+    "Schedule",
     "alpha_to_slider",
+    "changed_fields",
     "config_from_fields",
     "describe_error",
     "fields_from_config",
+    "format_number",
     "gui_from_target",
+    "parse_alpha",
+    "parse_gain",
+    "parse_number",
+    "preset_fields",
     "round_sig",
     "slider_to_alpha",
     "target_from_gui",
@@ -40,7 +50,13 @@ ALPHA_LOG_MIN = -6.0
 ALPHA_LOG_MAX = 1.0
 """Largest α on the slider: 10^1."""
 ALPHA_LOG_OFF = -7.0
-"""Slider position meaning α = 0 (the potential switched off)."""
+"""Slider position meaning α = 0 (the potential switched off): the far left, one decade below
+`ALPHA_LOG_MIN`. The slider's value (shown in viser's box beside it) is log10 α on −6 … 1, and
+exactly −7 at the far left, where α = 0."""
+ALPHA_MAX = 10.0
+"""Largest α the GUI accepts (the slider's right end) [-, deg², -]."""
+GAIN_MAX = 2.0
+"""Largest gain K the GUI accepts (the config's limit: above 2 the loop diverges) [-]."""
 ALPHA_LOG_STEP = 0.05
 """Slider resolution [decades]."""
 
@@ -62,6 +78,76 @@ def round_sig(value: float, digits: int = 3) -> float:
     if value == 0 or not math.isfinite(value):
         return value
     return float(f"{value:.{digits}g}")
+
+
+class FieldError(ValueError):
+    """A GUI box holds text that is not a valid value; the message names the field and range.
+
+    Attributes:
+        field: the field's short name (``α1``, ``K``, …).
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def parse_number(text: str, name: str, lo: float, hi: float, *, lo_open: bool = False) -> float:
+    """The number typed into a GUI box: ``float(text)``, finite and within ``lo … hi``.
+
+    Accepts what Python's ``float`` does ("2e-5", "1E9", " 0.5 ", "1_000").
+
+    Args:
+        text: the box's text.
+        name: the field's short name, with its unit (``"α2 [deg²]"``), for the message.
+        lo, hi: the allowed range (``hi`` included).
+        lo_open: ``lo`` itself is not allowed (``lo < x``).
+
+    Raises:
+        FieldError: empty, not a number, not finite, or out of range; the message
+            names the field and the allowed range.
+    """
+    short = name.split()[0]
+    allowed = f"allowed {lo:g} {'<' if lo_open else '≤'} {short} ≤ {hi:g}"
+    s = str(text).strip()
+    if not s:
+        raise FieldError(short, f"{name} is empty: type a number, {allowed}")
+    try:
+        x = float(s)
+    except ValueError:
+        raise FieldError(
+            short, f"{name}: {s!r} is not a number ({allowed}; e.g. 0.5 or 2e-5)"
+        ) from None
+    if not math.isfinite(x):
+        raise FieldError(short, f"{name}: {s!r} is not a finite number ({allowed})")
+    if x < lo or x > hi or (lo_open and x == lo):
+        raise FieldError(short, f"{name}: {s} is out of range ({allowed})")
+    return x + 0.0  # −0 → 0
+
+
+ALPHA_NAMES = ("α1 [-]", "α2 [deg²]", "α3 [-]")
+"""Short names of the weights, with units, as the GUI's messages name them."""
+
+
+def parse_alpha(text: str, i: int) -> float:
+    """The weight α_{i+1} typed into its box (0 ≤ α ≤ `ALPHA_MAX`; see `parse_number`)."""
+    return parse_number(text, ALPHA_NAMES[i], 0.0, ALPHA_MAX)
+
+
+def parse_gain(text: str) -> float:
+    """The gain K typed into its box (0 < K ≤ `GAIN_MAX`; see `parse_number`)."""
+    return parse_number(text, "K [-]", 0.0, GAIN_MAX, lo_open=True)
+
+
+def format_number(value: float) -> str:
+    """The shortest text that reads back as ``value``: 0, 0.05, 2e-5, 1e9 (for the boxes)."""
+    x = float(value)
+    if x == 0:
+        return "0"
+    mantissa, sep, exponent = repr(x).partition("e")
+    if mantissa.endswith(".0"):
+        mantissa = mantissa[:-2]
+    return f"{mantissa}e{int(exponent)}" if sep else mantissa
 
 
 def alpha_to_slider(alpha: float) -> float:
@@ -183,6 +269,56 @@ def fields_from_config(name: str, config: RunConfig) -> FieldValues:
         features=tuple(str(f) for f in config.features),
         joints=tuple(int(j) for j in config.active_joints),
     )
+
+
+def preset_fields(name: str) -> FieldValues:
+    """The GUI values of preset ``name`` (what the panel shows when it is picked).
+
+    Raises:
+        KeyError: unknown preset.
+    """
+    return fields_from_config(name, preset(name))
+
+
+def changed_fields(values: FieldValues, reference: FieldValues) -> list[str]:
+    """Names of the fields in which ``values`` differ from ``reference`` (e.g. its preset).
+
+    Returns:
+        In panel order, from: α1, α2, α3, K, target, Ĵ(0), ρ, duration, joints.
+    """
+
+    def same(a: float, b: float) -> bool:
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-15)
+
+    out = [
+        f"α{i + 1}"
+        for i, (a, b) in enumerate(zip(values.alpha, reference.alpha, strict=True))
+        if not same(a, b)
+    ]
+    if not same(values.gain, reference.gain):
+        out.append("K")
+    target_same = (
+        values.schedule == reference.schedule
+        and same(values.target_px, reference.target_px)
+        and (values.schedule != "sine" or same(values.period_s, reference.period_s))
+    )
+    if not target_same:
+        out.append("target")
+    shape_same = values.features == reference.features and values.joints == reference.joints
+    j0_same = shape_same and all(
+        same(a, b)
+        for ra, rb in zip(values.J0, reference.J0, strict=True)
+        for a, b in zip(ra, rb, strict=True)
+    )
+    if not j0_same:
+        out.append("Ĵ(0)")
+    if not same(values.rho, reference.rho):
+        out.append("ρ")
+    if not same(values.duration_s, reference.duration_s):
+        out.append("duration")
+    if not shape_same:
+        out.append("joints")
+    return out
 
 
 def config_from_fields(values: FieldValues, *, pace: str = "realtime") -> RunConfig:

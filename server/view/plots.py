@@ -13,7 +13,15 @@ from viser import uplot
 from server.sim.config import JOINT_NAMES
 from server.sim.run import Snapshot
 
-__all__ = ["History", "LivePlots", "PlotLayout", "PlotSpec", "plot_specs"]
+__all__ = [
+    "History",
+    "LivePlots",
+    "PlotLayout",
+    "PlotSpec",
+    "plot_specs",
+    "range_label",
+    "series_labels",
+]
 
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
 RANGE_RGB = "#888888"
@@ -186,7 +194,10 @@ def plot_specs(layout: PlotLayout) -> list[PlotSpec]:
         series: list[tuple[str, str, str, bool]] = [(f"theta_{a}", f"θ {a}", PALETTE[i], False)]
         title = f"{a} angle [deg]"
         if j in layout.ranged:
-            series += [(f"lo_{a}", "min", RANGE_RGB, True), (f"hi_{a}", "max", RANGE_RGB, True)]
+            series += [
+                (f"lo_{a}", f"{a} min", RANGE_RGB, True),
+                (f"hi_{a}", f"{a} max", RANGE_RGB, True),
+            ]
             title = f"{a} angle and its range [deg]"
         specs.append(PlotSpec(title, "deg", tuple(series)))
     specs.append(
@@ -221,9 +232,27 @@ def plot_specs(layout: PlotLayout) -> list[PlotSpec]:
     return specs
 
 
-def _series(spec: PlotSpec) -> tuple[uplot.Series, ...]:
+def range_label(label: str, value: float) -> str:
+    """A range line's legend label with its value: ``W1 min`` → ``W1 min 47°``."""
+    if not np.isfinite(value):
+        return label
+    return f"{label} {value:.4g}°"
+
+
+def series_labels(spec: PlotSpec, cols: dict[str, int], row: np.ndarray | None) -> list[str]:
+    """The legend labels of a plot's series, the range lines with their values from ``row``."""
+    labels = []
+    for col, label, _, _ in spec.series:
+        if row is not None and col.startswith(("lo_", "hi_")):
+            label = range_label(label, float(row[cols[col]]))
+        labels.append(label)
+    return labels
+
+
+def _series(spec: PlotSpec, labels: Sequence[str] | None = None) -> tuple[uplot.Series, ...]:
     out: list[uplot.Series] = [uplot.Series(label="t [s]")]
-    for _, label, color, dashed in spec.series:
+    names = labels if labels is not None else [label for _, label, _, _ in spec.series]
+    for (_, _, color, dashed), label in zip(spec.series, names, strict=True):
         s = uplot.Series(label=label, stroke=color, width=1.5)
         if dashed:
             s["dash"] = (6.0, 4.0)
@@ -238,6 +267,7 @@ class LivePlots:
         gui: the server's GUI API.
         container: the folder or tab that holds the plots.
         height_px: height of each plot [px].
+        tick_space_px: least distance between y-axis ticks [px] (uPlot's default: 30).
     """
 
     def __init__(
@@ -245,13 +275,17 @@ class LivePlots:
         gui: viser.GuiApi,
         container: viser.GuiFolderHandle | viser.GuiTabHandle,
         *,
-        height_px: int = 170,
+        height_px: int = 200,
+        tick_space_px: float = 18.0,
     ) -> None:
         self._gui = gui
         self._container = container
         self._height_px = height_px
+        self._tick_space_px = tick_space_px
         self.layout: PlotLayout | None = None
         self._handles: list[tuple[viser.GuiUplotHandle, list[int]]] = []
+        self._specs: list[PlotSpec] = []
+        self._labels: list[list[str]] = []
 
     def ensure(self, layout: PlotLayout) -> bool:
         """Build the plots for ``layout`` unless they exist; return True if rebuilt."""
@@ -260,10 +294,12 @@ class LivePlots:
         for handle, _ in self._handles:
             handle.remove()
         self._handles = []
+        self._specs = plot_specs(layout)
+        self._labels = [series_labels(spec, {}, None) for spec in self._specs]
         cols = layout.columns()
         empty = np.zeros(0)
         with self._container:
-            for spec in plot_specs(layout):
+            for spec in self._specs:
                 scales: dict[str, uplot.Scale] = {"x": uplot.Scale(time=False, auto=True)}
                 if spec.log_y:
                     scales["y"] = uplot.Scale(distr=3, log=10)
@@ -272,7 +308,10 @@ class LivePlots:
                     _series(spec),
                     title=spec.title,
                     scales=scales,
-                    axes=(uplot.Axis(label="t [s]"), uplot.Axis(label=spec.y_label)),
+                    axes=(
+                        uplot.Axis(label="t [s]"),
+                        uplot.Axis(label=spec.y_label, space=self._tick_space_px),
+                    ),
                     legend=uplot.Legend(show=True),
                     height=self._height_px,
                 )
@@ -285,5 +324,11 @@ class LivePlots:
         if self.layout is None:
             return
         t, rows = history.arrays(self.layout.width)
-        for handle, idx in self._handles:
+        cols = self.layout.columns()
+        last = rows[-1] if len(rows) else None
+        for k, (handle, idx) in enumerate(self._handles):
+            labels = series_labels(self._specs[k], cols, last)
+            if labels != self._labels[k]:  # a range line's value (changed live, or first seen)
+                self._labels[k] = labels
+                handle.series = _series(self._specs[k], labels)
             handle.data = (t, *(np.ascontiguousarray(rows[:, i]) for i in idx))

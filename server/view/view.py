@@ -166,7 +166,7 @@ class LiveView:
         self._image_wh = (320, 240)
         self.image = gui.add_image(
             placeholder_image(*self._image_wh),
-            label="Hand camera: + tracked, ○ desired, yellow = error [px]",
+            label="Hand camera (legend at its foot): tracked, desired and error [px]",
             format="jpeg",
             jpeg_quality=85,
         )

@@ -5,6 +5,7 @@ The behaviour (what a change does) is in `server.view.gui`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import viser
@@ -14,13 +15,25 @@ from server.view.fields import (
     ALPHA_LOG_MAX,
     ALPHA_LOG_OFF,
     ALPHA_LOG_STEP,
+    ALPHA_MAX,
+    GAIN_MAX,
     SCHEDULES,
     FieldValues,
     alpha_to_slider,
+    format_number,
 )
 from server.view.runs import RunState, button_states
 
-__all__ = ["DEFAULT_PRESET", "LIVE_HINT", "NEXT_RUN_HINT", "Widgets", "set_value"]
+__all__ = [
+    "DEFAULT_PRESET",
+    "LIVE_HINT",
+    "NEXT_RUN_HINT",
+    "Widgets",
+    "gain_to_slider",
+    "modified_choice",
+    "preset_of_choice",
+    "set_value",
+]
 
 DEFAULT_PRESET = "case3"
 """The preset selected when the view starts."""
@@ -38,6 +51,14 @@ ALPHA_MARKS: tuple[tuple[float, str], ...] = (
     (0.0, "1"),
     (ALPHA_LOG_MAX, "10"),
 )
+LIVE_NOTE = (
+    "_Applied at the next control cycle; recorded as events. Type exact values into the α and "
+    "K boxes (e.g. 2e-5). Each log slider's box shows log₁₀ α; far left (−7) = 0._"
+)
+GAIN_SLIDER_MIN = 0.001
+"""Left end (and step) of the K slider [-]; smaller K can be typed into the box."""
+MODIFIED = " (modified)"
+"""Suffix of the Preset dropdown's extra entry while the panel differs from the preset."""
 NEXT_RUN_HINT = "Sets up the run at t = 0: applies to the next run (stop the live run first)."
 LIVE_HINT = "Applies at the next control cycle and is recorded as an event of the run."
 
@@ -45,6 +66,23 @@ LIVE_HINT = "Applies at the next control cycle and is recorded as an event of th
 def set_value(handle: Any, value: Any) -> None:
     """Assign a GUI input's value from the server (shown in every browser; no user event)."""
     handle.value = value
+
+
+def modified_choice(name: str) -> str:
+    """The Preset dropdown's entry for "the panel differs from preset ``name``"."""
+    return f"{name}{MODIFIED}"
+
+
+def preset_of_choice(choice: str) -> tuple[str, bool]:
+    """(preset name, modified) of a Preset dropdown entry."""
+    if choice.endswith(MODIFIED):
+        return choice[: -len(MODIFIED)], True
+    return choice, False
+
+
+def gain_to_slider(gain: float) -> float:
+    """The K slider's position for a gain (clipped to the slider, 0.001 … 2)."""
+    return min(max(float(gain), GAIN_SLIDER_MIN), GAIN_MAX)
 
 
 class Widgets:
@@ -62,7 +100,8 @@ class Widgets:
                 "Preset",
                 tuple(PRESETS),
                 initial_value=DEFAULT_PRESET,
-                hint="The paper's three cases; sets every field below. " + NEXT_RUN_HINT,
+                hint="The paper's three cases; picking one (again) sets every field below to it. "
+                "'… (modified)': the fields differ from the preset. " + NEXT_RUN_HINT,
             )
             self.preset_md = gui.add_markdown(PRESETS[DEFAULT_PRESET][0])
             self.start = gui.add_button("Start", hint="Start a real-time run of the preset")
@@ -74,39 +113,52 @@ class Widgets:
             )
             self.message = gui.add_markdown("")
         with gui.add_folder("Live: α, K, target"):
-            gui.add_markdown("_Apply at the next control cycle; recorded as events._")
+            gui.add_markdown(LIVE_NOTE)
             self.alpha_sliders: list[viser.GuiSliderHandle[float]] = []
-            self.alpha_numbers: list[viser.GuiNumberHandle[float]] = []
+            self.alpha_boxes: list[viser.GuiTextHandle] = []
+            self.field_notes: dict[str, viser.GuiMarkdownHandle] = {}
+            """Below each box: why its text is not used (hidden while it is valid)."""
             for label, hint in ALPHA_LABELS:
+                short = f"{label.split()[0]} {label.split()[-1]}"
                 self.alpha_sliders.append(
                     gui.add_slider(
-                        f"log₁₀ {label.split()[0]} {label.split()[-1]}",
+                        f"log₁₀ {short}",
                         min=ALPHA_LOG_OFF,
                         max=ALPHA_LOG_MAX,
                         step=ALPHA_LOG_STEP,
                         initial_value=ALPHA_LOG_OFF,
                         marks=ALPHA_MARKS,
-                        hint=f"{hint}; log scale, far left = 0. {LIVE_HINT}",
+                        hint=f"{hint}; log scale: the box beside it shows log₁₀ α (−6 … 1); "
+                        f"far left (−7) = 0, off. {LIVE_HINT}",
                     )
                 )
-                self.alpha_numbers.append(
-                    gui.add_number(
+                self.alpha_boxes.append(
+                    gui.add_text(
                         label,
-                        0.0,
-                        min=0.0,
-                        max=10.0,
-                        step=1e-7,
-                        hint=f"{hint}; exact value. {LIVE_HINT}",
+                        "0",
+                        hint=f"{hint}; exact value, 0 ≤ α ≤ {ALPHA_MAX:g}; e.g. 0, 0.5, 2e-5. "
+                        f"{LIVE_HINT}",
                     )
                 )
-            self.gain = gui.add_slider(
-                "K gain [-]",
-                min=0.001,
-                max=1.0,
-                step=0.001,
+                self.field_notes[f"alpha{len(self.alpha_boxes) - 1}"] = gui.add_markdown(
+                    "", visible=False
+                )
+            self.gain_slider = gui.add_slider(
+                "K slider [-]",
+                min=GAIN_SLIDER_MIN,
+                max=GAIN_MAX,
+                step=GAIN_SLIDER_MIN,
                 initial_value=0.05,
+                marks=((GAIN_SLIDER_MIN, "0.001"), (0.5, "0.5"), (1.0, "1"), (GAIN_MAX, "2")),
                 hint=f"Gain K of u = −J# K e, eq. (7) [-]. {LIVE_HINT}",
             )
+            self.gain = gui.add_text(
+                "K gain [-]",
+                "0.05",
+                hint=f"Gain K of u = −J# K e, eq. (7) [-]; exact value, 0 < K ≤ {GAIN_MAX:g}; "
+                f"e.g. 0.05 or 5e-3. {LIVE_HINT}",
+            )
+            self.field_notes["gain"] = gui.add_markdown("", visible=False)
             self.schedule = gui.add_dropdown(
                 "Target schedule",
                 SCHEDULES,
@@ -180,13 +232,12 @@ class Widgets:
                 self.j0.append(row)
 
     def show_values(self, v: FieldValues) -> None:
-        """Put ``v`` into every widget (server-side: no callbacks act on it)."""
-        set_value(self.preset, v.preset)
-        self.preset_md.content = PRESETS[v.preset][0] if v.preset in PRESETS else ""
+        """Put ``v`` into every field (server-side: no callbacks act on it; see `show_preset`)."""
         for i, a in enumerate(v.alpha):
-            set_value(self.alpha_numbers[i], a)
+            set_value(self.alpha_boxes[i], format_number(a))
             set_value(self.alpha_sliders[i], alpha_to_slider(a))
-        set_value(self.gain, min(max(v.gain, 0.001), 1.0))
+        set_value(self.gain, format_number(v.gain))
+        set_value(self.gain_slider, gain_to_slider(v.gain))
         set_value(self.schedule, v.schedule)
         set_value(self.target_px, min(max(v.target_px, -150.0), 150.0))
         set_value(self.period, v.period_s)
@@ -197,6 +248,32 @@ class Widgets:
                 set_value(h, value)
         set_value(self.rho, v.rho)
         set_value(self.duration, v.duration_s)
+
+    def show_preset(self, name: str, changed: Sequence[str]) -> None:
+        """Show the chosen preset and whether the panel differs from it.
+
+        While ``changed`` is not empty the dropdown shows an extra entry
+        "<name> (modified)" (so that picking the preset again is a change the
+        browser reports) and the note below it lists the changed fields.
+        """
+        choice = modified_choice(name) if changed else name
+        options = (*PRESETS, choice) if changed else tuple(PRESETS)
+        if changed:
+            if tuple(self.preset.options) != options:
+                self.preset.options = options
+            set_value(self.preset, choice)
+        else:
+            set_value(self.preset, choice)
+            if tuple(self.preset.options) != options:
+                self.preset.options = options
+        text = PRESETS[name][0] if name in PRESETS else ""
+        if changed:
+            text += (
+                f"\n\n**✎ modified from {name}:** {', '.join(changed)}. "
+                f"Pick {name} again (or Reset) to restore its values."
+            )
+        if self.preset_md.content != text:
+            self.preset_md.content = text
 
     def show_status(self, state: RunState) -> None:
         """Show the run's status; enable the buttons that apply; lock next-run fields."""
