@@ -171,6 +171,16 @@ class ServoController:
         jr = self.joint_range
         self.joint_range = JointRangePotential(ranges_deg, eps2=jr.eps2, cap=jr.cap)
 
+    def replace_last_command(self, u_deg: ArrayLike) -> None:
+        """Record that the displacement actually sent differs from the last ``step``'s u.
+
+        E.g. a servo velocity limit clipped it. The next Ĵ update (eq. 3) and Φ2's
+        direction rule then use the motion that was commanded, shape (n,) [deg].
+        """
+        if self._k == 0:
+            raise InvalidParameterError("u_deg: no step has been taken yet")
+        self._prev_u = as_array(u_deg, "u_deg", (self.n,))
+
     def reset(self, J0: ArrayLike | None = None) -> None:
         """Restart: Ĵ back to Ĵ(0) (or ``J0``), torque integral and history cleared."""
         self.estimator.reset(J0)

@@ -145,6 +145,8 @@ class RunManager:
         self._flush_every_s = flush_every_s
         self._image_every = image_every
         self._lock = threading.Lock()
+        self._unstored_lock = threading.Lock()
+        self._unstored: dict[str, tuple[str, str, dict[str, Any] | None]] = {}
         self._queue: deque[_Pending] = deque()
         self._active: dict[str, _Active] = {}  # in start order
         self._subscribers: list[StatusCallback] = []
@@ -482,8 +484,31 @@ class RunManager:
     ) -> None:
         try:
             self._store.finish_run(run_id, status, reason, summary)
-        except Exception:
+        except Exception as exc:
             log.exception("could not store the end of run %s (%s)", run_id, status)
+            note = f"{reason or status} (this end could not be stored: {exc})"
+            with self._unstored_lock:
+                self._unstored[run_id] = (status, note, summary)
+
+    def ended_unstored(self, run_id: str) -> tuple[str, str] | None:
+        """(status, reason) of a run whose end could not be written (e.g. a full disk).
+
+        Tries the write again first; once it succeeds the store is the truth again.
+        """
+        with self._unstored_lock:
+            pending = self._unstored.get(run_id)
+        if pending is None:
+            return None
+        status, note, summary = pending
+        try:
+            self._store.finish_run(run_id, status, note, summary)
+        except ValueError:  # the store already holds an end (e.g. marked interrupted)
+            pass
+        except Exception:
+            return status, note
+        with self._unstored_lock:
+            self._unstored.pop(run_id, None)
+        return None
 
     def _release_connection(self) -> None:
         try:

@@ -65,6 +65,18 @@ def test_second_step_uses_the_updated_estimate() -> None:
     assert r1.k == 1
 
 
+def test_a_replaced_command_is_what_the_next_update_learns_from() -> None:
+    ctl = controller(gain=0.05)
+    with pytest.raises(InvalidParameterError, match="u_deg"):
+        ctl.replace_last_command([0.0, 0.0])
+    ctl.step(obs(110.0))
+    sent = np.array([-0.01, -0.001])  # e.g. clipped by a velocity limit
+    ctl.replace_last_command(sent)
+    r1 = ctl.step(obs(109.0))
+    est = JacobianEstimator(np.array([[-10.0, -1.0]]), rho=0.5)
+    np.testing.assert_allclose(r1.jhat, est.update(np.array([-1.0]), sent))
+
+
 def test_matrix_gain_equals_scalar_gain() -> None:
     a = controller(gain=0.05).step(obs(110.0)).u_deg
     b = controller(gain=np.array([[0.05]])).step(obs(110.0)).u_deg

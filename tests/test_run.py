@@ -106,7 +106,7 @@ def test_live_gain_change_is_applied_at_a_cycle_boundary_and_recorded() -> None:
     worker = threading.Thread(target=lambda: setattr(run, "result", run.execute()))
     worker.start()
     assert run.started.wait(20)
-    time.sleep(0.5)
+    time.sleep(1.0)  # after the target step at 0.5 s, so e ≠ 0 around the change
     run.submit(Command("set", {"gain": 0.2}))
     run.submit(Command("set", {"gain": -1.0}))
     time.sleep(0.3)
@@ -118,7 +118,24 @@ def test_live_gain_change_is_applied_at_a_cycle_boundary_and_recorded() -> None:
     assert ("set", {"gain": 0.2}) in kinds
     assert any(k == "rejected" and "gain" in p["error"] for k, p in kinds)
     assert run.config.gain == 0.2
-    assert 0.5 < res.summary["sim_time_s"] < 3.0
+    assert 1.0 < res.summary["sim_time_s"] < 3.0
+    # the rows themselves use the new K from the event's time on: recover K from
+    # u = −J#(Ĵ, Φ) K e in each row
+    c, rows = res.columns, res.rows
+    t_set = next(e.t_s for e in res.events if e.kind == "set")
+
+    def gain_of(k: int) -> float:
+        J = rows[k, [c.index("Jhat_1_2"), c.index("Jhat_1_6")]].reshape(1, 2)
+        Phi = rows[k, [c.index(f"Phi_{a}_{b}") for a in (2, 6) for b in (2, 6)]].reshape(2, 2)
+        unit = -core.weighted_pseudo_inverse(J, Phi) @ rows[k, [c.index("e_1_px")]]
+        u = rows[k, [c.index("u_2_deg"), c.index("u_6_deg")]]
+        return float(u @ unit / (unit @ unit))
+
+    k_set = int(np.argmin(np.abs(rows[:, c.index("t_s")] - t_set)))
+    assert rows[k_set, c.index("t_s")] == pytest.approx(t_set)
+    assert gain_of(k_set - 1) == pytest.approx(0.05, rel=1e-6)
+    assert gain_of(k_set) == pytest.approx(0.2, rel=1e-6)
+    assert gain_of(len(rows) - 1) == pytest.approx(0.2, rel=1e-6)
 
 
 def test_a_diverging_estimate_fails_the_run_cleanly_and_keeps_its_data() -> None:

@@ -30,6 +30,9 @@ def test_summary_from_synthetic_rows() -> None:
     s = summarize(cfg, cols, rows)
     assert s["final_error_px"] == 0.25
     assert s["motion_share"] == pytest.approx({"s2": 0.25, "w1": 0.75})
+    # measured: θ6 moves 2 + 1.5 + 7.5 = 11°, θ2 not at all
+    assert s["measured_motion_deg"] == pytest.approx({"s2": 0.0, "w1": 11.0})
+    assert s["measured_motion_share"] == pytest.approx({"s2": 0.0, "w1": 1.0})
     w1 = s["joint_ranges"]["w1"]
     assert w1["samples_outside"] == 2
     assert w1["max_excursion_deg"] == pytest.approx(1.0)

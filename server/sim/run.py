@@ -24,12 +24,32 @@ from server.sim.columns import sample_columns
 from server.sim.config import JOINT_NAMES, RunConfig, Target
 from server.sim.features import FeatureObservation, FeatureSource, ProjectionSource, VisionSource
 from server.sim.plant import Plant
-from server.sim.summary import summarize
+from server.sim.summary import summarize, wall_timing
 
 CAMERA = "hand_camera"
 TARGET_SITE = "target_marker"
 
 EndStatus = Literal["finished", "stopped", "failed"]
+
+TIMING_CYCLES = 36_000
+"""Most recent cycles whose wall-clock timing the summary reports (~20 min real time)."""
+
+
+class _WallTimes:
+    """The last ``size`` wall-clock durations [s] in a fixed numpy ring (8 bytes each)."""
+
+    def __init__(self, size: int) -> None:
+        self._buf = np.empty(max(1, size))
+        self._n = 0
+
+    def append(self, value_s: float) -> None:
+        """Record one duration, overwriting the oldest once the ring is full."""
+        self._buf[self._n % self._buf.size] = value_s
+        self._n += 1
+
+    def values(self) -> np.ndarray:
+        """The recorded durations (not in time order once the ring has wrapped)."""
+        return self._buf[: min(self._n, self._buf.size)]
 
 
 @dataclass(frozen=True)
@@ -117,7 +137,9 @@ def validate_live_change(config: RunConfig, changes: dict[str, Any]) -> RunConfi
             raise ValueError(f"{key}: cannot be changed while a run is running")
     data = config.model_dump()
     data.update(changes)
-    return RunConfig.model_validate(data)
+    new = RunConfig.model_validate(data)
+    new.target.value_px(0.0, [0.0] * len(new.features))  # a schedule the loop can evaluate
+    return new
 
 
 def make_feature_source(config: RunConfig) -> FeatureSource:
@@ -212,6 +234,9 @@ class ServoRun:
         self._paused = False
         self.wall_time_s = 0.0
         self.started = threading.Event()
+        timed = min(config.n_cycles, TIMING_CYCLES)
+        self._period_s = _WallTimes(timed)  # between cycle starts
+        self._busy_s = _WallTimes(timed)  # cycle start to before its sleep
 
     # --- thread-safe API ------------------------------------------------------
     def submit(self, command: Command) -> None:
@@ -254,20 +279,27 @@ class ServoRun:
             source.close()
             return self._result("failed", f"setup failed: {exc}", [], events, wall0)
         cycle = _Cycle(cfg, plant, controller, source)
+        wall0 = time.perf_counter()  # the run's wall time excludes set-up (renderer, model)
         self.started.set()
         last_flush = time.perf_counter()
         deadline = time.perf_counter()
+        last_start: float | None = None
         k = 0
         try:
             while k < cfg.n_cycles:
-                stop = self._apply_inbox(cycle, events)
+                stop = self._apply_inbox(cycle, events, k * cfg.control_period_s)
                 if stop:
                     status, reason = "stopped", "stopped by request"
                     break
                 if self._paused:
                     time.sleep(0.01)
                     deadline = time.perf_counter()
+                    last_start = None
                     continue
+                start = time.perf_counter()
+                if last_start is not None:
+                    self._period_s.append(start - last_start)
+                last_start = start
                 row, snap, lost = cycle.step(k, want_image=self._want_image(k))
                 rows.append(row)
                 self._snapshot = snap
@@ -284,6 +316,7 @@ class ServoRun:
                     self._on_samples(flushed, np.array(rows[flushed:]))
                     flushed = len(rows)
                     last_flush = now
+                self._busy_s.append(time.perf_counter() - start)
                 if cfg.pace == "realtime":
                     deadline += cfg.control_period_s
                     delay = deadline - time.perf_counter()
@@ -317,21 +350,24 @@ class ServoRun:
         summary["wall_time_s"] = self.wall_time_s
         sim_s = len(rows) * self.config.control_period_s
         summary["realtime_factor"] = sim_s / self.wall_time_s if self.wall_time_s > 0 else None
+        summary.update(wall_timing(self._period_s.values(), self._busy_s.values()))
         return RunResult(status, reason, self.columns, data, events, summary)
 
-    def _apply_inbox(self, cycle: _Cycle, events: list[Event]) -> bool:
-        """Apply queued commands; return True when a stop was requested."""
-        stop = False
+    def _apply_inbox(self, cycle: _Cycle, events: list[Event], t: float) -> bool:
+        """Apply queued commands before the cycle at simulated time ``t`` [s].
+
+        Each applied command is recorded at ``t``: the first row it acts on. Returns True
+        at the first stop (commands queued after it are not applied).
+        """
         while True:
             try:
                 cmd = self._inbox.get_nowait()
             except queue.Empty:
-                return stop
-            t = cycle.t_s
+                return False
             if cmd.kind == "stop":
-                stop = True
                 self._record(events, Event(t, "stop", {}))
-            elif cmd.kind in ("pause", "resume"):
+                return True
+            if cmd.kind in ("pause", "resume"):
                 self._paused = cmd.kind == "pause"
                 self._record(events, Event(t, cmd.kind, {}))
             else:
@@ -423,8 +459,9 @@ class _Cycle:
                 period_s=cfg.control_period_s,
             )
             rec = self.controller.step(obs)
-        row = self._row(k, x, xd, theta, tau, rec, jtrue, fo.score, track_err)
         n = len(self.active_idx)
+        u_sent = self._sent(rec) if rec is not None else np.zeros(n)
+        row = self._row(k, x, xd, theta, tau, rec, u_sent, jtrue, fo.score, track_err)
         snap = Snapshot(
             k=k,
             t_s=self.t_s,
@@ -439,7 +476,7 @@ class _Cycle:
             jhat=rec.jhat if rec is not None else np.full((len(x), n), np.nan),
             jtrue=jtrue,
             phi=rec.phi if rec is not None else np.full((n, n), np.nan),
-            u_deg=rec.u_deg if rec is not None else np.zeros(n),
+            u_deg=u_sent,
             track_score=fo.score,
             image=fo.image if want_image else None,
             active_joints=tuple(cfg.active_joints),
@@ -448,10 +485,22 @@ class _Cycle:
             gain=cfg.gain,
         )
         if rec is not None:
-            qdot = rec.u_deg / cfg.control_period_s
-            plant.command_velocity(qdot)
+            plant.command_velocity(u_sent / cfg.control_period_s)
             plant.advance(cfg.control_period_s)
         return row, snap, lost
+
+    def _sent(self, rec: StepRecord) -> np.ndarray:
+        """The displacement the servos can execute this period [deg] (velocity limits).
+
+        When a limit clips the controller's u, the controller is told, so the next Ĵ
+        update and Φ2's direction use the motion actually commanded.
+        """
+        T = self.config.control_period_s
+        cap = self.plant.velocity_limit_deg_s()[self.active_idx] * T
+        sent = np.clip(rec.u_deg, -cap, cap)
+        if not np.array_equal(sent, rec.u_deg):
+            self.controller.replace_last_command(sent)
+        return sent
 
     def _row(
         self,
@@ -461,6 +510,7 @@ class _Cycle:
         theta: np.ndarray,
         tau: np.ndarray,
         rec: StepRecord | None,
+        u_sent: np.ndarray,
         jtrue: np.ndarray,
         score: float,
         track_err: float,
@@ -472,7 +522,7 @@ class _Cycle:
         if rec is None:
             parts += [np.full(n, np.nan), np.full(len(x) * n, np.nan)]
         else:
-            parts += [rec.u_deg, rec.jhat.ravel()]
+            parts += [u_sent, rec.jhat.ravel()]
         parts.append(jtrue.ravel())
         parts.append(np.full(n * n, np.nan) if rec is None else rec.phi.ravel())
         parts.append([score, track_err])

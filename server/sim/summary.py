@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -36,9 +37,10 @@ def summarize(config: RunConfig, columns: list[str], rows: np.ndarray) -> dict[s
 
     Keys: ``n_samples``, ``sim_time_s``, ``final_error_px``, ``settle_time_s`` (after the
     last target change; None if not settled), ``motion_share`` and ``total_motion_deg``
-    per active joint (share of Σ|u|), ``joint_ranges`` per ranged joint (min/max reached
-    [deg], samples outside, largest excursion [deg]), ``peak_abs_tau_Nm`` per joint,
-    ``rms_track_err_px`` (tracked vs projected point).
+    per active joint (share of the commanded Σ|u|), ``measured_motion_share`` and
+    ``measured_motion_deg`` (the same from the measured Σ|Δθ|), ``joint_ranges`` per ranged
+    joint (min/max reached [deg], samples outside, largest excursion [deg]),
+    ``peak_abs_tau_Nm`` per joint, ``rms_track_err_px`` (tracked vs projected point).
     """
     out: dict[str, Any] = {"n_samples": int(rows.shape[0])}
     if rows.shape[0] == 0:
@@ -59,6 +61,15 @@ def summarize(config: RunConfig, columns: list[str], rows: np.ndarray) -> dict[s
     total = sum(moves.values())
     out["total_motion_deg"] = moves
     out["motion_share"] = {k: (v / total if total > 0 else 0.0) for k, v in moves.items()}
+    measured = {}
+    for j, name in zip(config.active_joints, config.active_joint_names, strict=True):
+        theta = _col(columns, rows, f"theta_{j}_deg")
+        measured[name] = float(np.abs(np.diff(theta)).sum())
+    total_measured = sum(measured.values())
+    out["measured_motion_deg"] = measured
+    out["measured_motion_share"] = {
+        k: (v / total_measured if total_measured > 0 else 0.0) for k, v in measured.items()
+    }
     ranges = {}
     for name, (lo, hi) in config.joint_ranges_deg.items():
         theta = _col(columns, rows, f"theta_{JOINT_NAMES.index(name) + 1}_deg")
@@ -78,4 +89,27 @@ def summarize(config: RunConfig, columns: list[str], rows: np.ndarray) -> dict[s
     track = _col(columns, rows, "track_err_px")
     track = track[np.isfinite(track)]
     out["rms_track_err_px"] = float(np.sqrt(np.mean(track**2))) if track.size else None
+    return out
+
+
+def wall_timing(
+    periods_s: Sequence[float] | np.ndarray, busy_s: Sequence[float] | np.ndarray
+) -> dict[str, float | None]:
+    """Wall-clock timing of the control cycles, in milliseconds.
+
+    Args:
+        periods_s: wall time between the starts of successive cycles [s] (pauses excluded).
+        busy_s: wall time each cycle worked, from its start to before its sleep [s].
+
+    Returns:
+        ``control_period_ms_mean/p50/p95/p99/max`` and ``cycle_wall_ms_mean/p50/p95/p99/max``
+        (None when there is nothing to measure).
+    """
+    out: dict[str, float | None] = {}
+    for name, values in (("control_period_ms", periods_s), ("cycle_wall_ms", busy_s)):
+        ms = 1e3 * np.asarray(values, dtype=np.float64)
+        out[f"{name}_mean"] = float(ms.mean()) if ms.size else None
+        for q in (50, 95, 99):
+            out[f"{name}_p{q}"] = float(np.percentile(ms, q)) if ms.size else None
+        out[f"{name}_max"] = float(ms.max()) if ms.size else None
     return out

@@ -55,15 +55,20 @@ def _record(store: RunStore, run_id: str) -> RunRecord:
     return rec
 
 
-def _info(rec: RunRecord) -> RunInfo:
+def _info(rec: RunRecord, manager: RunManager) -> RunInfo:
+    status, reason = rec.status, rec.reason
+    if status in ("queued", "running") and not manager.is_active(rec.id):
+        unstored = manager.ended_unstored(rec.id)  # e.g. its end hit a full disk
+        if unstored is not None:
+            status, reason = unstored
     return RunInfo(
         id=rec.id,
         preset=rec.preset,
-        status=rec.status,  # type: ignore[arg-type]
+        status=status,  # type: ignore[arg-type]
         created_at=rec.created_at,
         started_at=rec.started_at,
         ended_at=rec.ended_at,
-        reason=rec.reason,
+        reason=reason,
         n_samples=rec.n_samples,
         config=RunConfig.model_validate(rec.config),
         summary=to_jsonable(rec.summary),
@@ -122,6 +127,7 @@ def create_run(body: RunCreate, manager: ManagerDep, store: StoreDep, response: 
 @router.get("", response_model=RunList, responses={422: _E422}, summary="List runs")
 def list_runs(
     store: StoreDep,
+    manager: ManagerDep,
     status_: Annotated[
         RunStatus | None, Query(alias="status", description="Only runs with this status")
     ] = None,
@@ -129,7 +135,7 @@ def list_runs(
     offset: Annotated[int, Query(ge=0, le=_MAX_OFFSET, description="Runs to skip [-]")] = 0,
 ) -> Any:
     """Runs, newest first, optionally filtered by status."""
-    runs = [_info(r) for r in store.list_runs(status_, limit=limit, offset=offset)]
+    runs = [_info(r, manager) for r in store.list_runs(status_, limit=limit, offset=offset)]
     return RunList(runs=runs, offset=offset, limit=limit)
 
 
@@ -147,7 +153,7 @@ def get_run(run_id: RunId, store: StoreDep, manager: ManagerDep) -> Any:
     ]
     columns = list(rec.columns) if rec.columns is not None else None
     return RunDetail(
-        **dict(_info(rec)),
+        **dict(_info(rec, manager)),
         columns=columns,
         units=column_units(columns or []),
         events=events,

@@ -1,0 +1,423 @@
+"""Faults against a real ``pa10-servo serve`` (uvicorn) on a free loopback port.
+
+- clients that drop the connection in the middle of a large CSV download (raw
+  sockets): the server keeps serving, leaks no descriptor, the run is intact;
+- runs whose numbers blow up (a runaway command, NaN from an overflowing Ĵ,
+  a singular Ĵ whose estimate runs away) end ``failed`` with the reason and
+  their data while the server keeps answering; another singular Ĵ is damped:
+  small finite commands, the run ends normally;
+- a really full data disk (a 4 MB tmpfs mounted on the data directory, which
+  needs root as in CI, filled by a file while a run writes): the run ends
+  ``failed`` with a clear reason, a new run gets 507 (or fails the same way),
+  nothing is corrupted, and the server goes on once the file is deleted.
+  Without the mount (not root, no ``mount``, or
+  ``PA10_SERVO_TEST_SIMULATE_FULL_DISK=1``) the test falls back to SQLite's
+  ``max_page_count`` in process and says so with a warning. The mount is
+  always removed.
+
+Other faults (a lost target, a crash inside a cycle, kill -9 and restart, the
+store's own full-disk rollback) are in test_run, test_manager, test_store and
+test_uvicorn_e2e.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import os
+import shutil
+import signal
+import socket
+import sqlite3
+import struct
+import subprocess
+import sys
+import time
+import warnings
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from server.export import to_csv_bytes
+from server.settings import DB_FILE
+from server.sim.columns import sample_columns
+from server.sim.config import preset
+from server.store import RunStore
+
+ROOT = Path(__file__).resolve().parent.parent
+ENDED = {"finished", "stopped", "failed", "interrupted"}
+FAST = {"feature_source": "projection", "pace": "fast"}
+STEP = {"schedule": {"kind": "steps", "steps": [{"t_s": 0.5, "offset_px": [-30.0]}]}}
+STEP2 = {"schedule": {"kind": "steps", "steps": [{"t_s": 0.5, "offset_px": [-20.0, 10.0]}]}}
+SEEDED_ROWS = 20_000  #: a ~12 MB CSV: far more than the loopback socket buffers hold
+SIMULATE_ENV = "PA10_SERVO_TEST_SIMULATE_FULL_DISK"
+
+pytestmark = pytest.mark.slow
+
+
+def free_port() -> int:
+    """A loopback TCP port that is free right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def open_fds(pid: int) -> int:
+    """Open file descriptors of a process."""
+    return len(os.listdir(f"/proc/{pid}/fd"))
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    """Poll ``cond`` until it is truthy; fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = cond()
+        if value or time.monotonic() > deadline:
+            assert value, f"timed out after {timeout_s} s waiting for {what}"
+            return value
+        time.sleep(0.05)
+
+
+class Server:
+    """One ``python -m server.cli serve`` subprocess; its log goes to a file (never a full pipe)."""
+
+    def __init__(self, data: Path, log: Path) -> None:
+        self.data = data
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        env = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
+        env.pop("PA10_SERVO_TOKEN", None)
+        argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
+        argv += ["--data", str(data), "--no-view", "--log-level", "warning"]
+        self.log = log
+        with log.open("wb") as out:
+            self.proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=out, stderr=out)
+        self.pid = self.proc.pid
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited: {log.read_text(errors='replace')}")
+            try:
+                if httpx.get(f"{self.url}/api/health", timeout=1.0).status_code == 200:
+                    return
+            except httpx.TransportError:
+                time.sleep(0.1)
+        self.kill()
+        raise RuntimeError("server did not come up")
+
+    def terminate(self) -> int:
+        """SIGINT (a clean shutdown); the exit code."""
+        self.proc.send_signal(signal.SIGINT)
+        return self.proc.wait(timeout=30.0)
+
+    def kill(self) -> None:
+        """SIGKILL, if it still runs."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10.0)
+
+
+def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 60.0) -> dict[str, Any]:
+    """The run's record once it has ended."""
+    ended: dict[str, Any] = wait_for(
+        lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] in ENDED and r,
+        timeout_s,
+        f"run {run_id} to end",
+    )
+    return ended
+
+
+def integrity(db: Path) -> str:
+    """``PRAGMA integrity_check`` of a database file (connection closed afterwards)."""
+    with contextlib.closing(sqlite3.connect(db)) as conn:
+        return str(conn.execute("PRAGMA integrity_check").fetchone()[0])
+
+
+def csv_k(text: str) -> list[int]:
+    """The cycle index column of a CSV export."""
+    return [int(row[0]) for row in list(csv.reader(io.StringIO(text)))[1:]]
+
+
+# --- a shared server with one large run, written straight into its store -------------
+@pytest.fixture(scope="module")
+def seeded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, str, bytes]]:
+    """A server whose store holds one finished run of SEEDED_ROWS random rows."""
+    root = tmp_path_factory.mktemp("faults")
+    data = root / "data"
+    config = preset("case3", FAST | {"duration_s": 1000.0})
+    columns = sample_columns(config)
+    rows = np.random.default_rng(8).standard_normal((SEEDED_ROWS, len(columns)))
+    rows[:, 0] = np.arange(SEEDED_ROWS)
+    rows[:, 1] = np.arange(SEEDED_ROWS) * config.control_period_s
+    with RunStore(data / DB_FILE) as store:
+        run_id = store.create_run(config.model_dump(mode="json"), "case3", status="running")
+        store.set_columns(run_id, columns)
+        for k in range(0, SEEDED_ROWS, 5000):
+            store.append_samples(run_id, k, rows[k : k + 5000])
+        store.finish_run(run_id, "finished", "seeded by the test")
+    server = Server(data, root / "server.log")
+    try:
+        yield server, run_id, to_csv_bytes(columns, rows)
+    finally:
+        if server.proc.poll() is None:
+            assert server.terminate() == 0
+        server.kill()
+
+
+def _abort(sock: socket.socket) -> None:
+    """Close with an RST (SO_LINGER 0), as a crashed client or a dropped link would."""
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    sock.close()
+
+
+def _drop_downloads(server: Server, run_id: str, rounds: int) -> None:
+    request = (
+        f"GET /api/runs/{run_id}/export?format=csv HTTP/1.1\r\n"
+        f"Host: 127.0.0.1:{server.port}\r\nAccept: */*\r\n\r\n"
+    ).encode()
+    for i in range(rounds):
+        sock = socket.create_connection(("127.0.0.1", server.port), timeout=20.0)
+        sock.sendall(request)
+        got = b""
+        while len(got) < 64 * 1024:  # the headers and the first rows
+            chunk = sock.recv(65536)
+            assert chunk, "the server closed the download early"
+            got += chunk
+        assert got.startswith(b"HTTP/1.1 200"), got[:200]
+        if i % 2:
+            _abort(sock)
+        else:
+            sock.close()  # unread data in the buffer: the kernel resets the connection too
+    # several at once, dropped before reading anything
+    socks = [socket.create_connection(("127.0.0.1", server.port), timeout=20.0) for _ in range(6)]
+    for sock in socks:
+        sock.sendall(request)
+    for sock in socks:
+        assert sock.recv(1)  # the server has started to answer
+        _abort(sock)
+
+
+def test_clients_dropping_a_large_csv_download_leave_the_server_serving(
+    seeded: tuple[Server, str, bytes],
+) -> None:
+    server, run_id, expected = seeded
+    assert len(expected) > 8 * 2**20  # the server is still streaming when the client goes
+    _drop_downloads(server, run_id, 2)  # warm-up: request threads and their connections
+    with httpx.Client(base_url=server.url, timeout=30.0) as client:
+        assert client.get("/api/health").status_code == 200
+    fds_before = open_fds(server.pid)
+    _drop_downloads(server, run_id, 16)
+    assert server.proc.poll() is None
+    with httpx.Client(base_url=server.url, timeout=30.0) as client:
+        assert client.get("/api/health").json()["status"] == "ok"
+        run = client.get(f"/api/runs/{run_id}").json()
+        assert (run["status"], run["n_samples"]) == ("finished", SEEDED_ROWS)
+        assert client.get(f"/api/runs/{run_id}/export").content == expected
+    # a connection (or a cursor) kept per dropped download would show here
+    wait_for(lambda: open_fds(server.pid) <= fds_before + 4, 10.0, "the descriptors to be freed")
+    assert integrity(server.data / DB_FILE) == "ok"
+
+
+# --- runs whose numbers blow up ---------------------------------------------------------
+@pytest.mark.parametrize(
+    ("overrides", "words"),
+    [
+        # Ĵ(0) 100× too small: the first command after the target step is 300 deg
+        ({"J0": [[0.1, 0.0]], "gain": 1.0, "target": STEP}, ["t=0.510 s", "u_deg", "max_step"]),
+        # Ĵ(0) = 1e308: its products overflow, the command is NaN at the first update
+        ({"J0": [[1e308, 1e308]], "target": STEP}, ["t=0.034 s", "nan"]),
+        # a singular Ĵ(0) (rank 1 for two features): the estimate runs away after the step
+        ({"features": ["u", "v"], "J0": [[1.0, 2.0], [2.0, 4.0]], "target": STEP2}, ["u_deg"]),
+    ],
+    ids=["runaway-command", "nan-from-overflow", "singular-estimate"],
+)
+def test_a_run_whose_numbers_blow_up_ends_failed_while_the_server_answers(
+    seeded: tuple[Server, str, bytes], overrides: dict[str, Any], words: list[str]
+) -> None:
+    server, _, _ = seeded
+    with httpx.Client(base_url=server.url, timeout=30.0) as client:
+        body = {"preset": "case3", "overrides": FAST | {"duration_s": 30.0} | overrides}
+        created = client.post("/api/runs", json=body)
+        assert created.status_code == 201, created.text
+        run = wait_ended(client, created.json()["id"])
+        reason = run["reason"]
+        assert run["status"] == "failed" and reason.startswith("numerical failure at t="), reason
+        assert all(w in reason for w in words), reason
+        t_fail = float(reason.removeprefix("numerical failure at t=").split(" s")[0])
+        n = round(t_fail / 0.034)
+        assert run["n_samples"] == n  # every cycle before the failure is kept
+        assert csv_k(client.get(f"/api/runs/{run['id']}/export").text) == list(range(n))
+        assert client.get("/api/health").json()["status"] == "ok"
+        normal = client.post("/api/runs", json={"preset": "case3", "overrides": FAST})
+        assert wait_ended(client, normal.json()["id"])["status"] == "finished"
+
+
+def test_a_singular_jacobian_estimate_is_damped_and_the_run_ends_normally(
+    seeded: tuple[Server, str, bytes],
+) -> None:
+    server, _, _ = seeded
+    with httpx.Client(base_url=server.url, timeout=30.0) as client:
+        # rank 1: neither feature sees joint 2 (an all-zero row is refused: test_config)
+        singular = {"features": ["u", "v"], "J0": [[0.0, -10.0], [0.0, -1.0]], "target": STEP2}
+        body = {"preset": "case3", "overrides": FAST | {"duration_s": 6.0} | singular}
+        run = wait_ended(client, client.post("/api/runs", json=body).json()["id"])
+        assert (run["status"], run["reason"]) == ("finished", None)
+        page = client.get(f"/api/runs/{run['id']}/samples", params={"limit": 10000}).json()
+        assert page["total"] == run["n_samples"] == round(6.0 / 0.034)
+        u = [page["columns"].index(c) for c in page["columns"] if c.startswith("u_")]
+        commands = np.array([[row[i] for i in u] for row in page["rows"]], dtype=float)
+        assert np.isfinite(commands).all()  # null (NaN) would fail here
+        assert np.abs(commands).max() < 1.0  # damped: small steps, no runaway
+        assert client.get("/api/health").json()["status"] == "ok"
+
+
+# --- a full data disk ---------------------------------------------------------------------
+def mount_tmpfs(path: Path, size: str) -> bool:
+    """Mount a tmpfs of ``size`` on ``path``; False when this machine does not allow it."""
+    if os.environ.get(SIMULATE_ENV) or os.geteuid() != 0 or shutil.which("mount") is None:
+        return False
+    path.mkdir(parents=True, exist_ok=True)
+    argv = ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)]
+    done = subprocess.run(argv, capture_output=True, check=False)
+    return done.returncode == 0 and os.path.ismount(path)
+
+
+def unmount(path: Path) -> None:
+    """Unmount ``path``; lazily if it stays busy, so that no mount is ever left behind."""
+    for _ in range(20):
+        if not os.path.ismount(path):
+            return
+        subprocess.run(["umount", str(path)], capture_output=True, check=False)
+        time.sleep(0.1)
+    subprocess.run(["umount", "-l", str(path)], capture_output=True, check=False)
+    assert not os.path.ismount(path), f"could not unmount {path}"
+
+
+def wait_stored_end(client: httpx.Client, run_id: str, timeout_s: float = 60.0) -> dict[str, Any]:
+    """The run's record once it has ended; fails at once if the server let go of it unended."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()
+        if run["status"] in ENDED:
+            return run
+        health = client.get("/api/health").json()
+        if health["running"] == 0 and health["queued"] == 0:  # the manager let go of it
+            run = client.get(f"/api/runs/{run_id}").json()  # stored before it lets go
+            assert run["status"] in ENDED, (
+                f"run {run_id} has ended in the server but is still {run['status']!r} in the"
+                " store: its end (status, reason) was never stored on the full disk"
+            )
+            return run
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not end")
+
+
+def fill(disk: Path) -> Path:
+    """Write a file that takes every free byte of ``disk``; the file."""
+    filler = disk / "filler"
+    block = b"\0" * 65536
+    with filler.open("wb", buffering=0) as out:
+        with contextlib.suppress(OSError):  # ENOSPC: full
+            while True:
+                out.write(block)
+        with contextlib.suppress(OSError):
+            while True:
+                out.write(b"\0" * 512)
+    return filler
+
+
+def _start_long_run(client: httpx.Client, min_samples: int) -> str:
+    body = {"preset": "case3", "overrides": FAST | {"duration_s": 600.0}}
+    created = client.post("/api/runs", json=body)
+    assert created.status_code == 201, created.text
+    run_id = str(created.json()["id"])
+    wait_for(
+        lambda: client.get(f"/api/runs/{run_id}").json()["n_samples"] >= min_samples,
+        30.0,
+        "the first samples to be stored",
+    )
+    return run_id
+
+
+def _check_failed_clearly(client: httpx.Client, run_id: str, min_samples: int) -> None:
+    run = wait_stored_end(client, run_id)
+    assert run["status"] == "failed", run
+    assert run["reason"].startswith("storing the run failed: StoreFullError: run store")
+    assert "is full" in run["reason"] and "free disk space" in run["reason"]
+    assert min_samples <= run["n_samples"] < round(600.0 / 0.034)
+    assert client.get("/api/health").json()["status"] == "ok"
+    # what was stored before the disk filled is whole and in order
+    assert csv_k(client.get(f"/api/runs/{run_id}/export").text) == list(range(run["n_samples"]))
+
+
+def test_a_full_data_disk_fails_the_run_clearly_and_corrupts_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    disk = tmp_path / "disk"
+    if not mount_tmpfs(disk, "4m"):
+        warnings.warn(
+            "no tmpfs mount here (needs root): full disk simulated with SQLite max_page_count",
+            stacklevel=1,
+        )
+        _simulated_full_disk(tmp_path, monkeypatch)
+        return
+    server: Server | None = None
+    try:
+        server = Server(disk / "data", tmp_path / "server.log")
+        with httpx.Client(base_url=server.url, timeout=30.0) as client:
+            run_id = _start_long_run(client, 100)
+            filler = fill(disk)  # the disk fills up while the run is writing
+            _check_failed_clearly(client, run_id, 100)
+            # a new run is refused with 507, or accepted and then fails the same clear way
+            again = client.post("/api/runs", json={"preset": "case1", "overrides": FAST})
+            if again.status_code == 507:
+                assert "is full" in again.json()["detail"]
+            else:
+                assert again.status_code == 201, again.text
+                other = wait_stored_end(client, again.json()["id"])
+                assert other["status"] == "failed" and "is full" in other["reason"], other
+            assert client.get("/api/runs").status_code == 200  # reading goes on
+            # space again: the same server goes on without a restart
+            filler.unlink()
+            body = {"preset": "case1", "overrides": FAST | {"duration_s": 1.0}}
+            created = client.post("/api/runs", json=body)
+            assert created.status_code == 201, created.text
+            assert wait_stored_end(client, created.json()["id"])["status"] == "finished"
+            assert client.delete(f"/api/runs/{run_id}").status_code == 204
+        assert server.terminate() == 0
+        assert integrity(server.data / DB_FILE) == "ok"
+    finally:
+        if server is not None:
+            server.kill()
+        unmount(disk)
+
+
+def _simulated_full_disk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The fallback: every store connection gets a page limit ~400 kB above the schema."""
+    from fastapi.testclient import TestClient
+
+    from server import store as store_module
+    from server.app import create_app
+    from server.settings import Settings
+
+    settings = Settings(data_dir=tmp_path / "data", web_dir=None, flush_every_s=0.1)
+    RunStore(settings.db_path).close()  # the schema
+    with contextlib.closing(sqlite3.connect(settings.db_path)) as conn:
+        limit = int(conn.execute("PRAGMA page_count").fetchone()[0]) + 100
+    connect = sqlite3.connect
+
+    def limited(*args: Any, **kwargs: Any) -> sqlite3.Connection:
+        conn = connect(*args, **kwargs)
+        conn.execute(f"PRAGMA max_page_count = {limit}")
+        return conn
+
+    monkeypatch.setattr(store_module.sqlite3, "connect", limited)
+    with TestClient(create_app(settings)) as client:
+        _check_failed_clearly(client, _start_long_run(client, 1), 1)
+    monkeypatch.undo()
+    assert integrity(settings.db_path) == "ok"
