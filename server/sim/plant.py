@@ -10,10 +10,10 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
+from server.sim.config import JOINT_NAMES
+
 __all__ = ["DEFAULT_SCENE", "JOINT_NAMES", "MODELS_DIR", "Plant", "PlantError"]
 
-JOINT_NAMES: tuple[str, ...] = ("s1", "s2", "s3", "e1", "e2", "w1", "w2")
-"""MJCF joint (and actuator) names of PA10 joints 1..7."""
 
 MODELS_DIR: Path = Path(__file__).resolve().parents[2] / "models"
 """The repository's `models/` folder."""
