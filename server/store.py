@@ -405,21 +405,29 @@ class RunStore:
         return _loads(row[0])
 
     def samples(
-        self, run_id: str, offset: int = 0, limit: int | None = None
+        self, run_id: str, offset: int = 0, limit: int | None = None, stride: int = 1
     ) -> tuple[list[str], np.ndarray]:
         """Return ``(columns, rows)``: rows in k order, skipping ``offset``, at most ``limit``.
+
+        ``stride`` > 1 keeps only the rows with ``k % stride == 0`` (decimated in SQL, so a
+        plot of a long run never loads all of it).
 
         Returns:
             The column names and a float64 array of shape (N, len(columns)).
         """
         if offset < 0 or (limit is not None and limit < 0):
             raise ValueError("offset and limit must be >= 0")
+        if stride < 1:
+            raise ValueError("stride must be >= 1")
         conn = self._conn()
         conn.execute("BEGIN")  # one snapshot for the columns and the rows
         try:
             cols = self._columns_of(conn, run_id) or []
-            query = 'SELECT "values" FROM samples WHERE run_id = ? ORDER BY k LIMIT ? OFFSET ?'
-            args = (run_id, -1 if limit is None else limit, offset)
+            query = (
+                'SELECT "values" FROM samples WHERE run_id = ? AND k % ? = 0 '
+                "ORDER BY k LIMIT ? OFFSET ?"
+            )
+            args = (run_id, stride, -1 if limit is None else limit, offset)
             blobs = [r[0] for r in conn.execute(query, args)]
         finally:
             conn.execute("COMMIT")

@@ -181,3 +181,26 @@ def test_route_errors(client: tuple[TestClient, list[str]]) -> None:
     assert c.get("/api/compare.png", params={"ids": many}).status_code == 422
     bad_kind = c.get("/api/compare.png", params={"ids": ",".join(ids), "kind": "torque"})
     assert bad_kind.status_code == 422
+
+
+def test_route_decimates_long_runs_in_the_store(
+    client: tuple[TestClient, list[str]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import server.api.routes.figures as figures_route
+
+    c, ids = client
+    store = c.app.state.store  # type: ignore[attr-defined]
+    loaded: list[int] = []
+    original = store.samples
+
+    def spy(*args: object, **kwargs: object) -> tuple[list[str], np.ndarray]:
+        cols, rows = original(*args, **kwargs)
+        loaded.append(rows.shape[0])
+        return cols, rows
+
+    monkeypatch.setattr(store, "samples", spy)
+    monkeypatch.setattr(figures_route, "MAX_FIGURE_ROWS", 10)
+    r = c.get(f"/api/runs/{ids[0]}/figures/joints.png")
+    assert r.status_code == 200
+    assert loaded and max(loaded) <= 10
+    _assert_drawn(r.content, 960, 540)

@@ -118,6 +118,9 @@ def test_samples_offset_and_limit(store: RunStore) -> None:
     assert store.samples(run_id, offset=200)[1].shape == (0, len(COLS))
     with pytest.raises(ValueError):
         store.samples(run_id, offset=-1)
+    np.testing.assert_array_equal(store.samples(run_id, stride=7)[1], rows[::7])
+    with pytest.raises(ValueError, match="stride"):
+        store.samples(run_id, stride=0)
 
 
 def test_samples_are_ordered_by_k_not_insertion(store: RunStore) -> None:

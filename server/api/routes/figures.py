@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Path, Query, Response
@@ -29,6 +30,10 @@ WidthQuery = Annotated[int, Query(ge=320, le=2400, description="Image width [px]
 HeightQuery = Annotated[int, Query(ge=200, le=2400, description="Image height [px]")]
 
 
+MAX_FIGURE_ROWS = 4000
+"""Rows a figure loads at most per run: longer runs are decimated in SQL (memory bound)."""
+
+
 def _label(run: RunRecord) -> str:
     """Legend text of a run: short id, preset, α and K."""
     cfg = run.config
@@ -41,7 +46,8 @@ def _series(store: RunStore, run_id: str) -> RunSeries:
     run = store.get_run(run_id)
     if run is None:
         raise HTTPException(status_code=404, detail=f"unknown run id {run_id!r}")
-    columns, rows = store.samples(run_id)
+    stride = max(1, math.ceil(run.n_samples / MAX_FIGURE_ROWS))
+    columns, rows = store.samples(run_id, stride=stride)
     return RunSeries(columns=columns, rows=rows, config=run.config, label=_label(run))
 
 
