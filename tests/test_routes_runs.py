@@ -114,6 +114,20 @@ def test_json_and_npz_exports_carry_config_events_and_summary(client: TestClient
         np.testing.assert_array_equal(data["k"], np.arange(15))
         assert json.loads(str(data["meta_json"]))["id"] == run_id
     assert client.get(f"/api/runs/{run_id}/export", params={"format": "xml"}).status_code == 422
+    # JSON/NPZ are built in memory: only MAX_BUILT_EXPORTS at once, then 429 (CSV streams)
+    from server.api.routes import runs as runs_route
+
+    held = [runs_route._BUILT_EXPORTS.acquire(blocking=False) for _ in range(2)]
+    try:
+        assert all(held)
+        busy = client.get(f"/api/runs/{run_id}/export", params={"format": "json"})
+        assert busy.status_code == 429 and "csv" in busy.json()["detail"]
+        csv_ok = client.get(f"/api/runs/{run_id}/export", params={"format": "csv"})
+        assert csv_ok.status_code == 200
+    finally:
+        for _ in held:
+            runs_route._BUILT_EXPORTS.release()
+    assert client.get(f"/api/runs/{run_id}/export", params={"format": "json"}).status_code == 200
 
 
 @pytest.mark.parametrize(

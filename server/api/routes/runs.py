@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import threading
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -46,6 +47,11 @@ _BODY: dict[int | str, dict[str, Any]] = {
     401: _E401,
     413: {"model": ErrorOut, "description": "The body is larger than max_request_bytes"},
 }
+
+
+MAX_BUILT_EXPORTS = 2
+"""JSON/NPZ exports built at the same time (each holds a whole run in memory)."""
+_BUILT_EXPORTS = threading.BoundedSemaphore(MAX_BUILT_EXPORTS)
 
 
 def _record(store: RunStore, run_id: str) -> RunRecord:
@@ -333,13 +339,24 @@ def export_run(
     if format == "csv":
         chunks = iter_csv_chunks(columns, store.iter_sample_batches(run_id))
         return StreamingResponse(chunks, media_type=_EXPORT_TYPES["csv"], headers=headers)
-    _, rows = store.samples(run_id)
-    meta = _meta(store, rec)
-    data = (
-        to_json_bytes(meta, columns, rows)
-        if format == "json"
-        else to_npz_bytes(meta, columns, rows)
-    )
+    # JSON and NPZ are built in memory (a 200,000-cycle run: ~100 MB while it is built):
+    # at most MAX_BUILT_EXPORTS at a time, so clients cannot exhaust the server's memory
+    if not _BUILT_EXPORTS.acquire(blocking=False):
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            detail=f"{MAX_BUILT_EXPORTS} JSON/NPZ exports are being built; retry, or use csv",
+            headers={"Retry-After": "2"},
+        )
+    try:
+        _, rows = store.samples(run_id)
+        meta = _meta(store, rec)
+        data = (
+            to_json_bytes(meta, columns, rows)
+            if format == "json"
+            else to_npz_bytes(meta, columns, rows)
+        )
+    finally:
+        _BUILT_EXPORTS.release()
     return Response(data, media_type=_EXPORT_TYPES[format], headers=headers)
 
 
