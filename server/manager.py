@@ -292,8 +292,10 @@ class RunManager:
         with self._lock:
             if run_id in self._active or self._find_pending(run_id) is not None:
                 raise RunActive(f"run {run_id} is still active: stop it first")
-            if not self._store.delete_run(run_id):
-                raise RunNotFound(f"unknown run id {run_id!r}")
+        # An ended run never becomes active again, so the (possibly long) cascade delete
+        # runs outside the lock: the live run and every other request keep going.
+        if not self._store.delete_run(run_id):
+            raise RunNotFound(f"unknown run id {run_id!r}")
 
     # --- queries ----------------------------------------------------------------
     def live_run_id(self) -> str | None:
