@@ -27,15 +27,13 @@ import csv
 import io
 import os
 import shutil
-import signal
 import socket
 import sqlite3
 import struct
 import subprocess
-import sys
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -48,9 +46,8 @@ from server.settings import DB_FILE
 from server.sim.columns import sample_columns
 from server.sim.config import preset
 from server.store import RunStore
+from tests.live_server import ENDED, Server, wait_ended, wait_for
 
-ROOT = Path(__file__).resolve().parent.parent
-ENDED = {"finished", "stopped", "failed", "interrupted"}
 FAST = {"feature_source": "projection", "pace": "fast"}
 STEP = {"schedule": {"kind": "steps", "steps": [{"t_s": 0.5, "offset_px": [-30.0]}]}}
 STEP2 = {"schedule": {"kind": "steps", "steps": [{"t_s": 0.5, "offset_px": [-20.0, 10.0]}]}}
@@ -60,76 +57,9 @@ SIMULATE_ENV = "PA10_SERVO_TEST_SIMULATE_FULL_DISK"
 pytestmark = pytest.mark.slow
 
 
-def free_port() -> int:
-    """A loopback TCP port that is free right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def open_fds(pid: int) -> int:
     """Open file descriptors of a process."""
     return len(os.listdir(f"/proc/{pid}/fd"))
-
-
-def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    """Poll ``cond`` until it is truthy; fail after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = cond()
-        if value or time.monotonic() > deadline:
-            assert value, f"timed out after {timeout_s} s waiting for {what}"
-            return value
-        time.sleep(0.05)
-
-
-class Server:
-    """One ``python -m server.cli serve`` subprocess; its log goes to a file (never a full pipe)."""
-
-    def __init__(self, data: Path, log: Path) -> None:
-        self.data = data
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
-        env.pop("PA10_SERVO_TOKEN", None)
-        argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
-        argv += ["--data", str(data), "--no-view", "--log-level", "warning"]
-        self.log = log
-        with log.open("wb") as out:
-            self.proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=out, stderr=out)
-        self.pid = self.proc.pid
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited: {log.read_text(errors='replace')}")
-            try:
-                if httpx.get(f"{self.url}/api/health", timeout=1.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                time.sleep(0.1)
-        self.kill()
-        raise RuntimeError("server did not come up")
-
-    def terminate(self) -> int:
-        """SIGINT (a clean shutdown); the exit code."""
-        self.proc.send_signal(signal.SIGINT)
-        return self.proc.wait(timeout=30.0)
-
-    def kill(self) -> None:
-        """SIGKILL, if it still runs."""
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=10.0)
-
-
-def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 60.0) -> dict[str, Any]:
-    """The run's record once it has ended."""
-    ended: dict[str, Any] = wait_for(
-        lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] in ENDED and r,
-        timeout_s,
-        f"run {run_id} to end",
-    )
-    return ended
 
 
 def integrity(db: Path) -> str:

@@ -9,10 +9,8 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import random
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -20,58 +18,17 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
 
 from server.sim.columns import sample_columns
 from server.sim.config import preset
+from tests.live_server import ROOT, Server, wait_ended
 
-ROOT = Path(__file__).resolve().parent.parent
-ENDED = {"finished", "stopped", "failed", "interrupted"}
 FAST = {"feature_source": "projection", "pace": "fast"}
 
 pytestmark = pytest.mark.slow
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Server:
-    """One ``python -m server.cli serve`` subprocess."""
-
-    def __init__(self, data: Path, *extra: str) -> None:
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
-        env.pop("PA10_SERVO_TOKEN", None)
-        argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
-        argv += ["--data", str(data), "--no-view", "--log-level", "warning", *extra]
-        self.proc = subprocess.Popen(argv, cwd=ROOT, env=env, stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                err = self.proc.stderr.read().decode() if self.proc.stderr else ""
-                raise RuntimeError(f"server exited with {self.proc.returncode}: {err}")
-            try:
-                if httpx.get(f"{self.url}/api/health", timeout=1.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                time.sleep(0.1)
-        self.kill()
-        raise RuntimeError("server did not come up")
-
-    def terminate(self) -> int:
-        self.proc.send_signal(signal.SIGINT)
-        return self.proc.wait(timeout=20.0)
-
-    def kill(self) -> None:
-        self.proc.kill()
-        self.proc.wait(timeout=10.0)
 
 
 @pytest.fixture
@@ -80,16 +37,6 @@ def server(tmp_path: Path) -> Iterator[Server]:
     yield srv
     if srv.proc.poll() is None:
         assert srv.terminate() == 0
-
-
-def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 30.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()
-        if run["status"] in ENDED:
-            return run
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} did not end")
 
 
 def test_start_change_gain_stop_and_download_the_csv(server: Server) -> None:

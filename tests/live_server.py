@@ -1,0 +1,89 @@
+"""A real ``pa10-servo serve`` subprocess on a free loopback port, for end-to-end tests."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+ROOT = Path(__file__).resolve().parent.parent
+ENDED = {"finished", "stopped", "failed", "interrupted"}
+
+
+def free_port() -> int:
+    """A loopback TCP port that is free right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    """Poll ``cond`` until it is truthy and return its value; fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = cond()
+        if value or time.monotonic() > deadline:
+            assert value, f"timed out after {timeout_s} s waiting for {what}"
+            return value
+        time.sleep(0.05)
+
+
+def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 60.0) -> dict[str, Any]:
+    """The run's record once it has ended."""
+    ended: dict[str, Any] = wait_for(
+        lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] in ENDED and r,
+        timeout_s,
+        f"run {run_id} to end",
+    )
+    return ended
+
+
+class Server:
+    """One ``python -m server.cli serve`` subprocess (no live view, no token).
+
+    Its output goes to ``log`` (a file, never a pipe that could fill up).
+    """
+
+    def __init__(self, data: Path, log: Path | None = None, *extra: str) -> None:
+        self.data = data
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log = log if log is not None else data.parent / f"server-{self.port}.log"
+        self.log.parent.mkdir(parents=True, exist_ok=True)
+        env = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
+        env.pop("PA10_SERVO_TOKEN", None)
+        argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
+        argv += ["--data", str(data), "--no-view", "--log-level", "warning", *extra]
+        with self.log.open("wb") as out:
+            self.proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=out, stderr=out)
+        self.pid = self.proc.pid
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited: {self.log.read_text(errors='replace')}")
+            try:
+                if httpx.get(f"{self.url}/api/health", timeout=1.0).status_code == 200:
+                    return
+            except httpx.TransportError:
+                time.sleep(0.1)
+        self.kill()
+        raise RuntimeError("server did not come up")
+
+    def terminate(self) -> int:
+        """SIGINT (a clean shutdown); the exit code."""
+        self.proc.send_signal(signal.SIGINT)
+        return self.proc.wait(timeout=30.0)
+
+    def kill(self) -> None:
+        """SIGKILL, if it still runs."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10.0)
