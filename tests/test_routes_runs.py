@@ -323,3 +323,16 @@ def test_a_failing_run_ends_failed_with_its_reason_and_data(client: TestClient) 
     assert run["n_samples"] > 0
     assert client.get(f"/api/runs/{run_id}/export").text.count("\n") == run["n_samples"] + 1
     assert client.get("/api/health").json()["status"] == "ok"
+
+
+def test_a_run_stored_under_an_older_schema_still_lists(client: TestClient) -> None:
+    store = client.app.state.store  # type: ignore[attr-defined]
+    old = preset("case2").model_dump(mode="json") | {"gain": 5.0}  # K ≤ 2 came later
+    run_id = store.create_run(old, preset="case2", status="running")
+    store.finish_run(run_id, "finished")
+    listed = client.get("/api/runs")
+    assert listed.status_code == 200
+    entry = next(r for r in listed.json()["runs"] if r["id"] == run_id)
+    assert entry["config"]["gain"] == 5.0
+    detail = client.get(f"/api/runs/{run_id}")
+    assert detail.status_code == 200 and detail.json()["config"]["gain"] == 5.0

@@ -131,7 +131,10 @@ class RunInfo(BaseModel):
     ended_at: str | None = Field(description=f"End time: {_TIME}")
     reason: str | None = Field(description="Why the run ended, in words")
     n_samples: int = Field(description="Stored sample rows, one per control cycle [-]")
-    config: RunConfig = Field(description="Configuration as submitted (units per field)")
+    config: RunConfig | dict[str, Any] = Field(
+        description="Configuration as submitted (units per field); a plain object when a run "
+        "stored by an older version no longer validates against this schema"
+    )
     summary: dict[str, Any] | None = Field(
         description="Summary metrics when ended; every key names its unit "
         "(final_error_px [px], settle_time_s [s], wall_time_s [s], realtime_factor [-], …)"

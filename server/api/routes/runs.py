@@ -61,6 +61,14 @@ def _record(store: RunStore, run_id: str) -> RunRecord:
     return rec
 
 
+def _stored_config(rec: RunRecord) -> RunConfig | dict[str, Any]:
+    """The run's config; as stored when it no longer validates (an older schema)."""
+    try:
+        return RunConfig.model_validate(rec.config)
+    except ValidationError:
+        return dict(rec.config)
+
+
 def _info(rec: RunRecord, manager: RunManager) -> RunInfo:
     status, reason = rec.status, rec.reason
     if status in ("queued", "running") and not manager.is_active(rec.id):
@@ -76,7 +84,7 @@ def _info(rec: RunRecord, manager: RunManager) -> RunInfo:
         ended_at=rec.ended_at,
         reason=reason,
         n_samples=rec.n_samples,
-        config=RunConfig.model_validate(rec.config),
+        config=_stored_config(rec),
         summary=to_jsonable(rec.summary),
     )
 
