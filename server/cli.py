@@ -81,27 +81,12 @@ def _view_factory() -> Any:
     return getattr(module, "create_live_view", None)
 
 
-def port_taken(host: str, port: int) -> str | None:
-    """Why ``host:port`` cannot be bound now (e.g. 'address already in use'), or None."""
-    import socket
-
-    if port == 0:
-        return None
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as sock:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn and viser do
-        try:
-            sock.bind((host, port))
-        except OSError as exc:
-            return exc.strerror or str(exc)
-    return None
-
-
 def cmd_serve(args: argparse.Namespace) -> int:
     """Serve the REST API (and the live view, if present) under uvicorn until interrupted."""
     import uvicorn
 
     from server.app import create_app
+    from server.ports import port_problem
     from server.settings import Settings
 
     given = {
@@ -130,7 +115,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if factory is not None:
         ports.append(("live view", settings.view_host, settings.view_port))
     for what, host, port in ports:
-        taken = port_taken(host, port)
+        taken = port_problem(host, port)
         if taken is not None:
             flag = "--viser-port / PA10_SERVO_VIEW_PORT" if what == "live view" else "--port"
             print(

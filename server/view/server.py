@@ -6,6 +6,8 @@ import socket
 
 import viser
 
+from server.ports import port_problem
+
 __all__ = ["ViewError", "ViewPortInUse", "port_is_free", "start_viser"]
 
 
@@ -18,19 +20,8 @@ class ViewPortInUse(ViewError):  # noqa: N818 - reads as the condition it report
 
 
 def port_is_free(host: str, port: int) -> bool:
-    """Whether a TCP server could bind ``host:port`` now (SO_REUSEADDR, as asyncio binds)."""
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except socket.gaierror:
-        return False
-    for family, kind, proto, _, address in infos:
-        with socket.socket(family, kind, proto) as sock:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                sock.bind(address)
-            except OSError:
-                return False
-    return True
+    """Whether a TCP server could bind ``host:port`` now (see :func:`server.ports.port_problem`)."""
+    return port_problem(host, port) is None
 
 
 def start_viser(host: str, port: int) -> viser.ViserServer:
