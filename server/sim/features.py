@@ -105,7 +105,50 @@ def _in_image(xy: np.ndarray, width: int, height: int) -> bool:
     return bool(-0.5 <= xy[0] <= width - 0.5 and -0.5 <= xy[1] <= height - 0.5)
 
 
-class ProjectionSource:
+class _SiteSource:
+    """What both sources share: camera/site ids, image size, noise/delay, a renderer."""
+
+    def __init__(
+        self,
+        camera: str,
+        site: str,
+        width: int,
+        height: int,
+        noise_px: float,
+        latency_frames: int,
+        seed: int | None,
+    ) -> None:
+        _check_size(width, height)
+        self.camera, self.site, self.width, self.height = camera, site, width, height
+        self._pipe = _NoiseDelay(noise_px, latency_frames, seed)
+        self._model: mujoco.MjModel | None = None
+        self._ids = (-1, -1)
+        self._renderer: HandCameraRenderer | None = None
+
+    def _start(self, model: mujoco.MjModel, *, renderer: bool) -> None:
+        """Look up the ids, (re)create the renderer if wanted, clear noise/delay.
+
+        Raises:
+            ValueError: unknown camera or site.
+        """
+        self._ids = (camera_id(model, self.camera), site_id(model, self.site))
+        if renderer and (self._renderer is None or model is not self._model):
+            self.close()
+            self._renderer = HandCameraRenderer(model, self.camera, self.width, self.height)
+        self._model = model
+        self._pipe.reset()
+
+    def _truth(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        return _truth(model, data, *self._ids, self.width, self.height)
+
+    def close(self) -> None:
+        """Free the renderer, if any; a later `reset` makes a new one."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class ProjectionSource(_SiteSource):
     """Ground-truth feature: the pinhole projection of a site (fast, no rendering).
 
     The observation is lost (score 0) while the site projects outside the
@@ -136,13 +179,8 @@ class ProjectionSource:
         seed: int | None = None,
         render_image: bool = False,
     ) -> None:
-        _check_size(width, height)
-        self.camera, self.site, self.width, self.height = camera, site, width, height
+        super().__init__(camera, site, width, height, noise_px, latency_frames, seed)
         self.render_image = render_image
-        self._pipe = _NoiseDelay(noise_px, latency_frames, seed)
-        self._model: mujoco.MjModel | None = None
-        self._ids = (-1, -1)
-        self._renderer: HandCameraRenderer | None = None
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Look up the camera and site and clear the noise/delay state.
@@ -150,12 +188,7 @@ class ProjectionSource:
         Raises:
             ValueError: unknown camera or site.
         """
-        self._ids = (camera_id(model, self.camera), site_id(model, self.site))
-        if self.render_image and (self._renderer is None or model is not self._model):
-            self.close()
-            self._renderer = HandCameraRenderer(model, self.camera, self.width, self.height)
-        self._model = model
-        self._pipe.reset()
+        self._start(model, renderer=self.render_image)
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> FeatureObservation:
         """Project the site (see class doc for noise, delay and loss).
@@ -165,20 +198,14 @@ class ProjectionSource:
         """
         if self._model is None:
             raise RuntimeError("ProjectionSource.observe called before reset()")
-        truth = _truth(model, data, *self._ids, self.width, self.height)
+        truth = self._truth(model, data)
         visible = _in_image(truth, self.width, self.height)
         image = self._renderer.render(data) if self._renderer is not None else None
         obs = FeatureObservation(truth, truth, 1.0 if visible else 0.0, not visible, image)
         return self._pipe.push(obs, truth)
 
-    def close(self) -> None:
-        """Free the renderer, if any."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
-
-class VisionSource:
+class VisionSource(_SiteSource):
     """Feature measured by template tracking in the rendered hand-camera image.
 
     `reset` renders a frame and grabs the template centred on the site's
@@ -212,13 +239,8 @@ class VisionSource:
         latency_frames: int = 0,
         seed: int | None = None,
     ) -> None:
-        _check_size(width, height)
-        self.camera, self.site, self.width, self.height = camera, site, width, height
+        super().__init__(camera, site, width, height, noise_px, latency_frames, seed)
         self.tracker = TemplateTracker(template_size_px, search_margin_px, lost_threshold)
-        self._pipe = _NoiseDelay(noise_px, latency_frames, seed)
-        self._model: mujoco.MjModel | None = None
-        self._ids = (-1, -1)
-        self._renderer: HandCameraRenderer | None = None
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Render, initialise the tracker at the site's projection, clear noise/delay.
@@ -227,16 +249,12 @@ class VisionSource:
             ValueError: unknown camera or site, or the site's projection too
                 close to the image border (or behind the camera) for a template.
         """
-        self._ids = (camera_id(model, self.camera), site_id(model, self.site))
-        if self._renderer is None or model is not self._model:
-            self.close()
-            self._renderer = HandCameraRenderer(model, self.camera, self.width, self.height)
-        self._model = model
-        truth = _truth(model, data, *self._ids, self.width, self.height)
+        self._start(model, renderer=True)
+        assert self._renderer is not None
+        truth = self._truth(model, data)
         if not np.all(np.isfinite(truth)):
             raise ValueError(f"site {self.site!r} is behind camera {self.camera!r}")
         self.tracker.init(self._renderer.render(data), truth)
-        self._pipe.reset()
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> FeatureObservation:
         """Render the current frame and track the template in it.
@@ -248,12 +266,6 @@ class VisionSource:
             raise RuntimeError("VisionSource.observe called before reset() or after close()")
         image = self._renderer.render(data)
         res = self.tracker.update(image)
-        truth = _truth(model, data, *self._ids, self.width, self.height)
+        truth = self._truth(model, data)
         obs = FeatureObservation(res.center_px, truth, res.score, res.lost, image)
         return self._pipe.push(obs, truth)
-
-    def close(self) -> None:
-        """Free the renderer; a later `reset` makes a new one."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
