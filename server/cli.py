@@ -68,19 +68,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if result.status == "finished" else 1
 
 
-def _view_factory() -> Any:
-    """The live view's factory, ``server.view.create_live_view(manager, settings)``, if present."""
-    import importlib
-
-    try:
-        module = importlib.import_module("server.view")
-    except ModuleNotFoundError as exc:
-        if exc.name != "server.view":
-            raise
-        return None
-    return getattr(module, "create_live_view", None)
-
-
 def cmd_serve(args: argparse.Namespace) -> int:
     """Serve the REST API (and the live view, if present) under uvicorn until interrupted."""
     import uvicorn
@@ -88,6 +75,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from server.app import create_app
     from server.ports import port_problem
     from server.settings import Settings
+    from server.view import create_live_view
 
     given = {
         "host": args.host,
@@ -110,7 +98,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    factory = _view_factory() if settings.view_enabled else None
+    factory = create_live_view if settings.view_enabled else None
     ports = [("REST API", settings.host, settings.port)]
     if factory is not None:
         ports.append(("live view", settings.view_host, settings.view_port))
