@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.browser_support import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
 
 OUT_DIR = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir()))
 SCREENSHOT = OUT_DIR / "pa10-servo-live-view.png"

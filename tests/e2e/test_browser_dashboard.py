@@ -26,7 +26,7 @@ import server.app
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from tests.browser_support import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
     "pa10-servo-dashboard.png"

@@ -20,7 +20,7 @@ from server.view.gui import ControlPanel
 from server.view.runs import RunCatalog, RunState, button_states
 from server.view.server import port_is_free, start_viser
 from server.view.view import RateMeter
-from tests.test_view_fakes import FakeManager, quick_config
+from tests.support.view_fakes import FakeManager, quick_config
 
 
 def wait_for(cond: Callable[[], object], timeout_s: float = 10.0, what: str = "") -> Any:

@@ -17,7 +17,7 @@ from server.view.images import (
     legend_items,
     placeholder_image,
 )
-from tests.test_view_plots import snap
+from tests.support.snapshots import snap
 
 
 def test_feature_axes() -> None:

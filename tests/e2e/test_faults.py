@@ -46,7 +46,7 @@ from server.settings import DB_FILE
 from server.sim.columns import sample_columns
 from server.sim.config import preset
 from server.store import RunStore
-from tests.live_server import ENDED, Server, wait_ended, wait_for
+from tests.support.live_server import ENDED, Server, wait_ended, wait_for
 
 FAST = {"feature_source": "projection", "pace": "fast"}
 STEP = {"schedule": {"kind": "steps", "steps": [{"t_s": 0.5, "offset_px": [-30.0]}]}}

@@ -37,7 +37,7 @@ from typing import Any
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SOAK_S = float(os.environ.get("PA10_SERVO_SOAK_S", "16"))
 MB = 2**20
 

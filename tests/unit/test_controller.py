@@ -16,7 +16,7 @@ from core import (
     ServoController,
     ShapeError,
 )
-from tests.planar_model import run_case
+from tests.support.planar_model import run_case
 
 CASE1 = (1.0, 0.0, 0.0)
 CASE2 = (0.0, 0.0, 1.0)

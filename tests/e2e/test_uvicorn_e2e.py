@@ -24,7 +24,7 @@ import pytest
 
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from tests.live_server import ROOT, Server, wait_ended
+from tests.support.live_server import ROOT, Server, wait_ended
 
 FAST = {"feature_source": "projection", "pace": "fast"}
 

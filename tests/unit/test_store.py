@@ -28,7 +28,7 @@ from server.store import (
     StoreFullError,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 COLS = ["k", "t_s", "e_u_px", "e_v_px", "q1_deg", "tau1_Nm"]
 ISO_UTC = r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{6}Z$"
 

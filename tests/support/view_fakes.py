@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 import uuid
 from collections.abc import Callable
 from types import SimpleNamespace
@@ -154,17 +153,3 @@ def quick_config(**overrides: object) -> RunConfig:
     base: dict[str, object] = {"pace": "realtime", "duration_s": 20.0}
     base.update(overrides)
     return preset("case3", base)
-
-
-def test_fake_manager_runs_patches_and_records_events() -> None:
-    m = FakeManager()
-    run_id = m.submit(quick_config(feature_source="projection", duration_s=2.0))
-    assert m.live_run_id() == run_id
-    m.patch(run_id, {"gain": 0.07})
-    deadline = time.monotonic() + 5
-    while not any(e.kind == "set" for e in m.events[run_id]) and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert [e.payload for e in m.events[run_id] if e.kind == "set"] == [{"gain": 0.07}]
-    m.stop(run_id)
-    m.shutdown()
-    assert m.status[run_id] == "stopped"

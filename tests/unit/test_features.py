@@ -12,7 +12,7 @@ import server  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 import mujoco
 
 from server.sim.features import FeatureObservation, FeatureSource, ProjectionSource, VisionSource
-from tests.inline_scene import SCENE_XML
+from tests.support.inline_scene import SCENE_XML
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import mujoco
 
 from server.sim.camera import project_point
 from server.sim.render import HandCameraRenderer
-from tests.inline_scene import SCENE_XML
+from tests.support.inline_scene import SCENE_XML
 
 
 @pytest.fixture(scope="module")

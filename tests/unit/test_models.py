@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-MODEL_DIR = Path(__file__).resolve().parents[1] / "models" / "pa10"
+MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "pa10"
 SCENES = ("pa10.xml", "scene.xml")
 
 JOINTS = ("s1", "s2", "s3", "e1", "e2", "w1", "w2")

@@ -1,0 +1,19 @@
+"""The fake run manager used by the live-view tests behaves like the real one."""
+
+import time
+
+from tests.support.view_fakes import FakeManager, quick_config
+
+
+def test_fake_manager_runs_patches_and_records_events() -> None:
+    m = FakeManager()
+    run_id = m.submit(quick_config(feature_source="projection", duration_s=2.0))
+    assert m.live_run_id() == run_id
+    m.patch(run_id, {"gain": 0.07})
+    deadline = time.monotonic() + 5
+    while not any(e.kind == "set" for e in m.events[run_id]) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert [e.payload for e in m.events[run_id] if e.kind == "set"] == [{"gain": 0.07}]
+    m.stop(run_id)
+    m.shutdown()
+    assert m.status[run_id] == "stopped"
