@@ -2,7 +2,7 @@
 
 Estimator (eq. 3), weighted pseudo-inverse (eq. 6), the potentials Φ1, Φ2, Φ3
 (eqs. 8–12) and their weighted sum (eq. 13), and the control law (eq. 7). The
-controller works in pixels and degrees (SPEC §6.3) and sees only an
+controller works in pixels and degrees (docs/METHOD.md §Units) and sees only an
 :class:`Observation`: never a model, a kinematic chain or a camera.
 """
 

@@ -27,7 +27,9 @@ class NumericalError(NonFiniteError):
 
 @dataclass(frozen=True)
 class Observation:
-    """What the controller may see in one control period (SPEC §1): nothing else.
+    """What the controller may see in one control period: nothing else.
+
+    See docs/METHOD.md §The problem.
 
     Attributes:
         features_px: image features x(k), shape (m,) [px].

@@ -144,7 +144,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _add_reproduce_parser(sub: Any) -> None:
     """The ``reproduce`` subcommand's arguments."""
-    rep = sub.add_parser("reproduce", help="reproduce the paper's experiment (SPEC §5)")
+    rep = sub.add_parser("reproduce", help="reproduce the paper's experiment (docs/METHOD.md)")
     rep.add_argument("--out", default="results", metavar="DIR", help="output folder (results/)")
     rep.add_argument(
         "--feature-source",

@@ -1,4 +1,4 @@
-"""Φ2, the range-of-motion potential of eqs. (9)–(10), with SPEC §6.4's rules."""
+"""Φ2, the range-of-motion potential of eqs. (9)–(10) (docs/METHOD.md §Joint limits)."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ class JointRangePotential:
         φ_i = ε2                               while moving away (or not moving),
 
     where "toward" means ``(θ_i − θmid) · u_i > 0`` for the last commanded motion
-    ``u`` (SPEC §6.4). On or beyond a limit the product is ≤ 0 and φ_i takes the
+    ``u`` (docs/METHOD.md §Joint limits). On or beyond a limit the product is ≤ 0 and φ_i takes the
     finite ``cap``; φ_i never exceeds ``cap``. A joint without a range gets ε2.
 
     Args:

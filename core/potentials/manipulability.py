@@ -12,7 +12,7 @@ class ManipulabilityPotential:
     """Φ1 = Ĵ⁺ Ĵ (eq. 8): the orthogonal projector onto the row space of ``Ĵ``.
 
     Φ1 has rank m < n, so it is only usable with the regulariser ``εI`` of
-    :class:`~core.potentials.WeightedPotential` (SPEC §6.1); with it the weighted
+    :class:`~core.potentials.WeightedPotential` (docs/METHOD.md §Regulariser); with it the weighted
     pseudo-inverse reduces to the least-norm ``Ĵ⁺``.
 
     Args:

@@ -10,7 +10,7 @@ from core.validation import FloatArray, as_array, positive_scalar
 
 
 class TorquePotential:
-    """Φ3 = diag(∫ τ_i² dt + ε3) / max_i(∫ τ_i² dt + ε3) (eqs. 11–12, SPEC §6.5).
+    """Φ3 = diag(∫ τ_i² dt + ε3) / max_i(∫ τ_i² dt + ε3) (eqs. 11–12; docs/METHOD.md §Potentials).
 
     Joints that have spent little torque get small weights, so they take more of
     the task. The entries lie in (0, 1].

@@ -1,4 +1,4 @@
-"""Φ = α1 Φ1 + α2 Φ2 + α3 Φ3 + εI, the weighted sum of eq. (13) with SPEC §6.1's regulariser."""
+"""Φ = α1 Φ1 + α2 Φ2 + α3 Φ3 + εI, eq. (13) plus a regulariser (docs/METHOD.md §Regulariser)."""
 
 from __future__ import annotations
 

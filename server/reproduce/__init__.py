@@ -1,8 +1,10 @@
-"""``pa10-servo reproduce``: the paper's experiment (SPEC §5) as measured claims.
+"""``pa10-servo reproduce``: the paper's experiment as measured claims.
+
+The experiment: docs/METHOD.md §The experiment.
 
 Modules: :mod:`~server.reproduce.experiment` (which runs, and running them),
 :mod:`~server.reproduce.metrics` (numbers of one run), :mod:`~server.reproduce.claims`
-(SPEC §5 claims with thresholds and verdicts), :mod:`~server.reproduce.report`
+(the paper's claims with thresholds and verdicts), :mod:`~server.reproduce.report`
 (``report.md`` / ``report.json``), :mod:`~server.reproduce.figures` (PNG figures),
 :mod:`~server.reproduce.pipeline` (all of it, for the CLI).
 """

@@ -1,4 +1,7 @@
-"""SPEC §5's claims as measured numbers with thresholds and PASS/FAIL verdicts."""
+"""The paper's claims as measured numbers with thresholds and PASS/FAIL verdicts.
+
+The claims: docs/METHOD.md §The experiment.
+"""
 
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ class Claim:
 
     Attributes:
         id: short identifier.
-        source: where the claim comes from (e.g. "SPEC §5, CASE 1").
+        source: where the claim comes from (e.g. "docs/METHOD.md §The experiment, CASE 1").
         statement: the claim in words.
         measured: the measured number(s), formatted with units.
         threshold: the pass condition, formatted with units.
@@ -117,7 +120,7 @@ def _schedule_claim(case2: RunMetrics) -> Claim:
     width = hi - lo
     return Claim(
         "schedule_demand",
-        "issue 4 (design of the schedule)",
+        "docs/METHOD.md §Target schedule",
         "The target schedule demands more wrist motion than W1's range allows "
         "(measured where W1 does the whole task: CASE 2, paper Ĵ(0))",
         f"W1 span {span:.1f}° vs range width {width:g}°" if span is not None else "n/a",
@@ -138,7 +141,7 @@ def _case1_claims(case1: Mapping[str, RunMetrics], paper: RunMetrics) -> list[Cl
     return [
         Claim(
             "case1_s2",
-            "SPEC §5, CASE 1",
+            "docs/METHOD.md §The experiment, CASE 1",
             "Φ = Φ1: the task goes mainly to joint 2 (S2), from the paper's Ĵ(0) = [−10, −1]",
             f"S2 share {s2:.3f}" if s2 is not None else "n/a",
             "S2 share ≥ 0.70",
@@ -147,7 +150,7 @@ def _case1_claims(case1: Mapping[str, RunMetrics], paper: RunMetrics) -> list[Cl
         ),
         Claim(
             "case1_spread",
-            "SPEC §5, CASE 1",
+            "docs/METHOD.md §The experiment, CASE 1",
             "Φ = Φ1: how the task is shared changes a lot with Ĵ(0)",
             f"S2 share {_share_list(case1, 's2')} → spread "
             + (f"{spread:.3f}" if spread is not None else "n/a"),
@@ -158,7 +161,7 @@ def _case1_claims(case1: Mapping[str, RunMetrics], paper: RunMetrics) -> list[Cl
         ),
         Claim(
             "case1_direction",
-            "SPEC §6.2",
+            "docs/METHOD.md §Direction of Ĵ",
             "Φ = Φ1, W = I: Ĵ keeps the direction of Ĵ(0), only its size adapts "
             "(so the sharing stays as Ĵ(0) set it, whatever the true J)",
             "largest angle(Ĵ final, Ĵ(0)) "
@@ -180,7 +183,7 @@ def _case2_claims(case2: Mapping[str, RunMetrics]) -> list[Claim]:
     return [
         Claim(
             "case2_w1",
-            "SPEC §5, CASE 2",
+            "docs/METHOD.md §The experiment, CASE 2",
             "Φ = Φ3: the task goes mainly to joint 6 (W1), whatever Ĵ(0)",
             f"W1 share {_share_list(case2, 'w1')}",
             "W1 share ≥ 0.90 for every Ĵ(0)",
@@ -189,7 +192,7 @@ def _case2_claims(case2: Mapping[str, RunMetrics]) -> list[Claim]:
         ),
         Claim(
             "case2_spread",
-            "SPEC §5, CASE 2",
+            "docs/METHOD.md §The experiment, CASE 2",
             "Φ = Φ3: the sharing does not depend on Ĵ(0)",
             "spread of W1 share " + (f"{spread:.4f}" if spread is not None else "n/a"),
             "spread ≤ 0.05",
@@ -214,7 +217,7 @@ def _regime_claim(case3: RunMetrics, regime: str, joint: str, cid: str, text: st
     )
     return Claim(
         cid,
-        "SPEC §5, CASE 3",
+        "docs/METHOD.md §The experiment, CASE 3",
         text,
         measured,
         f"{joint.upper()} share ≥ 0.75 (and ≥ {MIN_REGIME_MOTION_DEG:g}° moved in the regime)",
@@ -259,7 +262,7 @@ def _case3_claims(case3: RunMetrics, case2: RunMetrics) -> list[Claim]:
         ),
         Claim(
             "case3_range",
-            "SPEC §5, CASE 3 and §6.4",
+            "docs/METHOD.md §The experiment (CASE 3) and §Joint limits",
             f"Φ = 2e-5 Φ2 + Φ3: W1 stays inside its range {lo:g}–{hi:g}°, up to the small "
             "crossing a discrete step can make before Φ2 bites",
             interval,
@@ -270,7 +273,7 @@ def _case3_claims(case3: RunMetrics, case2: RunMetrics) -> list[Claim]:
         ),
         Claim(
             "case3_phi2_needed",
-            "SPEC §5, CASE 3 (control)",
+            "docs/METHOD.md §The experiment, CASE 3 (control)",
             "It is Φ2 that keeps W1 in range: without it (CASE 2, same schedule) W1 leaves it",
             f"CASE 2 largest excursion {exc2:.2f}°" if exc2 is not None else "n/a",
             "CASE 2 excursion ≥ 3°",
@@ -299,7 +302,7 @@ def _all_runs_claims(runs: Mapping[str, RunMetrics]) -> list[Claim]:
         ),
         Claim(
             "final_error",
-            "SPEC §3 (tracking task)",
+            "docs/METHOD.md §The problem (tracking task)",
             "The image feature reaches its final target in every run",
             "final |e| "
             + ", ".join(f"{k}: {v:.3f} px" for k, v in errors.items() if v is not None),
@@ -309,7 +312,7 @@ def _all_runs_claims(runs: Mapping[str, RunMetrics]) -> list[Claim]:
         ),
         Claim(
             "jacobian_explains",
-            "SPEC §2, eq. (4)",
+            "docs/METHOD.md §Jacobian estimation, eq. (4)",
             "Ĵ explains the motion (eq. 4): once learnt (final leg of the schedule), Ĵ(k) "
             "predicts the image motion of its own commands u(k) (the true J as reference)",
             "‖(Ĵ − J)u‖ / ‖J u‖ "

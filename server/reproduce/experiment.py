@@ -1,4 +1,4 @@
-"""Which runs reproduce the paper (SPEC §5), and running them headless."""
+"""Which runs reproduce the paper (docs/METHOD.md §The experiment), and running them headless."""
 
 from __future__ import annotations
 

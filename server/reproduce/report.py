@@ -26,7 +26,7 @@ DIFFERENCES: list[dict[str, str]] = [
         "u [deg per sample], Ĵ [px/deg], Φ2 from angles in deg, Φ3 divided by its largest "
         "diagonal entry",
         "why": "the paper's numbers (Ĵ(0) = [−10, −1], K = 0.05, 2e−5 for Φ2) only make sense "
-        "in some unit; px and deg make them work as printed (SPEC §6.3, §6.5)",
+        "in some unit; px and deg make them work as printed (docs/METHOD.md §Units)",
     },
     {
         "topic": "Φ1 regulariser",
@@ -34,7 +34,7 @@ DIFFERENCES: list[dict[str, str]] = [
         "here": "Φ = α1Φ1 + α2Φ2 + α3Φ3 + εI (ε = 1e−9), solved with a damped solve",
         "why": "Ĵ⁺Ĵ has rank m = 1 < n = 2, so Φ1⁻¹ does not exist and every solution has the "
         "same Φ1-cost; with εI CASE 1 becomes the least-norm solution Ĵ⁺, which shares the "
-        "task in proportion to Ĵ's entries (SPEC §6.1)",
+        "task in proportion to Ĵ's entries (docs/METHOD.md §Regulariser)",
     },
     {
         "topic": "Camera and tracker",
@@ -50,7 +50,7 @@ DIFFERENCES: list[dict[str, str]] = [
         "paper": "PA10 velocity servos; torque command observed",
         "here": "each joint an `intvelocity` servo (the velocity command is integrated into a "
         "position target that a stiff PD loop tracks within the joint's torque limit); the "
-        "torque is that servo's actuator force, gravity load included (SPEC §6.6)",
+        "torque is that servo's actuator force, gravity load included (docs/METHOD.md §Torque)",
         "why": "the real servo dynamics are not published; the heavily loaded shoulder spends "
         "far more torque than the wrist, which is what CASE 2 and 3 rely on",
     },
@@ -74,7 +74,7 @@ DIFFERENCES: list[dict[str, str]] = [
         "here": "'toward' is judged from the last command, (θ − θmid)·u > 0; on or beyond a "
         "limit φ takes a finite cap (1e6 1/deg²)",
         "why": "a discrete step can cross a limit, where the formula would turn negative "
-        "(SPEC §6.4)",
+        "(docs/METHOD.md §Joint limits)",
     },
 ]
 """What differs from the paper, and why."""
@@ -131,7 +131,8 @@ def _rationale(schedule: Mapping[str, Any], runs: Mapping[str, Any]) -> str:
         f"allows. The steps are small ({step:g} px every {dwell:g} s) so that each command "
         f"is small (the first command after a step asks for K·{step:g} px = "
         f"{gain * step:.1f} px of image motion, ≈ {gain * step / jw:.2f}° of W1): "
-        "a discrete step then crosses a limit by only a little before Φ2 bites (SPEC §6.4). "
+        "a discrete step then crosses a limit by only a little before Φ2 bites "
+        "(docs/METHOD.md §Joint limits). "
         "With single ±60 px steps (the schedule used before) W1 crossed its limits by ≈ 0.8°."
     )
 
@@ -334,7 +335,8 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         "",
         "CASE 1's Ĵ keeps the direction of Ĵ(0) (angle to Ĵ(0) ≈ 0) although it is far from "
         "the true J; its size adapts so that it explains the motion along that direction "
-        "(SPEC §6.2). In CASE 2 only the W1 entry is excited and it converges to the true one; "
+        "(docs/METHOD.md §Direction of Ĵ). In CASE 2 only the W1 entry is excited and it "
+        "converges to the true one; "
         "the S2 entry stays at Ĵ(0). In CASE 3 both joints move and Ĵ approaches J.",
         "",
         "## Figures",

@@ -1,4 +1,6 @@
-"""The one run configuration schema (pydantic) and the paper's presets (SPEC §5).
+"""The one run configuration schema (pydantic) and the paper's presets.
+
+The presets: docs/METHOD.md §The experiment.
 
 The CLI, the REST API and the live view all build runs from :class:`RunConfig`.
 Units are in every field's description and, where ambiguous, in its name.
@@ -358,7 +360,7 @@ PAPER_SCHEDULE = staircase()
 ±60 px needs about ±10° of W1 alone (|J_W1| ≈ 5.9 px/deg), i.e. ≈ 20° of travel
 against W1's 6° range (47–53°), so CASE 3 must hand the task to S2 at the limits.
 Small steps keep each command small (≈ 0.1° of W1 per cycle), so a discrete step
-crosses a limit by little before Φ2 bites (SPEC §6.4).
+crosses a limit by little before Φ2 bites (docs/METHOD.md §Joint limits).
 """
 
 _PAPER = {
@@ -384,7 +386,7 @@ PRESETS: dict[str, tuple[str, RunConfig]] = {
         RunConfig(alpha=(0.0, 2.0e-5, 1.0), **_PAPER),  # type: ignore[arg-type]
     ),
 }
-"""name → (description, config) of the paper's three cases (SPEC §5)."""
+"""name → (description, config) of the paper's three cases (docs/METHOD.md §The experiment)."""
 
 
 def preset(name: str, overrides: dict[str, object] | None = None) -> RunConfig:

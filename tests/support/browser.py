@@ -21,7 +21,7 @@ CHROMIUM_FLAGS = [
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",
 ]
-"""Flags measured to work on these machines (see the field notes): WebGL on SwiftShader."""
+"""Flags measured to work on these machines : WebGL on SwiftShader."""
 
 BROWSER_MARKS = [
     pytest.mark.browser,

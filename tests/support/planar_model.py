@@ -3,7 +3,7 @@
 Shoulder pitch (joint 2) and wrist pitch (joint 6) of a 3R planar arm with the
 elbow held, a pinhole hand camera looking along the tool axis, a fixed target
 point ahead, and a static gravity-torque model. Angles in degrees, features in
-pixels, torques in N·m: the units of SPEC §6.3. Kinematic plant: θ += u.
+pixels, torques in N·m: the units of docs/METHOD.md §Units. Kinematic plant: θ += u.
 """
 
 from __future__ import annotations

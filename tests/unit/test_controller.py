@@ -1,4 +1,7 @@
-"""The control law, eq. (7), and the paper's three cases on a planar model (SPEC §5)."""
+"""The control law, eq. (7), and the paper's three cases on a planar model.
+
+The cases: docs/METHOD.md §The experiment.
+"""
 
 import dataclasses
 import subprocess

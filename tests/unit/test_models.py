@@ -1,4 +1,4 @@
-"""The PA10 MJCF models match PA10.md and frame the target in the hand camera."""
+"""The PA10 MJCF models match models/pa10/README.md and frame the target in the hand camera."""
 
 import os
 
@@ -16,7 +16,7 @@ SCENES = ("pa10.xml", "scene.xml")
 
 JOINTS = ("s1", "s2", "s3", "e1", "e2", "w1", "w2")
 PITCH_JOINTS = ("s2", "e1", "w1")
-# PA10.md, the PA10-7C table.
+# models/pa10/README.md, the PA10-7C table.
 RANGE_DEG = (177.0, 94.0, 174.0, 137.0, 255.0, 165.0, 255.0)
 VEL_LIMIT_RAD_S = (1.0, 1.0, 2.0, 2.0, 2 * np.pi, 2 * np.pi, 2 * np.pi)
 TORQUE_LIMIT_NM = (200.0, 200.0, 80.0, 80.0, 15.0, 15.0, 10.0)
