@@ -6,6 +6,7 @@ must name one of its headings; and nothing may cite material outside the reposit
 """
 
 import re
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -105,3 +106,20 @@ def test_every_method_section_cited_exists() -> None:
             if not any(name == h or name.startswith(h + " ") for h in headings):
                 bad.append(f"{p.relative_to(ROOT)}: §{name}")
     assert not bad, "\n".join(bad)
+
+
+def test_every_server_floor_is_in_the_architecture_table() -> None:
+    """Each module the import contract places on a floor is named in docs/ARCHITECTURE.md."""
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    contracts = {c["id"]: c for c in config["tool"]["importlinter"]["contracts"]}
+    layers = contracts["server-floors"]["layers"]
+    arch = (ROOT / "docs" / "ARCHITECTURE.md").read_text(encoding="utf-8")
+    placed = []
+    for layer in layers:
+        for tail in re.split(r"[|:]", layer):
+            name = tail.strip().strip("()")
+            if (ROOT / "server" / name).is_dir() or (ROOT / "server" / f"{name}.py").is_file():
+                placed.append(name)
+    assert {"sim", "manager", "api", "cli"} <= set(placed)
+    missing = [n for n in placed if f"`server/{n}/`" not in arch and f"`server/{n}.py`" not in arch]
+    assert not missing, f"docs/ARCHITECTURE.md's floors table lacks {missing}"
