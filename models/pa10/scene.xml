@@ -27,14 +27,20 @@
     <geom name="floor" size="3 3 0.05" type="plane" material="groundplane"/>
 
     <!-- Target board (mocap: moved by the simulation, not by physics). Its front
-         face looks at the robot (-x); the marker is a 0.12 m square on it, turned
-         about z so that the camera sees marker.png unmirrored. -->
+         face looks at the robot (-x); the marker (ArUco 14 of DICT_4X4_50) is a 0.12 m
+         square on it, turned about z so that the camera sees marker.png unmirrored. -->
     <body name="target" mocap="true" pos="1.25 0 1.0744">
       <geom name="board" type="box" size="0.005 0.2 0.15" material="board" contype="0"
         conaffinity="0"/>
       <geom name="marker" type="box" size="0.001 0.06 0.06" pos="-0.006 0 0"
         quat="0 0 0 1" material="marker" contype="0" conaffinity="0"/>
       <site name="target_marker" pos="-0.007 0 0" size="0.005" rgba="1 0 0 1" group="4"/>
+      <!-- The marker's outer corners in ArUco's order, as the camera sees them at home:
+           c0 top left, c1 top right, c2 bottom right, c3 bottom left (+y is the image's left). -->
+      <site name="marker_c0" pos="-0.007 0.06 0.06" size="0.003" rgba="1 0 0 1" group="4"/>
+      <site name="marker_c1" pos="-0.007 -0.06 0.06" size="0.003" rgba="1 0 0 1" group="4"/>
+      <site name="marker_c2" pos="-0.007 -0.06 -0.06" size="0.003" rgba="1 0 0 1" group="4"/>
+      <site name="marker_c3" pos="-0.007 0.06 -0.06" size="0.003" rgba="1 0 0 1" group="4"/>
     </body>
   </worldbody>
 </mujoco>

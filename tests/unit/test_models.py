@@ -219,3 +219,37 @@ def test_hand_camera_image_shows_the_marker_at_the_centre() -> None:
     rows = np.flatnonzero((board < 60).any(axis=1))
     assert 40 <= cols[-1] - cols[0] + 1 <= 70
     assert 40 <= rows[-1] - rows[0] + 1 <= 70
+
+
+def test_marker_png_is_the_aruco_marker_the_detector_looks_for() -> None:
+    from server.sim.fiducial import MARKER_DICTIONARY, MARKER_ID
+
+    png = cv2.imread(str(MODEL_DIR / "assets" / "marker.png"), cv2.IMREAD_GRAYSCALE)
+    assert png.shape == (240, 240)
+    padded = cv2.copyMakeBorder(png, 40, 40, 40, 40, cv2.BORDER_CONSTANT, value=255)
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, MARKER_DICTIONARY))
+    corners, ids, _ = cv2.aruco.ArucoDetector(dictionary).detectMarkers(padded)
+    assert ids is not None and ids.ravel().tolist() == [MARKER_ID]
+    # ArUco's corner order starts at the PNG's top-left corner
+    np.testing.assert_allclose(corners[0][0][0], [40, 40], atol=1.0)
+
+
+def test_marker_corner_sites_sit_on_the_marker_face_corners() -> None:
+    from server.sim.fiducial import MARKER_SITES
+
+    model, data = load("scene.xml")
+    at_home(model, data)
+    g = model.geom("marker").id
+    half = model.geom_size[g]
+    rot = data.geom_xmat[g].reshape(3, 3)
+    centre = data.site(MARKER_SITES["center"]).xpos
+    # the centre site is on the face the camera sees: the geom's +x face (turned 180° about z)
+    face = data.geom_xpos[g] + rot[:, 0] * half[0]
+    np.testing.assert_allclose(centre, face, atol=1e-9)
+    corners = np.array([data.site(MARKER_SITES[f"c{i}"]).xpos for i in range(4)])
+    np.testing.assert_allclose(corners.mean(axis=0), centre, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(corners - centre, axis=1), np.sqrt(2) * half[1])
+    # c0 top left, c1 top right, c2 bottom right, c3 bottom left in the hand image at home
+    uv = np.array([project(model, data, p)[:2] for p in corners])
+    assert uv[0, 0] < uv[1, 0] and uv[3, 0] < uv[2, 0]  # left before right
+    assert uv[0, 1] < uv[3, 1] and uv[1, 1] < uv[2, 1]  # top above bottom

@@ -1,4 +1,4 @@
-"""Write marker.png: an ArUco-like, non-periodic black-and-white marker for template matching."""
+"""Write marker.png: ArUco marker 14 of OpenCV's DICT_4X4_50, 6 x 6 cells of 40 px."""
 
 from pathlib import Path
 
@@ -8,18 +8,16 @@ import numpy as np
 CELL_PX = 40
 """Side of one grid cell in the texture [px]."""
 
-# 6x6 cells: a black border ring around a 4x4 bit field (1 = black). The bits are
-# chosen with no rotational or mirror symmetry and no repeating row or column, so
-# a 32x32 correlation template cut around the centre has one clear peak.
-BITS = np.array(
-    [
-        [1, 0, 1, 1],
-        [0, 0, 1, 0],
-        [1, 1, 0, 0],
-        [0, 1, 0, 1],
-    ],
-    dtype=np.uint8,
-)
+DICTIONARY = cv2.aruco.DICT_4X4_50
+"""The ArUco dictionary: 4 x 4 data bits inside a one-cell black border (6 x 6 cells)."""
+
+MARKER_ID = 14
+"""Id of the marker in `DICTIONARY`.
+
+Chosen among the dictionary's 50 markers for the template tracker: in the hand
+image at `home`, the 32x32 correlation template cut around the marker centre
+has the lowest second peak (0.44, 8 px or more from the true match) of all 50.
+"""
 
 
 def make_marker() -> np.ndarray:
@@ -28,10 +26,8 @@ def make_marker() -> np.ndarray:
     Returns:
         Grayscale image, shape (6 * CELL_PX, 6 * CELL_PX), uint8, 0 = black, 255 = white.
     """
-    cells = np.ones((6, 6), dtype=np.uint8)
-    cells[1:5, 1:5] = BITS
-    image = np.where(cells == 1, 0, 255).astype(np.uint8)
-    return np.kron(image, np.ones((CELL_PX, CELL_PX), dtype=np.uint8))
+    dictionary = cv2.aruco.getPredefinedDictionary(DICTIONARY)
+    return cv2.aruco.generateImageMarker(dictionary, MARKER_ID, 6 * CELL_PX, borderBits=1)
 
 
 def main() -> None:
