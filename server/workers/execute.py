@@ -1,0 +1,117 @@
+"""One run function for every process: a worker, the CLI, a test, a Ray task.
+
+:func:`execute_run` runs a configuration in the calling thread and reports through
+:class:`RunHooks`; :func:`run_to_result` is the pure form (config in, result out) that a
+process pool or a Ray task calls. Both give the same numbers for the same config (seed
+included) wherever they run: a run owns its MuJoCo model, data and renderer, and nothing
+else feeds into it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from server.sim.config import RunConfig
+from server.sim.run import Event, RunResult, ServoRun, Snapshot
+
+__all__ = ["RunHooks", "build_run", "execute_run", "run_to_result"]
+
+
+@dataclass(frozen=True)
+class RunHooks:
+    """Callbacks of a run; each is optional and must be quick.
+
+    In-process (:func:`execute_run`) they are called in the run's thread. For a run in
+    a worker (:class:`server.workers.WorkerPool`) they are called in the server process,
+    in the reader thread of that worker, in the order the worker sent them; snapshots
+    are not pushed there: read them with :meth:`RunHandle.snapshot` (latest wins).
+
+    Attributes:
+        on_start: the first cycle has run (set-up is done).
+        on_samples: ``(first_k, rows (N, C))``: the rows of cycles first_k … first_k+N-1,
+            every ``flush_every_s`` of wall time and at the end.
+        on_event: each applied command, recorded at the cycle it acts on.
+        on_snapshot: each cycle's snapshot (in-process only).
+        on_progress: ``(k, n_cycles)``: after every cycle in-process; a few times a
+            second (and at the end) from a worker.
+        on_done: the final result (from a worker only; in-process it is the return value).
+    """
+
+    on_start: Callable[[], None] | None = None
+    on_samples: Callable[[int, np.ndarray], None] | None = None
+    on_event: Callable[[Event], None] | None = None
+    on_snapshot: Callable[[Snapshot], None] | None = None
+    on_progress: Callable[[int, int], None] | None = None
+    on_done: Callable[[RunResult], None] | None = None
+
+
+NO_HOOKS = RunHooks()
+
+
+def build_run(
+    config: RunConfig,
+    hooks: RunHooks = NO_HOOKS,
+    *,
+    image_every: int = 0,
+    flush_every_s: float = 0.5,
+) -> ServoRun:
+    """A :class:`ServoRun` wired to ``hooks``; call ``execute()`` on it in the owning thread.
+
+    Use this instead of :func:`execute_run` when another thread must send the run
+    commands (``run.submit``) while it executes.
+    """
+    started = [False]
+    on_start, on_snapshot = hooks.on_start, hooks.on_snapshot
+
+    def snapshot(snap: Snapshot) -> None:
+        if not started[0]:
+            started[0] = True
+            if on_start is not None:
+                on_start()
+        if on_snapshot is not None:
+            on_snapshot(snap)
+
+    return ServoRun(
+        config,
+        on_samples=hooks.on_samples,
+        on_event=hooks.on_event,
+        on_snapshot=snapshot,
+        image_every=image_every,
+        flush_every_s=flush_every_s,
+        progress=hooks.on_progress,
+    )
+
+
+def execute_run(
+    config: RunConfig,
+    hooks: RunHooks = NO_HOOKS,
+    *,
+    image_every: int = 0,
+    flush_every_s: float = 0.5,
+) -> RunResult:
+    """Run ``config`` to its end in the calling thread and return the result.
+
+    Args:
+        config: the run configuration (its ``seed`` fixes the pixel noise).
+        hooks: callbacks (see :class:`RunHooks`).
+        image_every: attach the hand image to every N-th snapshot (0: never).
+        flush_every_s: wall-clock interval of ``hooks.on_samples`` [s].
+
+    Returns:
+        How the run ended, with all its rows, events and summary. A run never raises
+        for numerical trouble or a bad scene: it ends ``failed`` with a reason.
+    """
+    run = build_run(config, hooks, image_every=image_every, flush_every_s=flush_every_s)
+    return run.execute()
+
+
+def run_to_result(config: RunConfig) -> RunResult:
+    """The pure form: a config in, its :class:`RunResult` (all rows) out, in this process.
+
+    Safe to call from a Ray task or a ``concurrent.futures`` process: the argument
+    and the result pickle, and the same config gives the same numbers in any process.
+    """
+    return execute_run(config)

@@ -1,0 +1,582 @@
+"""A warm pool of worker processes; each run executes in one of them.
+
+Parent side of :mod:`server.workers.process`. The pool starts ``size`` workers at once
+(each loads the interpreter, MuJoCo and the simulation stack before the first run),
+gives each submitted run to an idle worker (FIFO when all are busy), and starts a new
+worker when one dies. Per worker the server process holds two pipes, one shared
+snapshot buffer and one *reader thread* that waits (without the GIL) for the worker's
+messages and calls the run's :class:`RunHooks`.
+
+Start method: ``forkserver`` on Linux (a single-threaded server process that has
+imported the simulation stack forks each worker, so a worker is ready in a fraction of
+a second), else ``spawn``; ``PA10_SERVO_WORKER_START`` overrides it. Never ``fork``: the
+server process has threads (uvicorn, viser, the readers).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import logging
+import multiprocessing as mp
+import multiprocessing.connection as mp_connection
+import os
+import pickle
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from multiprocessing.context import BaseContext
+from typing import Any
+
+import numpy as np
+
+from server.sim.columns import sample_columns
+from server.sim.config import RunConfig
+from server.sim.run import Command, Event, RunResult, Snapshot
+from server.workers.execute import NO_HOOKS, RunHooks
+from server.workers.process import RunJob, worker_main
+from server.workers.slot import SlotPair
+
+__all__ = [
+    "DEFAULT_SLOT_CAPACITY",
+    "START_METHOD_ENV",
+    "RunHandle",
+    "WorkerPool",
+    "default_start_method",
+    "exit_reason",
+    "shared_pool",
+]
+
+log = logging.getLogger(__name__)
+
+START_METHOD_ENV = "PA10_SERVO_WORKER_START"
+"""Environment variable that overrides the start method (``forkserver`` or ``spawn``)."""
+
+DEFAULT_SLOT_CAPACITY = 1_400_000
+"""Bytes per snapshot slot: a pickled snapshot with a 640×480 RGB image (≈ 0.93 MB) fits."""
+
+_PRELOAD = ["server.workers.process"]
+"""Modules the forkserver imports once, so that forked workers start with them loaded."""
+
+
+def default_start_method() -> str:
+    """``PA10_SERVO_WORKER_START`` if set, else ``forkserver`` on Linux, else ``spawn``."""
+    chosen = os.environ.get(START_METHOD_ENV, "").strip()
+    if chosen:
+        if chosen not in ("forkserver", "spawn"):
+            raise ValueError(f"{START_METHOD_ENV}: expected forkserver or spawn, got {chosen!r}")
+        return chosen
+    if sys.platform.startswith("linux") and "forkserver" in mp.get_all_start_methods():
+        return "forkserver"
+    return "spawn"
+
+
+def exit_reason(exitcode: int | None) -> str:
+    """Why a worker's run failed, from the worker's exit code (negative: a signal)."""
+    if exitcode is None:
+        return "worker process stopped responding"
+    if exitcode < 0:
+        try:
+            name = f" ({signal.Signals(-exitcode).name})"
+        except ValueError:
+            name = ""
+        return f"worker process died: signal {-exitcode}{name}"
+    return f"worker process died: exit code {exitcode}"
+
+
+class RunHandle:
+    """A run submitted to a :class:`WorkerPool`: commands go down, state comes back.
+
+    Thread-safe. Commands sent before the run reaches a worker are kept and sent right
+    after it, so none is lost; each is applied at the next cycle boundary and recorded
+    as an event (``set``, ``pause``, ``resume``, ``stop``).
+    """
+
+    def __init__(self, job: int, run_id: str, config: RunConfig, hooks: RunHooks) -> None:
+        self.job = job
+        self.run_id = run_id
+        self.config = config
+        self.hooks = hooks
+        self.columns = sample_columns(config)
+        self._lock = threading.Lock()
+        self._worker: _Proc | None = None
+        self._launched = False
+        self._pending: list[Command] = []
+        self._job_message: RunJob | None = None
+        self._events: list[Event] = []
+        self._snap_lock = threading.Lock()
+        self._snaps: dict[str, tuple[int, Snapshot | None]] = {
+            "latest": (0, None),
+            "image": (0, None),
+        }
+        self._done = threading.Event()
+        self._started = threading.Event()
+        self._result: RunResult | None = None
+        self.paused = False
+        self.progress: tuple[int, int] = (0, config.n_cycles)
+
+    # --- commands ------------------------------------------------------------------------
+    def submit(self, command: Command) -> None:
+        """Send a command to the run (applied at its next cycle); ignored once it has ended."""
+        with self._lock:
+            if self._done.is_set():
+                return
+            if not self._launched:
+                self._pending.append(command)
+                return
+            worker = self._worker
+        if worker is not None:
+            worker.send(("command", self.job, command))
+
+    def stop(self) -> None:
+        """End the run as ``stopped`` at its next cycle."""
+        self.submit(Command("stop"))
+
+    def pause(self) -> None:
+        """Pause the run at its next cycle."""
+        self.submit(Command("pause"))
+
+    def resume(self) -> None:
+        """Resume a paused run at its next cycle."""
+        self.submit(Command("resume"))
+
+    def set(self, changes: Mapping[str, Any]) -> None:
+        """Change live fields (``server.sim.run.LIVE_FIELDS``); the run validates and applies
+        them at its next cycle (a ``set`` event, or ``rejected`` with the error)."""
+        self.submit(Command("set", dict(changes)))
+
+    # --- state ---------------------------------------------------------------------------
+    @property
+    def pid(self) -> int | None:
+        """Process id of the worker running it (None before it starts)."""
+        worker = self._worker
+        return worker.process.pid if worker is not None else None
+
+    @property
+    def started(self) -> bool:
+        """True once the run's first cycle has run."""
+        return self._started.is_set()
+
+    def wait_started(self, timeout_s: float | None = None) -> bool:
+        """Block until the first cycle ran or the run ended (True), or ``timeout_s`` passes."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while not self._started.is_set() and not self._done.is_set():
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return False
+            self._started.wait(0.05 if left is None else min(0.05, left))
+        return True
+
+    def done(self) -> bool:
+        """True once the run has ended (its result is there)."""
+        return self._done.is_set()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Block until the run has ended (True) or ``timeout_s`` [s] passes (False)."""
+        return self._done.wait(timeout_s)
+
+    def result(self, timeout_s: float | None = None) -> RunResult:
+        """The final result (waits for it).
+
+        Raises:
+            TimeoutError: the run has not ended within ``timeout_s`` [s].
+        """
+        if not self._done.wait(timeout_s):
+            raise TimeoutError(f"run {self.run_id} has not ended within {timeout_s} s")
+        assert self._result is not None
+        return self._result
+
+    def snapshot(self) -> Snapshot | None:
+        """The run's latest snapshot (None before its first cycle); the same object until
+        a newer one arrives. Nothing queues: a reader that looks rarely skips snapshots."""
+        return self._read("latest")
+
+    def image_snapshot(self) -> Snapshot | None:
+        """The latest snapshot that carries a hand image, else None."""
+        return self._read("image")
+
+    def _read(self, which: str) -> Snapshot | None:
+        worker = self._worker
+        with self._snap_lock:
+            seq, snap = self._snaps[which]
+            if worker is None:
+                return snap
+            slot = worker.slots.latest if which == "latest" else worker.slots.image
+            got = slot.read(self.job, newer_than=seq)
+            if got is not None:
+                snap = pickle.loads(got[1])  # from our own worker process
+                self._snaps[which] = (got[0], snap)
+            return snap
+
+    # --- called by the pool (reader threads) -----------------------------------------------
+    def _launch(self, worker: _Proc, job: RunJob) -> None:
+        with self._lock:
+            self._worker = worker
+            sent = worker.send(("job", job))
+            for command in self._pending:
+                sent = sent and worker.send(("command", self.job, command))
+            self._pending.clear()
+            self._launched = True
+        if not sent:
+            log.warning("run %s: could not reach its worker (it is being replaced)", self.run_id)
+
+    def _on_message(self, kind: str, args: tuple[Any, ...]) -> None:
+        hooks = self.hooks
+        if kind == "samples":
+            _call(hooks.on_samples, *args)
+        elif kind == "event":
+            event: Event = args[0]
+            self._events.append(event)
+            if event.kind in ("pause", "resume"):
+                self.paused = event.kind == "pause"
+            _call(hooks.on_event, event)
+        elif kind == "progress":
+            self.progress = (int(args[0]), int(args[1]))
+            _call(hooks.on_progress, *args)
+        elif kind == "started":
+            self._started.set()
+            _call(hooks.on_start)
+
+    def _finish(self, result: RunResult) -> None:
+        with self._lock:
+            if self._done.is_set():
+                return
+            self._result = result
+            self.paused = False
+        _call(self.hooks.on_done, result)
+        self._done.set()
+
+    def _fail(self, reason: str) -> None:
+        width = len(self.columns)
+        self._finish(
+            RunResult("failed", reason, list(self.columns), np.zeros((0, width)), self._events, {})
+        )
+
+
+def _call(callback: Any, *args: Any) -> None:
+    if callback is None:
+        return
+    try:
+        callback(*args)
+    except Exception:  # a hook must never take the reader thread down
+        log.exception("run hook %r failed", callback)
+
+
+class _Proc:
+    """The server-process side of one worker: its process, pipes, slots and reader thread."""
+
+    def __init__(self, pool: WorkerPool, ctx: BaseContext, capacity: int, index: int) -> None:
+        self.pool = pool
+        self.index = index
+        self.slots = SlotPair.create(ctx, capacity)
+        cmd_child, cmd = ctx.Pipe(duplex=False)
+        msg, msg_child = ctx.Pipe(duplex=False)
+        self.process = ctx.Process(  # type: ignore[attr-defined]
+            target=worker_main,
+            args=(cmd_child, msg_child, self.slots.buffer, self.slots.lock, capacity),
+            name=f"pa10-worker-{index}",
+            daemon=True,
+        )
+        self.process.start()
+        cmd_child.close()  # so that our reads see end-of-file when the worker dies
+        msg_child.close()
+        self._cmd = cmd
+        self._msg = msg
+        self._send_lock = threading.Lock()
+        self.ready = False
+        self.handle: RunHandle | None = None  # guarded by the pool's lock
+        self.retiring = False
+        self.thread = threading.Thread(
+            target=self._read_loop, name=f"pa10-worker-{index}-reader", daemon=True
+        )
+        self.thread.start()
+
+    def send(self, message: tuple[Any, ...]) -> bool:
+        """Send to the worker; False if it is gone."""
+        with self._send_lock:
+            try:
+                self._cmd.send(message)
+            except (OSError, ValueError):
+                return False
+        return True
+
+    def _read_loop(self) -> None:
+        conn, sentinel = self._msg, self.process.sentinel
+        while True:
+            try:
+                ready = mp_connection.wait([conn, sentinel])
+            except OSError:
+                break
+            if conn in ready:
+                try:
+                    message = conn.recv()
+                except (EOFError, OSError):
+                    break
+                self.pool._on_message(self, message)
+                continue
+            self._drain()
+            break
+        self.process.join(5.0)
+        with contextlib.suppress(OSError):
+            conn.close()
+        with contextlib.suppress(OSError):
+            self._cmd.close()
+        self.pool._on_exit(self)
+
+    def _drain(self) -> None:
+        """Deliver what the worker sent before it ended."""
+        while True:
+            try:
+                if not self._msg.poll(0):
+                    return
+                message = self._msg.recv()
+            except (EOFError, OSError):
+                return
+            self.pool._on_message(self, message)
+
+
+class WorkerPool:
+    """A pool of warm worker processes; each submitted run executes in one of them.
+
+    Args:
+        size: workers started at once and kept (a dead one is replaced) [-].
+        max_workers: most workers at once (default ``size``); beyond, runs wait (FIFO).
+        start_method: ``forkserver`` or ``spawn`` (default: :func:`default_start_method`).
+        slot_capacity: bytes per snapshot slot (see :data:`DEFAULT_SLOT_CAPACITY`).
+        snapshot_interval_s: least wall time between two snapshots a worker publishes [s].
+
+    Example (a study)::
+
+        with WorkerPool(2) as pool:
+            handles = [pool.submit(f"run-{i}", cfg) for i, cfg in enumerate(configs)]
+            results = [h.result() for h in handles]      # RunResult, all rows included
+    """
+
+    def __init__(
+        self,
+        size: int = 1,
+        *,
+        max_workers: int | None = None,
+        start_method: str | None = None,
+        slot_capacity: int = DEFAULT_SLOT_CAPACITY,
+        snapshot_interval_s: float = 0.01,
+    ) -> None:
+        if size < 0:
+            raise ValueError(f"size: must be >= 0, got {size}")
+        method = start_method or default_start_method()
+        ctx = mp.get_context(method)
+        if method == "forkserver":
+            ctx.set_forkserver_preload(_PRELOAD)
+        self.start_method = method
+        self._ctx = ctx
+        self._capacity = slot_capacity
+        self._snapshot_interval_s = snapshot_interval_s
+        self._lock = threading.Lock()
+        self._size = size
+        self._max = max(size, max_workers or size, 1)
+        self._workers: list[_Proc] = []
+        self._queue: deque[tuple[RunHandle, RunJob]] = deque()
+        self._jobs = itertools.count(1)
+        self._names = itertools.count(1)
+        self._closing = False
+        with self._lock:
+            for _ in range(size):
+                self._spawn_locked()
+
+    # --- public ----------------------------------------------------------------------------
+    def submit(
+        self,
+        run_id: str,
+        config: RunConfig,
+        *,
+        hooks: RunHooks = NO_HOOKS,
+        image_every: int = 0,
+        flush_every_s: float = 0.5,
+        return_rows: bool = True,
+    ) -> RunHandle:
+        """Run ``config`` in a worker (now if one is idle, else when one is).
+
+        Args:
+            run_id: the caller's name of the run (logs, :attr:`RunHandle.run_id`).
+            config: the run configuration.
+            hooks: callbacks, called in this process (see :class:`RunHooks`).
+            image_every: attach the hand image to every N-th snapshot (0: never).
+            flush_every_s: wall-clock interval of sample batches [s].
+            return_rows: the result carries every row (else only the batches do).
+
+        Raises:
+            RuntimeError: the pool is closed.
+        """
+        job = next(self._jobs)
+        handle = RunHandle(job, run_id, config, hooks)
+        message = RunJob(
+            job,
+            run_id,
+            config,
+            image_every=image_every,
+            flush_every_s=flush_every_s,
+            return_rows=return_rows,
+            snapshot_interval_s=self._snapshot_interval_s,
+        )
+        with self._lock:
+            if self._closing:
+                raise RuntimeError("the worker pool is closed")
+            self._queue.append((handle, message))
+        self._assign()
+        return handle
+
+    def ensure(self, size: int) -> None:
+        """Keep at least ``size`` warm workers from now on (start the missing ones)."""
+        with self._lock:
+            if self._closing:
+                return
+            self._size = max(self._size, size)
+            self._max = max(self._max, size)
+            while len(self._workers) < self._size:
+                self._spawn_locked()
+
+    @property
+    def size(self) -> int:
+        """Workers kept warm [-]."""
+        return self._size
+
+    def pids(self) -> list[int]:
+        """Process ids of the live workers."""
+        with self._lock:
+            return [w.process.pid for w in self._workers if w.process.pid is not None]
+
+    def idle(self) -> int:
+        """Workers without a run right now [-]."""
+        with self._lock:
+            return sum(w.handle is None for w in self._workers)
+
+    def wait_ready(self, timeout_s: float = 60.0) -> bool:
+        """Block until every worker has started up (True) or ``timeout_s`` [s] passes."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if all(w.ready for w in self._workers) and len(self._workers) >= self._size:
+                    return True
+            time.sleep(0.02)
+        return False
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Stop every run (``stopped``), end the workers, wait up to ``timeout_s`` [s]."""
+        with self._lock:
+            if self._closing and not self._workers:
+                return
+            self._closing = True
+            queued = list(self._queue)
+            self._queue.clear()
+            workers = list(self._workers)
+        for handle, _ in queued:
+            width = len(handle.columns)
+            handle._finish(
+                RunResult(
+                    "stopped",
+                    "stopped: the worker pool closed before the run started",
+                    list(handle.columns),
+                    np.zeros((0, width)),
+                    [],
+                    {},
+                )
+            )
+        for w in workers:
+            w.retiring = True
+            w.send(("exit",))
+        deadline = time.monotonic() + timeout_s
+        for w in workers:
+            w.process.join(max(0.0, deadline - time.monotonic()))
+            if w.process.is_alive():
+                log.error("worker %s did not exit within %.1f s: killed", w.process.pid, timeout_s)
+                w.process.kill()
+                w.process.join(2.0)
+        for w in workers:
+            w.thread.join(max(0.1, deadline - time.monotonic()))
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # --- internals -------------------------------------------------------------------------
+    def _spawn_locked(self) -> _Proc:
+        worker = _Proc(self, self._ctx, self._capacity, next(self._names))
+        self._workers.append(worker)
+        return worker
+
+    def _assign(self) -> None:
+        """Give waiting runs to idle workers (start workers up to ``max_workers``)."""
+        launches: list[tuple[_Proc, RunHandle, RunJob]] = []
+        with self._lock:
+            while self._queue and not self._closing:
+                idle = [w for w in self._workers if w.handle is None and not w.retiring]
+                if not idle and len(self._workers) < self._max:
+                    idle = [self._spawn_locked()]
+                if not idle:
+                    break
+                worker = max(idle, key=lambda w: w.ready)  # a warm one first
+                handle, job = self._queue.popleft()
+                worker.handle = handle
+                launches.append((worker, handle, job))
+        for worker, handle, job in launches:
+            handle._launch(worker, job)
+
+    def _on_message(self, worker: _Proc, message: tuple[Any, ...]) -> None:
+        kind = message[0]
+        if kind == "ready":
+            worker.ready = True
+            return
+        with self._lock:
+            handle = worker.handle
+            if handle is None or handle.job != message[1]:
+                return
+            if kind == "done":
+                worker.handle = None  # idle before on_done, which may submit the next run
+        if kind == "done":
+            handle._finish(message[2])
+            self._assign()
+        else:
+            handle._on_message(kind, message[2:])
+
+    def _on_exit(self, worker: _Proc) -> None:
+        with self._lock:
+            if worker in self._workers:
+                self._workers.remove(worker)
+            handle, worker.handle = worker.handle, None
+            replace = not self._closing and len(self._workers) < self._size
+            if replace:
+                self._spawn_locked()
+        if handle is not None:
+            reason = exit_reason(worker.process.exitcode)
+            log.error("run %s failed: %s", handle.run_id, reason)
+            handle._fail(reason)
+        elif not worker.retiring:
+            log.warning("idle %s", exit_reason(worker.process.exitcode))
+        self._assign()
+
+
+_shared: WorkerPool | None = None
+_shared_lock = threading.Lock()
+
+
+def shared_pool(size: int = 1) -> WorkerPool:
+    """This process's shared pool, started on first use and grown to at least ``size``.
+
+    The run manager borrows it (one per process: a server has one manager; a test
+    session reuses the same warm workers across managers). Closed at interpreter exit.
+    """
+    global _shared
+    with _shared_lock:
+        if _shared is None:
+            import atexit
+
+            _shared = WorkerPool(size)
+            atexit.register(_shared.close)
+        else:
+            _shared.ensure(size)
+        return _shared

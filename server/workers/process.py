@@ -1,0 +1,246 @@
+"""The worker process: its entry point and what it says to the server process.
+
+A worker runs one run at a time in its main thread (which then owns the run's MuJoCo
+model, data and renderer). Its other two threads only move messages:
+
+- the *command reader* receives jobs and commands from the parent's pipe; a job's
+  :class:`ServoRun` is built on arrival, so that commands sent right after it reach its
+  inbox even before it starts; end of file (the parent died) stops the run and the worker.
+- the *sender* sends what the run reports (sample batches, events, progress, the result)
+  up the other pipe in order, so the control loop never waits on the pipe or the parent.
+
+Snapshots do not go through a pipe: they are written to the worker's shared
+:class:`SlotPair` (latest wins), at most every ``snapshot_interval_s``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import pickle
+import queue
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from server.sim.config import RunConfig
+from server.sim.run import Event, RunResult, ServoRun, Snapshot
+from server.workers.execute import RunHooks, build_run
+from server.workers.slot import SlotPair
+
+__all__ = ["RunJob", "worker_main"]
+
+PROGRESS_EVERY_S = 0.2
+"""Wall-clock interval of progress messages from a worker [s]."""
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """What the parent asks a worker to run.
+
+    Attributes:
+        job: pool-wide job number (> 0); it tags the job's messages and snapshots.
+        run_id: the caller's id of the run (for logs).
+        config: the run configuration.
+        image_every: attach the hand image to every N-th snapshot (0: never).
+        flush_every_s: wall-clock interval of sample batches [s].
+        return_rows: send every row back with the result (else the result's rows are
+            empty and the rows arrive only as sample batches).
+        snapshot_interval_s: least wall time between two published snapshots [s].
+    """
+
+    job: int
+    run_id: str
+    config: RunConfig
+    image_every: int = 0
+    flush_every_s: float = 0.5
+    return_rows: bool = True
+    snapshot_interval_s: float = 0.01
+
+
+class _Sender:
+    """Sends messages up the pipe from its own thread, in order; ``put`` never blocks."""
+
+    def __init__(self, conn: Connection) -> None:
+        self._conn = conn
+        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._loop, name="worker-sender", daemon=True)
+        self._thread.start()
+
+    def put(self, message: tuple[Any, ...]) -> None:
+        self._queue.put(message)
+
+    def _loop(self) -> None:
+        while True:
+            message = self._queue.get()
+            if message is None:
+                return
+            try:
+                self._conn.send(message)
+            except (OSError, ValueError):  # the parent is gone: nothing left to tell
+                return
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        self._queue.put(None)
+        self._thread.join(timeout_s)
+
+
+class _Publisher:
+    """Writes the run's snapshots to the shared slots, at most every ``interval_s``.
+
+    A snapshot skipped by the rate limit is written later: at the next event (so a
+    paused run shows where it paused) and at the end.
+    """
+
+    def __init__(self, slots: SlotPair, job: int, interval_s: float) -> None:
+        self._slots, self._job, self._interval_s = slots, job, interval_s
+        self._last = self._last_image = -1e9
+        self._pending: Snapshot | None = None
+        self._pending_image: Snapshot | None = None
+
+    def offer(self, snap: Snapshot) -> None:
+        now = time.perf_counter()
+        self._pending = snap
+        if snap.image is not None:
+            self._pending_image = snap
+        if now - self._last >= self._interval_s or (
+            snap.image is not None and now - self._last_image >= self._interval_s
+        ):
+            self.flush(now)
+
+    def flush(self, now: float | None = None) -> None:
+        now = time.perf_counter() if now is None else now
+        latest, image = self._pending, self._pending_image
+        self._pending = self._pending_image = None
+        data = pickle.dumps(latest, protocol=5) if latest is not None else None
+        if data is not None:
+            self._slots.latest.write(self._job, data)
+            self._last = now
+        if image is not None:
+            self._slots.image.write(
+                self._job, data if image is latest and data else pickle.dumps(image, protocol=5)
+            )
+            self._last_image = now
+
+
+class _Worker:
+    """The child side: builds runs from jobs, executes them, reports."""
+
+    def __init__(self, cmd_conn: Connection, out: _Sender, slots: SlotPair) -> None:
+        self._cmd_conn = cmd_conn
+        self._out = out
+        self._slots = slots
+        self._jobs: queue.SimpleQueue[tuple[RunJob, ServoRun, _Publisher] | None]
+        self._jobs = queue.SimpleQueue()
+        self._runs: dict[int, ServoRun] = {}
+        self._runs_lock = threading.Lock()
+        self._reader = threading.Thread(target=self._read, name="worker-commands", daemon=True)
+        self._reader.start()
+
+    # --- command reader thread ---------------------------------------------------------
+    def _read(self) -> None:
+        while True:
+            try:
+                message = self._cmd_conn.recv()
+            except (EOFError, OSError):  # the parent died or closed the pipe
+                break
+            kind = message[0]
+            if kind == "job":
+                self._accept(message[1])
+            elif kind == "command":
+                with self._runs_lock:
+                    run = self._runs.get(message[1])
+                if run is not None:
+                    run.submit(message[2])
+            elif kind == "exit":
+                break
+        with self._runs_lock:
+            for run in self._runs.values():
+                run.stop()
+        self._jobs.put(None)
+
+    def _accept(self, job: RunJob) -> None:
+        publisher = _Publisher(self._slots, job.job, job.snapshot_interval_s)
+        out, tag = self._out, job.job
+        progress_at = [0.0]
+
+        def on_event(event: Event) -> None:
+            publisher.flush()
+            out.put(("event", tag, event))
+
+        def on_progress(k: int, n: int) -> None:
+            now = time.perf_counter()
+            if now - progress_at[0] >= PROGRESS_EVERY_S or k >= n:
+                progress_at[0] = now
+                out.put(("progress", tag, k, n))
+
+        hooks = RunHooks(
+            on_start=lambda: out.put(("started", tag)),
+            on_samples=lambda first_k, rows: out.put(("samples", tag, first_k, rows)),
+            on_event=on_event,
+            on_snapshot=publisher.offer,
+            on_progress=on_progress,
+        )
+        run = build_run(
+            job.config, hooks, image_every=job.image_every, flush_every_s=job.flush_every_s
+        )
+        with self._runs_lock:
+            self._runs[job.job] = run
+        self._jobs.put((job, run, publisher))
+
+    # --- main thread ---------------------------------------------------------------
+    def serve(self) -> None:
+        while True:
+            item = self._jobs.get()
+            if item is None:
+                return
+            job, run, publisher = item
+            try:
+                result = run.execute()
+            except Exception as exc:  # execute ends runs cleanly; this is a last resort
+                result = RunResult(
+                    "failed",
+                    f"internal error in the worker: {type(exc).__name__}: {exc}",
+                    list(run.columns),
+                    np.zeros((0, len(run.columns))),
+                    [],
+                    {},
+                )
+            publisher.flush()
+            if not job.return_rows:
+                result = dataclasses.replace(result, rows=result.rows[:0])
+            with self._runs_lock:
+                self._runs.pop(job.job, None)
+            self._out.put(("done", job.job, result))
+
+
+def worker_main(
+    cmd_conn: Connection, msg_conn: Connection, buffer: Any, lock: Any, capacity: int
+) -> None:
+    """Entry point of a worker process (``multiprocessing`` target).
+
+    Args:
+        cmd_conn: receives ``("job", RunJob)``, ``("command", job, Command)`` and
+            ``("exit",)``.
+        msg_conn: sends ``("ready", info)``, then per job ``("started", job)``,
+            ``("samples", job, first_k, rows)``, ``("event", job, Event)``,
+            ``("progress", job, k, n)`` and ``("done", job, RunResult)``.
+        buffer, lock, capacity: the worker's :class:`SlotPair`.
+    """
+    # Ctrl-C in a terminal reaches the whole process group: the server stops the runs
+    # itself (as 'stopped: the server shut down'), so the worker must not die of it.
+    with contextlib.suppress(ValueError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    out = _Sender(msg_conn)
+    worker = _Worker(cmd_conn, out, SlotPair(buffer, lock, capacity))
+    out.put(("ready", {"pid": os.getpid()}))
+    try:
+        worker.serve()
+    finally:
+        out.close()
