@@ -1,35 +1,44 @@
 # pa10-servo: `make serve` sets up and starts the server; `make test` sets up and runs the checks.
+# `make setup` installs what the server needs; `make setup-test` adds the test and lint tools.
+# Both install the versions pinned in constraints.txt (`make lock` refreshes it).
 VENV    ?= .venv
 PYTHON  ?= python3
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
+CONSTRAINTS := constraints.txt
+PIP     := $(BIN)/pip install --quiet -c $(CONSTRAINTS)
 HOST    ?= 127.0.0.1
 PORT    ?= 8000
 VIEW_PORT ?= 8080
 
-.PHONY: setup setup-test serve test lint typecheck pytest reproduce bench clean
+.PHONY: setup setup-test serve test lint typecheck pytest reproduce bench lock clean
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml scripts/install-system-deps.sh
+$(STAMP): pyproject.toml $(CONSTRAINTS) scripts/install-system-deps.sh
 	bash scripts/install-system-deps.sh runtime
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(PIP) -e .
 	touch $(STAMP)
 
-setup-test: setup
+$(TEST_STAMP): $(STAMP)
+	$(PIP) -e '.[test]'
+	touch $(TEST_STAMP)
+
+setup-test: $(TEST_STAMP)
 	bash scripts/install-system-deps.sh test
 
 serve: setup
 	$(BIN)/pa10-servo serve --host $(HOST) --port $(PORT) --viser-port $(VIEW_PORT)
 
-lint: setup
+lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/lint-imports
 
-typecheck: setup
+typecheck: $(TEST_STAMP)
 	$(BIN)/mypy
 
 pytest: setup-test
@@ -42,6 +51,13 @@ reproduce: setup
 
 bench: setup
 	$(BIN)/python bench/perf.py
+
+# Resolve every dependency (runtime, test, cluster) of pyproject.toml into constraints.txt, for
+# every platform and Python >= 3.11, keeping the current pins that still fit (`make lock
+# UPGRADE=1`: the newest releases); commit the result. `make setup` installs from it.
+lock: $(TEST_STAMP)
+	$(BIN)/uv pip compile pyproject.toml --all-extras --universal $(if $(UPGRADE),--upgrade) --quiet \
+		--custom-compile-command 'make lock' --output-file $(CONSTRAINTS)
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis

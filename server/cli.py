@@ -73,6 +73,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from server.app import create_app
+    from server.datadir import data_dir_problem
     from server.ports import port_problem
     from server.settings import Settings
     from server.view import create_live_view
@@ -94,7 +95,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     except ValidationError as exc:
         print(_format_validation(exc).replace("configuration", "settings"), file=sys.stderr)
         return 2
-    problem = settings.bind_problem()
+    problem = settings.bind_problem() or data_dir_problem(settings.data_dir)
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2

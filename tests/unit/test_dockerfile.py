@@ -152,7 +152,8 @@ def test_makefile_setup_is_what_the_readme_runs(setup_recipe: list[str]) -> None
     assert re.search(r"^serve:.*\bsetup\b", makefile, re.M)
     assert re.search(r"^pytest:.*\bsetup", makefile, re.M)
     assert "bash scripts/install-system-deps.sh runtime" in setup_recipe
-    assert any(re.search(r"pip install .*-e '\.\[test\]'", s) for s in setup_recipe), setup_recipe
+    assert any(re.search(r"pip install .*-c constraints.txt -e \.$", s) for s in setup_recipe)
+    assert not any("[test]" in s for s in setup_recipe), "the test tools are setup-test's"
 
 
 def test_every_install_step_is_the_setup_one(
