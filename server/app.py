@@ -10,6 +10,7 @@ from typing import Any, Protocol
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from starlette.concurrency import run_in_threadpool
 
 from server.api.errors import install_error_handlers
@@ -88,7 +89,9 @@ def create_app(
             await run_in_threadpool(manager.shutdown, settings.shutdown_timeout_s)
             store.close()
 
-    app = FastAPI(
+    # /docs from bundled Swagger UI files (no CDN: works offline); no /redoc, whose page
+    # loads a logo from the internet
+    app = FastAPIOffline(
         title="pa10-servo",
         summary="Adaptive visual servoing (Ishida, Hosoda, Asada) on a simulated PA10",
         description="Start runs from the paper's presets or a full configuration, change gains "
@@ -96,6 +99,8 @@ def create_app(
         "image features in pixels [px], times in seconds [s]; every field names its unit.",
         version="0.1.0",
         lifespan=lifespan,
+        static_url="/docs/static",
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.view = None
