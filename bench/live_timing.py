@@ -12,7 +12,11 @@ cycle (from the run summary, measured by the run itself), the real-time factor
 (whole run, and steady state = T / mean period), REST latency p50/p95/p99 per
 request kind and overall, the request rate achieved, and the server's CPU use.
 
-Usage: ``python bench/live_timing.py [--duration 60] [--rate 50] [--no-browser]``.
+With ``--pin`` the browser (and the bench's own client) run on CPU 0 and the server
+with its worker processes on CPU 1 (``taskset``), so that the browser's rendering
+cannot take the control loop's core.
+
+Usage: ``python bench/live_timing.py [--duration 60] [--rate 50] [--no-browser] [--pin]``.
 """
 
 from __future__ import annotations
@@ -113,9 +117,17 @@ class ServerProcess:
         data_dir: the data directory (the run database goes there).
         view: start the viser live view (on a free port) as ``serve`` does by default.
         env: extra environment variables (e.g. ``PA10_SERVO_MAX_PARALLEL``).
+        cpus: pin the server (and its worker processes) to these CPUs (``taskset -c``).
     """
 
-    def __init__(self, data_dir: Path, *, view: bool = True, env: dict[str, str] | None = None):
+    def __init__(
+        self,
+        data_dir: Path,
+        *,
+        view: bool = True,
+        env: dict[str, str] | None = None,
+        cpus: str | None = None,
+    ):
         self.data_dir = data_dir
         self.port = free_port()
         self.view_port = free_port()
@@ -124,6 +136,8 @@ class ServerProcess:
         full_env = os.environ | {"PA10_SERVO_VIEW_PORT": str(self.view_port)} | (env or {})
         full_env.pop("PA10_SERVO_TOKEN", None)
         argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
+        if cpus is not None:  # the server and every process it starts (its workers)
+            argv = ["taskset", "-c", cpus, *argv]
         argv += ["--data", str(data_dir), "--log-level", "warning"]
         if not view:
             argv.append("--no-view")
@@ -307,15 +321,24 @@ def steady_factor_from_polls(progress: list[tuple[float, int]], period_s: float)
     return (b[1] - a[1]) * period_s / (b[0] - a[0])
 
 
-def open_browser(view_url: str) -> tuple[Any, Any, Any]:
-    """Playwright, a headless Debian Chromium and a page on the viser view (waits for it)."""
+def open_browser(view_url: str, cpus: str | None = None) -> tuple[Any, Any, Any]:
+    """Playwright, a headless Debian Chromium and a page on the viser view (waits for it).
+
+    ``cpus``: pin Chromium and every process it starts to these CPUs (``taskset -c``).
+    """
     from playwright.sync_api import sync_playwright
 
     if not CHROMIUM.exists():
         raise RuntimeError(f"needs Debian chromium at {CHROMIUM}")
+    executable = CHROMIUM
+    if cpus is not None:
+        wrapper = Path(tempfile.mkdtemp(prefix="pa10-bench-chromium-")) / "chromium"
+        wrapper.write_text(f'#!/bin/sh\nexec taskset -c {cpus} {CHROMIUM} "$@"\n')
+        wrapper.chmod(0o755)
+        executable = wrapper
     pw = sync_playwright().start()
     # playwright gives the browser a fresh temporary profile (no --user-data-dir allowed)
-    browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+    browser = pw.chromium.launch(executable_path=str(executable), args=CHROMIUM_FLAGS)
     page = browser.new_page(viewport={"width": 1400, "height": 900})
     page.goto(view_url)
     page.get_by_text("K gain [-]").first.wait_for(timeout=60_000)
@@ -324,7 +347,14 @@ def open_browser(view_url: str) -> tuple[Any, Any, Any]:
 
 def bench(args: argparse.Namespace) -> dict[str, Any]:
     """One measurement: server, optional browser, realtime run, REST load."""
-    with temp_data_dir("pa10-bench-live-") as data, ServerProcess(data, view=True) as srv:
+    server_cpus = browser_cpus = None
+    if args.pin:  # the browser (and this client) on CPU 0, the server and its workers on 1
+        server_cpus, browser_cpus = "1", "0"
+        os.sched_setaffinity(0, {0})
+    with (
+        temp_data_dir("pa10-bench-live-") as data,
+        ServerProcess(data, view=True, cpus=server_cpus) as srv,
+    ):
         client = httpx.Client(base_url=srv.url, timeout=10.0)
         health = client.get("/api/health").json()
         if not health["view"]:
@@ -332,7 +362,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         pw = browser = page = None
         try:
             if args.browser:
-                pw, browser, page = open_browser(srv.view_url)
+                pw, browser, page = open_browser(srv.view_url, browser_cpus)
             overrides = {"pace": "realtime", "feature_source": "vision"}
             overrides |= {"duration_s": args.duration}
             created = client.post("/api/runs", json={"preset": "case3", "overrides": overrides})
@@ -365,6 +395,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "figure": "live_timing",
         "browser": bool(args.browser),
+        "pinned": bool(args.pin),
         "run_status": run["status"],
         "run_reason": run["reason"],
         "duration_s": args.duration,
@@ -400,6 +431,11 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=50.0, help="REST requests per second")
     parser.add_argument(
         "--no-browser", dest="browser", action="store_false", help="no Chromium on the view"
+    )
+    parser.add_argument(
+        "--pin",
+        action="store_true",
+        help="taskset: the browser and this client on CPU 0, the server and its workers on 1",
     )
     args = parser.parse_args()
     emit(**machine())

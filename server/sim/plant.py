@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike
 
 from server.sim.config import JOINT_NAMES
 
-__all__ = ["DEFAULT_SCENE", "JOINT_NAMES", "MODELS_DIR", "Plant", "PlantError"]
+__all__ = ["DEFAULT_SCENE", "JOINT_NAMES", "MODELS_DIR", "Plant", "PlantError", "load_model"]
 
 
 MODELS_DIR: Path = Path(__file__).resolve().parents[2] / "models"
@@ -27,6 +27,21 @@ TARGET_BODY = "target"
 
 class PlantError(ValueError):
     """Invalid plant configuration or command; the message names the offending field."""
+
+
+def load_model(scene: Path = DEFAULT_SCENE) -> mujoco.MjModel:
+    """Compile an MJCF scene.
+
+    Raises:
+        PlantError: If the file is missing or does not compile.
+    """
+    scene = Path(scene)
+    if not scene.is_file():
+        raise PlantError(f"scene: no such file {scene}")
+    try:
+        return mujoco.MjModel.from_xml_path(str(scene))
+    except ValueError as exc:
+        raise PlantError(f"scene: cannot load {scene}: {exc}") from exc
 
 
 class Plant:
@@ -54,6 +69,7 @@ class Plant:
         timestep_s: float = 0.001,
         active_joints: Sequence[int] = (2, 6),
         keyframe: str = "home",
+        model: mujoco.MjModel | None = None,
     ) -> None:
         """Load the scene and reset it to `keyframe`.
 
@@ -63,18 +79,19 @@ class Plant:
             timestep_s: Physics timestep [s]; overrides the file's.
             active_joints: 1-based PA10 joint numbers moved by `command_velocity`.
             keyframe: Name of the keyframe to start from.
+            model: An already compiled model of the scene to use instead of
+                loading ``scene`` (a warm start: see `server.sim.resources`).
+                The plant sets its timestep and makes a fresh `MjData`; the
+                model must not be shared by two plants at the same time.
 
         Raises:
             PlantError: If the scene cannot be loaded, lacks a PA10 joint or
                 actuator, or an argument is invalid.
         """
-        scene = Path(scene)
-        if not scene.is_file():
-            raise PlantError(f"scene: no such file {scene}")
-        try:
-            self.model = mujoco.MjModel.from_xml_path(str(scene))
-        except ValueError as exc:
-            raise PlantError(f"scene: cannot load {scene}: {exc}") from exc
+        if model is not None:
+            self.model = model
+        else:
+            self.model = load_model(scene)
         if not (math.isfinite(timestep_s) and timestep_s > 0.0):
             raise PlantError(f"timestep_s: must be finite and > 0, got {timestep_s}")
         self.model.opt.timestep = timestep_s

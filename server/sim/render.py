@@ -28,6 +28,9 @@ class HandCameraRenderer:
         width: image width [px].
         height: image height [px].
         msaa: keep the model's multisampling (``vis.quality.offsamples``).
+
+    Attributes:
+        model: the model it renders (data of this model, or of an identical copy).
     """
 
     def __init__(
@@ -43,6 +46,7 @@ class HandCameraRenderer:
         if height <= 0:
             raise ValueError(f"height must be positive, got {height}")
         self._cam = camera_id(model, camera)
+        self.model = model
         self.camera = camera
         self.width = width
         self.height = height

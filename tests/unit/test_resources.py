@@ -1,0 +1,36 @@
+"""Warm start: a reused compiled model and renderer give what fresh ones give."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from server.sim.plant import Plant
+from server.sim.render import HandCameraRenderer
+from server.sim.resources import SimResources
+
+
+def test_a_plant_on_the_reused_model_moves_exactly_like_a_fresh_one() -> None:
+    res = SimResources()
+    fresh = Plant(timestep_s=0.002, active_joints=(2, 6))
+    for _ in range(2):  # the second plant reuses the model the first one ran on
+        warm = res.plant(timestep_s=0.002, active_joints=(2, 6))
+        assert warm.model is res.model
+        assert warm.model.opt.timestep == 0.002
+        for plant in (warm, fresh):
+            plant.command_velocity([5.0, -3.0])
+            plant.advance(0.1)
+        np.testing.assert_array_equal(warm.data.qpos, fresh.data.qpos)
+        fresh = Plant(timestep_s=0.002, active_joints=(2, 6))
+
+
+def test_the_kept_renderer_draws_the_same_image_as_a_new_one() -> None:
+    res = SimResources()
+    res.warm_up("hand_camera")
+    kept = res.renderer("hand_camera", 320, 240)
+    assert res.renderer("hand_camera", 320, 240) is kept
+    plant = res.plant(timestep_s=0.001, active_joints=(2, 6))
+    plant.command_velocity([10.0, 10.0])
+    plant.advance(0.2)
+    with HandCameraRenderer(plant.model, "hand_camera", 320, 240) as new:
+        np.testing.assert_array_equal(kept.render(plant.data), new.render(plant.data))
+    res.close()
