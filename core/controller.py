@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from core.estimator import JacobianEstimator
-from core.exceptions import InvalidParameterError, NonFiniteError, ShapeError
+from core.exceptions import InvalidParameterError, NumericalError, ShapeError
 from core.potentials import (
     JointRangePotential,
     ManipulabilityPotential,
@@ -18,67 +17,10 @@ from core.potentials import (
 )
 from core.potentials.joint_range import JointRange
 from core.pseudo_inverse import weighted_pseudo_inverse
+from core.records import Observation, StepRecord, check_observation
 from core.validation import FloatArray, as_array, frozen, positive_scalar
 
-
-class NumericalError(NonFiniteError):
-    """The loop produced a non-finite or runaway quantity (e.g. a diverged Ĵ)."""
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the controller may see in one control period: nothing else.
-
-    See docs/METHOD.md §The problem.
-
-    Attributes:
-        features_px: image features x(k), shape (m,) [px].
-        target_px: desired features x_d(k), shape (m,) [px].
-        theta_deg: angles of the controlled joints, shape (n,) [deg].
-        tau_Nm: torques of the controlled joints over the last period, shape (n,) [N·m].
-        period_s: control period T [s].
-    """
-
-    features_px: FloatArray
-    target_px: FloatArray
-    theta_deg: FloatArray
-    tau_Nm: FloatArray
-    period_s: float
-
-
-@dataclass(frozen=True)
-class StepRecord:
-    """Everything the controller computed in one step (all arrays read-only).
-
-    Attributes:
-        k: sample index.
-        x_px: features x(k), shape (m,) [px].
-        xd_px: targets x_d(k), shape (m,) [px].
-        e_px: error e(k) = x − x_d, shape (m,) [px].
-        jhat: Ĵ(k) used for this step, shape (m, n) [px/deg].
-        phi1: Φ1(k), shape (n, n) [-].
-        phi2: Φ2(k), shape (n, n) [1/deg²].
-        phi3: Φ3(k), shape (n, n) [-].
-        phi: Φ(k) = Σ α_i Φ_i + εI, shape (n, n).
-        j_pinv: J#(Ĵ(k), Φ(k)), shape (n, m) [deg/px].
-        u_deg: commanded joint displacement u(k), shape (n,) [deg].
-        limit_scale: factor applied by strict-limit mode (1.0 when off or unused).
-        clamped: indices of the joints strict-limit mode held at a limit this step.
-    """
-
-    k: int
-    x_px: FloatArray
-    xd_px: FloatArray
-    e_px: FloatArray
-    jhat: FloatArray
-    phi1: FloatArray
-    phi2: FloatArray
-    phi3: FloatArray
-    phi: FloatArray
-    j_pinv: FloatArray
-    u_deg: FloatArray
-    limit_scale: float
-    clamped: tuple[int, ...] = ()
+__all__ = ["NumericalError", "Observation", "ServoController", "StepRecord", "validate_gain"]
 
 
 def validate_gain(gain: float | ArrayLike, m: int) -> FloatArray:
@@ -100,7 +42,8 @@ class ServoController:
     """Adaptive visual servo of Ishida, Hosoda and Asada, one ``step`` per period.
 
     Each step: update Ĵ with the last motion (eq. 3), accumulate torque (eq. 11),
-    form Φ (eq. 13), and command ``u = −J# K e`` (eqs. 6–7).
+    form Φ (eq. 13), and command ``u = −J# K e`` (eqs. 6–7); with ``feedforward``,
+    ``u = J# (−K e + x_d(k+1) − x_d(k))``.
 
     Args:
         estimator: the Jacobian estimator (holds Ĵ(0), ρ, W).
@@ -116,6 +59,9 @@ class ServoController:
             joints (their Φ-weighted pseudo-inverse); only if that is impossible is
             the whole step scaled down.
         max_step_deg: a command larger than this [deg] is treated as divergence.
+        feedforward: add ``J#·(x_d(k+1) − x_d(k))`` to u, so a moving target is tracked
+            without the lag of pure feedback (the feed-forward compensator of Hosoda and
+            Asada, IROS 1994); needs ``Observation.next_target_px``. Off: the paper's law.
     """
 
     def __init__(
@@ -131,6 +77,7 @@ class ServoController:
         phi2_cap: float = 1e6,
         strict_limits: bool = False,
         max_step_deg: float = 90.0,
+        feedforward: bool = False,
     ) -> None:
         self.estimator = estimator
         m, n = estimator.shape
@@ -145,6 +92,7 @@ class ServoController:
         self.weighted = WeightedPotential(alpha, epsilon=epsilon)
         self.strict_limits = bool(strict_limits)
         self.max_step_deg = positive_scalar(max_step_deg, "max_step_deg")
+        self.feedforward = bool(feedforward)
         self.reset()
 
     # --- live parameters ---------------------------------------------------------
@@ -192,22 +140,17 @@ class ServoController:
         self._prev_u = np.zeros(self.n)
 
     # --- the control step --------------------------------------------------------
-    def _check(self, obs: Observation) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        x = as_array(obs.features_px, "features_px", (self.m,))
-        xd = as_array(obs.target_px, "target_px", (self.m,))
-        theta = as_array(obs.theta_deg, "theta_deg", (self.n,))
-        tau = as_array(obs.tau_Nm, "tau_Nm", (self.n,))
-        return x, xd, theta, tau
-
     def step(self, obs: Observation) -> StepRecord:
         """Run one control period and return the command record.
 
         Raises:
             ShapeError, NonFiniteError: malformed observation (state unchanged).
+            MissingInputError: feed-forward is on and ``obs.next_target_px`` is missing.
             NumericalError: Ĵ or u became non-finite or absurdly large.
         """
-        x, xd, theta, tau = self._check(obs)
-        period = positive_scalar(obs.period_s, "period_s")
+        x, xd, theta, tau, period, xd_next = check_observation(
+            obs, self.m, self.n, need_next_target=self.feedforward
+        )
         if self._prev_x is not None:
             J = self.estimator.update(x - self._prev_x, self._prev_u)
         else:
@@ -223,6 +166,10 @@ class ServoController:
         j_pinv = weighted_pseudo_inverse(J, phi)
         e = x - xd
         v = -(self._K @ e)
+        u_ff: FloatArray | None = None
+        if xd_next is not None:
+            v = v + (xd_next - xd)
+            u_ff = frozen(j_pinv @ (xd_next - xd))
         u = j_pinv @ v
         scale = 1.0
         clamped: tuple[int, ...] = ()
@@ -249,6 +196,8 @@ class ServoController:
             u_deg=frozen(u.copy()),
             limit_scale=scale,
             clamped=clamped,
+            method="adaptive_wpinv",
+            u_ff_deg=u_ff,
         )
         self._prev_x = x
         self._prev_u = u

@@ -19,3 +19,15 @@ class NonFiniteError(CoreError):
 
 class JointRangeError(CoreError):
     """A joint range is malformed (min ≥ max, non-finite bound)."""
+
+
+class NumericalError(NonFiniteError):
+    """The loop produced a non-finite or runaway quantity (e.g. a diverged Ĵ)."""
+
+
+class MissingInputError(CoreError):
+    """A step needs an input the caller did not hand in (e.g. x_d(k+1), the true Jacobian)."""
+
+
+class UnknownMethodError(InvalidParameterError):
+    """No control method is registered under the requested name."""

@@ -11,6 +11,9 @@ from core.validation import FloatArray, as_array, positive_scalar
 DEFAULT_SIGMA_MIN = 1e-6
 """Singular value of ``Ĵ Φ^{-1/2}`` below which damping starts (units of Ĵ·Φ^{-1/2})."""
 
+DEFAULT_RCOND = 1e-12
+"""Singular values below this fraction of the largest are exactly zero (rank deficiency)."""
+
 
 def weighted_pseudo_inverse(
     J: ArrayLike,
@@ -18,6 +21,7 @@ def weighted_pseudo_inverse(
     *,
     sigma_min: float = DEFAULT_SIGMA_MIN,
     damping: float | None = None,
+    rcond: float = DEFAULT_RCOND,
 ) -> FloatArray:
     """Minimiser ``J#`` of ``θ̇ᵀ Φ θ̇`` subject to ``Ĵ θ̇ = ẋ`` (eq. 6).
 
@@ -32,6 +36,13 @@ def weighted_pseudo_inverse(
     ``J#`` stays finite and continuous; ``Ĵ J#`` then differs from ``I`` along the
     near-singular direction only. ``damping`` defaults to ``sigma_min``.
 
+    A rank-deficient ``Ĵ`` (e.g. two parallel feature rows) has singular values that
+    are zero up to rounding (≈ 1e-16 of the largest); damping would turn each into a
+    spurious gain of up to 1/(2δ). Singular values below ``rcond`` times the largest
+    are therefore taken as exactly zero, as ``numpy.linalg.pinv`` does, and the
+    damping rule applies to the others: the result is then the minimum Φ-norm
+    least-squares solution. A full-rank ``Ĵ`` is not affected.
+
     Accuracy: rounding errors are amplified by cond(Φ); with ``Φ = Φ1 + εI`` and
     ε = 1e-9 the result agrees with ``Ĵ⁺`` to about 1e-7 (relative).
 
@@ -40,6 +51,7 @@ def weighted_pseudo_inverse(
         Phi: weight Φ, shape (n, n), symmetric positive definite [-].
         sigma_min: damping threshold (> 0).
         damping: maximum damping δ (> 0); defaults to ``sigma_min``.
+        rcond: relative cut-off of the rank (> 0).
 
     Returns:
         ``J#``, shape (n, m) [deg/px].
@@ -59,6 +71,7 @@ def weighted_pseudo_inverse(
         raise InvalidParameterError("Phi: must be symmetric")
     sig_min = positive_scalar(sigma_min, "sigma_min")
     delta = sig_min if damping is None else positive_scalar(damping, "damping")
+    cut = positive_scalar(rcond, "rcond")
     lam, V = np.linalg.eigh(0.5 * (P + P.T))
     if lam.min() <= 0.0:
         raise InvalidParameterError(
@@ -68,6 +81,9 @@ def weighted_pseudo_inverse(
     S = (V / np.sqrt(lam)) @ V.T
     A = Ja @ S
     U, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    kept = sv > cut * sv.max() if sv.size else sv.astype(bool)
+    if not kept.all():  # rank deficient: drop the null directions, damp the rest
+        U, sv, Vt = U[:, kept], sv[kept], Vt[kept]
     smallest = float(sv.min()) if sv.size else 0.0
     if smallest < sig_min:
         d2 = (1.0 - (smallest / sig_min) ** 2) * delta**2

@@ -8,11 +8,20 @@ pixels, torques in N·m: the units of docs/METHOD.md §Units. Kinematic plant: �
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from core import JacobianEstimator, Observation, ServoController
+from core import (
+    JacobianEstimator,
+    Method,
+    MethodSettings,
+    Observation,
+    ServoController,
+    make_method,
+)
 
 G = 9.81
 
@@ -134,3 +143,97 @@ def run_case(
         es.append(rec.e_px[0])
         js.append(rec.jhat[0].copy())
     return ClosedLoopResult(np.array(thetas), np.array(us), np.array(es), np.array(js))
+
+
+def step_offsets(schedule: tuple[float, ...], steps: int) -> Callable[[int], float]:
+    """Target offset [px] at sample k: ``schedule`` in equal segments over ``steps``."""
+    seg = steps // len(schedule)
+    return lambda k: schedule[min(k // seg, len(schedule) - 1)]
+
+
+def sine_offsets(amplitude_px: float, period_samples: float) -> Callable[[int], float]:
+    """Target offset [px] at sample k: ``A sin(2π k / period)``."""
+    return lambda k: amplitude_px * float(np.sin(2.0 * np.pi * k / period_samples))
+
+
+def planar_method(
+    name: str,
+    J0: tuple[float, float] = (-10.0, -1.0),
+    *,
+    w1_range_deg: tuple[float, float] = (47.0, 53.0),
+    **settings: Any,
+) -> Method:
+    """The method ``name`` for the planar model: S2 free, W1 in ``w1_range_deg``.
+
+    The paper's method gets CASE 3's α = (0, 2e-5, 1) unless ``alpha`` is given.
+    """
+    settings.setdefault("alpha", (0.0, 2.0e-5, 1.0))
+    return make_method(
+        name,
+        MethodSettings(
+            J0=np.array([J0]),
+            gain=settings.pop("gain", 0.05),
+            joint_ranges_deg=[None, w1_range_deg],
+            **settings,
+        ),
+    )
+
+
+def run_method(
+    method: Method,
+    *,
+    steps: int = 1500,
+    offsets: Callable[[int], float] | None = None,
+    period_s: float = 0.034,
+    arm: PlanarArm | None = None,
+) -> ClosedLoopResult:
+    """Close the loop of any :class:`~core.methods.Method` on the planar model.
+
+    The target is ``x(0) + offsets(k)`` [px] (default: the step schedule of
+    :func:`run_case`); every observation carries x_d(k+1), and an oracle is handed the
+    model's true Jacobian (finite differences of the projection).
+    """
+    arm = PlanarArm() if arm is None else arm
+    aim_target_at_camera(arm)
+    offsets = step_offsets((-60.0, 60.0, -60.0), steps) if offsets is None else offsets
+    x0 = arm.feature_px()
+    thetas, us, es, js = [arm.theta_deg.copy()], [], [], []
+    for k in range(steps):
+        obs = Observation(
+            features_px=np.array([arm.feature_px()]),
+            target_px=np.array([x0 + offsets(k)]),
+            theta_deg=arm.theta_deg.copy(),
+            tau_Nm=arm.torque_Nm(),
+            period_s=period_s,
+            next_target_px=np.array([x0 + offsets(k + 1)]),
+        )
+        J = arm.true_jacobian() if method.oracle else None
+        rec = method.step(obs, true_jacobian=J)
+        arm.theta_deg = arm.theta_deg + rec.u_deg
+        thetas.append(arm.theta_deg.copy())
+        us.append(rec.u_deg.copy())
+        es.append(rec.e_px[0])
+        js.append(rec.jhat[0].copy())
+    return ClosedLoopResult(np.array(thetas), np.array(us), np.array(es), np.array(js))
+
+
+def staircase_offsets(
+    step_px: float = 10.0, amplitude_px: float = 60.0, dwell: int = 30
+) -> tuple[Callable[[int], float], int]:
+    """The paper's staircase 0 → −A → +A → 0 in ``step_px`` steps, ``dwell`` samples each.
+
+    Returns the offset function [px] and the number of samples (the last level is held
+    for six dwells).
+    """
+    n = round(amplitude_px / step_px)
+    levels = (
+        [-step_px * i for i in range(1, n + 1)]
+        + [-amplitude_px + step_px * i for i in range(1, 2 * n + 1)]
+        + [amplitude_px - step_px * i for i in range(1, n + 1)]
+    )
+
+    def offset(k: int) -> float:
+        i = k // dwell - 1
+        return 0.0 if i < 0 else float(levels[min(i, len(levels) - 1)])
+
+    return offset, dwell * (len(levels) + 6)

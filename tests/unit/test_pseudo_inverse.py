@@ -100,3 +100,27 @@ def test_rejects_bad_input_naming_the_field() -> None:
         wpinv(np.array([[np.nan, 1.0]]), np.eye(2))
     with pytest.raises(ShapeError, match="m ≤ n"):
         wpinv(np.ones((3, 2)), np.eye(2))
+
+
+@st.composite
+def rank_deficient(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray]:
+    n = draw(st.integers(2, 7))
+    m = draw(st.integers(2, n))
+    r = draw(st.integers(1, m - 1))
+    factor = st.floats(-10, 10, width=64)
+    A = draw(arrays(np.float64, (m, r), elements=factor)) + 20 * np.eye(m, r)
+    B = draw(arrays(np.float64, (r, n), elements=factor)) + 20 * np.eye(r, n)
+    d = draw(arrays(np.float64, (n,), elements=st.floats(1e-2, 10, width=64)))
+    return A @ B, np.diag(d)
+
+
+@settings(max_examples=200, deadline=None)
+@given(rank_deficient())
+def test_rank_deficient_gives_the_minimum_phi_norm_least_squares_inverse(
+    p: tuple[np.ndarray, np.ndarray],
+) -> None:
+    # W⁻¹Jᵀ(JW⁻¹Jᵀ)⁺: exact, not a damped version of the numerically-zero directions
+    J, Phi = p
+    Pinv = np.linalg.inv(Phi)
+    ref = Pinv @ J.T @ np.linalg.pinv(J @ Pinv @ J.T, rcond=1e-10, hermitian=True)
+    np.testing.assert_allclose(wpinv(J, Phi), ref, rtol=1e-6, atol=1e-9 * np.abs(ref).max())
