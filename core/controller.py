@@ -60,8 +60,9 @@ class ServoController:
             the whole step scaled down.
         max_step_deg: a command larger than this [deg] is treated as divergence.
         feedforward: add ``J#·(x_d(k+1) − x_d(k))`` to u, so a moving target is tracked
-            without the lag of pure feedback (the feed-forward compensator of Hosoda and
-            Asada, IROS 1994); needs ``Observation.next_target_px``. Off: the paper's law.
+            without the lag of pure feedback (after the feed-forward compensator of Hosoda
+            and Asada, docs/METHOD.md §Baselines); needs ``Observation.next_target_px``.
+            Off: the paper's law.
     """
 
     def __init__(

@@ -9,6 +9,7 @@
 =================================  ==============================================
 
 Every method takes the option ``feedforward`` (add ``J#·(x_d(k+1) − x_d(k))``).
+Equations, sources and our choices: docs/METHOD.md §Baselines.
 """
 
 from core.methods.adaptive import AdaptiveMethod
