@@ -7,15 +7,18 @@ from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any, Protocol
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 from starlette.concurrency import run_in_threadpool
 
+from server.api.deps import require_read_token
 from server.api.errors import install_error_handlers
+from server.api.guard import RequestGuard
 from server.api.limits import BodySizeLimit
 from server.api.routes import figures, health, presets, runs
+from server.hosts import HostAllowList
 from server.manager import RunManager
 from server.settings import Settings
 from server.store import RunStore
@@ -105,9 +108,11 @@ def create_app(
     app.state.settings = settings
     app.state.view = None
     install_error_handlers(app)
-    for router in (health.router, presets.router, runs.router):
-        app.include_router(router, prefix="/api")
-    app.include_router(figures.router)  # its paths already start with /api
+    reads = [Depends(require_read_token)]  # a no-op unless settings.read_token
+    app.include_router(health.router, prefix="/api")
+    for router in (presets.router, runs.router):
+        app.include_router(router, prefix="/api", dependencies=reads)
+    app.include_router(figures.router, dependencies=reads)  # its paths start with /api
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_request_bytes)
     if settings.cors_origins:
         app.add_middleware(
@@ -116,6 +121,8 @@ def create_app(
             allow_methods=["GET", "POST", "PATCH", "DELETE"],
             allow_headers=["Authorization", "Content-Type"],
         )
+    # outermost: a foreign Host (DNS rebinding) or ambiguous framing never reaches the app
+    app.add_middleware(RequestGuard, hosts=HostAllowList(settings.host, settings.allowed_hosts))
     if settings.token is None:
         _document_no_auth(app)
     if settings.web_dir is not None and settings.web_dir.is_dir():

@@ -12,11 +12,9 @@ from pydantic import ValidationError
 
 
 def _format_validation(exc: ValidationError) -> str:
-    lines = []
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "config"
-        lines.append(f"  {loc}: {err['msg']}")
-    return "invalid configuration:\n" + "\n".join(lines)
+    from server.validation import error_lines
+
+    return "invalid configuration:\n" + "\n".join(f"  {line}" for line in error_lines(exc))
 
 
 def build_config(preset_name: str, sets: list[str]) -> Any:
@@ -120,7 +118,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
         f"(REST API under /api{view}); data in {settings.data_dir}",
         file=sys.stderr,
     )
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level)
+    from server.api.guard import guarded_h11
+
+    uvicorn.run(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level=args.log_level,
+        http=guarded_h11(settings.header_timeout_s),  # a whole request within the timeout
+        timeout_keep_alive=5,  # idle keep-alive connections close after 5 s
+        h11_max_incomplete_event_size=16 * 1024,  # request line + headers [bytes]
+        limit_concurrency=settings.max_connections,  # beyond: 503, no unbounded fds
+    )
     return 0
 
 

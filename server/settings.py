@@ -73,6 +73,43 @@ class Settings(BaseSettings):
     cors_origins: list[str] = Field(
         default_factory=list, description="Origins allowed by CORS (empty: CORS closed)"
     )
+    allowed_hosts: list[str] = Field(
+        default_factory=list,
+        description="Host names the servers answer besides localhost, 127.0.0.1, [::1] and "
+        "the bind addresses (e.g. the name a reverse proxy forwards); '*': any (see "
+        "docs/SECURITY.md)",
+    )
+    view_origins: list[str] = Field(
+        default_factory=list,
+        description="Websocket origins the live view accepts besides its own page's "
+        "(scheme://host[:port], e.g. behind a reverse proxy)",
+    )
+    read_token: bool = Field(
+        default=False,
+        description="Also require the token for reading (GET) endpoints, not only for changes",
+    )
+    max_figure_renders: int = Field(
+        default=2, ge=1, le=16, description="Figures rendered at the same time (more: 429) [-]"
+    )
+    figure_cache_mb: float = Field(
+        default=32.0, ge=0.0, le=1024.0, description="Cache of finished runs' figures [MB]"
+    )
+    header_timeout_s: float = Field(
+        default=10.0,
+        gt=0.0,
+        le=300.0,
+        description="Time a client has to send a whole request (headers and body) [s]",
+    )
+    max_connections: int = Field(
+        default=200, ge=4, description="Open HTTP connections at most (more: 503) [-]"
+    )
+    store_reserve_mb: float = Field(
+        default=8.0,
+        ge=0.0,
+        le=1024.0,
+        description="Disk space kept in reserve next to the database, released so that "
+        "deleting runs and restarting work on a full disk [MB]",
+    )
     view_enabled: bool = Field(default=True, description="Start the viser live view, if present")
     view_host: str = Field(default="127.0.0.1", description="Address the viser view binds to")
     view_port: int = Field(default=8080, ge=0, le=65535, description="TCP port of the viser view")

@@ -67,5 +67,14 @@ def require_token(
         )
 
 
+def require_read_token(
+    settings: SettingsDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> None:
+    """With ``settings.read_token``, refuse reads without the token too (401)."""
+    if settings.read_token:
+        require_token(settings, credentials)
+
+
 Mutating = [Depends(require_token)]
 """Dependencies of every endpoint that changes state."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sqlite3
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
@@ -11,45 +12,18 @@ from fastapi.responses import JSONResponse
 from pydantic import ValidationError
 
 from server.manager import LimitExceeded, ManagerClosed, QueueFull, RunStateError
-from server.sim.config import RunConfig
-from server.store import RunNotFound, StoreFullError
+from server.store import RunNotFound, StoreError, StoreFullError
+from server.validation import excerpt, issues, named_field, request_issues
 
 __all__ = ["field_errors", "install_error_handlers", "request_errors", "unprocessable"]
 
+MAX_DETAIL_CHARS = 300
+"""Longest ``detail`` message of a 4xx/5xx [characters] (messages may quote client input)."""
 
-def field_errors(exc: ValidationError, prefix: Sequence[str | int]) -> list[dict[str, Any]]:
-    """pydantic errors as FastAPI's ``[{"loc", "msg", "type"}]``, locations under ``prefix``."""
-    out = []
-    for err in exc.errors(include_url=False, include_context=False, include_input=False):
-        loc = [*prefix, *err["loc"]]
-        if not err["loc"]:  # a whole-model check: its message starts with "field: ..."
-            named = _named_field(err["msg"])
-            loc += [named] if named else []
-        out.append({"loc": loc, "msg": err["msg"], "type": err["type"]})
-    return out
-
-
-def request_errors(errors: Sequence[Any]) -> list[dict[str, Any]]:
-    """FastAPI's request errors without the echoed input (NaN/inf are not JSON), fields named.
-
-    A whole-config check (``loc`` ending at ``config``) gets the field its message names.
-    """
-    out = []
-    for err in errors:
-        loc = list(err.get("loc", ()))
-        msg = str(err.get("msg", ""))
-        named = _named_field(msg)
-        if named and (not loc or loc[-1] in ("config", "body")):
-            loc.append(named)
-        out.append({"loc": loc, "msg": msg, "type": err.get("type", "value_error")})
-    return out
-
-
-def _named_field(msg: str) -> str | None:
-    """The RunConfig field a message like "Value error, J0: expected ..." is about."""
-    text = msg.removeprefix("Value error, ")
-    head = text.split(":", 1)[0].strip() if ":" in text else ""
-    return head if head in RunConfig.model_fields else None
+field_errors = issues
+"""pydantic errors as FastAPI's ``[{"loc", "msg", "type"}]`` (see `server.validation`)."""
+request_errors = request_issues
+"""FastAPI's request errors without the echoed input, fields named (`server.validation`)."""
 
 
 def unprocessable(
@@ -61,16 +35,17 @@ def unprocessable(
     else:
         msg = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
         loc = [*prefix, field] if field else list(prefix)
-        named = _named_field(msg) if field is None else None
+        named = named_field(msg) if field is None else None
         if named:
             loc = [*prefix, named]
-        detail = [{"loc": loc, "msg": msg, "type": "value_error"}]
+        detail = [{"loc": loc, "msg": excerpt(msg), "type": "value_error"}]
     raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=detail)
 
 
 def _message(status_code: int, exc: Exception, headers: dict[str, str] | None = None) -> Any:
     text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
-    return JSONResponse({"detail": text}, status_code=status_code, headers=headers)
+    detail = excerpt(text, MAX_DETAIL_CHARS)
+    return JSONResponse({"detail": detail}, status_code=status_code, headers=headers)
 
 
 def install_error_handlers(app: FastAPI) -> None:
@@ -100,6 +75,15 @@ def install_error_handlers(app: FastAPI) -> None:
         errors = exc.errors() if isinstance(exc, RequestValidationError) else []
         return JSONResponse({"detail": request_errors(errors)}, status_code=422)
 
+    async def internal(request: Request, exc: Exception) -> Any:
+        # the exception itself goes to the server log (Starlette re-raises it after this)
+        if isinstance(exc, StoreError | sqlite3.Error | OSError):
+            detail = f"storage error ({type(exc).__name__}); the server log has the details"
+            return JSONResponse({"detail": detail}, status_code=503, headers={"Retry-After": "5"})
+        detail = f"internal error ({type(exc).__name__}); the server log has the details"
+        return JSONResponse({"detail": detail}, status_code=500)
+
+    app.add_exception_handler(Exception, internal)
     app.add_exception_handler(RequestValidationError, invalid_request)
     app.add_exception_handler(RunNotFound, not_found)
     app.add_exception_handler(RunStateError, conflict)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator, model_validator
 
 from server.sim.config import PRESETS, FiniteFloat, NonNegFloat, RunConfig, Target
 
@@ -86,7 +86,7 @@ class LiveParams(_In):
     joint_ranges_deg: dict[str, tuple[FiniteFloat, FiniteFloat]] | None = Field(
         default=None, description=_doc("joint_ranges_deg")
     )
-    strict_limits: bool | None = Field(default=None, description=_doc("strict_limits"))
+    strict_limits: StrictBool | None = Field(default=None, description=_doc("strict_limits"))
 
     def changes(self) -> dict[str, Any]:
         """The given fields as JSON values (null means: unchanged)."""

@@ -11,7 +11,16 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictInt,
+    field_validator,
+    model_validator,
+)
+from pydantic.types import Strict
 
 JOINT_NAMES: tuple[str, ...] = ("s1", "s2", "s3", "e1", "e2", "w1", "w2")
 """PA10 joint names; joint number j (1-based) is ``JOINT_NAMES[j - 1]``."""
@@ -19,8 +28,17 @@ JOINT_NAMES: tuple[str, ...] = ("s1", "s2", "s3", "e1", "e2", "w1", "w2")
 FEATURE_AXES = ("u", "v")
 """Image coordinates usable as features: u = column (right), v = row (down) [px]."""
 
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-NonNegFloat = Annotated[float, Field(allow_inf_nan=False, ge=0.0)]
+FiniteFloat = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+"""A finite number: JSON ints are taken, strings ("1") and booleans are refused (strict)."""
+NonNegFloat = Annotated[float, Strict(), Field(allow_inf_nan=False, ge=0.0)]
+"""A finite number ≥ 0 (strict, like `FiniteFloat`)."""
+
+_Float = Annotated[float, Strict()]
+"""A number (strict: no string or boolean coercion); its own Field gives the range."""
+
+TARGET_MARGIN_PX = 1.0e4
+"""Bound on the features' own coordinates [px] used when a schedule is checked for overflow
+(x_d = x(0) + offset with x(0) inside the image)."""
 
 
 class _Strict(BaseModel):
@@ -46,7 +64,7 @@ class _Schedule(_Strict):
 class TargetStep(_Strict):
     """From ``t_s`` on, the target is ``offset_px`` (per feature)."""
 
-    t_s: float = Field(ge=0.0, description="Time the step takes effect [s]")
+    t_s: _Float = Field(ge=0.0, allow_inf_nan=False, description="Time the step takes effect [s]")
     offset_px: list[FiniteFloat] = Field(min_length=1, description="Target per feature [px]")
 
 
@@ -81,7 +99,7 @@ class SineTarget(_Schedule):
 
     kind: Literal["sine"] = "sine"
     amplitude_px: list[FiniteFloat] = Field(min_length=1, description="Amplitude [px]")
-    period_s: float = Field(gt=0.0, description="Period [s]")
+    period_s: _Float = Field(gt=0.0, allow_inf_nan=False, description="Period [s]")
     offset_px: list[FiniteFloat] | None = Field(default=None, description="Mean [px]")
     phase_deg: FiniteFloat = Field(default=0.0, description="Phase [deg]")
 
@@ -138,6 +156,40 @@ class Target(_Strict):
             return rel
         return [x0 + r for x0, r in zip(initial_px, rel, strict=True)]
 
+    def check_evaluable(self, t_end_s: float) -> None:
+        """Raise ValueError unless x_d(t) is finite for every t in 0 … ``t_end_s`` [s].
+
+        The check is exact, not sampled: a sine's phase 2π t / period + phase grows with t,
+        so it is finite on the whole run when it is finite at ``t_end_s``; its value then
+        stays within |offset| + |amplitude|. The schedule is also evaluated (as the run
+        does) at both ends. Feature coordinates x(0) are taken as at most
+        `TARGET_MARGIN_PX` in size.
+        """
+        s = self.schedule
+        if isinstance(s, SineTarget):
+            phase = 2 * math.pi * t_end_s / s.period_s + math.radians(s.phase_deg)
+            if not math.isfinite(phase):
+                raise ValueError(
+                    f"target: the sine's phase 2π·t/period_s overflows before the run ends "
+                    f"(period_s {s.period_s:.6g} s, duration {t_end_s:g} s): use a longer period"
+                )
+            base = s.offset_px or [0.0] * len(s.amplitude_px)
+            peaks = [abs(b) + abs(a) for a, b in zip(s.amplitude_px, base, strict=True)]
+        elif isinstance(s, StepsTarget):
+            peaks = [abs(v) for step in s.steps for v in step.offset_px]
+        else:
+            peaks = [abs(v) for v in s.offset_px]
+        if not all(math.isfinite(p + TARGET_MARGIN_PX) for p in peaks):
+            raise ValueError("target: its values overflow to infinity [px]")
+        zeros = [0.0] * self.width()
+        for t_s in (0.0, t_end_s):
+            try:
+                values = self.value_px(t_s, zeros)
+            except (ValueError, OverflowError, ArithmeticError) as exc:
+                raise ValueError(f"target: cannot be evaluated at t = {t_s:g} s ({exc})") from exc
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError(f"target: not finite at t = {t_s:g} s")
+
     def change_times_s(self) -> list[float]:
         """Times at which the target jumps [s] (0 for constant/sine)."""
         if isinstance(self.schedule, StepsTarget):
@@ -148,11 +200,11 @@ class Target(_Strict):
 class TrackerConfig(_Strict):
     """Template tracker of the vision feature source."""
 
-    template_size_px: int = Field(default=32, ge=8, le=128, description="Template side [px]")
-    search_margin_px: int = Field(
+    template_size_px: StrictInt = Field(default=32, ge=8, le=128, description="Template side [px]")
+    search_margin_px: StrictInt = Field(
         default=24, ge=2, le=200, description="Search window margin around the last position [px]"
     )
-    lost_threshold: float = Field(
+    lost_threshold: FiniteFloat = Field(
         default=0.6,
         ge=0.0,
         le=1.0,
@@ -163,7 +215,7 @@ class TrackerConfig(_Strict):
 class RunConfig(_Strict):
     """Everything that defines a run. Angles in degrees, features in pixels."""
 
-    active_joints: list[int] = Field(
+    active_joints: list[StrictInt] = Field(
         default_factory=lambda: [2, 6],
         min_length=1,
         max_length=7,
@@ -212,7 +264,7 @@ class RunConfig(_Strict):
     eps3: FiniteFloat = Field(default=1e-6, gt=0.0, description="ε3 of Φ3 [N²·m²·s]")
     epsilon: FiniteFloat = Field(default=1e-9, gt=0.0, description="Regulariser ε of Φ [-]")
     phi2_cap: FiniteFloat = Field(default=1e6, gt=0.0, description="Largest Φ2 weight [1/deg²]")
-    strict_limits: bool = Field(
+    strict_limits: StrictBool = Field(
         default=False, description="Scale each step so no ranged joint crosses its limit"
     )
     target: Target = Field(default_factory=Target, description="Desired features x_d(t) [px]")
@@ -232,23 +284,23 @@ class RunConfig(_Strict):
         description="'vision': rendered image + template tracking; 'projection': pinhole "
         "projection (ground truth)",
     )
-    image_width_px: int = Field(
+    image_width_px: StrictInt = Field(
         default=320, ge=64, le=640, description="Hand image width [px] (≤ the model's 640)"
     )
-    image_height_px: int = Field(
+    image_height_px: StrictInt = Field(
         default=240, ge=48, le=480, description="Hand image height [px] (≤ the model's 480)"
     )
     tracker: TrackerConfig = Field(
         default_factory=TrackerConfig, description="Template tracker of the vision source"
     )
     noise_px: FiniteFloat = Field(default=0.0, ge=0.0, le=50.0, description="Pixel noise σ [px]")
-    latency_frames: int = Field(
+    latency_frames: StrictInt = Field(
         default=0, ge=0, le=10, description="Feature latency [control periods]"
     )
     settle_tolerance_px: FiniteFloat = Field(
         default=1.0, gt=0.0, description="|e| below which the loop counts as settled [px]"
     )
-    seed: int = Field(default=0, ge=0, description="Seed of the pixel-noise generator")
+    seed: StrictInt = Field(default=0, ge=0, description="Seed of the pixel-noise generator")
 
     @field_validator("active_joints")
     @classmethod
@@ -305,6 +357,7 @@ class RunConfig(_Strict):
                 )
         if self.target.width() != m:
             raise ValueError(f"target: the schedule gives {self.target.width()} value(s), need {m}")
+        self.target.check_evaluable(self.n_cycles * self.control_period_s)
         ratio = self.control_period_s / self.physics_timestep_s
         if abs(ratio - round(ratio)) > 1e-6:
             raise ValueError(

@@ -18,6 +18,7 @@ from server.sim.config import (
     TargetStep,
     preset,
 )
+from server.validation import excerpt, one_line
 
 __all__ = [
     "ALPHA_LOG_MAX",
@@ -347,10 +348,6 @@ def config_from_fields(values: FieldValues, *, pace: str = "realtime") -> RunCon
 def describe_error(exc: BaseException) -> str:
     """A one-line message for the GUI, naming the field (pydantic errors: each field's message)."""
     if isinstance(exc, ValidationError):
-        parts = []
-        for err in exc.errors():
-            loc = ".".join(str(p) for p in err["loc"]) or "config"
-            parts.append(f"{loc}: {err['msg']}")
-        return "; ".join(parts)
+        return one_line(exc)
     text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
-    return text or type(exc).__name__
+    return excerpt(text) or type(exc).__name__

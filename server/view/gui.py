@@ -43,6 +43,7 @@ from server.view.fields import (
     slider_to_alpha,
     target_from_gui,
 )
+from server.view.markup import Md, md_escape, md_text
 from server.view.protocol import RunManagerLike
 from server.view.runs import RunCatalog, RunState
 from server.view.widgets import (
@@ -217,7 +218,7 @@ class ControlPanel(Widgets):
     def _show_errors(self) -> None:
         """Show each invalid box's message right below it; hide the others'."""
         for key, note in self.field_notes.items():
-            text = f"⚠ {self._errors[key]}; not applied." if key in self._errors else ""
+            text = f"⚠ {md_escape(self._errors[key])}; not applied." if key in self._errors else ""
             if note.content != text:
                 note.content = text
             if note.visible != bool(text):
@@ -355,7 +356,7 @@ class ControlPanel(Widgets):
             try:
                 self._say(action(), about_run=about_run)
             except Exception as exc:  # every manager error is reported, none crashes the GUI
-                self._say(f"⚠ {describe_error(exc)}", about_run=about_run)
+                self._say(f"⚠ {describe_error(exc)}", about_run=about_run)  # escaped by _say
 
     def _do_start(self) -> str:
         if self._state.live:
@@ -363,7 +364,7 @@ class ControlPanel(Widgets):
         try:
             values = self.read_values()
         except FieldError as exc:
-            return f"⚠ not started: {exc}"
+            return f"⚠ not started: {exc}"  # plain text: _say escapes it
         config = config_from_fields(values)
         run_id = self._manager.submit(config, preset=values.preset)
         self._catalog.remember(run_id, values.preset, config)
@@ -371,7 +372,7 @@ class ControlPanel(Widgets):
         changed = changed_fields(values, self._presets[values.preset])
         if changed:
             label += f", modified: {', '.join(changed)}"
-        return f"started run `{run_id[:8]}` ({label}, real time)"
+        return Md(f"started run `{run_id[:8]}` ({md_escape(label)}, real time)")
 
     def _live_id(self) -> str:
         if self._state.run_id is None or not self._state.live:
@@ -469,11 +470,14 @@ class ControlPanel(Widgets):
 
     # --- showing state ---------------------------------------------------------------
     def _say(self, text: str, *, about_run: bool = True) -> None:
-        """Show ``text`` in the Run folder; ``about_run`` texts are cleared when the run ends."""
+        """Show ``text`` in the Run folder; ``about_run`` texts are cleared when the run ends.
+
+        Plain text is escaped (it may quote what a client typed); `Md` is shown as markdown.
+        """
         self._message_is_run = about_run and bool(text)
         if text != self.message_text:
-            self.message_text = text
-            self.message.content = text
+            self.message_text = str(text)
+            self.message.content = md_text(text)
 
     def sync(self, state: RunState) -> None:
         """Show the followed run's state; adopt changes made elsewhere (view thread)."""

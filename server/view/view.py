@@ -11,18 +11,21 @@ import logging
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from server.hosts import HostAllowList
 from server.settings import is_loopback
 from server.sim.plant import DEFAULT_SCENE
 from server.sim.run import CAMERA, Snapshot
 from server.view.geoms import body_poses
+from server.view.guard import HandshakeGate, MessageFilter, ViewAccess, install_message_filter
 from server.view.gui import ControlPanel
 from server.view.images import annotate, feature_axes, infer_axes, placeholder_image
+from server.view.lock import ControlLock
 from server.view.plots import History, LivePlots, PlotLayout
 from server.view.protocol import RunManagerLike
 from server.view.runs import RunCatalog, RunState
@@ -51,6 +54,10 @@ class ViewSettings:
         gui_hz: control-panel refreshes per second [Hz].
         window_s: plotted history [s of simulated time].
         allow_remote: allow a non-loopback host (the view has no authentication).
+        allowed_hosts: extra ``Host`` names answered besides loopback and ``host``.
+        origins: extra websocket ``Origin`` values allowed besides the page's own.
+        token: the API token; when set the controls are read-only in each browser until it
+            is unlocked there with this token.
     """
 
     host: str = "127.0.0.1"
@@ -61,6 +68,9 @@ class ViewSettings:
     gui_hz: float = 10.0
     window_s: float = 30.0
     allow_remote: bool = False
+    allowed_hosts: tuple[str, ...] = ()
+    origins: tuple[str, ...] = ()
+    token: str | None = field(default=None, repr=False)
 
     @classmethod
     def from_settings(cls, settings: Any) -> ViewSettings:
@@ -71,10 +81,16 @@ class ViewSettings:
         port = getattr(settings, "view_port", None)
         if port is None:
             port = getattr(settings, "viser_port", None)
+        token = getattr(settings, "token", None)
+        if token is not None and hasattr(token, "get_secret_value"):
+            token = token.get_secret_value()
         return cls(
             host=str(host or cls.host),
             port=int(cls.port if port is None else port),
             allow_remote=bool(getattr(settings, "allow_remote_without_token", False)),
+            allowed_hosts=tuple(getattr(settings, "allowed_hosts", ()) or ()),
+            origins=tuple(getattr(settings, "view_origins", ()) or ()),
+            token=str(token) if token else None,
         )
 
 
@@ -128,12 +144,18 @@ class LiveView:
             )
         self.settings = cfg
         self._manager = manager
-        self.server = start_viser(cfg.host, cfg.port)
+        self.gate = HandshakeGate(HostAllowList(cfg.host, cfg.allowed_hosts), cfg.origins)
+        self.access = ViewAccess(cfg.token)
+        self.server = start_viser(cfg.host, cfg.port, self.gate)
         try:
+            self.lock = ControlLock(self.server, self.access)
+            self.message_filter = MessageFilter(self.server, self.access, self.lock.refused)
+            install_message_filter(self.server, self.message_filter)
             self._setup()
         except Exception:
             self.server.stop()
             raise
+        self.gate.accepting = True  # browsers connect from now on
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="pa10-live-view", daemon=True)
         self._thread.start()

@@ -47,23 +47,36 @@ def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 60.0) -> di
 
 
 class Server:
-    """One ``python -m server.cli serve`` subprocess (no live view, no token).
+    """One ``python -m server.cli serve`` subprocess (no token, no live view unless ``view``).
+
+    ``env`` adds environment variables (e.g. ``PA10_SERVO_TOKEN``); ``view`` starts the
+    live view on a free port (``view_port``).
 
     Its output goes to ``log`` (a file, never a pipe that could fill up).
     """
 
-    def __init__(self, data: Path, log: Path | None = None, *extra: str) -> None:
+    def __init__(
+        self,
+        data: Path,
+        log: Path | None = None,
+        *extra: str,
+        env: dict[str, str] | None = None,
+        view: bool = False,
+    ) -> None:
         self.data = data
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log = log if log is not None else data.parent / f"server-{self.port}.log"
         self.log.parent.mkdir(parents=True, exist_ok=True)
-        env = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
-        env.pop("PA10_SERVO_TOKEN", None)
+        environ = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
+        environ.pop("PA10_SERVO_TOKEN", None)
+        environ |= env or {}
         argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
-        argv += ["--data", str(data), "--no-view", "--log-level", "warning", *extra]
+        argv += ["--data", str(data), "--log-level", "warning", *extra]
+        self.view_port = free_port() if view else None
+        argv += ["--viser-port", str(self.view_port)] if view else ["--no-view"]
         with self.log.open("wb") as out:
-            self.proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=out, stderr=out)
+            self.proc = subprocess.Popen(argv, cwd=ROOT, env=environ, stdout=out, stderr=out)
         self.pid = self.proc.pid
         deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline:
