@@ -42,6 +42,7 @@ import httpx
 import numpy as np
 
 import server  # noqa: F401  (picks MUJOCO_GL as the server does, for the machine line)
+from server.sim.types import TERMINAL_STATUSES, RunStatus
 
 ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM = Path("/usr/bin/chromium")
@@ -56,7 +57,7 @@ CHROMIUM_FLAGS = [
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",
 ]
-ENDED = {"finished", "stopped", "failed", "interrupted"}
+ENDED = TERMINAL_STATUSES  # the server's RunStatus values (str enum: compares with JSON text)
 
 
 def emit(**fields: object) -> None:
@@ -372,7 +373,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             cpu0, wall0 = cpu_seconds(srv.pid), time.perf_counter()
             load.start()
             deadline = time.monotonic() + args.duration + 60.0
-            status = "running"
+            status: str = RunStatus.RUNNING
             while status not in ENDED and time.monotonic() < deadline:
                 if page is not None:
                     page.wait_for_timeout(1000)  # keeps playwright's connection serviced

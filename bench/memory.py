@@ -21,6 +21,8 @@ import httpx
 import numpy as np
 from live_timing import ENDED, ServerProcess, emit, machine, open_fds, rss_bytes, temp_data_dir
 
+from server.sim.types import RunStatus
+
 MB = 2**20
 
 
@@ -71,7 +73,7 @@ def main() -> None:
         created.raise_for_status()
         run_id = created.json()["id"]
         t0 = time.monotonic()
-        status = "running"
+        status: str = RunStatus.RUNNING
         run: dict[str, Any] = {}
         while True:
             run = client.get(f"/api/runs/{run_id}").json()

@@ -16,9 +16,10 @@ import numpy as np
 
 import server  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 from server.sim.config import preset
+from server.sim.cycle import CAMERA
 from server.sim.plant import Plant
 from server.sim.render import HandCameraRenderer
-from server.sim.run import CAMERA, ServoRun
+from server.sim.run import ServoRun
 from server.sim.tracker import TemplateTracker
 
 

@@ -20,6 +20,8 @@ from typing import Any
 import httpx
 from live_timing import ENDED, ServerProcess, emit, machine, temp_data_dir
 
+from server.sim.types import RunStatus
+
 
 def parse_time(stamp: str) -> float:
     """Seconds since the epoch of a store time stamp (``...T12:00:00.000000Z``)."""
@@ -55,7 +57,7 @@ def measure(n: int, source: str, cycles: int) -> dict[str, Any]:
                 time.sleep(0.1)
             else:
                 raise RuntimeError(f"run {run_id} did not end")
-    bad = [r["status"] for r in runs if r["status"] != "finished"]
+    bad = [r["status"] for r in runs if r["status"] != RunStatus.FINISHED]
     if bad:
         raise RuntimeError(f"runs did not finish: {bad}")
     start = min(parse_time(r["started_at"]) for r in runs)

@@ -16,8 +16,6 @@ from pathlib import Path
 
 import httpx
 
-ENDED = {"finished", "stopped", "failed", "interrupted"}
-
 
 def parse_sets(texts: list[str]) -> dict[str, object]:
     """``key=value`` options as overrides (value as JSON when possible, else a string)."""
@@ -31,13 +29,22 @@ def parse_sets(texts: list[str]) -> dict[str, object]:
     return overrides
 
 
-def run_case(client: httpx.Client, case: str, overrides: dict[str, object], out: Path) -> dict:
+def ended_statuses(client: httpx.Client) -> set[str]:
+    """The statuses of an ended run, as the server names them (GET /api/health)."""
+    health = client.get("/api/health")
+    health.raise_for_status()
+    return set(health.json()["statuses"]["terminal"])
+
+
+def run_case(
+    client: httpx.Client, case: str, overrides: dict[str, object], out: Path, ended: set[str]
+) -> dict:
     """Start one preset, wait for its end, download its CSV; return the run's final record."""
     created = client.post("/api/runs", json={"preset": case, "overrides": overrides})
     created.raise_for_status()
     run_id = created.json()["id"]
     print(f"{case}: run {run_id} {created.json()['status']}", file=sys.stderr)
-    while (run := client.get(f"/api/runs/{run_id}").json())["status"] not in ENDED:
+    while (run := client.get(f"/api/runs/{run_id}").json())["status"] not in ended:
         time.sleep(0.5)
     path = out / f"{case}.csv"
     with client.stream("GET", f"/api/runs/{run_id}/export", params={"format": "csv"}) as resp:
@@ -63,8 +70,9 @@ def main() -> int:
     overrides = {"pace": "fast", **parse_sets(args.set)}
     ok = True
     with httpx.Client(base_url=args.url, headers=headers, timeout=30.0) as client:
+        ended = ended_statuses(client)
         for case in ("case1", "case2", "case3"):
-            run = run_case(client, case, overrides, out)
+            run = run_case(client, case, overrides, out, ended)
             summary = run["summary"] or {}
             line = {"case": case, "id": run["id"], "status": run["status"]}
             line |= {k: summary.get(k) for k in ("final_error_px", "settle_time_s", "motion_share")}

@@ -32,8 +32,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run one configuration headless, with a progress bar; write CSV + JSON."""
     from tqdm import tqdm
 
-    from server.export import write_run_files
+    from server.export import run_meta, write_run_files
     from server.sim.run import ServoRun
+    from server.sim.types import RunStatus
 
     try:
         config = build_config(args.preset, args.set or [])
@@ -51,19 +52,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     run = ServoRun(config, progress=progress, image_every=0)
     result = run.execute()
     bar.close()
-    meta = {
-        "preset": args.preset,
-        "config": config.model_dump(mode="json"),
-        "status": result.status,
-        "reason": result.reason,
-        "events": [e.__dict__ for e in result.events],
-        "summary": result.summary,
-    }
+    meta = run_meta(
+        preset=args.preset,
+        config=config,
+        status=result.status,
+        reason=result.reason,
+        summary=result.summary,
+        events=result.events,
+    )
     if args.out:
         sidecar = write_run_files(Path(args.out), result.columns, result.rows, meta)
         print(f"wrote {args.out} and {sidecar}", file=sys.stderr)
-    print(json.dumps({"status": result.status, "reason": result.reason, **result.summary}))
-    return 0 if result.status == "finished" else 1
+    line = {"status": meta["status"], "reason": result.reason, **meta["summary"]}
+    print(json.dumps(line, allow_nan=False))
+    return 0 if result.status is RunStatus.FINISHED else 1
 
 
 def cmd_serve(args: argparse.Namespace) -> int:

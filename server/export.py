@@ -1,4 +1,9 @@
-"""Pure functions turning a run's samples and metadata into CSV, JSON and NPZ downloads."""
+"""Pure functions turning a run's samples and metadata into CSV, JSON and NPZ downloads.
+
+:func:`run_meta` is the one builder of a run's exported metadata (identity, config,
+status, reason, summary, events), used by the CLI, the reproduction and the API; the
+writers add ``format``, the ``columns`` and their ``units``.
+"""
 
 from __future__ import annotations
 
@@ -13,41 +18,34 @@ import tempfile
 import zipfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
+from pydantic import BaseModel
+
+from server.sim.columns import column_unit, column_units
+from server.sim.types import RunStatus
+
+__all__ = [
+    "CSV_CHUNK_ROWS",
+    "FORMAT",
+    "EventLike",
+    "column_unit",
+    "column_units",
+    "iter_csv_chunks",
+    "run_meta",
+    "to_csv_bytes",
+    "to_json_bytes",
+    "to_jsonable",
+    "to_npz_bytes",
+    "write_run_files",
+]
 
 #: Value of the "format" key in JSON documents, sidecars and NPZ ``meta_json``.
 FORMAT = "pa10-servo.run.v1"
 #: Rows formatted per CSV chunk (bounds the memory of one chunk).
 CSV_CHUNK_ROWS = 4096
-_PREFIX_UNITS = (("Jhat_", "px/deg"), ("Jtrue_", "px/deg"), ("Phi_", "-"))
-_SUFFIX_UNITS = (("_px", "px"), ("_deg", "deg"), ("_Nm", "N·m"))
-_EXACT_UNITS = {"k": "-", "t_s": "s", "track_score": "-", "track_err_px": "px"}
 _INTEGRAL = re.compile(r"\.0(?=[,\n])")
-
-
-def column_unit(name: str) -> str:
-    """Return the unit of a sample column from the naming convention.
-
-    ``k`` -> "-", ``t_s`` -> "s", ``Jhat_*``/``Jtrue_*`` -> "px/deg",
-    ``Phi_*`` -> "-", ``track_score`` -> "-", ``*_px`` -> "px",
-    ``*_deg`` -> "deg", ``*_Nm`` -> "N·m"; anything else -> "" (unknown).
-    """
-    if name in _EXACT_UNITS:
-        return _EXACT_UNITS[name]
-    for prefix, unit in _PREFIX_UNITS:
-        if name.startswith(prefix):
-            return unit
-    for suffix, unit in _SUFFIX_UNITS:
-        if name.endswith(suffix):
-            return unit
-    return ""
-
-
-def column_units(columns: Sequence[str]) -> dict[str, str]:
-    """Return ``{column: unit}`` for the given columns (see :func:`column_unit`)."""
-    return {c: column_unit(c) for c in columns}
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -73,6 +71,69 @@ def to_jsonable(obj: Any) -> Any:
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return to_jsonable(dataclasses.asdict(obj))
     raise TypeError(f"value of type {type(obj).__name__} has no JSON form")
+
+
+class EventLike(Protocol):
+    """An applied change: a run's ``Event`` or a stored ``EventRecord``."""
+
+    @property
+    def t_s(self) -> float | None: ...
+
+    @property
+    def kind(self) -> str: ...
+
+    @property
+    def payload(self) -> Mapping[str, Any]: ...
+
+
+def _event(seq: int, event: EventLike | Mapping[str, Any]) -> dict[str, Any]:
+    get = event.get if isinstance(event, Mapping) else lambda k: getattr(event, k, None)
+    stored_seq = get("seq")
+    return {
+        "seq": int(stored_seq) if stored_seq is not None else seq,
+        "t_s": get("t_s"),
+        "wall_time": get("wall_time"),
+        "kind": get("kind"),
+        "payload": dict(get("payload") or {}),
+    }
+
+
+def run_meta(
+    *,
+    config: BaseModel | Mapping[str, Any],
+    status: RunStatus | str,
+    reason: str | None,
+    summary: BaseModel | Mapping[str, Any] | None,
+    events: Sequence[EventLike | Mapping[str, Any]],
+    **identity: Any,
+) -> dict[str, Any]:
+    """The metadata of an exported run, as JSON-ready values (NaN → None).
+
+    Layout: ``{**identity, "config", "status", "reason", "summary", "events"}``, each
+    event ``{"seq", "t_s" [s], "wall_time" (ISO-8601 UTC, None if never stored),
+    "kind", "payload"}``. ``identity`` holds what names the run: ``id``, ``preset``,
+    ``created_at`` … (the API), ``run``, ``label`` (the reproduction).
+
+    Args:
+        config: the RunConfig (or its stored JSON form).
+        status: the run's status; reason: why it ended.
+        summary: the RunSummary (or its stored JSON form), None before the run ended.
+        events: the applied changes in order.
+    """
+
+    def plain(obj: BaseModel | Mapping[str, Any] | None) -> Any:
+        return obj.model_dump(mode="json") if isinstance(obj, BaseModel) else obj
+
+    meta = {
+        **identity,
+        "config": plain(config),
+        "status": RunStatus(status).value,
+        "reason": reason,
+        "summary": plain(summary),
+        "events": [_event(i, e) for i, e in enumerate(events)],
+    }
+    jsonable: dict[str, Any] = to_jsonable(meta)
+    return jsonable
 
 
 def _dumps(doc: Any) -> bytes:

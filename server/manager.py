@@ -21,7 +21,10 @@ from typing import Any, NoReturn
 import numpy as np
 
 from server.sim.config import RunConfig
-from server.sim.run import Command, Event, ServoRun, Snapshot, validate_live_change
+from server.sim.live import validate_live_change
+from server.sim.run import ServoRun
+from server.sim.summary import RunSummary
+from server.sim.types import Command, Event, RunStatus, Snapshot
 from server.store import RunNotFound, RunStore
 
 __all__ = [
@@ -38,7 +41,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-StatusCallback = Callable[[str, str], None]
+StatusCallback = Callable[[str, RunStatus], None]
 """``callback(run_id, new_status)``, called on every status change (from any thread)."""
 
 STOP_REASON = "stopped by request"
@@ -146,11 +149,11 @@ class RunManager:
         self._image_every = image_every
         self._lock = threading.Lock()
         self._unstored_lock = threading.Lock()
-        self._unstored: dict[str, tuple[str, str, dict[str, Any] | None]] = {}
+        self._unstored: dict[str, tuple[RunStatus, str, dict[str, Any] | None]] = {}
         self._queue: deque[_Pending] = deque()
         self._active: dict[str, _Active] = {}  # in start order
         self._subscribers: list[StatusCallback] = []
-        self._outbox: deque[tuple[str, str]] = deque()  # status changes not yet delivered
+        self._outbox: deque[tuple[str, RunStatus]] = deque()  # status changes not yet delivered
         self._deliver_lock = threading.Lock()
         self._started = False
         self._closing = False
@@ -172,7 +175,7 @@ class RunManager:
             self._started = True
             for run_id in interrupted:
                 log.warning("run %s was left active by a previous server: interrupted", run_id)
-                self._emit_locked(run_id, "interrupted")
+                self._emit_locked(run_id, RunStatus.INTERRUPTED)
         self._deliver()
 
     def shutdown(self, timeout_s: float = 10.0) -> None:
@@ -187,8 +190,8 @@ class RunManager:
             pending = list(self._queue)
             self._queue.clear()
             for p in pending:
-                self._finish_quietly(p.run_id, "stopped", QUEUED_SHUTDOWN_REASON)
-                self._emit_locked(p.run_id, "stopped")
+                self._finish_quietly(p.run_id, RunStatus.STOPPED, QUEUED_SHUTDOWN_REASON)
+                self._emit_locked(p.run_id, RunStatus.STOPPED)
             active = list(self._active.values())
             for entry in active:
                 if entry.stop_reason is None:
@@ -224,7 +227,7 @@ class RunManager:
                 )
             run_id = self._store.create_run(config.model_dump(mode="json"), preset)
             self._queue.append(_Pending(run_id, config))
-            self._emit_locked(run_id, "queued")
+            self._emit_locked(run_id, RunStatus.QUEUED)
             self._dispatch_locked()
         self._deliver()
         return run_id
@@ -245,9 +248,9 @@ class RunManager:
             pending = self._find_pending(run_id)
             if pending is None:
                 self._raise_not_running(run_id)
-            self._store.finish_run(run_id, "stopped", QUEUED_STOP_REASON)
+            self._store.finish_run(run_id, RunStatus.STOPPED, QUEUED_STOP_REASON)
             self._queue.remove(pending)
-            self._emit_locked(run_id, "stopped")
+            self._emit_locked(run_id, RunStatus.STOPPED)
         self._deliver()
 
     def pause(self, run_id: str) -> None:
@@ -401,10 +404,10 @@ class RunManager:
                 log.exception("could not start run %s", pending.run_id)
                 self._active.pop(pending.run_id, None)
                 reason = f"could not start: {type(exc).__name__}: {exc}"
-                self._finish_quietly(pending.run_id, "failed", reason)
-                self._emit_locked(pending.run_id, "failed")
+                self._finish_quietly(pending.run_id, RunStatus.FAILED, reason)
+                self._emit_locked(pending.run_id, RunStatus.FAILED)
             else:
-                self._emit_locked(pending.run_id, "running")
+                self._emit_locked(pending.run_id, RunStatus.RUNNING)
 
     def _launch_locked(self, pending: _Pending) -> None:
         entry = _Active(pending.run_id, pending.config)
@@ -426,9 +429,9 @@ class RunManager:
 
     def _run_thread(self, entry: _Active) -> None:
         """Body of a run's thread: execute, store the end, start what waits."""
-        status: str = "failed"
+        status = RunStatus.FAILED
         reason: str | None = "internal error"
-        summary: dict[str, Any] | None = None
+        summary: RunSummary | None = None
         try:
             result = entry.run.execute()
             status, reason, summary = result.status, result.reason, result.summary
@@ -436,8 +439,8 @@ class RunManager:
             log.exception("run %s crashed", entry.run_id)
             reason = f"internal error: {type(exc).__name__}: {exc}"
         if entry.store_error is not None:
-            status, reason = "failed", f"storing the run failed: {entry.store_error}"
-        elif status == "stopped" and entry.stop_reason is not None:
+            status, reason = RunStatus.FAILED, f"storing the run failed: {entry.store_error}"
+        elif status is RunStatus.STOPPED and entry.stop_reason is not None:
             reason = entry.stop_reason
         try:
             self._finish_quietly(entry.run_id, status, reason, summary)
@@ -480,19 +483,20 @@ class RunManager:
     def _finish_quietly(
         self,
         run_id: str,
-        status: str,
+        status: RunStatus,
         reason: str | None,
-        summary: dict[str, Any] | None = None,
+        summary: RunSummary | None = None,
     ) -> None:
+        stored = summary.model_dump(mode="json") if summary is not None else None
         try:
-            self._store.finish_run(run_id, status, reason, summary)
+            self._store.finish_run(run_id, status, reason, stored)
         except Exception as exc:
             log.exception("could not store the end of run %s (%s)", run_id, status)
             note = f"{reason or status} (this end could not be stored: {exc})"
             with self._unstored_lock:
-                self._unstored[run_id] = (status, note, summary)
+                self._unstored[run_id] = (status, note, stored)
 
-    def ended_unstored(self, run_id: str) -> tuple[str, str] | None:
+    def ended_unstored(self, run_id: str) -> tuple[RunStatus, str] | None:
         """(status, reason) of a run whose end could not be written (e.g. a full disk).
 
         Tries the write again first; once it succeeds the store is the truth again.
@@ -543,9 +547,9 @@ class RunManager:
         record = self._store.get_run(run_id)
         if record is None:
             raise RunNotFound(f"unknown run id {run_id!r}")
-        raise RunNotRunning(f"run {run_id} is {record.status}, not running")
+        raise RunNotRunning(f"run {run_id} is {record.status.value}, not running")
 
-    def _emit_locked(self, run_id: str, status: str) -> None:
+    def _emit_locked(self, run_id: str, status: RunStatus) -> None:
         """Queue a status change for the subscribers, in the order it happened (lock held)."""
         if self._subscribers:
             self._outbox.append((run_id, status))

@@ -6,7 +6,7 @@ import json
 import sqlite3
 import threading
 import uuid
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -14,16 +14,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel
+
+from server.sim.types import ACTIVE_STATUSES, TERMINAL_STATUSES, RunStatus
 
 SCHEMA_VERSION = 1
-STATUSES = ("queued", "running", "finished", "stopped", "failed", "interrupted")
-ACTIVE_STATUSES = ("queued", "running")
-TERMINAL_STATUSES = ("finished", "stopped", "failed", "interrupted")
 INTERRUPTED_REASON = "server stopped before the run ended"
 _F8 = np.dtype("<f8")
 _RUN_FIELDS = "id, preset, status, config_json, columns_json, created_at, started_at, ended_at, "
 _RUN_FIELDS += "reason, summary_json, n_samples"
-_STATUS_SQL = ", ".join(f"'{s}'" for s in STATUSES)
+_STATUS_SQL = ", ".join(f"'{s.value}'" for s in RunStatus)
+_ACTIVE_SQL = ", ".join(sorted(f"'{s.value}'" for s in ACTIVE_STATUSES))
 
 #: Schema statements by target version; entry N upgrades a database at version N - 1.
 MIGRATIONS: dict[int, tuple[str, ...]] = {
@@ -68,7 +69,7 @@ class RunRecord:
 
     id: str  #: store-generated id: uuid4 as 32 lowercase hex digits
     preset: str | None  #: preset the config came from
-    status: str  #: one of STATUSES
+    status: RunStatus  #: the run's life-cycle status
     config: dict[str, Any]  #: run configuration as given to create_run
     columns: tuple[str, ...] | None  #: sample column names in row order; None until set
     created_at: str  #: creation time
@@ -103,6 +104,10 @@ def _json_default(obj: Any) -> Any:
         return obj.tolist()
     if isinstance(obj, tuple | set | frozenset):
         return list(obj)
+    if isinstance(obj, BaseModel):  # e.g. a RunSummary
+        return obj.model_dump(mode="json")
+    if isinstance(obj, Mapping):
+        return dict(obj)
     raise TypeError(f"value of type {type(obj).__name__} is not JSON serialisable")
 
 
@@ -114,9 +119,12 @@ def _loads(text: str | None) -> Any:
     return None if text is None else json.loads(text)
 
 
-def _check_status(status: str, allowed: Sequence[str] = STATUSES) -> None:
-    if status not in allowed:
-        raise ValueError(f"status must be one of {', '.join(allowed)}; got {status!r}")
+def _check_status(status: str, allowed: Iterable[RunStatus] = RunStatus) -> RunStatus:
+    """``status`` as a RunStatus; ValueError naming the allowed values if it is not one."""
+    names = sorted(s.value for s in allowed)
+    if status not in names:
+        raise ValueError(f"status must be one of {', '.join(names)}; got {status!r}")
+    return RunStatus(status)
 
 
 def _is_full(exc: sqlite3.OperationalError) -> bool:
@@ -128,7 +136,8 @@ def _row_to_run(r: tuple[Any, ...]) -> RunRecord:
     cols = _loads(r[4])
     columns = tuple(cols) if cols is not None else None
     config, summary = json.loads(r[3]), _loads(r[9])
-    return RunRecord(r[0], r[1], r[2], config, columns, r[5], r[6], r[7], r[8], summary, r[10])
+    status = RunStatus(r[2])
+    return RunRecord(r[0], r[1], status, config, columns, r[5], r[6], r[7], r[8], summary, r[10])
 
 
 def _decode_rows(blobs: Sequence[bytes], width: int) -> np.ndarray:
@@ -248,14 +257,17 @@ class RunStore:
         return _row_to_run(row)
 
     def create_run(
-        self, config: Mapping[str, Any], preset: str | None = None, status: str = "queued"
+        self,
+        config: Mapping[str, Any],
+        preset: str | None = None,
+        status: RunStatus | str = RunStatus.QUEUED,
     ) -> str:
         """Create a run from a JSON-serialisable config and return its new id."""
-        _check_status(status)
+        st = _check_status(status)
         run_id, now = uuid.uuid4().hex, utc_now()
-        started = now if status == "running" else None
-        ended = now if status in TERMINAL_STATUSES else None
-        row = (run_id, preset, status, _dumps(dict(config)), now, started, ended)
+        started = now if st is RunStatus.RUNNING else None
+        ended = now if st.terminal else None
+        row = (run_id, preset, st.value, _dumps(dict(config)), now, started, ended)
         with self._write(f"creating run {run_id}") as conn:
             conn.execute(
                 "INSERT INTO runs (id, preset, status, config_json, created_at, started_at,"
@@ -285,31 +297,34 @@ class RunStore:
         """Apply ``UPDATE runs SET <sets>`` to a run that is still queued or running."""
         with self._write(f"{verb} run {run_id}") as conn:
             status = self._fetch_run(conn, run_id).status
-            if status not in ACTIVE_STATUSES:
-                raise ValueError(f"cannot {verb} run {run_id}: status is already {status!r}")
+            if not status.active:
+                raise ValueError(f"cannot {verb} run {run_id}: status is already {status.value!r}")
             conn.execute(f"UPDATE runs SET {sets} WHERE id = ?", (*args, run_id))
 
     def mark_running(self, run_id: str) -> None:
         """Set a 'queued' (or 'running') run to 'running'; ValueError if it has ended."""
-        sets = "status = 'running', started_at = COALESCE(started_at, ?)"
+        sets = f"status = '{RunStatus.RUNNING.value}', started_at = COALESCE(started_at, ?)"
         self._update_active(run_id, "start", sets, (utc_now(),))
 
     def finish_run(
         self,
         run_id: str,
-        status: str,
+        status: RunStatus | str,
         reason: str | None = None,
-        summary: Mapping[str, Any] | None = None,
+        summary: Mapping[str, Any] | BaseModel | None = None,
     ) -> None:
         """End a queued/running run with a terminal status, reason and summary metrics.
+
+        Args:
+            summary: a RunSummary, or a JSON-able mapping.
 
         Raises:
             ValueError: ``status`` is not in TERMINAL_STATUSES, or the run has already ended.
         """
-        _check_status(status, TERMINAL_STATUSES)
-        summary_json = _dumps(dict(summary)) if summary is not None else None
+        st = _check_status(status, TERMINAL_STATUSES)
+        summary_json = None if summary is None else _dumps(summary)
         sets = "status = ?, reason = ?, summary_json = ?, ended_at = ?"
-        self._update_active(run_id, "finish", sets, (status, reason, summary_json, utc_now()))
+        self._update_active(run_id, "finish", sets, (st.value, reason, summary_json, utc_now()))
 
     def get_run(self, run_id: str) -> RunRecord | None:
         """Return the run, or None if the id is unknown."""
@@ -319,18 +334,19 @@ class RunStore:
             return None
 
     def list_runs(
-        self, status: str | None = None, limit: int = 100, offset: int = 0
+        self, status: RunStatus | str | None = None, limit: int = 100, offset: int = 0
     ) -> list[RunRecord]:
         """Return runs newest first, optionally only those with the given status."""
+        where = ""
+        args_t: tuple[str, ...] = ()
         if status is not None:
-            _check_status(status)
+            where, args_t = "WHERE status = ?", (_check_status(status).value,)
         if limit < 0 or offset < 0:
             raise ValueError("limit and offset must be >= 0")
-        where, args = ("WHERE status = ?", (status,)) if status is not None else ("", ())
         rows = self._conn().execute(
             f"SELECT {_RUN_FIELDS} FROM runs {where}"
             " ORDER BY created_at DESC, rowid DESC LIMIT ? OFFSET ?",
-            (*args, limit, offset),
+            (*args_t, limit, offset),
         )
         return [_row_to_run(r) for r in rows]
 
@@ -347,13 +363,13 @@ class RunStore:
         Returns:
             The ids of the runs changed, oldest first.
         """
-        active = "status IN ('queued', 'running')"
+        active = f"status IN ({_ACTIVE_SQL})"
         with self._write("marking interrupted runs") as conn:
             rows = conn.execute(f"SELECT id FROM runs WHERE {active} ORDER BY created_at, rowid")
             ids = [r[0] for r in rows]
             conn.execute(
-                f"UPDATE runs SET status = 'interrupted', reason = ?, ended_at = ? WHERE {active}",
-                (INTERRUPTED_REASON, utc_now()),
+                f"UPDATE runs SET status = ?, reason = ?, ended_at = ? WHERE {active}",
+                (RunStatus.INTERRUPTED.value, INTERRUPTED_REASON, utc_now()),
             )
         return ids
 

@@ -5,7 +5,10 @@ const POLL_ACTIVE_MS = 1000;   // refresh period while a run is queued or runnin
 const POLL_IDLE_MS = 5000;     // refresh period otherwise [ms]
 const FIGURE_ACTIVE_MS = 3000; // figure refresh period of a running run [ms]
 const COPIED_MS = 1500;        // how long a copy button says "copied" [ms]
-const ACTIVE = new Set(["queued", "running"]);
+// run statuses: the server's RunStatus enum, read from GET /api/health (statuses.all/active)
+// before the first refresh; the dashboard keeps no list of its own
+const STATUSES = { all: [], active: new Set() };
+const ACTIVE = STATUSES.active;
 const RUN_ID_RE = /^[0-9a-f]{32}$/; // run ids: a uuid4 as 32 lowercase hex digits
 const JOINTS = ["s1", "s2", "s3", "e1", "e2", "w1", "w2"];
 const KINDS = ["joints", "error", "jacobian"];
@@ -213,8 +216,8 @@ function fmtJ0(cfg) {
 function fmtShare(summary) {
   const share = summary && summary.motion_share;
   if (!share) return "—";
-  return Object.entries(share)
-    .map(([name, v]) => `${name.toUpperCase()} ${Math.round(100 * v)}`)
+  return Object.entries(share) // null: nothing moved, the share is undefined
+    .map(([name, v]) => `${name.toUpperCase()} ${v === null || v === undefined ? "—" : Math.round(100 * v)}`)
     .join(" · ");
 }
 
@@ -309,11 +312,25 @@ async function loadHealth() {
     box.textContent = `server: ${h.status || "ok"}${h.version ? ` · v${h.version}` : ""}`;
     box.className = "health ok";
     setLiveLink(h);
+    setStatuses(h.statuses);
   } catch (err) {
     box.textContent = `server: unreachable (${err.message})`;
     box.className = "health bad";
     setLiveLink({});
   }
+}
+
+/** Take the run statuses from the server (GET /api/health) and list them in the filter. */
+function setStatuses(statuses) {
+  if (!statuses || !Array.isArray(statuses.all)) return;
+  if (STATUSES.all.join() === statuses.all.join()) return;
+  STATUSES.all = statuses.all.slice();
+  ACTIVE.clear();
+  for (const s of statuses.active || []) ACTIVE.add(s);
+  const select = $("status-filter");
+  const chosen = select.value;
+  select.replaceChildren(el("option", { value: "" }, "all"), ...STATUSES.all.map((s) => el("option", { value: s }, s)));
+  select.value = STATUSES.all.includes(chosen) ? chosen : "";
 }
 
 /** The viser live view: a URL field of /api/health if there is one, else same host, port 8080. */
@@ -881,11 +898,10 @@ function init() {
   $("c-close").addEventListener("click", closeCompare);
   $("token-button").addEventListener("click", askToken);
   window.addEventListener("hashchange", route);
-  loadHealth();
   setInterval(loadHealth, 15000);
   loadPresets().catch((err) => startMessage("bad", `presets unavailable: ${err.message}`));
   loadBounds();
-  refreshRuns().then(route);
+  loadHealth().then(refreshRuns).then(route); // the statuses first: they tell active runs
 }
 
 document.addEventListener("DOMContentLoaded", init);

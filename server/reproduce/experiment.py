@@ -7,11 +7,12 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-from server.export import write_run_files
+from server.export import run_meta, write_run_files
 from server.sim.config import RunConfig, Target, preset, staircase
-from server.sim.run import RunResult, ServoRun
+from server.sim.run import ServoRun
+from server.sim.types import RunResult
 
 FeatureSource = Literal["vision", "projection"]
 
@@ -102,16 +103,16 @@ def run_one(
 ) -> RunOutcome:
     """Run ``spec`` headless and write ``<key>.csv`` + ``<key>.json`` into ``out_dir``."""
     result = ServoRun(spec.config, progress=progress, image_every=0).execute()
-    meta: dict[str, Any] = {
-        "run": spec.key,
-        "preset": spec.case,
-        "label": spec.label,
-        "config": spec.config.model_dump(mode="json"),
-        "status": result.status,
-        "reason": result.reason,
-        "events": [e.__dict__ for e in result.events],
-        "summary": result.summary,
-    }
+    meta = run_meta(
+        run=spec.key,
+        preset=spec.case,
+        label=spec.label,
+        config=spec.config,
+        status=result.status,
+        reason=result.reason,
+        summary=result.summary,
+        events=result.events,
+    )
     csv_path = out_dir / f"{spec.key}.csv"
     sidecar = write_run_files(csv_path, result.columns, result.rows, meta)
     return RunOutcome(spec, result, csv_path.name, sidecar.name)

@@ -58,9 +58,9 @@ def outcome_metrics(outcome: RunOutcome) -> dict[str, Any]:
         "reason": res.reason,
         "csv": outcome.csv_name,
         "json": outcome.json_name,
-        "wall_time_s": res.summary.get("wall_time_s"),
-        "settle_time_s": res.summary.get("settle_time_s"),
-        "rms_track_err_px": res.summary.get("rms_track_err_px"),
+        "wall_time_s": res.summary.wall_time_s,
+        "settle_time_s": res.summary.settle_time_s,
+        "rms_track_err_px": res.summary.rms_track_err_px,
         **run_metrics(cfg, res.columns, res.rows),
     }
 

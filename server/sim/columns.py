@@ -1,8 +1,71 @@
-"""Names of the sample columns (one row per control cycle), shared by CSV, DB and API."""
+"""The sample row (one per control cycle): its columns, their units, encoding and reading.
+
+This is the one place that knows the column layout, shared by the CSV, the database,
+the API and the figures. :class:`RowLayout` encodes a cycle's values into a row;
+:class:`SampleTable` reads columns back by name.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
 from server.sim.config import RunConfig
+
+__all__ = [
+    "RowLayout",
+    "SampleTable",
+    "column_unit",
+    "column_units",
+    "sample_columns",
+]
+
+N_JOINTS = 7
+"""Joints of the PA10; θ and τ columns exist for all of them."""
+
+_PREFIX_UNITS = (("Jhat_", "px/deg"), ("Jtrue_", "px/deg"), ("Phi_", "-"))
+_SUFFIX_UNITS = (("_px", "px"), ("_deg", "deg"), ("_Nm", "N·m"))
+_EXACT_UNITS = {"k": "-", "t_s": "s", "track_score": "-", "track_err_px": "px"}
+
+
+def column_unit(name: str) -> str:
+    """Return the unit of a sample column from the naming convention.
+
+    ``k`` -> "-", ``t_s`` -> "s", ``Jhat_*``/``Jtrue_*`` -> "px/deg",
+    ``Phi_*`` -> "-", ``track_score`` -> "-", ``*_px`` -> "px",
+    ``*_deg`` -> "deg", ``*_Nm`` -> "N·m"; anything else -> "" (unknown).
+    """
+    if name in _EXACT_UNITS:
+        return _EXACT_UNITS[name]
+    for prefix, unit in _PREFIX_UNITS:
+        if name.startswith(prefix):
+            return unit
+    for suffix, unit in _SUFFIX_UNITS:
+        if name.endswith(suffix):
+            return unit
+    return ""
+
+
+def column_units(columns: Sequence[str]) -> dict[str, str]:
+    """Return ``{column: unit}`` for the given columns (see :func:`column_unit`)."""
+    return {c: column_unit(c) for c in columns}
+
+
+def _columns(m: int, active: Sequence[int]) -> list[str]:
+    feats = range(1, m + 1)
+    cols = ["k", "t_s"]
+    for i in feats:
+        cols += [f"x_{i}_px", f"xd_{i}_px", f"e_{i}_px"]
+    for j in range(1, N_JOINTS + 1):
+        cols += [f"theta_{j}_deg", f"tau_{j}_Nm"]
+    cols += [f"u_{j}_deg" for j in active]
+    cols += [f"Jhat_{i}_{j}" for i in feats for j in active]
+    cols += [f"Jtrue_{i}_{j}" for i in feats for j in active]
+    cols += [f"Phi_{a}_{b}" for a in active for b in active]
+    cols += ["track_score", "track_err_px"]
+    return cols
 
 
 def sample_columns(config: RunConfig) -> list[str]:
@@ -13,16 +76,165 @@ def sample_columns(config: RunConfig) -> list[str]:
     ``u_{j}_deg``; ``Jhat_{i}_{j}`` and ``Jtrue_{i}_{j}`` [px/deg] for active j;
     ``Phi_{a}_{b}`` for active a, b; ``track_score``, ``track_err_px``.
     """
-    feats = range(1, len(config.features) + 1)
-    act = config.active_joints
-    cols = ["k", "t_s"]
-    for i in feats:
-        cols += [f"x_{i}_px", f"xd_{i}_px", f"e_{i}_px"]
-    for j in range(1, 8):
-        cols += [f"theta_{j}_deg", f"tau_{j}_Nm"]
-    cols += [f"u_{j}_deg" for j in act]
-    cols += [f"Jhat_{i}_{j}" for i in feats for j in act]
-    cols += [f"Jtrue_{i}_{j}" for i in feats for j in act]
-    cols += [f"Phi_{a}_{b}" for a in act for b in act]
-    cols += ["track_score", "track_err_px"]
-    return cols
+    return RowLayout.of(config).columns
+
+
+@dataclass(frozen=True)
+class RowLayout:
+    """The row layout of a run with ``m`` features and the given active joints.
+
+    Attributes:
+        m: number of features.
+        active_joints: active joints, 1-based PA10 numbers (n of them).
+    """
+
+    m: int
+    active_joints: tuple[int, ...]
+
+    @classmethod
+    def of(cls, config: RunConfig) -> RowLayout:
+        """The layout of a run configuration."""
+        return cls(len(config.features), tuple(config.active_joints))
+
+    @property
+    def n(self) -> int:
+        """Number of active joints."""
+        return len(self.active_joints)
+
+    @property
+    def columns(self) -> list[str]:
+        """The column names in row order (see :func:`sample_columns`)."""
+        return _columns(self.m, self.active_joints)
+
+    def encode(
+        self,
+        *,
+        k: int,
+        t_s: float,
+        x_px: np.ndarray,
+        xd_px: np.ndarray,
+        theta_deg: np.ndarray,
+        tau_Nm: np.ndarray,
+        u_deg: np.ndarray | None,
+        jhat: np.ndarray | None,
+        jtrue: np.ndarray,
+        phi: np.ndarray | None,
+        track_score: float,
+        track_err_px: float,
+    ) -> np.ndarray:
+        """One row (float64) from a cycle's values; ``e = x − xd`` is computed here.
+
+        Args:
+            k: cycle index [-]; t_s: simulated time [s].
+            x_px, xd_px: features and their targets (m,) [px].
+            theta_deg (7,) [deg], tau_Nm (7,) [N·m]: all joints.
+            u_deg: command sent (n,) [deg]; jhat, jtrue: (m, n) [px/deg]; phi: (n, n) [-].
+                ``u_deg``, ``jhat`` and ``phi`` are None when the controller did not step
+                (the target was lost): their columns are NaN.
+            track_score [-], track_err_px [px]: tracker diagnostics.
+
+        Raises:
+            ValueError: a value of the wrong size.
+        """
+        m, n = self.m, self.n
+        x, xd = _vec(x_px, m, "x_px"), _vec(xd_px, m, "xd_px")
+        parts = [
+            np.array([k, t_s], dtype=np.float64),
+            np.column_stack([x, xd, x - xd]).ravel(),
+            np.column_stack(
+                [_vec(theta_deg, N_JOINTS, "theta_deg"), _vec(tau_Nm, N_JOINTS, "tau_Nm")]
+            ).ravel(),
+            _vec(u_deg, n, "u_deg"),
+            _vec(jhat, m * n, "jhat"),
+            _vec(jtrue, m * n, "jtrue"),
+            _vec(phi, n * n, "phi"),
+            np.array([track_score, track_err_px], dtype=np.float64),
+        ]
+        return np.concatenate(parts)
+
+    def table(self, rows: np.ndarray) -> SampleTable:
+        """Rows of this layout, read by column name."""
+        return SampleTable(self.columns, rows)
+
+
+def _vec(value: np.ndarray | None, size: int, name: str) -> np.ndarray:
+    if value is None:
+        return np.full(size, np.nan)
+    flat = np.asarray(value, dtype=np.float64).ravel()
+    if flat.size != size:
+        raise ValueError(f"{name}: expected {size} values, got {flat.size}")
+    return flat
+
+
+class SampleTable:
+    """A run's rows, read by column name (the names of :func:`sample_columns`).
+
+    Args:
+        columns: column names, C of them.
+        rows: samples, shape (N, C).
+    """
+
+    def __init__(self, columns: Sequence[str], rows: np.ndarray) -> None:
+        self.columns = list(columns)
+        self.rows = np.asarray(rows, dtype=np.float64).reshape(-1, len(self.columns))
+        self._index = {c: i for i, c in enumerate(self.columns)}
+
+    @property
+    def n(self) -> int:
+        """Number of rows."""
+        return int(self.rows.shape[0])
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._index
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """Column ``name``, shape (N,). Raises KeyError naming an unknown column."""
+        try:
+            return self.rows[:, self._index[name]]
+        except KeyError:
+            raise KeyError(f"no sample column {name!r}") from None
+
+    def block(self, names: Sequence[str]) -> np.ndarray:
+        """Columns ``names`` as an array of shape (N, len(names))."""
+        return self.rows[:, [self._index[n] for n in names]].reshape(self.n, len(names))
+
+    @property
+    def m(self) -> int:
+        """Number of features (``e_{i}_px`` columns)."""
+        m = 0
+        while f"e_{m + 1}_px" in self._index:
+            m += 1
+        return m
+
+    @property
+    def active_joints(self) -> tuple[int, ...]:
+        """Active joints (those with a ``u_{j}_deg`` column), 1-based."""
+        return tuple(j for j in range(1, N_JOINTS + 1) if f"u_{j}_deg" in self._index)
+
+    def e_px(self) -> np.ndarray:
+        """Image error e = x − xd, shape (N, m) [px]."""
+        return self.block([f"e_{i}_px" for i in range(1, self.m + 1)])
+
+    def u_deg(self, joint: int) -> np.ndarray:
+        """Command of an active joint (1-based), shape (N,) [deg]."""
+        return self[f"u_{joint}_deg"]
+
+    def theta_deg(self, joint: int) -> np.ndarray:
+        """Angle of a joint (1-based, any of the 7), shape (N,) [deg]."""
+        return self[f"theta_{joint}_deg"]
+
+    def tau_Nm(self, joint: int) -> np.ndarray:
+        """Torque of a joint (1-based, any of the 7), shape (N,) [N·m]."""
+        return self[f"tau_{joint}_Nm"]
+
+    def jhat(self, feature: int, joint: int) -> np.ndarray:
+        """Ĵ entry of a feature (1-based) and an active joint, shape (N,) [px/deg]."""
+        return self[f"Jhat_{feature}_{joint}"]
+
+    def jtrue(self, feature: int, joint: int) -> np.ndarray:
+        """True Jacobian entry, shape (N,) [px/deg]."""
+        return self[f"Jtrue_{feature}_{joint}"]
+
+    def phi(self, a: int, b: int) -> np.ndarray:
+        """Φ entry of active joints a, b, shape (N,) [-]."""
+        return self[f"Phi_{a}_{b}"]

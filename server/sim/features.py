@@ -112,6 +112,7 @@ class _SiteSource:
         self,
         camera: str,
         site: str,
+        *,
         width: int,
         height: int,
         noise_px: float,
@@ -172,6 +173,7 @@ class ProjectionSource(_SiteSource):
         self,
         camera: str,
         site: str,
+        *,
         width: int = 320,
         height: int = 240,
         noise_px: float = 0.0,
@@ -179,7 +181,15 @@ class ProjectionSource(_SiteSource):
         seed: int | None = None,
         render_image: bool = False,
     ) -> None:
-        super().__init__(camera, site, width, height, noise_px, latency_frames, seed)
+        super().__init__(
+            camera,
+            site,
+            width=width,
+            height=height,
+            noise_px=noise_px,
+            latency_frames=latency_frames,
+            seed=seed,
+        )
         self.render_image = render_image
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -230,6 +240,7 @@ class VisionSource(_SiteSource):
         self,
         camera: str,
         site: str,
+        *,
         width: int = 320,
         height: int = 240,
         template_size_px: int = 32,
@@ -239,7 +250,15 @@ class VisionSource(_SiteSource):
         latency_frames: int = 0,
         seed: int | None = None,
     ) -> None:
-        super().__init__(camera, site, width, height, noise_px, latency_frames, seed)
+        super().__init__(
+            camera,
+            site,
+            width=width,
+            height=height,
+            noise_px=noise_px,
+            latency_frames=latency_frames,
+            seed=seed,
+        )
         self.tracker = TemplateTracker(template_size_px, search_margin_px, lost_threshold)
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:

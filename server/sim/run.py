@@ -1,4 +1,9 @@
-"""The control cycle: observe → ServoController.step → command → advance → record."""
+"""The run loop (:class:`ServoRun`): cycles to the end, a stop or a failure; commands in between.
+
+The shared types live in :mod:`server.sim.types`, the live-change rules in
+:mod:`server.sim.live`, the per-cycle work in :mod:`server.sim.cycle`, the sample row in
+:mod:`server.sim.columns`. The names re-exported here keep older imports working.
+"""
 
 from __future__ import annotations
 
@@ -6,30 +11,33 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Literal
 
-import mujoco
 import numpy as np
 
-from core import (
-    CoreError,
-    JacobianEstimator,
-    Observation,
-    ServoController,
-    StepRecord,
-)
-from server.sim.camera import image_jacobian_px_per_deg
+from core import CoreError
 from server.sim.columns import sample_columns
-from server.sim.config import JOINT_NAMES, RunConfig, Target
-from server.sim.features import FeatureObservation, FeatureSource, ProjectionSource, VisionSource
+from server.sim.config import RunConfig
+from server.sim.cycle import CAMERA, TARGET_SITE, Cycle, make_controller, make_feature_source
+from server.sim.live import LIVE_FIELDS, jsonable_change, validate_live_change
 from server.sim.plant import Plant
 from server.sim.summary import summarize, wall_timing
+from server.sim.types import Command, Event, RunResult, RunStatus, Snapshot
 
-CAMERA = "hand_camera"
-TARGET_SITE = "target_marker"
-
-EndStatus = Literal["finished", "stopped", "failed"]
+__all__ = [
+    "CAMERA",
+    "LIVE_FIELDS",
+    "TARGET_SITE",
+    "TIMING_CYCLES",
+    "Command",
+    "Event",
+    "RunResult",
+    "RunStatus",
+    "ServoRun",
+    "Snapshot",
+    "make_controller",
+    "make_feature_source",
+    "validate_live_change",
+]
 
 TIMING_CYCLES = 36_000
 """Most recent cycles whose wall-clock timing the summary reports (~20 min real time)."""
@@ -50,145 +58,6 @@ class _WallTimes:
     def values(self) -> np.ndarray:
         """The recorded durations (not in time order once the ring has wrapped)."""
         return self._buf[: min(self._n, self._buf.size)]
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """The latest cycle, published for the live view and the API (read-only arrays).
-
-    Attributes:
-        k: cycle index; t_s: simulated time [s].
-        theta_deg: all 7 joint angles [deg]; tau_Nm: all 7 torques [N·m].
-        qpos: MuJoCo qpos (for drawing the arm); x_px, xd_px, e_px: features [px].
-        tracked_xy_px / truth_xy_px: measured and projected (u, v) point [px].
-        jhat, jtrue: Ĵ and the true Jacobian, (m, n) [px/deg]; phi: Φ (n, n).
-        u_deg: command (n,) [deg]; track_score: tracker score [-].
-        image: latest hand image (H, W, 3) uint8, or None.
-    """
-
-    k: int
-    t_s: float
-    theta_deg: np.ndarray
-    tau_Nm: np.ndarray
-    qpos: np.ndarray
-    x_px: np.ndarray
-    xd_px: np.ndarray
-    e_px: np.ndarray
-    tracked_xy_px: np.ndarray
-    truth_xy_px: np.ndarray
-    jhat: np.ndarray
-    jtrue: np.ndarray
-    phi: np.ndarray
-    u_deg: np.ndarray
-    track_score: float
-    image: np.ndarray | None
-    active_joints: tuple[int, ...] = ()
-    joint_ranges_deg: dict[str, tuple[float, float]] = field(default_factory=dict)
-    alpha: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gain: float = 0.0
-
-
-@dataclass(frozen=True)
-class Event:
-    """A timestamped change applied at a cycle boundary."""
-
-    t_s: float
-    kind: str
-    payload: dict[str, Any]
-
-
-@dataclass
-class RunResult:
-    """How a run ended and what it recorded."""
-
-    status: EndStatus
-    reason: str | None
-    columns: list[str]
-    rows: np.ndarray
-    events: list[Event]
-    summary: dict[str, Any]
-
-
-@dataclass(frozen=True)
-class Command:
-    """A change requested from another thread, applied at the next cycle.
-
-    kinds: ``set`` (payload: any of gain, alpha, target, joint_ranges_deg,
-    strict_limits), ``stop``, ``pause``, ``resume``.
-    """
-
-    kind: Literal["set", "stop", "pause", "resume"]
-    payload: dict[str, Any] = field(default_factory=dict)
-
-
-LIVE_FIELDS = ("gain", "alpha", "target", "joint_ranges_deg", "strict_limits")
-"""RunConfig fields that may change while a run is running."""
-
-
-def validate_live_change(config: RunConfig, changes: dict[str, Any]) -> RunConfig:
-    """Return ``config`` with ``changes`` applied, validated as a whole.
-
-    Raises:
-        ValueError: a field that cannot change live (named), or an invalid value
-            (pydantic's ValidationError names the field).
-    """
-    for key in changes:
-        if key not in LIVE_FIELDS:
-            raise ValueError(f"{key}: cannot be changed while a run is running")
-    data = config.model_dump()
-    data.update(changes)
-    new = RunConfig.model_validate(data)
-    new.target.value_px(0.0, [0.0] * len(new.features))  # a schedule the loop can evaluate
-    return new
-
-
-def make_feature_source(config: RunConfig) -> FeatureSource:
-    """The feature source named by ``config.feature_source``."""
-    w, h = config.image_width_px, config.image_height_px
-    if config.feature_source == "projection":
-        return ProjectionSource(
-            CAMERA, TARGET_SITE, w, h, config.noise_px, config.latency_frames, config.seed
-        )
-    t = config.tracker
-    return VisionSource(
-        CAMERA,
-        TARGET_SITE,
-        w,
-        h,
-        t.template_size_px,
-        t.search_margin_px,
-        t.lost_threshold,
-        config.noise_px,
-        config.latency_frames,
-        config.seed,
-    )
-
-
-def make_controller(config: RunConfig) -> ServoController:
-    """The core controller built from a config (the controller sees nothing else)."""
-    W = None if config.W_diag is None else np.diag(config.W_diag)
-    est = JacobianEstimator(
-        np.array(config.J0),
-        rho=config.rho,
-        W=W,
-        mode=config.estimator,
-        forgetting=config.forgetting,
-    )
-    return ServoController(
-        est,
-        gain=config.gain,
-        alpha=config.alpha,
-        joint_ranges_deg=_ranges(config),
-        eps2=config.eps2,
-        eps3=config.eps3,
-        epsilon=config.epsilon,
-        phi2_cap=config.phi2_cap,
-        strict_limits=config.strict_limits,
-    )
-
-
-def _ranges(config: RunConfig) -> list[tuple[float, float] | None]:
-    return [config.joint_ranges_deg.get(name) for name in config.active_joint_names]
 
 
 class ServoRun:
@@ -264,7 +133,7 @@ class ServoRun:
         events: list[Event] = []
         rows: list[np.ndarray] = []
         flushed = 0
-        status: EndStatus = "finished"
+        status = RunStatus.FINISHED
         reason: str | None = None
         wall0 = time.perf_counter()
         try:
@@ -272,13 +141,13 @@ class ServoRun:
             controller = make_controller(cfg)
             source = make_feature_source(cfg)
         except (ValueError, RuntimeError) as exc:
-            return self._result("failed", f"setup failed: {exc}", [], events, wall0)
+            return self._result(RunStatus.FAILED, f"setup failed: {exc}", [], events, wall0)
         try:
             source.reset(plant.model, plant.data)
         except (ValueError, RuntimeError) as exc:
             source.close()
-            return self._result("failed", f"setup failed: {exc}", [], events, wall0)
-        cycle = _Cycle(cfg, plant, controller, source)
+            return self._result(RunStatus.FAILED, f"setup failed: {exc}", [], events, wall0)
+        cycle = Cycle(config=cfg, plant=plant, controller=controller, source=source)
         wall0 = time.perf_counter()  # the run's wall time excludes set-up (renderer, model)
         self.started.set()
         last_flush = time.perf_counter()
@@ -289,7 +158,7 @@ class ServoRun:
             while k < cfg.n_cycles:
                 stop = self._apply_inbox(cycle, events, k * cfg.control_period_s)
                 if stop:
-                    status, reason = "stopped", "stopped by request"
+                    status, reason = RunStatus.STOPPED, "stopped by request"
                     break
                 if self._paused:
                     time.sleep(0.01)
@@ -306,7 +175,7 @@ class ServoRun:
                 if self._on_snapshot is not None:
                     self._on_snapshot(snap)
                 if lost is not None:
-                    status, reason = "failed", lost
+                    status, reason = RunStatus.FAILED, lost
                     break
                 k += 1
                 if self._progress is not None:
@@ -324,9 +193,12 @@ class ServoRun:
                         time.sleep(delay)
         except CoreError as exc:
             t_fail = k * cfg.control_period_s
-            status, reason = "failed", f"numerical failure at t={t_fail:.3f} s: {exc}"
+            status, reason = RunStatus.FAILED, f"numerical failure at t={t_fail:.3f} s: {exc}"
         except Exception as exc:  # a bug or a MuJoCo error: end cleanly, keep the data
-            status, reason = "failed", f"internal error at cycle {k}: {type(exc).__name__}: {exc}"
+            status, reason = (
+                RunStatus.FAILED,
+                f"internal error at cycle {k}: {type(exc).__name__}: {exc}",
+            )
         finally:
             source.close()
         if self._on_samples is not None and len(rows) > flushed:
@@ -338,7 +210,7 @@ class ServoRun:
 
     def _result(
         self,
-        status: EndStatus,
+        status: RunStatus,
         reason: str | None,
         rows: list[np.ndarray],
         events: list[Event],
@@ -346,14 +218,18 @@ class ServoRun:
     ) -> RunResult:
         self.wall_time_s = time.perf_counter() - wall0
         data = np.array(rows) if rows else np.zeros((0, len(self.columns)))
-        summary = summarize(self.config, self.columns, data)
-        summary["wall_time_s"] = self.wall_time_s
         sim_s = len(rows) * self.config.control_period_s
-        summary["realtime_factor"] = sim_s / self.wall_time_s if self.wall_time_s > 0 else None
-        summary.update(wall_timing(self._period_s.values(), self._busy_s.values()))
+        timing = wall_timing(self._period_s.values(), self._busy_s.values())
+        summary = summarize(self.config, self.columns, data).model_copy(
+            update={
+                "wall_time_s": self.wall_time_s,
+                "realtime_factor": sim_s / self.wall_time_s if self.wall_time_s > 0 else None,
+                **timing,
+            }
+        )
         return RunResult(status, reason, self.columns, data, events, summary)
 
-    def _apply_inbox(self, cycle: _Cycle, events: list[Event], t: float) -> bool:
+    def _apply_inbox(self, cycle: Cycle, events: list[Event], t: float) -> bool:
         """Apply queued commands before the cycle at simulated time ``t`` [s].
 
         Each applied command is recorded at ``t``: the first row it acts on. Returns True
@@ -368,176 +244,20 @@ class ServoRun:
                 self._record(events, Event(t, "stop", {}))
                 return True
             if cmd.kind in ("pause", "resume"):
-                self._paused = cmd.kind == "pause"
-                self._record(events, Event(t, cmd.kind, {}))
+                pause = cmd.kind == "pause"
+                if pause != self._paused:  # pausing a paused run changes nothing: no event
+                    self._paused = pause
+                    self._record(events, Event(t, cmd.kind, {}))
             else:
                 try:
                     cycle.apply(cmd.payload)
                 except (ValueError, CoreError) as exc:
                     self._record(events, Event(t, "rejected", {"error": str(exc)}))
                 else:
-                    self._record(events, Event(t, "set", _jsonable(cmd.payload)))
+                    self._record(events, Event(t, "set", jsonable_change(cmd.payload)))
                     self.config = cycle.config
 
     def _record(self, events: list[Event], event: Event) -> None:
         events.append(event)
         if self._on_event is not None:
             self._on_event(event)
-
-
-def _jsonable(payload: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in payload.items():
-        out[key] = value.model_dump() if isinstance(value, Target) else value
-    return out
-
-
-class _Cycle:
-    """The per-cycle work, owned by the run's thread."""
-
-    def __init__(
-        self,
-        config: RunConfig,
-        plant: Plant,
-        controller: ServoController,
-        source: FeatureSource,
-    ) -> None:
-        self.config = config
-        self.plant = plant
-        self.controller = controller
-        self.source = source
-        self.axes = [0 if f == "u" else 1 for f in config.features]
-        self.active_idx = [j - 1 for j in config.active_joints]
-        self.dofs = [plant.joint_dof(j) for j in config.active_joints]
-        self.t_s = 0.0
-        self.initial_px: list[float] | None = None
-
-    def apply(self, changes: dict[str, Any]) -> None:
-        new = validate_live_change(self.config, changes)
-        if "gain" in changes:
-            self.controller.set_gain(new.gain)
-        if "alpha" in changes:
-            self.controller.set_alpha(new.alpha)
-        if "joint_ranges_deg" in changes:
-            self.controller.set_joint_ranges(_ranges(new))
-        if "strict_limits" in changes:
-            self.controller.strict_limits = new.strict_limits
-        self.config = new
-
-    def step(self, k: int, *, want_image: bool) -> tuple[np.ndarray, Snapshot, str | None]:
-        cfg, plant = self.config, self.plant
-        m, d = plant.model, plant.data
-        self.t_s = k * cfg.control_period_s
-        mujoco.mj_forward(m, d)
-        fo: FeatureObservation = self.source.observe(m, d)
-        x = fo.xy_px[self.axes]
-        if self.initial_px is None:
-            self.initial_px = [float(v) for v in fo.truth_xy_px[self.axes]]
-        xd = np.array(cfg.target.value_px(self.t_s, self.initial_px))
-        theta = plant.theta_deg()
-        tau = plant.tau_Nm()
-        try:
-            jtrue = image_jacobian_px_per_deg(
-                m, d, CAMERA, TARGET_SITE, self.dofs, cfg.image_width_px, cfg.image_height_px
-            )[self.axes]
-        except ValueError:  # the marker is behind the camera: no ground truth
-            jtrue = np.full((len(self.axes), len(self.dofs)), np.nan)
-        track_err = float(np.linalg.norm(fo.xy_px - fo.truth_xy_px))
-        lost: str | None = None
-        if fo.lost or not np.all(np.isfinite(x)):
-            lost = (
-                f"target lost at t={self.t_s:.3f} s (tracker score {fo.score:.3f}, "
-                f"threshold {cfg.tracker.lost_threshold})"
-            )
-            rec = None
-        else:
-            obs = Observation(
-                features_px=x,
-                target_px=xd,
-                theta_deg=theta[self.active_idx],
-                tau_Nm=tau[self.active_idx],
-                period_s=cfg.control_period_s,
-            )
-            rec = self.controller.step(obs)
-        n = len(self.active_idx)
-        u_sent = self._sent(rec) if rec is not None else np.zeros(n)
-        row = self._row(k, x, xd, theta, tau, rec, u_sent, jtrue, fo.score, track_err)
-        snap = Snapshot(
-            k=k,
-            t_s=self.t_s,
-            theta_deg=theta,
-            tau_Nm=tau,
-            qpos=d.qpos.copy(),
-            x_px=x,
-            xd_px=xd,
-            e_px=x - xd,
-            tracked_xy_px=fo.xy_px.copy(),
-            truth_xy_px=fo.truth_xy_px.copy(),
-            jhat=rec.jhat if rec is not None else np.full((len(x), n), np.nan),
-            jtrue=jtrue,
-            phi=rec.phi if rec is not None else np.full((n, n), np.nan),
-            u_deg=u_sent,
-            track_score=fo.score,
-            image=fo.image if want_image else None,
-            active_joints=tuple(cfg.active_joints),
-            joint_ranges_deg=dict(cfg.joint_ranges_deg),
-            alpha=cfg.alpha,
-            gain=cfg.gain,
-        )
-        if rec is not None:
-            plant.command_velocity(u_sent / cfg.control_period_s)
-            plant.advance(cfg.control_period_s)
-        return row, snap, lost
-
-    def _sent(self, rec: StepRecord) -> np.ndarray:
-        """The displacement the servos can execute this period [deg] (velocity limits).
-
-        When a limit clips the controller's u, the controller is told, so the next Ĵ
-        update and Φ2's direction use the motion actually commanded.
-        """
-        T = self.config.control_period_s
-        cap = self.plant.velocity_limit_deg_s()[self.active_idx] * T
-        sent = np.clip(rec.u_deg, -cap, cap)
-        if not np.array_equal(sent, rec.u_deg):
-            self.controller.replace_last_command(sent)
-        return sent
-
-    def _row(
-        self,
-        k: int,
-        x: np.ndarray,
-        xd: np.ndarray,
-        theta: np.ndarray,
-        tau: np.ndarray,
-        rec: StepRecord | None,
-        u_sent: np.ndarray,
-        jtrue: np.ndarray,
-        score: float,
-        track_err: float,
-    ) -> np.ndarray:
-        n = len(self.active_idx)
-        parts: list[Any] = [[k, self.t_s]]
-        parts.append(np.column_stack([x, xd, x - xd]).ravel())
-        parts.append(np.column_stack([theta, tau]).ravel())
-        if rec is None:
-            parts += [np.full(n, np.nan), np.full(len(x) * n, np.nan)]
-        else:
-            parts += [u_sent, rec.jhat.ravel()]
-        parts.append(jtrue.ravel())
-        parts.append(np.full(n * n, np.nan) if rec is None else rec.phi.ravel())
-        parts.append([score, track_err])
-        return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts])
-
-
-__all__ = [
-    "JOINT_NAMES",
-    "LIVE_FIELDS",
-    "Command",
-    "Event",
-    "RunResult",
-    "ServoRun",
-    "Snapshot",
-    "make_controller",
-    "make_feature_source",
-    "validate_live_change",
-]

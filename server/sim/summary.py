@@ -1,17 +1,137 @@
-"""The summary of a run, computed from its sample rows (the same for CLI, API and report)."""
+"""The summary of a run, computed from its sample rows (the same for CLI, API and report).
+
+:class:`RunSummary` is the one typed form: every field names its unit in its description
+(the API's OpenAPI schema shows them), per-joint values are keyed by joint name (the run's
+active joints, or all 7 where that is said), per-feature values by feature name.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
+from server.sim.columns import SampleTable
 from server.sim.config import JOINT_NAMES, RunConfig
 
+__all__ = [
+    "JointRangeUse",
+    "RunSummary",
+    "motion_shares",
+    "range_use",
+    "settle_time_s",
+    "summarize",
+    "wall_timing",
+]
 
-def _col(columns: list[str], rows: np.ndarray, name: str) -> np.ndarray:
-    return rows[:, columns.index(name)]
+_PER_ACTIVE = "per active joint, keyed by joint name"
+
+
+class JointRangeUse(BaseModel):
+    """How one joint used its Φ2 range over a run."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    range_deg: tuple[float, float] = Field(description="The range (low, high) [deg]")
+    min_reached_deg: float = Field(description="Smallest angle reached [deg]")
+    max_reached_deg: float = Field(description="Largest angle reached [deg]")
+    samples_outside: int = Field(description="Samples with the angle outside the range [-]")
+    max_excursion_deg: float = Field(
+        description="Largest distance beyond the range, 0 if it never left it [deg]"
+    )
+
+
+class RunSummary(BaseModel):
+    """Summary numbers of a run; each field's description gives its unit.
+
+    A run with no samples has ``n_samples = 0`` and None / empty values elsewhere.
+    ``motion_share`` of a joint is None when no joint moved (the share is undefined).
+    """
+
+    model_config = ConfigDict(extra="ignore")
+
+    n_samples: int = Field(default=0, description="Sample rows, one per control cycle [-]")
+    features: list[str] = Field(
+        default_factory=list, description="The run's features in order, 'u' | 'v' (m of them)"
+    )
+    joints: list[str] = Field(
+        default_factory=list, description="The run's active joints in order (n of them)"
+    )
+    sim_time_s: float | None = Field(default=None, description="Simulated time covered [s]")
+    final_error_px: float | None = Field(
+        default=None, description="Largest |e| over the features at the last sample [px]"
+    )
+    final_abs_error_px: dict[str, float] = Field(
+        default_factory=dict, description="|e| at the last sample per feature, keyed 'u'/'v' [px]"
+    )
+    settle_time_s: float | None = Field(
+        default=None,
+        description="Time after the last target change from which every |e| stays below "
+        "settle_tolerance_px [s]; None if it never settles",
+    )
+    total_motion_deg: dict[str, float] = Field(
+        default_factory=dict, description=f"Commanded motion Σ|u| {_PER_ACTIVE} [deg]"
+    )
+    motion_share: dict[str, float | None] = Field(
+        default_factory=dict,
+        description=f"Share of the commanded motion Σ|u| {_PER_ACTIVE} [-]; None when "
+        "nothing moved",
+    )
+    measured_motion_deg: dict[str, float] = Field(
+        default_factory=dict, description=f"Measured motion Σ|Δθ| {_PER_ACTIVE} [deg]"
+    )
+    measured_motion_share: dict[str, float | None] = Field(
+        default_factory=dict,
+        description=f"Share of the measured motion Σ|Δθ| {_PER_ACTIVE} [-]; None when "
+        "nothing moved",
+    )
+    joint_ranges: dict[str, JointRangeUse] = Field(
+        default_factory=dict, description="Use of each Φ2 range, keyed by joint name [deg]"
+    )
+    peak_abs_tau_Nm: dict[str, float] = Field(
+        default_factory=dict, description="Largest |τ| of each of the 7 joints, by name [N·m]"
+    )
+    rms_track_err_px: float | None = Field(
+        default=None, description="RMS distance tracked vs projected point [px]"
+    )
+    wall_time_s: float | None = Field(
+        default=None, description="Wall time of the run, set-up excluded [s]"
+    )
+    realtime_factor: float | None = Field(
+        default=None, description="Simulated time / wall time [-]"
+    )
+
+    control_period_ms_mean: float | None = Field(
+        default=None, description="Mean wall time between cycle starts, pauses excluded [ms]"
+    )
+    control_period_ms_p50: float | None = Field(
+        default=None, description="Median wall time between cycle starts [ms]"
+    )
+    control_period_ms_p95: float | None = Field(
+        default=None, description="95th percentile of the wall time between cycle starts [ms]"
+    )
+    control_period_ms_p99: float | None = Field(
+        default=None, description="99th percentile of the wall time between cycle starts [ms]"
+    )
+    control_period_ms_max: float | None = Field(
+        default=None, description="Longest wall time between cycle starts [ms]"
+    )
+    cycle_wall_ms_mean: float | None = Field(
+        default=None, description="Mean wall time a cycle worked (start to its sleep) [ms]"
+    )
+    cycle_wall_ms_p50: float | None = Field(
+        default=None, description="Median wall time a cycle worked [ms]"
+    )
+    cycle_wall_ms_p95: float | None = Field(
+        default=None, description="95th percentile of the wall time a cycle worked [ms]"
+    )
+    cycle_wall_ms_p99: float | None = Field(
+        default=None, description="99th percentile of the wall time a cycle worked [ms]"
+    )
+    cycle_wall_ms_max: float | None = Field(
+        default=None, description="Longest wall time a cycle worked [ms]"
+    )
 
 
 def settle_time_s(t: np.ndarray, err: np.ndarray, since_s: float, tol_px: float) -> float | None:
@@ -32,64 +152,65 @@ def settle_time_s(t: np.ndarray, err: np.ndarray, since_s: float, tol_px: float)
     return float(t[after][last_bad + 1] - since_s)
 
 
-def summarize(config: RunConfig, columns: list[str], rows: np.ndarray) -> dict[str, Any]:
-    """Summary numbers of a run; every key names its unit.
+def motion_shares(motion_deg: Mapping[str, float]) -> dict[str, float | None]:
+    """Each joint's share of the total motion [-]; None for all when nothing moved."""
+    total = sum(motion_deg.values())
+    return {k: (v / total if total > 0 else None) for k, v in motion_deg.items()}
 
-    Keys: ``n_samples``, ``sim_time_s``, ``final_error_px``, ``settle_time_s`` (after the
-    last target change; None if not settled), ``motion_share`` and ``total_motion_deg``
-    per active joint (share of the commanded Σ|u|), ``measured_motion_share`` and
-    ``measured_motion_deg`` (the same from the measured Σ|Δθ|), ``joint_ranges`` per ranged
-    joint (min/max reached [deg], samples outside, largest excursion [deg]),
-    ``peak_abs_tau_Nm`` per joint, ``rms_track_err_px`` (tracked vs projected point).
-    """
-    out: dict[str, Any] = {"n_samples": int(rows.shape[0])}
-    if rows.shape[0] == 0:
-        return out
-    m = len(config.features)
-    t = _col(columns, rows, "t_s")
-    out["sim_time_s"] = float(t[-1] + config.control_period_s)
-    e = np.column_stack([_col(columns, rows, f"e_{i}_px") for i in range(1, m + 1)])
-    err = np.abs(e).max(axis=1)
-    out["final_error_px"] = float(err[-1])
-    out["settle_time_s"] = settle_time_s(
-        t, err, config.target.change_times_s()[-1], config.settle_tolerance_px
+
+def range_use(theta_deg: np.ndarray, lo: float, hi: float) -> JointRangeUse:
+    """How a joint's angles [deg] (one per sample, at least one) used the range (lo, hi)."""
+    excursion = np.maximum(lo - theta_deg, theta_deg - hi)
+    return JointRangeUse(
+        range_deg=(lo, hi),
+        min_reached_deg=float(theta_deg.min()),
+        max_reached_deg=float(theta_deg.max()),
+        samples_outside=int(np.sum(excursion > 0)),
+        max_excursion_deg=float(max(0.0, excursion.max())),
     )
-    moves = {}
-    for j, name in zip(config.active_joints, config.active_joint_names, strict=True):
-        u = _col(columns, rows, f"u_{j}_deg")
-        moves[name] = float(np.nansum(np.abs(u)))
-    total = sum(moves.values())
-    out["total_motion_deg"] = moves
-    out["motion_share"] = {k: (v / total if total > 0 else 0.0) for k, v in moves.items()}
-    measured = {}
-    for j, name in zip(config.active_joints, config.active_joint_names, strict=True):
-        theta = _col(columns, rows, f"theta_{j}_deg")
-        measured[name] = float(np.abs(np.diff(theta)).sum())
-    total_measured = sum(measured.values())
-    out["measured_motion_deg"] = measured
-    out["measured_motion_share"] = {
-        k: (v / total_measured if total_measured > 0 else 0.0) for k, v in measured.items()
-    }
-    ranges = {}
-    for name, (lo, hi) in config.joint_ranges_deg.items():
-        theta = _col(columns, rows, f"theta_{JOINT_NAMES.index(name) + 1}_deg")
-        excursion = np.maximum(lo - theta, theta - hi)
-        ranges[name] = {
-            "range_deg": [lo, hi],
-            "min_reached_deg": float(theta.min()),
-            "max_reached_deg": float(theta.max()),
-            "samples_outside": int(np.sum(excursion > 0)),
-            "max_excursion_deg": float(max(0.0, excursion.max())),
-        }
-    out["joint_ranges"] = ranges
-    out["peak_abs_tau_Nm"] = {
-        name: float(np.abs(_col(columns, rows, f"tau_{j + 1}_Nm")).max())
-        for j, name in enumerate(JOINT_NAMES)
-    }
-    track = _col(columns, rows, "track_err_px")
-    track = track[np.isfinite(track)]
-    out["rms_track_err_px"] = float(np.sqrt(np.mean(track**2))) if track.size else None
-    return out
+
+
+def summarize(config: RunConfig, columns: Sequence[str], rows: np.ndarray) -> RunSummary:
+    """The summary of a run's sample rows (no wall timing: :class:`ServoRun` adds it)."""
+    s = SampleTable(columns, rows)
+    features: list[str] = list(config.features)
+    joints = list(config.active_joint_names)
+    if s.n == 0:
+        return RunSummary(n_samples=0, features=features, joints=joints)
+    t = s["t_s"]
+    e = np.abs(s.e_px())
+    err = e.max(axis=1)
+    active = list(zip(config.active_joints, config.active_joint_names, strict=True))
+    moves = {name: float(np.nansum(np.abs(s.u_deg(j)))) for j, name in active}
+    measured = {name: float(np.abs(np.diff(s.theta_deg(j))).sum()) for j, name in active}
+    return RunSummary(
+        n_samples=s.n,
+        features=features,
+        joints=joints,
+        sim_time_s=float(t[-1] + config.control_period_s),
+        final_error_px=float(err[-1]),
+        final_abs_error_px={f: float(v) for f, v in zip(config.features, e[-1], strict=True)},
+        settle_time_s=settle_time_s(
+            t, err, config.target.change_times_s()[-1], config.settle_tolerance_px
+        ),
+        total_motion_deg=moves,
+        motion_share=motion_shares(moves),
+        measured_motion_deg=measured,
+        measured_motion_share=motion_shares(measured),
+        joint_ranges={
+            name: range_use(s.theta_deg(JOINT_NAMES.index(name) + 1), lo, hi)
+            for name, (lo, hi) in config.joint_ranges_deg.items()
+        },
+        peak_abs_tau_Nm={
+            name: float(np.abs(s.tau_Nm(j)).max()) for j, name in enumerate(JOINT_NAMES, 1)
+        },
+        rms_track_err_px=_rms(s["track_err_px"]),
+    )
+
+
+def _rms(values: np.ndarray) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(finite**2))) if finite.size else None
 
 
 def wall_timing(

@@ -38,22 +38,6 @@ def feature_axes(features: Sequence[str]) -> list[int]:
     return [0 if f == "u" else 1 for f in features]
 
 
-def infer_axes(snap: Snapshot) -> list[int]:
-    """The feature axes of a snapshot whose config is unknown, from ``x_px`` vs the tracked point.
-
-    ``x_px`` is the tracked (u, v) restricted to the features, so each feature
-    equals one coordinate; ties (u = v) resolve to ``v``, the presets' feature.
-    """
-    axes: list[int] = []
-    for i, x in enumerate(np.asarray(snap.x_px, dtype=float)):
-        if len(snap.x_px) == 2:
-            axes.append(i)
-            continue
-        u, v = snap.tracked_xy_px
-        axes.append(0 if abs(x - u) < abs(x - v) else 1)
-    return axes
-
-
 def desired_point_px(
     tracked_xy_px: np.ndarray, xd_px: np.ndarray, axes: Sequence[int]
 ) -> np.ndarray:

@@ -11,7 +11,7 @@ import viser
 from viser import uplot
 
 from server.sim.config import JOINT_NAMES
-from server.sim.run import Snapshot
+from server.sim.types import Snapshot
 
 __all__ = [
     "History",
@@ -49,17 +49,12 @@ class PlotLayout:
     features: tuple[str, ...] = ()
 
     @classmethod
-    def of(cls, snap: Snapshot, axes: Sequence[int] | None = None) -> PlotLayout:
-        """The layout of a snapshot whose features lie on image ``axes`` (0 = u, 1 = v)."""
-        joints = tuple(int(j) for j in snap.active_joints) or tuple(
-            range(1, 1 + np.asarray(snap.jhat).shape[1])
-        )
+    def of(cls, snap: Snapshot) -> PlotLayout:
+        """The layout of a snapshot (its features and active joints travel in it)."""
+        joints = tuple(int(j) for j in snap.active_joints)
         names = snap.joint_ranges_deg
         ranged = tuple(j for j in joints if JOINT_NAMES[j - 1] in names)
-        m = len(snap.x_px)
-        if axes is None or len(axes) != m:
-            axes = list(range(m)) if m == 2 else [1] * m
-        return cls(joints, m, ranged, tuple(FEATURE_NAMES[a] for a in axes))
+        return cls(joints, len(snap.features), ranged, tuple(snap.features))
 
     def feature_names(self) -> list[str]:
         """Feature names for labels (u, v; x when unknown)."""

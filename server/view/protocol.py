@@ -6,7 +6,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from server.sim.config import RunConfig
-from server.sim.run import Snapshot
+from server.sim.types import Snapshot
 
 __all__ = ["RunManagerLike"]
 

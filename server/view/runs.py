@@ -6,7 +6,7 @@ import threading
 from dataclasses import dataclass
 
 from server.sim.config import RunConfig
-from server.sim.run import Snapshot
+from server.sim.types import Snapshot
 from server.view.protocol import RunManagerLike
 
 __all__ = ["LIVE_STATUSES", "RunCatalog", "RunState", "button_states"]

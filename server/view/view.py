@@ -24,7 +24,7 @@ from server.sim.run import CAMERA, Snapshot
 from server.view.geoms import body_poses
 from server.view.guard import HandshakeGate, MessageFilter, ViewAccess, install_message_filter
 from server.view.gui import ControlPanel
-from server.view.images import annotate, feature_axes, infer_axes, placeholder_image
+from server.view.images import annotate, placeholder_image
 from server.view.lock import ControlLock
 from server.view.plots import History, LivePlots, PlotLayout
 from server.view.protocol import RunManagerLike
@@ -213,7 +213,6 @@ class LiveView:
         self._last_snap: Snapshot | None = None
         self._last_image_snap: Snapshot | None = None
         self._state = RunState()
-        self._axes: list[int] | None = None
         self.pose_rate = RateMeter(RATE_WINDOW_S)
         self.image_rate = RateMeter(RATE_WINDOW_S)
         self.frame_rate = RateMeter(RATE_WINDOW_S)
@@ -260,7 +259,7 @@ class LiveView:
             assert snap is not None
             self.snapshot_rate.tick(now)
             self._last_snap = snap
-            layout = PlotLayout.of(snap, self._axes)
+            layout = PlotLayout.of(snap)
             if self.plots.layout != layout:
                 self.history.clear()
                 self.plots.ensure(layout)
@@ -284,7 +283,6 @@ class LiveView:
         if run_id != self._followed:
             self._followed = run_id
             self._last_snap = self._last_image_snap = None
-            self._axes = None
             self.history.clear()
         if run_id is None:
             self._state = RunState()
@@ -304,8 +302,6 @@ class LiveView:
             status = "queued"
         else:
             status = "paused" if m.is_paused(run_id) else "running"
-        if self._axes is None and snap is not None:
-            self._axes = feature_axes(config.features) if config is not None else infer_axes(snap)
         self._state = RunState(run_id, status, snap, config, preset)
         return self._state
 
@@ -338,8 +334,7 @@ class LiveView:
             return
         self._last_image_snap = snap
         image = np.asarray(snap.image)
-        axes = self._axes if self._axes is not None else infer_axes(snap)
-        self.image.image = annotate(image, snap, axes)
+        self.image.image = annotate(image, snap, snap.feature_axes)
         self.scene.set_camera_image(image)
         self.image_rate.tick(now)
 

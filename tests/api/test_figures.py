@@ -25,7 +25,8 @@ from server.figures import (
     run_figure,
 )
 from server.sim.config import RunConfig, preset
-from server.sim.run import RunResult, ServoRun
+from server.sim.run import ServoRun
+from server.sim.types import RunResult
 from server.store import RunStore
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.sim.run import Snapshot
+from server.sim.types import Snapshot
 
 
 def snap(t_s: float = 0.0, **changes: object) -> Snapshot:
     base: dict[str, object] = dict(
         k=round(t_s / 0.034),
         t_s=t_s,
+        features=("v",),
         theta_deg=np.array([0.0, 30.0, 0.0, 10.0, 0.0, 50.0, 0.0]),
         tau_Nm=np.arange(7, dtype=float),
         qpos=np.zeros(7),

@@ -9,7 +9,9 @@ from types import SimpleNamespace
 from typing import Any
 
 from server.sim.config import RunConfig, preset
-from server.sim.run import Command, Event, ServoRun, Snapshot, validate_live_change
+from server.sim.live import validate_live_change
+from server.sim.run import ServoRun
+from server.sim.types import Command, Event, Snapshot
 
 
 class FakeRunNotRunningError(RuntimeError):

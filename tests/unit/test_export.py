@@ -20,12 +20,17 @@ from server.export import (
     column_unit,
     column_units,
     iter_csv_chunks,
+    run_meta,
     to_csv_bytes,
     to_json_bytes,
     to_jsonable,
     to_npz_bytes,
     write_run_files,
 )
+from server.sim.columns import sample_columns
+from server.sim.config import preset
+from server.sim.summary import RunSummary, summarize
+from server.sim.types import Event, RunStatus
 
 COLS = ["k", "t_s", "e_u_px", "q1_deg", "tau1_Nm", "Jhat_0_0", "Phi_3", "track_score"]
 META: dict[str, Any] = {
@@ -220,3 +225,49 @@ def test_to_jsonable() -> None:
     assert to_jsonable(value) == {"1": [1.5, [2]], "a": [1.0, None], "b": None}
     with pytest.raises(TypeError):
         to_jsonable({"x": object()})
+
+
+def test_run_meta_is_the_one_run_document() -> None:
+    """Typed run objects and their stored JSON forms give the same document."""
+    cfg = preset("case3")
+    summary = summarize(cfg, sample_columns(cfg), np.zeros((0, len(sample_columns(cfg)))))
+    summary = summary.model_copy(update={"final_error_px": math.nan, "motion_share": {"s2": None}})
+    events = [Event(0.5, "set", {"gain": 0.1}), Event(1.0, "stop", {})]
+    typed = run_meta(
+        run="case3",
+        config=cfg,
+        status=RunStatus.STOPPED,
+        reason="stopped by request",
+        summary=summary,
+        events=events,
+    )
+    stored_events = [
+        {"seq": 0, "t_s": 0.5, "wall_time": "2025-01-31T12:00:00.000000Z", "kind": "set",
+         "payload": {"gain": 0.1}},
+        {"seq": 1, "t_s": 1.0, "wall_time": "2025-01-31T12:00:01.000000Z", "kind": "stop",
+         "payload": {}},
+    ]  # fmt: skip
+    stored = run_meta(
+        run="case3",
+        config=cfg.model_dump(mode="json"),
+        status="stopped",
+        reason="stopped by request",
+        summary=json.loads(json.dumps(summary.model_dump(mode="json"))),
+        events=stored_events,
+    )
+    assert list(typed) == ["run", "config", "status", "reason", "summary", "events"]
+    assert typed["status"] == "stopped" and typed["config"] == cfg.model_dump(mode="json")
+    assert typed["summary"]["final_error_px"] is None  # NaN: strict JSON
+    assert typed["summary"]["motion_share"] == {"s2": None}
+    assert [e["kind"] for e in typed["events"]] == ["set", "stop"]
+    assert typed["events"][0] == {
+        "seq": 0, "t_s": 0.5, "wall_time": None, "kind": "set", "payload": {"gain": 0.1}
+    }  # fmt: skip
+    for e in stored["events"]:
+        e["wall_time"] = None
+    assert stored == typed
+    doc = _strict_json(to_json_bytes(typed, COLS, _rows(3)))
+    assert doc["format"] == FORMAT and doc["units"]["t_s"] == "s" and doc["columns"] == COLS
+    assert RunSummary.model_validate(doc["summary"]).motion_share == {"s2": None}
+    with pytest.raises(ValueError):
+        run_meta(config={}, status="paused", reason=None, summary=None, events=[])

@@ -23,6 +23,7 @@ from server.manager import (
     RunNotFound,
     RunNotRunning,
 )
+from server.sim import cycle as cycle_module
 from server.sim import run as run_module
 from server.sim.columns import sample_columns
 from server.sim.config import RunConfig, preset
@@ -206,14 +207,14 @@ def test_status_changes_reach_subscribers_in_order(manager: RunManager) -> None:
 def test_a_crash_inside_a_cycle_fails_the_run_and_keeps_its_data(
     manager: RunManager, store: RunStore, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    original = run_module._Cycle.step
+    original = cycle_module.Cycle.step
 
     def step(self: Any, k: int, *, want_image: bool) -> Any:
         if k == 7:
             raise RuntimeError("boom")
         return original(self, k, want_image=want_image)
 
-    monkeypatch.setattr(run_module._Cycle, "step", step)
+    monkeypatch.setattr(cycle_module.Cycle, "step", step)
     run_id = manager.submit(quick(1.0))
     wait_all(manager, [run_id])
     rec = store.get_run(run_id)

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 import core
-from server.sim import run as run_module
+from server.sim import cycle as cycle_module
 from server.sim.config import preset
-from server.sim.run import Command, ServoRun
+from server.sim.run import ServoRun
+from server.sim.types import Command
 
 
 def quick(name: str = "case2", **overrides: object):
@@ -25,10 +26,10 @@ def quick(name: str = "case2", **overrides: object):
 def test_case2_converges_and_the_wrist_takes_the_task() -> None:
     res = ServoRun(quick("case2")).execute()
     assert res.status == "finished", res.reason
-    assert res.summary["final_error_px"] < 0.5
-    assert res.summary["settle_time_s"] is not None
-    assert res.summary["motion_share"]["w1"] > 0.9
-    assert res.rows.shape == (res.summary["n_samples"], len(res.columns))
+    assert res.summary.final_error_px < 0.5
+    assert res.summary.settle_time_s is not None
+    assert res.summary.motion_share["w1"] > 0.9
+    assert res.rows.shape == (res.summary.n_samples, len(res.columns))
 
 
 def test_rows_follow_the_documented_column_contract() -> None:
@@ -73,7 +74,7 @@ def test_the_controller_is_handed_only_its_observation(monkeypatch: pytest.Monke
     for args, kwargs in seen:
         assert not kwargs and len(args) == 1
         assert type(args[0]) is core.Observation
-    ctl = run_module.make_controller(quick())
+    ctl = cycle_module.make_controller(quick())
 
     def walk(obj: object, depth: int = 0) -> None:
         assert "mujoco" not in type(obj).__module__, type(obj)
@@ -87,7 +88,7 @@ def test_the_controller_is_handed_only_its_observation(monkeypatch: pytest.Monke
 def test_vision_mode_tracks_within_half_a_pixel_of_the_projection() -> None:
     res = ServoRun(quick("case3", feature_source="vision", duration_s=4.0)).execute()
     assert res.status == "finished", res.reason
-    assert res.summary["rms_track_err_px"] < 0.5
+    assert res.summary.rms_track_err_px < 0.5
 
 
 def test_realtime_pace_keeps_the_wall_clock() -> None:
@@ -97,7 +98,7 @@ def test_realtime_pace_keeps_the_wall_clock() -> None:
     res = run.execute()
     wall = time.perf_counter() - t0
     assert res.status == "finished"
-    factor = res.summary["sim_time_s"] / wall
+    factor = res.summary.sim_time_s / wall
     assert abs(factor - 1.0) < 0.05, factor
 
 
@@ -118,7 +119,7 @@ def test_live_gain_change_is_applied_at_a_cycle_boundary_and_recorded() -> None:
     assert ("set", {"gain": 0.2}) in kinds
     assert any(k == "rejected" and "gain" in p["error"] for k, p in kinds)
     assert run.config.gain == 0.2
-    assert 1.0 < res.summary["sim_time_s"] < 3.0
+    assert 1.0 < res.summary.sim_time_s < 3.0
     # the rows themselves use the new K from the event's time on: recover K from
     # u = −J#(Ĵ, Φ) K e in each row
     c, rows = res.columns, res.rows
@@ -151,19 +152,19 @@ def test_a_lost_target_ends_the_run_with_that_reason() -> None:
     run = ServoRun(cfg)
     worker = threading.Thread(target=lambda: setattr(run, "result", run.execute()))
 
-    original = run_module._Cycle.step
+    original = cycle_module.Cycle.step
 
-    def step_then_hide(self: run_module._Cycle, k: int, *, want_image: bool):
+    def step_then_hide(self: cycle_module.Cycle, k: int, *, want_image: bool):
         if k == 10:
             self.plant.set_target_position([0.0, 5.0, 0.2])  # out of view
         return original(self, k, want_image=want_image)
 
-    run_module._Cycle.step = step_then_hide  # type: ignore[method-assign]
+    cycle_module.Cycle.step = step_then_hide  # type: ignore[method-assign]
     try:
         worker.start()
         worker.join(60)
     finally:
-        run_module._Cycle.step = original  # type: ignore[method-assign]
+        cycle_module.Cycle.step = original  # type: ignore[method-assign]
     res = run.result  # type: ignore[attr-defined]
     assert res.status == "failed"
     assert "target lost" in res.reason

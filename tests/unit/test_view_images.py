@@ -13,7 +13,6 @@ from server.view.images import (
     caption,
     desired_point_px,
     feature_axes,
-    infer_axes,
     legend_items,
     placeholder_image,
 )
@@ -31,13 +30,6 @@ def test_the_desired_point_is_the_tracked_point_with_the_features_set() -> None:
     np.testing.assert_allclose(
         desired_point_px(tracked, np.array([10.0, 20.0]), [0, 1]), [10.0, 20.0]
     )
-
-
-def test_axes_are_inferred_from_the_tracked_point() -> None:
-    s = snap(x_px=np.array([120.0]), tracked_xy_px=np.array([160.0, 120.0]))
-    assert infer_axes(s) == [1]
-    s = snap(x_px=np.array([160.0]), tracked_xy_px=np.array([160.0, 120.0]))
-    assert infer_axes(s) == [0]
 
 
 def near(img: np.ndarray, xy: tuple[int, int], rgb: tuple[int, int, int], r: int = 8) -> bool:

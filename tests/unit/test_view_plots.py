@@ -17,7 +17,7 @@ from tests.support.snapshots import snap
 
 
 def test_row_holds_the_plotted_values_by_name() -> None:
-    layout = PlotLayout.of(snap(), axes=[1])
+    layout = PlotLayout.of(snap())
     assert layout == PlotLayout((2, 6), 1, (6,), ("v",))
     cols = layout.columns()
     row = layout.row(snap())
@@ -35,6 +35,7 @@ def test_row_holds_the_plotted_values_by_name() -> None:
 def test_a_snapshot_of_another_shape_is_refused() -> None:
     layout = PlotLayout.of(snap())
     other = snap(
+        features=("u", "v"),
         x_px=np.array([1.0, 2.0]),
         e_px=np.array([1.0, 2.0]),
         xd_px=np.zeros(2),
@@ -42,12 +43,13 @@ def test_a_snapshot_of_another_shape_is_refused() -> None:
         jtrue=np.zeros((2, 2)),
     )
     assert PlotLayout.of(other) != layout
+    assert PlotLayout.of(other).feature_names() == ["u", "v"]
     with pytest.raises(ValueError, match="does not match the plot layout"):
         layout.row(other)
 
 
 def test_plots_show_each_joint_with_its_range_and_the_paper_quantities() -> None:
-    specs = plot_specs(PlotLayout.of(snap(), axes=[1]))
+    specs = plot_specs(PlotLayout.of(snap()))
     titles = [s.title for s in specs]
     assert titles[0] == "S2 angle [deg]"
     assert titles[1] == "W1 angle and its range [deg]"
@@ -103,7 +105,7 @@ def test_live_plots_rebuild_only_for_a_new_layout() -> None:
     try:
         folder = server.gui.add_folder("plots")
         plots = LivePlots(server.gui, folder)
-        layout = PlotLayout.of(snap(), axes=[1])
+        layout = PlotLayout.of(snap())
         assert plots.ensure(layout)
         assert not plots.ensure(layout)
         h = History()
@@ -121,7 +123,7 @@ def test_live_plots_rebuild_only_for_a_new_layout() -> None:
 
 
 def test_range_lines_are_labelled_with_their_values() -> None:
-    layout = PlotLayout.of(snap(), axes=[1])
+    layout = PlotLayout.of(snap())
     w1 = plot_specs(layout)[1]
     assert series_labels(w1, layout.columns(), None) == ["θ W1", "W1 min", "W1 max"]
     row = layout.row(snap())
@@ -134,7 +136,7 @@ def test_live_plots_label_the_range_and_have_dense_y_ticks() -> None:
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         plots = LivePlots(server.gui, server.gui.add_folder("plots"))
-        layout = PlotLayout.of(snap(), axes=[1])
+        layout = PlotLayout.of(snap())
         plots.ensure(layout)
         h = History()
         h.append(0.0, layout.row(snap()))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import threading
 from typing import Annotated, Any, Literal
 
@@ -26,14 +27,25 @@ from server.api.schemas import (
     RunInfo,
     RunList,
     RunState,
-    RunStatus,
     SamplesPage,
 )
 from server.camera_image import camera_png
-from server.export import column_units, iter_csv_chunks, to_json_bytes, to_jsonable, to_npz_bytes
+from server.export import (
+    column_units,
+    iter_csv_chunks,
+    run_meta,
+    to_json_bytes,
+    to_jsonable,
+    to_npz_bytes,
+)
 from server.manager import LimitExceeded, RunManager
 from server.sim.config import RunConfig, preset
+from server.sim.live import LIVE_FIELDS
+from server.sim.summary import RunSummary
+from server.sim.types import RunStatus
 from server.store import RunNotFound, RunRecord, RunStore
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 
@@ -69,23 +81,39 @@ def _stored_config(rec: RunRecord) -> RunConfig | dict[str, Any]:
         return dict(rec.config)
 
 
-def _info(rec: RunRecord, manager: RunManager) -> RunInfo:
-    status, reason = rec.status, rec.reason
-    if status in ("queued", "running") and not manager.is_active(rec.id):
-        unstored = manager.ended_unstored(rec.id)  # e.g. its end hit a full disk
+def _stored_summary(rec: RunRecord) -> RunSummary | None:
+    """The run's summary; None (logged) if a stored one no longer validates."""
+    if rec.summary is None:
+        return None
+    try:
+        return RunSummary.model_validate(rec.summary)
+    except ValidationError:
+        log.warning("run %s: its stored summary does not validate; not shown", rec.id)
+        return None
+
+
+def _status(rec: RunRecord, manager: RunManager) -> tuple[RunStatus, str | None]:
+    """The run's status and reason, including an end the store could not take (full disk)."""
+    if rec.status.active and not manager.is_active(rec.id):
+        unstored = manager.ended_unstored(rec.id)
         if unstored is not None:
-            status, reason = unstored
+            return unstored
+    return rec.status, rec.reason
+
+
+def _info(rec: RunRecord, manager: RunManager) -> RunInfo:
+    status, reason = _status(rec, manager)
     return RunInfo(
         id=rec.id,
         preset=rec.preset,
-        status=status,  # type: ignore[arg-type]
+        status=status,
         created_at=rec.created_at,
         started_at=rec.started_at,
         ended_at=rec.ended_at,
         reason=reason,
         n_samples=rec.n_samples,
         config=_stored_config(rec),
-        summary=to_jsonable(rec.summary),
+        summary=_stored_summary(rec),
     )
 
 
@@ -135,7 +163,7 @@ def create_run(body: RunCreate, manager: ManagerDep, store: StoreDep, response: 
     except LimitExceeded as exc:
         unprocessable(exc, prefix, exc.field)
     response.headers["Location"] = f"/api/runs/{run_id}"
-    return RunCreated(id=run_id, status=_record(store, run_id).status)  # type: ignore[arg-type]
+    return RunCreated(id=run_id, status=_record(store, run_id).status)
 
 
 @router.get("", response_model=RunList, responses={422: _E422}, summary="List runs")
@@ -185,16 +213,12 @@ def get_run(run_id: RunId, store: StoreDep, manager: ManagerDep) -> Any:
 def patch_params(run_id: RunId, body: LiveParams, manager: ManagerDep) -> Any:
     """Validate a live change now; the run applies it at its next cycle and records an event.
 
-    Changeable: gain, alpha, target, joint_ranges_deg, strict_limits. 409 when
-    the run is not running.
+    Changeable: gain, alpha, target, joint_ranges_deg, strict_limits (GET /api/health
+    lists them as ``statuses.live_fields``). 409 when the run is not running.
     """
     changes = body.changes()
     if not changes:
-        unprocessable(
-            ValueError("give at least one of gain, alpha, target, joint_ranges_deg, strict_limits"),
-            ["body"],
-            "",
-        )
+        unprocessable(ValueError(f"give at least one of {', '.join(LIVE_FIELDS)}"), ["body"], "")
     try:
         config = manager.patch(run_id, changes)
     except ValidationError as exc:
@@ -205,7 +229,7 @@ def patch_params(run_id: RunId, body: LiveParams, manager: ManagerDep) -> Any:
 
 
 def _state(store: StoreDep, run_id: str, detail: str) -> RunState:
-    return RunState(id=run_id, status=_record(store, run_id).status, detail=detail)  # type: ignore[arg-type]
+    return RunState(id=run_id, status=_record(store, run_id).status, detail=detail)
 
 
 @router.post(
@@ -220,7 +244,7 @@ def stop_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     """A queued run ends ``stopped`` at once; a running one at its next control cycle."""
     manager.stop(run_id)
     state = _state(store, run_id, "stopped")
-    if state.status == "running":
+    if state.status is RunStatus.RUNNING:
         state.detail = "stops at the next control cycle"
     return state
 
@@ -290,22 +314,18 @@ def get_samples(
 
 
 def _meta(store: RunStore, rec: RunRecord) -> dict[str, Any]:
-    events = [
-        {"seq": e.seq, "t_s": e.t_s, "wall_time": e.wall_time, "kind": e.kind, "payload": e.payload}
-        for e in store.events(rec.id)
-    ]
-    return {
-        "id": rec.id,
-        "preset": rec.preset,
-        "config": rec.config,
-        "status": rec.status,
-        "reason": rec.reason,
-        "created_at": rec.created_at,
-        "started_at": rec.started_at,
-        "ended_at": rec.ended_at,
-        "events": events,
-        "summary": rec.summary,
-    }
+    return run_meta(
+        id=rec.id,
+        preset=rec.preset,
+        created_at=rec.created_at,
+        started_at=rec.started_at,
+        ended_at=rec.ended_at,
+        config=rec.config,
+        status=rec.status,
+        reason=rec.reason,
+        summary=rec.summary,
+        events=store.events(rec.id),
+    )
 
 
 _EXPORT_TYPES = {
