@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from server.sim.config import RunConfig
-from server.sim.run import Event, RunResult, ServoRun, Snapshot
+from server.sim.run import ServoRun
+from server.sim.types import Event, RunResult, Snapshot
 
 __all__ = ["RunHooks", "build_run", "execute_run", "run_to_result"]
 

@@ -35,7 +35,8 @@ import numpy as np
 
 from server.sim.columns import sample_columns
 from server.sim.config import RunConfig
-from server.sim.run import Command, Event, RunResult, Snapshot
+from server.sim.summary import RunSummary
+from server.sim.types import Command, Event, RunResult, RunStatus, Snapshot
 from server.workers.execute import NO_HOOKS, RunHooks
 from server.workers.process import RunJob, worker_main
 from server.workers.slot import SlotPair
@@ -144,7 +145,7 @@ class RunHandle:
         self.submit(Command("resume"))
 
     def set(self, changes: Mapping[str, Any]) -> None:
-        """Change live fields (``server.sim.run.LIVE_FIELDS``); the run validates and applies
+        """Change live fields (``server.sim.live.LIVE_FIELDS``); the run validates and applies
         them at its next cycle (a ``set`` event, or ``rejected`` with the error)."""
         self.submit(Command("set", dict(changes)))
 
@@ -252,7 +253,14 @@ class RunHandle:
     def _fail(self, reason: str) -> None:
         width = len(self.columns)
         self._finish(
-            RunResult("failed", reason, list(self.columns), np.zeros((0, width)), self._events, {})
+            RunResult(
+                RunStatus.FAILED,
+                reason,
+                list(self.columns),
+                np.zeros((0, width)),
+                self._events,
+                RunSummary(),
+            )
         )
 
 
@@ -476,12 +484,12 @@ class WorkerPool:
             width = len(handle.columns)
             handle._finish(
                 RunResult(
-                    "stopped",
+                    RunStatus.STOPPED,
                     "stopped: the worker pool closed before the run started",
                     list(handle.columns),
                     np.zeros((0, width)),
                     [],
-                    {},
+                    RunSummary(),
                 )
             )
         for w in workers:

@@ -30,7 +30,9 @@ from typing import Any
 import numpy as np
 
 from server.sim.config import RunConfig
-from server.sim.run import Event, RunResult, ServoRun, Snapshot
+from server.sim.run import ServoRun
+from server.sim.summary import RunSummary
+from server.sim.types import Event, RunResult, RunStatus, Snapshot
 from server.workers.execute import RunHooks, build_run
 from server.workers.slot import SlotPair
 
@@ -205,12 +207,12 @@ class _Worker:
                 result = run.execute()
             except Exception as exc:  # execute ends runs cleanly; this is a last resort
                 result = RunResult(
-                    "failed",
+                    RunStatus.FAILED,
                     f"internal error in the worker: {type(exc).__name__}: {exc}",
                     list(run.columns),
                     np.zeros((0, len(run.columns))),
                     [],
-                    {},
+                    RunSummary(),
                 )
             publisher.flush()
             if not job.return_rows:

@@ -17,7 +17,8 @@ import pytest
 
 from server.export import to_csv_bytes
 from server.sim.config import preset
-from server.sim.run import Command, Snapshot
+from server.sim.summary import RunSummary
+from server.sim.types import Command, Snapshot
 from server.workers import RunHooks, WorkerPool, execute_run, exit_reason, run_to_result
 from server.workers.slot import SlotPair
 
@@ -82,8 +83,9 @@ def test_a_run_in_a_worker_gives_the_in_process_csv_bit_for_bit(
         assert _same_numbers(result.summary, local.summary)
 
 
-def _same_numbers(a: dict, b: dict) -> bool:
+def _same_numbers(sa: RunSummary, sb: RunSummary) -> bool:
     """Summaries agree except for wall-clock timing."""
+    a, b = sa.model_dump(), sb.model_dump()
     timing = ("wall", "period", "realtime_factor")
     keys = {k for k in a.keys() | b.keys() if not any(t in k for t in timing)}
     return all(a.get(k) == b.get(k) for k in keys)
