@@ -59,7 +59,7 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = RunStore(settings.db_path)
+        store = RunStore(settings.db_path, reserve_bytes=int(settings.store_reserve_mb * 1e6))
         manager = RunManager(
             store,
             max_parallel=settings.max_parallel,

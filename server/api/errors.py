@@ -64,7 +64,10 @@ def install_error_handlers(app: FastAPI) -> None:
         return _message(status.HTTP_503_SERVICE_UNAVAILABLE, exc)
 
     async def full(request: Request, exc: Exception) -> Any:
-        return _message(status.HTTP_507_INSUFFICIENT_STORAGE, exc)
+        body: dict[str, Any] = {"detail": excerpt(str(exc), 600)}
+        if isinstance(exc, StoreFullError):
+            body |= {"free_bytes": exc.free_bytes, "needed_bytes": exc.needed_bytes}
+        return JSONResponse(body, status_code=status.HTTP_507_INSUFFICIENT_STORAGE)
 
     async def limit(request: Request, exc: Exception) -> Any:
         field = exc.field if isinstance(exc, LimitExceeded) else "body"
