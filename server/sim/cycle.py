@@ -19,6 +19,7 @@ from server.sim.config import RunConfig
 from server.sim.features import FeatureObservation, FeatureSource, ProjectionSource, VisionSource
 from server.sim.live import validate_live_change
 from server.sim.plant import Plant
+from server.sim.render import HandCameraRenderer
 from server.sim.types import Snapshot
 
 __all__ = ["CAMERA", "TARGET_SITE", "Cycle", "make_controller", "make_feature_source"]
@@ -27,8 +28,14 @@ CAMERA = "hand_camera"
 TARGET_SITE = "target_marker"
 
 
-def make_feature_source(config: RunConfig) -> FeatureSource:
-    """The feature source named by ``config.feature_source``."""
+def make_feature_source(
+    config: RunConfig, *, renderer: HandCameraRenderer | None = None
+) -> FeatureSource:
+    """The feature source named by ``config.feature_source``.
+
+    ``renderer``: a hand-camera renderer of the config's image size to lend the vision
+    source (a warm start); it stays open when the source closes.
+    """
     common: dict[str, Any] = {
         "width": config.image_width_px,
         "height": config.image_height_px,
@@ -45,6 +52,7 @@ def make_feature_source(config: RunConfig) -> FeatureSource:
         template_size_px=t.template_size_px,
         search_margin_px=t.search_margin_px,
         lost_threshold=t.lost_threshold,
+        renderer=renderer,
         **common,
     )
 

@@ -118,6 +118,7 @@ class _SiteSource:
         noise_px: float,
         latency_frames: int,
         seed: int | None,
+        renderer: HandCameraRenderer | None = None,
     ) -> None:
         _check_size(width, height)
         self.camera, self.site, self.width, self.height = camera, site, width, height
@@ -125,9 +126,13 @@ class _SiteSource:
         self._model: mujoco.MjModel | None = None
         self._ids = (-1, -1)
         self._renderer: HandCameraRenderer | None = None
+        self._shared = renderer  # lent by the caller (a warm start): never closed here
 
     def _start(self, model: mujoco.MjModel, *, renderer: bool) -> None:
         """Look up the ids, (re)create the renderer if wanted, clear noise/delay.
+
+        A lent renderer is used when it renders ``model`` (same camera and size);
+        otherwise the source makes its own.
 
         Raises:
             ValueError: unknown camera or site.
@@ -135,7 +140,15 @@ class _SiteSource:
         self._ids = (camera_id(model, self.camera), site_id(model, self.site))
         if renderer and (self._renderer is None or model is not self._model):
             self.close()
-            self._renderer = HandCameraRenderer(model, self.camera, self.width, self.height)
+            lent = self._shared
+            if (
+                lent is not None
+                and lent.model is model
+                and (lent.camera, lent.width, lent.height) == (self.camera, self.width, self.height)
+            ):
+                self._renderer = lent
+            else:
+                self._renderer = HandCameraRenderer(model, self.camera, self.width, self.height)
         self._model = model
         self._pipe.reset()
 
@@ -143,9 +156,10 @@ class _SiteSource:
         return _truth(model, data, *self._ids, self.width, self.height)
 
     def close(self) -> None:
-        """Free the renderer, if any; a later `reset` makes a new one."""
+        """Free the renderer, if any (a lent one stays open); a later `reset` makes a new one."""
         if self._renderer is not None:
-            self._renderer.close()
+            if self._renderer is not self._shared:
+                self._renderer.close()
             self._renderer = None
 
 
@@ -167,6 +181,8 @@ class ProjectionSource(_SiteSource):
         seed: noise seed; the generator restarts from it at every `reset`.
         render_image: also render the camera image into each observation
             (slower; off by default).
+        renderer: a renderer of this camera and size to use instead of making
+            one (a warm start, `server.sim.resources`); the source never closes it.
     """
 
     def __init__(
@@ -180,6 +196,7 @@ class ProjectionSource(_SiteSource):
         latency_frames: int = 0,
         seed: int | None = None,
         render_image: bool = False,
+        renderer: HandCameraRenderer | None = None,
     ) -> None:
         super().__init__(
             camera,
@@ -189,6 +206,7 @@ class ProjectionSource(_SiteSource):
             noise_px=noise_px,
             latency_frames=latency_frames,
             seed=seed,
+            renderer=renderer,
         )
         self.render_image = render_image
 
@@ -234,6 +252,8 @@ class VisionSource(_SiteSource):
         noise_px: standard deviation of Gaussian noise on each of u, v [px].
         latency_frames: delay of the measurement [control cycles].
         seed: noise seed; the generator restarts from it at every `reset`.
+        renderer: a renderer of this camera and size to use instead of making
+            one (a warm start, `server.sim.resources`); the source never closes it.
     """
 
     def __init__(
@@ -249,6 +269,7 @@ class VisionSource(_SiteSource):
         noise_px: float = 0.0,
         latency_frames: int = 0,
         seed: int | None = None,
+        renderer: HandCameraRenderer | None = None,
     ) -> None:
         super().__init__(
             camera,
@@ -258,6 +279,7 @@ class VisionSource(_SiteSource):
             noise_px=noise_px,
             latency_frames=latency_frames,
             seed=seed,
+            renderer=renderer,
         )
         self.tracker = TemplateTracker(template_size_px, search_margin_px, lost_threshold)
 
