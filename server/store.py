@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import re
 import shutil
 import sqlite3
 import threading
@@ -30,6 +31,7 @@ RESERVE_DISK_SHARE = 0.1
 """Largest share of the data disk's size the reserve takes (a small disk gets less) [-]."""
 INTERRUPTED_REASON = "server stopped before the run ended"
 _F8 = np.dtype("<f8")
+_RUN_ID = re.compile(r"[0-9a-f]{32}")
 _RUN_FIELDS = "id, preset, status, config_json, columns_json, created_at, started_at, ended_at, "
 _RUN_FIELDS += "reason, summary_json, n_samples"
 _STATUS_SQL = ", ".join(f"'{s.value}'" for s in RunStatus)
@@ -111,6 +113,11 @@ class EventRecord:
     wall_time: str  #: wall-clock time of the append (ISO-8601 UTC, as RunRecord)
     kind: str  #: short event kind, e.g. "target_changed"
     payload: dict[str, Any]  #: event data
+
+
+def new_run_id() -> str:
+    """A new run id: a uuid4 as 32 lowercase hex digits."""
+    return uuid.uuid4().hex
 
 
 def utc_now() -> str:
@@ -374,10 +381,20 @@ class RunStore:
         config: Mapping[str, Any],
         preset: str | None = None,
         status: RunStatus | str = RunStatus.QUEUED,
+        run_id: str | None = None,
     ) -> str:
-        """Create a run from a JSON-serialisable config and return its new id."""
+        """Create a run from a JSON-serialisable config and return its id.
+
+        Args:
+            run_id: the id to use (32 lowercase hex digits, see :func:`new_run_id`);
+                default: a new one.
+        """
         st = _check_status(status)
-        run_id, now = uuid.uuid4().hex, utc_now()
+        if run_id is None:
+            run_id = new_run_id()
+        elif not _RUN_ID.fullmatch(run_id):
+            raise ValueError(f"run_id must be 32 lowercase hex digits; got {run_id!r}")
+        now = utc_now()
         started = now if st is RunStatus.RUNNING else None
         ended = now if st.terminal else None
         row = (run_id, preset, st.value, _dumps(dict(config)), now, started, ended)

@@ -258,7 +258,11 @@ def stop_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     summary="Pause a running run",
 )
 def pause_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
-    """The run holds still from its next cycle on (simulated time stops too)."""
+    """The run holds still from its next cycle on (simulated time stops too).
+
+    409 ``run_already_paused`` when it is paused already (no second ``pause`` event),
+    409 ``run_not_running`` when it is queued or has ended.
+    """
     manager.pause(run_id)
     return _state(store, run_id, "pauses at the next control cycle")
 
@@ -272,7 +276,7 @@ def pause_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     summary="Resume a paused run",
 )
 def resume_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
-    """The run goes on from its next cycle."""
+    """The run goes on from its next cycle; 409 ``run_not_paused`` when it is not paused."""
     manager.resume(run_id)
     return _state(store, run_id, "resumes at the next control cycle")
 
