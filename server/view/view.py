@@ -21,6 +21,7 @@ from server.hosts import HostAllowList
 from server.settings import is_loopback
 from server.sim.plant import DEFAULT_SCENE
 from server.sim.run import CAMERA, Snapshot
+from server.sim.types import ACTIVE_STATUSES, RunStatus
 from server.view.geoms import body_poses
 from server.view.guard import HandshakeGate, MessageFilter, ViewAccess, install_message_filter
 from server.view.gui import ControlPanel
@@ -28,7 +29,7 @@ from server.view.images import annotate, placeholder_image
 from server.view.lock import ControlLock
 from server.view.plots import History, LivePlots, PlotLayout
 from server.view.protocol import RunManagerLike
-from server.view.runs import RunCatalog, RunState
+from server.view.runs import ENDED, PAUSED, RunCatalog, RunState
 from server.view.scene import ArmScene
 from server.view.server import ViewError, start_viser
 
@@ -295,13 +296,13 @@ class LiveView:
         except Exception:  # unknown to the manager (deleted): show it as ended
             active = False
         if not active:
-            status = self.catalog.status(run_id) or "ended"
-            if status in ("queued", "running"):
-                status = "ended"
+            status = self.catalog.status(run_id) or ENDED
+            if status in ACTIVE_STATUSES:
+                status = ENDED
         elif snap is None:
-            status = "queued"
+            status = RunStatus.QUEUED
         else:
-            status = "paused" if m.is_paused(run_id) else "running"
+            status = PAUSED if m.is_paused(run_id) else RunStatus.RUNNING
         self._state = RunState(run_id, status, snap, config, preset)
         return self._state
 
