@@ -15,6 +15,7 @@ from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import require_read_token
 from server.api.errors import install_error_handlers
+from server.api.figure_service import FigureService
 from server.api.guard import RequestGuard
 from server.api.limits import BodySizeLimit
 from server.api.routes import figures, health, presets, runs
@@ -72,6 +73,9 @@ def create_app(
         manager.start()
         app.state.store = store
         app.state.manager = manager
+        app.state.figures = FigureService(
+            settings.max_figure_renders, int(settings.figure_cache_mb * 1e6)
+        )
         app.state.view = None
         # --- live view hook: server/view/ plugs in through `view_factory` ---------------
         if view_factory is not None:
@@ -90,6 +94,7 @@ def create_app(
                 except Exception:
                     log.exception("closing the live view failed")
             await run_in_threadpool(manager.shutdown, settings.shutdown_timeout_s)
+            await run_in_threadpool(app.state.figures.close)
             store.close()
 
     # /docs from bundled Swagger UI files (no CDN: works offline); no /redoc, whose page

@@ -604,7 +604,9 @@ class RunStore:
         """Yield the run's rows in k order as float64 arrays of shape (<= batch, C).
 
         The id is checked now (RunNotFound before streaming starts). Each batch
-        is its own short read, so a slow consumer never holds a transaction open.
+        is its own short read, so a slow consumer never holds a transaction open; a run
+        deleted while its batches are read raises RunNotFound at the end instead of
+        ending early (an export never looks complete when it is not).
         """
         if batch <= 0:
             raise ValueError("batch must be > 0")
@@ -617,6 +619,8 @@ class RunStore:
         while rows := self._conn().execute(query, (run_id, last_k, batch)).fetchall():
             last_k = rows[-1][0]
             yield _decode_rows([r[1] for r in rows], width)
+        if self._conn().execute("SELECT 1 FROM runs WHERE id = ?", (run_id,)).fetchone() is None:
+            raise RunNotFound(f"run {run_id} was deleted while its samples were read")
 
     def append_event(
         self, run_id: str, t_s: float | None, kind: str, payload: Mapping[str, Any] | None = None
