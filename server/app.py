@@ -127,7 +127,8 @@ def create_app(
             allow_headers=["Authorization", "Content-Type"],
         )
     # outermost: a foreign Host (DNS rebinding) or ambiguous framing never reaches the app
-    app.add_middleware(RequestGuard, hosts=HostAllowList(settings.host, settings.allowed_hosts))
+    hosts = HostAllowList(settings.host, settings.allowed_hosts)
+    app.add_middleware(RequestGuard, hosts=hosts, origins=settings.cors_origins)
     if settings.token is None:
         _document_no_auth(app)
     if settings.web_dir is not None and settings.web_dir.is_dir():
