@@ -15,6 +15,7 @@ import numpy as np
 from server.sim.config import RunConfig
 
 __all__ = [
+    "FEATURE_STATUS_CODES",
     "RowLayout",
     "SampleTable",
     "column_unit",
@@ -27,7 +28,16 @@ N_JOINTS = 7
 
 _PREFIX_UNITS = (("Jhat_", "px/deg"), ("Jtrue_", "px/deg"), ("Phi_", "-"))
 _SUFFIX_UNITS = (("_px", "px"), ("_deg", "deg"), ("_Nm", "N·m"))
-_EXACT_UNITS = {"k": "-", "t_s": "s", "track_score": "-", "track_err_px": "px"}
+_EXACT_UNITS = {
+    "k": "-",
+    "t_s": "s",
+    "track_score": "-",
+    "track_err_px": "px",
+    "feature_status": "-",
+}
+
+FEATURE_STATUS_CODES = {"ok": 0, "dropped": 1, "occluded": 2, "lost": 3}
+"""``feature_status`` column: how the cycle's features were measured (0 = measured)."""
 
 
 def column_unit(name: str) -> str:
@@ -64,7 +74,7 @@ def _columns(m: int, active: Sequence[int]) -> list[str]:
     cols += [f"Jhat_{i}_{j}" for i in feats for j in active]
     cols += [f"Jtrue_{i}_{j}" for i in feats for j in active]
     cols += [f"Phi_{a}_{b}" for a in active for b in active]
-    cols += ["track_score", "track_err_px"]
+    cols += ["track_score", "track_err_px", "feature_status"]
     return cols
 
 
@@ -74,7 +84,9 @@ def sample_columns(config: RunConfig) -> list[str]:
     ``k``, ``t_s``; per feature i (1-based) ``x_{i}_px``, ``xd_{i}_px``, ``e_{i}_px``;
     per joint j = 1..7 ``theta_{j}_deg``, ``tau_{j}_Nm``; per active joint
     ``u_{j}_deg``; ``Jhat_{i}_{j}`` and ``Jtrue_{i}_{j}`` [px/deg] for active j;
-    ``Phi_{a}_{b}`` for active a, b; ``track_score``, ``track_err_px``.
+    ``Phi_{a}_{b}`` for active a, b; ``track_score``, ``track_err_px`` (RMS over the
+    tracked points of measured − projected); ``feature_status`` (0 measured, 1 frame
+    dropped, 2 marker occluded, 3 tracker lost: the controller held still).
     """
     return RowLayout.of(config).columns
 
@@ -121,6 +133,7 @@ class RowLayout:
         phi: np.ndarray | None,
         track_score: float,
         track_err_px: float,
+        feature_status: int = 0,
     ) -> np.ndarray:
         """One row (float64) from a cycle's values; ``e = x − xd`` is computed here.
 
@@ -132,6 +145,7 @@ class RowLayout:
                 ``u_deg``, ``jhat`` and ``phi`` are None when the controller did not step
                 (the target was lost): their columns are NaN.
             track_score [-], track_err_px [px]: tracker diagnostics.
+            feature_status: `FEATURE_STATUS_CODES` of the cycle [-].
 
         Raises:
             ValueError: a value of the wrong size.
@@ -148,7 +162,7 @@ class RowLayout:
             _vec(jhat, m * n, "jhat"),
             _vec(jtrue, m * n, "jtrue"),
             _vec(phi, n * n, "phi"),
-            np.array([track_score, track_err_px], dtype=np.float64),
+            np.array([track_score, track_err_px, feature_status], dtype=np.float64),
         ]
         return np.concatenate(parts)
 
@@ -176,10 +190,7 @@ class SampleTable:
 
     def __init__(self, columns: Sequence[str], rows: np.ndarray) -> None:
         self.columns = list(columns)
-        arr = np.asarray(rows, dtype=np.float64)
-        self.rows = (
-            arr.reshape(-1, len(self.columns)) if arr.size else arr.reshape(0, len(self.columns))
-        )
+        self.rows = np.asarray(rows, dtype=np.float64).reshape(-1, len(self.columns))
         self._index = {c: i for i, c in enumerate(self.columns)}
 
     @property

@@ -25,8 +25,66 @@ from pydantic.types import Strict
 JOINT_NAMES: tuple[str, ...] = ("s1", "s2", "s3", "e1", "e2", "w1", "w2")
 """PA10 joint names; joint number j (1-based) is ``JOINT_NAMES[j - 1]``."""
 
+PA10_RANGE_DEG: dict[str, tuple[float, float]] = {
+    "s1": (-177.0, 177.0),
+    "s2": (-94.0, 94.0),
+    "s3": (-174.0, 174.0),
+    "e1": (-137.0, 137.0),
+    "e2": (-255.0, 255.0),
+    "w1": (-165.0, 165.0),
+    "w2": (-255.0, 255.0),
+}
+"""The PA10-7C's mechanical joint ranges [deg] (models/pa10/README.md; the model's limits)."""
+
+SOFT_LIMIT_MARGIN_DEG = 5.0
+"""How far inside the mechanical stops the presets' Φ2 ranges end [deg] (software limits)."""
+
+
+def soft_ranges(margin_deg: float = SOFT_LIMIT_MARGIN_DEG) -> dict[str, tuple[float, float]]:
+    """The PA10's ranges, each end moved ``margin_deg`` inward [deg]."""
+    return {n: (lo + margin_deg, hi - margin_deg) for n, (lo, hi) in PA10_RANGE_DEG.items()}
+
+
 FEATURE_AXES = ("u", "v")
-"""Image coordinates usable as features: u = column (right), v = row (down) [px]."""
+"""Image coordinates of a point: u = column (right), v = row (down) [px]."""
+
+MARKER_POINTS: tuple[str, ...] = ("center", "c0", "c1", "c2", "c3")
+"""Points of the target marker usable as features: its centre and its four outer
+corners in ArUco's order (c0 top left of the marker image, then clockwise)."""
+
+MAX_FEATURES = len(MARKER_POINTS) * len(FEATURE_AXES)
+"""Most features a run can have (every point's u and v)."""
+
+
+def parse_feature(name: str) -> tuple[str, str]:
+    """``(point, axis)`` of a feature name.
+
+    ``"u"`` and ``"v"`` are the marker centre's (the paper's feature is ``"v"``);
+    ``"<point>.<axis>"`` names any point of `MARKER_POINTS`, e.g. ``"c0.u"``.
+
+    Raises:
+        ValueError: not a feature name (the message lists the valid forms).
+    """
+    point, _, axis = name.rpartition(".")
+    if not point and "." not in name:
+        point = "center"
+    if point not in MARKER_POINTS or axis not in FEATURE_AXES:
+        raise ValueError(
+            f"unknown feature {name!r}: use 'u', 'v' (the marker centre) or "
+            f"'<point>.<axis>' with point one of {', '.join(MARKER_POINTS)} and axis u or v"
+        )
+    return point, axis
+
+
+def feature_points(features: list[str]) -> list[str]:
+    """The marker points the features use, in order of first use (no repeats)."""
+    out: list[str] = []
+    for f in features:
+        point = parse_feature(f)[0]
+        if point not in out:
+            out.append(point)
+    return out
+
 
 FiniteFloat = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 """A finite number: JSON ints are taken, strings ("1") and booleans are refused (strict)."""
@@ -198,8 +256,21 @@ class Target(_Strict):
 
 
 class TrackerConfig(_Strict):
-    """Template tracker of the vision feature source."""
+    """The tracker of the vision feature source."""
 
+    kind: Literal["auto", "template", "aruco"] = Field(
+        default="auto",
+        description="'template': correlation of a patch cut around the marker centre at t = 0 "
+        "(the paper's; the centre only, not rotation-robust); 'aruco': the ArUco marker "
+        "detected and decoded in every image (centre and corners, rotation- and scale-robust); "
+        "'auto': template for the paper's set-up (the centre's features, W2 not active), "
+        "else aruco",
+    )
+    antialias: bool | None = Field(
+        default=None,
+        description="Render the hand image with 4× multisampling (edges shaded by pixel "
+        "coverage, as a real sensor); default: on for 'aruco', off for 'template'",
+    )
     template_size_px: StrictInt = Field(default=32, ge=8, le=128, description="Template side [px]")
     search_margin_px: StrictInt = Field(
         default=24, ge=2, le=200, description="Search window margin around the last position [px]"
@@ -208,7 +279,106 @@ class TrackerConfig(_Strict):
         default=0.6,
         ge=0.0,
         le=1.0,
-        description="Correlation score below which the target is lost [-]",
+        description="Score below which the target is lost [-]: the correlation peak "
+        "('template') or how well the marker's cells match ('aruco')",
+    )
+
+    def resolved_kind(self, features: list[str], active_joints: list[int]) -> str:
+        """'template' or 'aruco': ``kind``, with 'auto' resolved for these features and joints."""
+        if self.kind != "auto":
+            return self.kind
+        paper = feature_points(features) == ["center"] and 7 not in active_joints
+        return "template" if paper else "aruco"
+
+
+class Interval(_Strict):
+    """A time interval [t_start_s, t_end_s) of simulated time."""
+
+    t_start_s: NonNegFloat = Field(description="Start [s]")
+    t_end_s: NonNegFloat = Field(description="End (exclusive) [s]")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Interval:
+        if self.t_end_s <= self.t_start_s:
+            raise ValueError(f"t_end_s: must be > t_start_s ({self.t_end_s} ≤ {self.t_start_s})")
+        return self
+
+
+class LightChange(_Strict):
+    """From ``t_s`` on, the hand image's brightness is scaled by ``gain``."""
+
+    t_s: NonNegFloat = Field(description="Time the change takes effect [s]")
+    gain: float = Field(gt=0.0, le=4.0, description="Brightness factor [-] (1 = unchanged)")
+
+
+class CameraFaults(_Strict):
+    """Faults of the hand camera, for every feature source (seeded by ``RunConfig.seed``).
+
+    While a feature is missing (a dropped frame, the marker occluded, the tracker lost)
+    the controller holds still and Ĵ is not updated; the run ends as lost only when the
+    feature has been missing for longer than ``lost_timeout_s``.
+    """
+
+    drop_probability: float = Field(
+        default=0.0, ge=0.0, lt=1.0, description="Probability that a frame is dropped [-]"
+    )
+    occlusions: list[Interval] = Field(
+        default_factory=list,
+        max_length=100,
+        description="Intervals in which an occluder hides the marker [s]",
+    )
+    motion_blur: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=1.0,
+        description="Exposure as a fraction of the control period [-]: the image is "
+        "smeared along the marker's image motion over that time (vision only)",
+    )
+    light_changes: list[LightChange] = Field(
+        default_factory=list,
+        max_length=100,
+        description="Brightness changes of the hand image (vision only)",
+    )
+    lost_timeout_s: NonNegFloat = Field(
+        default=1.0,
+        le=60.0,
+        description="How long a feature may be missing before the run ends as lost [s] "
+        "(0: at the first missing cycle)",
+    )
+
+    @field_validator("light_changes")
+    @classmethod
+    def _light_sorted(cls, changes: list[LightChange]) -> list[LightChange]:
+        times = [c.t_s for c in changes]
+        if times != sorted(times):
+            raise ValueError("light_changes: t_s must be non-decreasing")
+        return changes
+
+    def light_gain(self, t_s: float) -> float:
+        """Brightness factor at time ``t_s`` [-]."""
+        gain = 1.0
+        for c in self.light_changes:
+            if t_s + 1e-9 >= c.t_s:
+                gain = c.gain
+        return gain
+
+    def occluded(self, t_s: float) -> bool:
+        """Whether an occlusion is active at ``t_s`` [s]."""
+        return any(o.t_start_s <= t_s + 1e-9 < o.t_end_s for o in self.occlusions)
+
+
+class JacobianInit(_Strict):
+    """How Ĵ(0) is set: given (``J0``) or measured by an exploratory motion at t = 0."""
+
+    kind: Literal["given", "explore"] = Field(
+        default="given",
+        description="'given': Ĵ(0) = J0; 'explore': before servoing, each active joint in turn "
+        "moves by +step_deg for one period and back; Ĵ(0)'s column for that joint is the "
+        "features' change divided by the joint's measured motion (the mean of both moves); "
+        "these cycles are part of the run's samples",
+    )
+    step_deg: float = Field(
+        default=0.5, gt=0.0, le=5.0, description="Exploratory step per joint [deg]"
     )
 
 
@@ -221,16 +391,21 @@ class RunConfig(_Strict):
         max_length=7,
         description="Controlled PA10 joints, 1-based (1=S1 … 7=W2); the others are held",
     )
-    features: list[Literal["u", "v"]] = Field(
-        default_factory=lambda: ["v"],  # type: ignore[arg-type]
+    features: list[str] = Field(
+        default_factory=lambda: ["v"],
         min_length=1,
-        max_length=2,
-        description="Image coordinates used as features: 'u' column (right) [px], "
-        "'v' row (down) [px]",
+        max_length=MAX_FEATURES,
+        description="Image coordinates used as features [px]: 'u' column (right) and 'v' row "
+        "(down) of the marker centre, or '<point>.<axis>' for any marker point: "
+        "center, c0 … c3 (its corners, c0 top left, clockwise) and u or v, e.g. 'c0.u'",
     )
-    J0: list[list[FiniteFloat]] = Field(
+    J0: list[list[FiniteFloat]] | None = Field(
         default_factory=lambda: [[-10.0, -1.0]],
-        description="Initial Jacobian estimate Ĵ(0), features × active joints [px/deg]",
+        description="Initial Jacobian estimate Ĵ(0), features × active joints [px/deg]; "
+        "null when J0_init.kind is 'explore'",
+    )
+    J0_init: JacobianInit = Field(
+        default_factory=JacobianInit, description="Ĵ(0) given (J0) or measured at t = 0"
     )
     rho: FiniteFloat = Field(default=0.5, gt=0.0, description="ρ of eq. (3) [deg²]")
     estimator: Literal["broyden", "rls"] = Field(
@@ -267,6 +442,11 @@ class RunConfig(_Strict):
     strict_limits: StrictBool = Field(
         default=False, description="Scale each step so no ranged joint crosses its limit"
     )
+    start_deg: dict[str, FiniteFloat] = Field(
+        default_factory=dict,
+        description="Start angles by joint name (s1 … w2) [deg], replacing the home posture's; "
+        "the target board moves with the hand camera, so the first image is the same",
+    )
     target: Target = Field(default_factory=Target, description="Desired features x_d(t) [px]")
     control_period_s: FiniteFloat = Field(
         default=0.034, ge=0.002, le=1.0, description="Visual servo period T [s]"
@@ -291,7 +471,11 @@ class RunConfig(_Strict):
         default=240, ge=48, le=480, description="Hand image height [px] (≤ the model's 480)"
     )
     tracker: TrackerConfig = Field(
-        default_factory=TrackerConfig, description="Template tracker of the vision source"
+        default_factory=TrackerConfig, description="Tracker of the vision source"
+    )
+    camera_faults: CameraFaults = Field(
+        default_factory=CameraFaults,
+        description="Dropped frames, occlusions, blur, light changes; the lost timeout",
     )
     noise_px: FiniteFloat = Field(default=0.0, ge=0.0, le=50.0, description="Pixel noise σ [px]")
     latency_frames: StrictInt = Field(
@@ -315,9 +499,25 @@ class RunConfig(_Strict):
     @field_validator("features")
     @classmethod
     def _features(cls, features: list[str]) -> list[str]:
-        if len(set(features)) != len(features):
-            raise ValueError(f"features must be distinct, got {features}")
+        seen: dict[tuple[str, str], str] = {}
+        for f in features:
+            key = parse_feature(f)
+            if key in seen:
+                same = "" if seen[key] == f else f" ({seen[key]!r} and {f!r} are the same)"
+                raise ValueError(f"features must be distinct, got {features}{same}")
+            seen[key] = f
         return features
+
+    @model_validator(mode="before")
+    @classmethod
+    def _explore_drops_default_j0(cls, data: Any) -> Any:
+        """With J0_init 'explore' and no J0 given, J0 is null (not the paper's default)."""
+        if isinstance(data, dict) and "J0" not in data:
+            init = data.get("J0_init")
+            kind = init.get("kind") if isinstance(init, dict) else getattr(init, "kind", None)
+            if kind == "explore":
+                data = {**data, "J0": None}
+        return data
 
     @field_validator("joint_ranges_deg")
     @classmethod
@@ -329,19 +529,46 @@ class RunConfig(_Strict):
                 raise ValueError(f"{name}: min must be < max, got min={lo} ≥ max={hi}")
         return ranges
 
+    @field_validator("start_deg")
+    @classmethod
+    def _start(cls, start: dict[str, float]) -> dict[str, float]:
+        for name, value in start.items():
+            if name not in PA10_RANGE_DEG:
+                raise ValueError(f"unknown joint {name!r}: use one of {', '.join(JOINT_NAMES)}")
+            lo, hi = PA10_RANGE_DEG[name]
+            if not lo <= value <= hi:
+                raise ValueError(f"{name}: {value} deg is outside the PA10's range [{lo}, {hi}]")
+        return start
+
     @model_validator(mode="after")
     def _consistent(self) -> RunConfig:
         m, n = len(self.features), len(self.active_joints)
         if m >= n + 1:
             raise ValueError(f"features: need at most {n} features for {n} active joints")
-        if len(self.J0) != m or any(len(row) != n for row in self.J0):
+        if self.J0_init.kind == "explore":
+            if self.J0 is not None:
+                raise ValueError("J0: must be null when J0_init.kind is 'explore' (it is measured)")
+        elif self.J0 is None:
+            raise ValueError("J0: required (features × active_joints) unless J0_init is explore")
+        elif len(self.J0) != m or any(len(row) != n for row in self.J0):
             raise ValueError(
                 f"J0: expected {m} row(s) × {n} column(s) (features × active_joints), "
                 f"got {[len(r) for r in self.J0]}"
             )
-        for i, row in enumerate(self.J0):
-            if not any(row):
-                raise ValueError(f"J0: row {i + 1} is all zeros: Ĵ(0) must move the feature")
+        else:
+            for i, row in enumerate(self.J0):
+                if not any(row):
+                    raise ValueError(f"J0: row {i + 1} is all zeros: Ĵ(0) must move the feature")
+        if (
+            self.feature_source == "vision"
+            and self.tracker_kind == "template"
+            and self.feature_points != ["center"]
+        ):
+            corner = next(f for f in self.features if parse_feature(f)[0] != "center")
+            raise ValueError(
+                f"features: {corner!r} needs tracker.kind 'aruco' (the template tracker "
+                "follows the marker centre only)"
+            )
         if self.phi2_cap <= self.eps2:
             raise ValueError(f"phi2_cap: must be > eps2 ({self.phi2_cap} ≤ {self.eps2})")
         if self.W_diag is not None and not any(self.W_diag):
@@ -369,6 +596,22 @@ class RunConfig(_Strict):
         ):
             raise ValueError("tracker: template + 2·search margin must fit in the image")
         return self
+
+    @property
+    def tracker_kind(self) -> str:
+        """The vision tracker in use: 'template' or 'aruco' (``tracker.kind`` resolved)."""
+        return self.tracker.resolved_kind(self.features, self.active_joints)
+
+    @property
+    def multisample(self) -> bool:
+        """Whether the hand image is rendered with multisampling (``tracker.antialias``)."""
+        aa = self.tracker.antialias
+        return self.tracker_kind == "aruco" if aa is None else aa
+
+    @property
+    def feature_points(self) -> list[str]:
+        """The marker points the features use, in order of first use."""
+        return feature_points(self.features)
 
     @property
     def active_joint_names(self) -> list[str]:
@@ -442,6 +685,91 @@ PRESETS: dict[str, tuple[str, RunConfig]] = {
 """name → (description, config) of the paper's three cases (docs/METHOD.md §The experiment)."""
 
 
+ARM7_ALPHA = (0.0, 1.0, 1.0)
+"""(α1, α2, α3) of the 7-joint presets: Φ2 on every joint plus Φ3."""
+
+
+def _arm7(**kw: object) -> RunConfig:
+    base: dict[str, object] = {
+        "active_joints": [1, 2, 3, 4, 5, 6, 7],
+        "features": ["center.u", "center.v"],
+        "J0": None,
+        "J0_init": JacobianInit(kind="explore", step_deg=0.5),
+        "alpha": ARM7_ALPHA,
+        "eps2": 1e-7,
+        "joint_ranges_deg": soft_ranges(),
+        "tracker": TrackerConfig(kind="aruco"),
+        "gain": 0.1,
+        "duration_s": 12.0,
+        "target": Target(
+            schedule=StepsTarget(
+                steps=[
+                    TargetStep(t_s=1.0, offset_px=[-40.0, 30.0]),
+                    TargetStep(t_s=6.0, offset_px=[40.0, -30.0]),
+                ]
+            )
+        ),
+    }
+    base.update(kw)
+    return RunConfig.model_validate(base)
+
+
+def _pose_offsets(shift_px: tuple[float, float], roll_deg: float, scale: float) -> list[float]:
+    """Offsets [px] of c0, c1, c2 (u, v each) for a similarity motion of the marker at home.
+
+    The home image of the corners (models/pa10/README.md): a 57.6 px square centred on
+    the principal point (159.5, 119.5).
+    """
+    centre = (159.5, 119.5)
+    half = 28.8
+    home = [(-half, -half), (half, -half), (half, half)]
+    c, s = math.cos(math.radians(roll_deg)), math.sin(math.radians(roll_deg))
+    out: list[float] = []
+    for du, dv in home:
+        u = centre[0] + shift_px[0] + scale * (c * du - s * dv)
+        v = centre[1] + shift_px[1] + scale * (s * du + c * dv)
+        out += [round(u - centre[0] - du, 2), round(v - centre[1] - dv, 2)]
+    return out
+
+
+PRESETS["arm7_point"] = (
+    "All 7 joints on the marker centre's u and v (5 spare joints); Ĵ(0) measured by a "
+    "0.5° exploratory move of each joint; Φ = Φ2 (the PA10's ranges less 5°) + Φ3. "
+    "Watch: the light, torque-free joints (S1, S3, E2, W2) share the motion, S2 and E1 "
+    "(the gravity-loaded) barely move; every joint stays far inside its range.",
+    _arm7(),
+)
+PRESETS["arm7_pose"] = (
+    "All 7 joints on three marker corners (c0, c1, c2: u and v each, 6 features, the "
+    "marker's pose; 1 spare joint): the target shifts and rolls by 10°. Watch: W2 takes "
+    "the roll; Ĵ against J (6×7): two of its six singular values are below 0.03 px/deg "
+    "(a 0.12 m marker at 0.6 m shows depth and tilt poorly), so targets off the "
+    "reachable set make large commands.",
+    _arm7(
+        features=["c0.u", "c0.v", "c1.u", "c1.v", "c2.u", "c2.v"],
+        target=Target(
+            schedule=StepsTarget(
+                steps=[
+                    TargetStep(t_s=1.0, offset_px=_pose_offsets((-15.0, 10.0), 10.0, 1.0)),
+                    TargetStep(t_s=6.0, offset_px=_pose_offsets((10.0, -10.0), -10.0, 1.0)),
+                ]
+            )
+        ),
+    ),
+)
+PRESETS["arm7_limits"] = (
+    "arm7_point started with W2 at 244°, 6° short of its Φ2 limit (250°); the target moves "
+    "90 px left. W2 spends the least torque, so Φ3 alone would hand it the task and run it "
+    "to its mechanical stop (255°). Watch: with Φ2 (α2 = 1) W2 turns back before 250° "
+    "and W1/E2 take over; set alpha=[0,0,1] and W2 leaves its range.",
+    _arm7(
+        start_deg={"w2": 244.0},
+        target=Target(schedule=StepsTarget(steps=[TargetStep(t_s=1.0, offset_px=[-90.0, 0.0])])),
+        duration_s=8.0,
+    ),
+)
+
+
 def preset(name: str, overrides: dict[str, object] | None = None) -> RunConfig:
     """The preset ``name`` with ``overrides`` (top-level fields) applied and validated.
 
@@ -452,7 +780,11 @@ def preset(name: str, overrides: dict[str, object] | None = None) -> RunConfig:
     if name not in PRESETS:
         raise KeyError(f"unknown preset {name!r}: use one of {', '.join(PRESETS)}")
     base = PRESETS[name][1].model_dump()
-    base.update(overrides or {})
+    overrides = dict(overrides or {})
+    init = overrides.get("J0_init")
+    if "J0" not in overrides and isinstance(init, dict) and init.get("kind") == "explore":
+        base.pop("J0")  # Ĵ(0) will be measured: the preset's own J0 does not apply
+    base.update(overrides)
     return RunConfig.model_validate(base)
 
 

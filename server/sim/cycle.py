@@ -14,12 +14,18 @@ import numpy as np
 
 from core import JacobianEstimator, Observation, ServoController, StepRecord
 from server.sim.camera import image_jacobian_px_per_deg
-from server.sim.columns import RowLayout
-from server.sim.config import RunConfig
-from server.sim.features import FeatureObservation, FeatureSource, ProjectionSource, VisionSource
+from server.sim.columns import FEATURE_STATUS_CODES, RowLayout
+from server.sim.config import RunConfig, parse_feature
+from server.sim.features import (
+    ArucoSource,
+    FeatureObservation,
+    FeatureSource,
+    ProjectionSource,
+    VisionSource,
+)
+from server.sim.fiducial import MARKER_SITES, POINT_NAMES
 from server.sim.live import validate_live_change
 from server.sim.plant import Plant
-from server.sim.render import HandCameraRenderer
 from server.sim.types import Snapshot
 
 __all__ = ["CAMERA", "TARGET_SITE", "Cycle", "make_controller", "make_feature_source"]
@@ -28,40 +34,54 @@ CAMERA = "hand_camera"
 TARGET_SITE = "target_marker"
 
 
-def make_feature_source(
-    config: RunConfig, *, renderer: HandCameraRenderer | None = None
-) -> FeatureSource:
-    """The feature source named by ``config.feature_source``.
+def make_feature_source(config: RunConfig) -> FeatureSource:
+    """The feature source named by ``config.feature_source`` and ``config.tracker.kind``.
 
-    ``renderer``: a hand-camera renderer of the config's image size to lend the vision
-    source (a warm start); it stays open when the source closes.
+    Its points are ``config.feature_points`` (the template tracker: the centre only).
     """
+    t = config.tracker
     common: dict[str, Any] = {
         "width": config.image_width_px,
         "height": config.image_height_px,
         "noise_px": config.noise_px,
         "latency_frames": config.latency_frames,
         "seed": config.seed,
+        "faults": config.camera_faults,
+        "antialias": config.multisample,
     }
+    points = config.feature_points
     if config.feature_source == "projection":
-        return ProjectionSource(CAMERA, TARGET_SITE, **common)
-    t = config.tracker
+        return ProjectionSource(CAMERA, [MARKER_SITES[p] for p in points], **common)
+    if config.tracker_kind == "aruco":
+        return ArucoSource(CAMERA, points, lost_threshold=t.lost_threshold, **common)
     return VisionSource(
         CAMERA,
         TARGET_SITE,
         template_size_px=t.template_size_px,
         search_margin_px=t.search_margin_px,
         lost_threshold=t.lost_threshold,
-        renderer=renderer,
+        marker_sites=[MARKER_SITES[p] for p in POINT_NAMES],
         **common,
     )
 
 
-def make_controller(config: RunConfig) -> ServoController:
-    """The core controller built from a config (the controller sees nothing else)."""
+def make_controller(config: RunConfig, J0: np.ndarray | None = None) -> ServoController:
+    """The core controller built from a config (the controller sees nothing else).
+
+    Args:
+        config: the run configuration.
+        J0: Ĵ(0) (m, n) [px/deg] measured by exploration; default ``config.J0``.
+
+    Raises:
+        ValueError: no Ĵ(0) (``config.J0`` is null and none is given).
+    """
     W = None if config.W_diag is None else np.diag(config.W_diag)
+    if J0 is None:
+        if config.J0 is None:
+            raise ValueError("J0: none given (J0_init 'explore' measures it at the start)")
+        J0 = np.array(config.J0)
     est = JacobianEstimator(
-        np.array(config.J0),
+        np.asarray(J0, dtype=float),
         rho=config.rho,
         W=W,
         mode=config.estimator,
@@ -85,6 +105,71 @@ def active_ranges(config: RunConfig) -> list[tuple[float, float] | None]:
     return [config.joint_ranges_deg.get(name) for name in config.active_joint_names]
 
 
+class _Exploration:
+    """The exploratory motion that measures Ĵ(0) (``J0_init.kind = 'explore'``).
+
+    Each active joint in turn moves +δ for one period, holds for one, moves back −δ and
+    holds for one. Every measured cycle records the features x and all active angles θ;
+    Ĵ(0) is the least-squares fit of Δx = Ĵ Δθ over the differences between successive
+    measured cycles. Using every joint's *measured* motion makes the fit immune to the
+    servos' lag (a joint still moving while the next one starts) and to missing frames
+    (a gap merely joins two differences). If the motions do not determine Ĵ (too many
+    frames missing), the schedule is repeated, at most ``MAX_ROUNDS`` times.
+    """
+
+    MAX_ROUNDS = 3
+    PATTERN = (1.0, 0.0, -1.0, 0.0)
+
+    def __init__(self, n: int, m: int, step_deg: float) -> None:
+        self.n, self.m, self.step_deg = n, m, step_deg
+        self.rounds = 0
+        self._i = 0
+        self._x: list[np.ndarray] = []
+        self._th: list[np.ndarray] = []
+        self.J: np.ndarray | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.J is not None
+
+    def step(self, x: np.ndarray | None, theta: np.ndarray) -> np.ndarray:
+        """Record this cycle's measurement and return the displacement to send (n,) [deg].
+
+        Raises:
+            ValueError: Ĵ(0) is still undetermined after ``MAX_ROUNDS`` rounds.
+        """
+        if x is not None:
+            self._x.append(x.copy())
+            self._th.append(theta.copy())
+        per_round = self.n * len(self.PATTERN)
+        if self._i >= per_round:
+            self.rounds += 1
+            if self._fit():
+                return np.zeros(self.n)
+            if self.rounds >= self.MAX_ROUNDS:
+                raise ValueError(
+                    f"J0 exploration: Ĵ(0) undetermined after {self.rounds} rounds "
+                    "(too many frames missing)"
+                )
+            self._i = 0
+        joint, phase = divmod(self._i, len(self.PATTERN))
+        self._i += 1
+        u = np.zeros(self.n)
+        u[joint] = self.PATTERN[phase] * self.step_deg
+        return u
+
+    def _fit(self) -> bool:
+        if len(self._x) < 2:
+            return False
+        dx = np.diff(np.array(self._x), axis=0).T  # (m, N)
+        dth = np.diff(np.array(self._th), axis=0).T  # (n, N)
+        s = np.linalg.svd(dth, compute_uv=False)
+        if s.size < self.n or s[-1] < 0.05 * self.step_deg:
+            return False
+        self.J = np.linalg.lstsq(dth.T, dx.T, rcond=None)[0].T
+        return True
+
+
 class Cycle:
     """The per-cycle work, owned by the run's thread.
 
@@ -100,7 +185,7 @@ class Cycle:
         *,
         config: RunConfig,
         plant: Plant,
-        controller: ServoController,
+        controller: ServoController | None,
         source: FeatureSource,
     ) -> None:
         self.config = config
@@ -109,11 +194,22 @@ class Cycle:
         self.source = source
         self.layout = RowLayout.of(config)
         self.features = tuple(config.features)
-        self.axes = [0 if f == "u" else 1 for f in config.features]
+        points = config.feature_points
+        pairs = [parse_feature(f) for f in config.features]
+        self.rows = [points.index(p) for p, _ in pairs]  # row of each feature's point
+        self.axes = [0 if a == "u" else 1 for _, a in pairs]
+        self.sites = [MARKER_SITES[p] for p, _ in pairs]
         self.active_idx = [j - 1 for j in config.active_joints]
         self.dofs = [plant.joint_dof(j) for j in config.active_joints]
         self.t_s = 0.0
         self.initial_px: list[float] | None = None
+        self.explore: _Exploration | None = None
+        if controller is None:
+            m, n = len(self.features), len(self.active_idx)
+            self.explore = _Exploration(n, m, config.J0_init.step_deg)
+        self.missing_since_s: float | None = None
+        self.explore_cycles = 0
+        self.J0_measured: np.ndarray | None = None
 
     def apply(self, changes: Mapping[str, Any]) -> None:
         """Apply a live change (validated again against the current config).
@@ -123,6 +219,9 @@ class Cycle:
             core.CoreError: the controller rejects the value.
         """
         new = validate_live_change(self.config, changes)
+        if self.controller is None:  # still exploring: the controller is made from `new`
+            self.config = new
+            return
         if "gain" in changes:
             self.controller.set_gain(new.gain)
         if "alpha" in changes:
@@ -133,34 +232,70 @@ class Cycle:
             self.controller.strict_limits = new.strict_limits
         self.config = new
 
+    def _features(self, fo: FeatureObservation) -> tuple[np.ndarray, np.ndarray]:
+        """The features (m,) [px], measured and projected, from the source's points."""
+        return fo.points_px[self.rows, self.axes], fo.truth_px[self.rows, self.axes]
+
+    def _jtrue(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+        cfg = self.config
+        out = np.full((len(self.axes), len(self.dofs)), np.nan)
+        by_site: dict[str, np.ndarray] = {}
+        for i, (site, axis) in enumerate(zip(self.sites, self.axes, strict=True)):
+            try:
+                if site not in by_site:
+                    by_site[site] = image_jacobian_px_per_deg(
+                        m, d, CAMERA, site, self.dofs, cfg.image_width_px, cfg.image_height_px
+                    )
+                out[i] = by_site[site][axis]
+            except ValueError:  # the marker is behind the camera: no ground truth
+                pass
+        return out
+
     def step(self, k: int, *, want_image: bool) -> tuple[np.ndarray, Snapshot, str | None]:
-        """Run cycle ``k``: returns its row, its snapshot, and why the target was lost (or None)."""
+        """Run cycle ``k``: returns its row, its snapshot, and why the target was lost (or None).
+
+        While the features are missing (a dropped frame, an occlusion, the tracker lost) the
+        arm holds still and Ĵ is not updated; the target counts as lost only once they have
+        been missing for longer than ``camera_faults.lost_timeout_s``.
+
+        Raises:
+            ValueError: the Ĵ(0) exploration failed.
+        """
         cfg, plant = self.config, self.plant
         m, d = plant.model, plant.data
         self.t_s = k * cfg.control_period_s
         mujoco.mj_forward(m, d)
         fo: FeatureObservation = self.source.observe(m, d)
-        x = fo.xy_px[self.axes]
+        x, x_truth = self._features(fo)
         if self.initial_px is None:
-            self.initial_px = [float(v) for v in fo.truth_xy_px[self.axes]]
+            self.initial_px = [float(v) for v in x_truth]
         xd = np.array(cfg.target.value_px(self.t_s, self.initial_px))
         theta = plant.theta_deg()
         tau = plant.tau_Nm()
-        try:
-            jtrue = image_jacobian_px_per_deg(
-                m, d, CAMERA, TARGET_SITE, self.dofs, cfg.image_width_px, cfg.image_height_px
-            )[self.axes]
-        except ValueError:  # the marker is behind the camera: no ground truth
-            jtrue = np.full((len(self.axes), len(self.dofs)), np.nan)
-        track_err = float(np.linalg.norm(fo.xy_px - fo.truth_xy_px))
+        jtrue = self._jtrue(m, d)
+        err = fo.points_px - fo.truth_px
+        track_err = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+        measured = fo.status == "ok" and bool(np.all(np.isfinite(x)))
+        status = fo.status if fo.status != "ok" or measured else "lost"
         lost: str | None = None
         rec: StepRecord | None = None
-        if fo.lost or not np.all(np.isfinite(x)):
-            lost = (
-                f"target lost at t={self.t_s:.3f} s (tracker score {fo.score:.3f}, "
-                f"threshold {cfg.tracker.lost_threshold})"
-            )
+        u_sent: np.ndarray | None = None
+        n = len(self.active_idx)
+        if not measured:
+            if self.missing_since_s is None:
+                self.missing_since_s = self.t_s
+            gap_s = self.t_s - self.missing_since_s + cfg.control_period_s
+            if gap_s > cfg.camera_faults.lost_timeout_s + 1e-9:
+                why = fo.reason or f"tracker score {fo.score:.3f}"
+                lost = (
+                    f"target lost at t={self.t_s:.3f} s: features missing for "
+                    f"{gap_s:.3f} s ({why}; timeout {cfg.camera_faults.lost_timeout_s:g} s)"
+                )
         else:
+            self.missing_since_s = None
+        if self.explore is not None:
+            u_sent = self._explore_step(x if measured else None, theta)
+        elif measured:
             obs = Observation(
                 features_px=x,
                 target_px=xd,
@@ -168,9 +303,10 @@ class Cycle:
                 tau_Nm=tau[self.active_idx],
                 period_s=cfg.control_period_s,
             )
+            assert self.controller is not None
             rec = self.controller.step(obs)
-        n = len(self.active_idx)
-        u_sent = self._sent(rec) if rec is not None else None
+            u_sent = self._sent(rec)
+        jhat = self._jhat() if rec is None else rec.jhat
         row = self.layout.encode(
             k=k,
             t_s=self.t_s,
@@ -178,12 +314,13 @@ class Cycle:
             xd_px=xd,
             theta_deg=theta,
             tau_Nm=tau,
-            u_deg=u_sent,
-            jhat=rec.jhat if rec is not None else None,
+            u_deg=u_sent if u_sent is not None else np.zeros(n),
+            jhat=jhat,
             jtrue=jtrue,
             phi=rec.phi if rec is not None else None,
             track_score=fo.score,
             track_err_px=track_err,
+            feature_status=FEATURE_STATUS_CODES[status],
         )
         snap = Snapshot(
             k=k,
@@ -196,9 +333,12 @@ class Cycle:
             x_px=x,
             xd_px=xd,
             e_px=x - xd,
-            tracked_xy_px=fo.xy_px.copy(),
-            truth_xy_px=fo.truth_xy_px.copy(),
-            jhat=rec.jhat if rec is not None else np.full((len(x), n), np.nan),
+            tracked_xy_px=fo.points_px[0].copy(),
+            truth_xy_px=fo.truth_px[0].copy(),
+            tracked_points_px=fo.points_px.copy(),
+            truth_points_px=fo.truth_px.copy(),
+            points=tuple(cfg.feature_points),
+            jhat=jhat if jhat is not None else np.full((len(x), n), np.nan),
             jtrue=jtrue,
             phi=rec.phi if rec is not None else np.full((n, n), np.nan),
             u_deg=u_sent if u_sent is not None else np.zeros(n),
@@ -208,10 +348,29 @@ class Cycle:
             alpha=cfg.alpha,
             gain=cfg.gain,
         )
-        if u_sent is not None:
-            plant.command_velocity(u_sent / cfg.control_period_s)
-            plant.advance(cfg.control_period_s)
+        # hold still (zero velocity) while the features are missing
+        sent = u_sent if u_sent is not None else np.zeros(n)
+        plant.command_velocity(sent / cfg.control_period_s)
+        plant.advance(cfg.control_period_s)
         return row, snap, lost
+
+    def _jhat(self) -> np.ndarray | None:
+        """The current Ĵ (m, n) [px/deg] when not stepping (None while exploring)."""
+        if self.controller is None:
+            return None
+        return np.array(self.controller.estimator.J)
+
+    def _explore_step(self, x: np.ndarray | None, theta: np.ndarray) -> np.ndarray:
+        """One cycle of the Ĵ(0) exploration; makes the controller when it is complete."""
+        ex = self.explore
+        assert ex is not None
+        self.explore_cycles += 1
+        u = ex.step(x, theta[self.active_idx])
+        if ex.J is not None:
+            self.J0_measured = ex.J.copy()
+            self.controller = make_controller(self.config, J0=ex.J)
+            self.explore = None
+        return u
 
     def _sent(self, rec: StepRecord) -> np.ndarray:
         """The displacement the servos can execute this period [deg] (velocity limits).
@@ -223,5 +382,6 @@ class Cycle:
         cap = self.plant.velocity_limit_deg_s()[self.active_idx] * T
         sent = np.clip(rec.u_deg, -cap, cap)
         if not np.array_equal(sent, rec.u_deg):
+            assert self.controller is not None
             self.controller.replace_last_command(sent)
         return sent

@@ -1,19 +1,53 @@
-"""Feature sources: the image point [px] seen by the controller, by projection or by vision."""
+"""Feature sources: the image points [px] seen by the controller, by projection or by vision.
+
+Every source reports ``p`` points (rows of ``(p, 2)`` arrays, ``(u, v)`` each): one site's
+projection or several (`ProjectionSource`), the template-tracked marker centre
+(`VisionSource`, the paper's), or any of the ArUco marker's centre and corners
+(`ArucoSource`). Camera faults (`server.sim.config.CameraFaults`) act on every source:
+a dropped frame and an occluded marker make the observation missing, a change of
+light and motion blur alter the rendered image the trackers see.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import math
 from collections import deque
-from dataclasses import dataclass
-from typing import Protocol
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Literal, Protocol
 
+import cv2
 import mujoco
 import numpy as np
 
 from server.sim.camera import camera_id, project_point, site_id
+from server.sim.config import CameraFaults
+from server.sim.fiducial import (
+    MARKER_DICTIONARY,
+    MARKER_ID,
+    MARKER_SITES,
+    POINT_NAMES,
+    ArucoMarkerDetector,
+)
 from server.sim.render import HandCameraRenderer
 from server.sim.tracker import TemplateTracker
 
-__all__ = ["FeatureObservation", "FeatureSource", "ProjectionSource", "VisionSource"]
+__all__ = [
+    "ArucoSource",
+    "FeatureObservation",
+    "FeatureSource",
+    "FeatureStatus",
+    "ProjectionSource",
+    "VisionSource",
+]
+
+FeatureStatus = Literal["ok", "dropped", "occluded", "lost"]
+"""``ok``: measured; ``dropped``: the camera delivered no frame; ``occluded``: the marker
+was hidden (and not measured); ``lost``: the tracker did not find it."""
+
+OCCLUDER_GRAY = 90
+"""Gray level of the occluder drawn over the marker [0-255]."""
 
 
 @dataclass(frozen=True)
@@ -21,27 +55,45 @@ class FeatureObservation:
     """What a feature source reports for one control cycle.
 
     Attributes:
-        xy_px: shape (2,), measured ``(u, v)`` [px] (u column, v row, pixel
-            centres at integers), with the configured noise and latency.
-        truth_xy_px: shape (2,), the current pinhole projection of the site
-            [px], noise- and delay-free (NaN when it is behind the camera);
+        points_px: shape (p, 2), measured ``(u, v)`` of the source's points [px]
+            (u column, v row, pixel centres at integers), with the configured
+            noise and latency; the last good values while not ``ok``.
+        truth_px: shape (p, 2), the current pinhole projection of the same
+            points [px], noise- and delay-free (NaN behind the camera);
             ground truth for diagnostics only.
-        score: tracking quality, unitless: the correlation peak for vision,
-            1.0 (0.0 when lost) for projection.
-        lost: True when the feature is not measured reliably.
-        image: shape (H, W, 3), uint8 RGB frame the measurement came from, or
-            None when no image was rendered.
+        score: tracking quality, unitless: the correlation peak (template), the
+            cell match (ArUco), 1.0 (0.0 when lost) for projection.
+        status: see `FeatureStatus`.
+        image: shape (H, W, 3), uint8 RGB frame the measurement came from (as
+            the tracker saw it, faults included), or None when none was rendered.
+        reason: why the observation is not ``ok`` (None when it is).
     """
 
-    xy_px: np.ndarray
-    truth_xy_px: np.ndarray
+    points_px: np.ndarray
+    truth_px: np.ndarray
     score: float
-    lost: bool
+    status: FeatureStatus = "ok"
     image: np.ndarray | None = None
+    reason: str | None = None
+
+    @property
+    def lost(self) -> bool:
+        """True when the features are not measured in this cycle (any status but ``ok``)."""
+        return self.status != "ok"
+
+    @property
+    def xy_px(self) -> np.ndarray:
+        """Shape (2,), the first point's measured ``(u, v)`` [px]."""
+        return np.asarray(self.points_px[0])
+
+    @property
+    def truth_xy_px(self) -> np.ndarray:
+        """Shape (2,), the first point's projection [px]."""
+        return np.asarray(self.truth_px[0])
 
 
 class FeatureSource(Protocol):
-    """Anything that turns the plant state into an image feature [px]."""
+    """Anything that turns the plant state into image points [px]."""
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Start a new run at the state in ``data`` (forward kinematics current)."""
@@ -74,12 +126,71 @@ class _NoiseDelay:
         self._queue: deque[FeatureObservation] = deque(maxlen=self.latency_frames + 1)
 
     def push(self, obs: FeatureObservation, truth_now: np.ndarray) -> FeatureObservation:
-        if self.noise_px > 0.0:
-            noisy = obs.xy_px + self._rng.normal(0.0, self.noise_px, size=2)
-            obs = FeatureObservation(noisy, obs.truth_xy_px, obs.score, obs.lost, obs.image)
+        if self.noise_px > 0.0 and obs.status == "ok":
+            noisy = obs.points_px + self._rng.normal(0.0, self.noise_px, size=obs.points_px.shape)
+            obs = replace(obs, points_px=noisy)
         self._queue.append(obs)
-        out = self._queue[0]
-        return FeatureObservation(out.xy_px, truth_now, out.score, out.lost, out.image)
+        return replace(self._queue[0], truth_px=truth_now)
+
+
+class _Faults:
+    """The camera faults of one run: a seeded drop generator and the image effects."""
+
+    def __init__(self, faults: CameraFaults | None, seed: int | None) -> None:
+        self.faults = faults or CameraFaults()
+        self.seed = seed
+        self.reset()
+
+    def reset(self) -> None:
+        # its own stream: the same drops whatever the noise settings
+        self._rng = np.random.default_rng([0xD209, self.seed or 0])
+        self._last_centre: np.ndarray | None = None
+
+    def dropped(self) -> bool:
+        """Draw whether this cycle's frame is dropped (one draw per cycle)."""
+        p = self.faults.drop_probability
+        return bool(p > 0.0 and self._rng.random() < p)
+
+    def occluded(self, t_s: float) -> bool:
+        return self.faults.occluded(t_s)
+
+    def apply(self, image: np.ndarray, t_s: float, marker_px: np.ndarray) -> np.ndarray:
+        """The image as the camera delivers it: blur, light, occluder (in that order).
+
+        Args:
+            image: (H, W, 3) uint8 render.
+            t_s: simulated time [s].
+            marker_px: (5, 2) projection of the marker's centre and corners [px].
+        """
+        f = self.faults
+        centre = marker_px[0]
+        out = image
+        if f.motion_blur > 0.0 and self._last_centre is not None and np.all(np.isfinite(centre)):
+            out = _smear(out, f.motion_blur * (centre - self._last_centre))
+        self._last_centre = centre.copy() if np.all(np.isfinite(centre)) else None
+        gain = f.light_gain(t_s)
+        if gain != 1.0:
+            out = np.clip(out.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+        if self.occluded(t_s) and np.all(np.isfinite(marker_px)):
+            corners = marker_px[1:]
+            grown = centre + 1.3 * (corners - centre)  # a little larger than the marker
+            out = out.copy()
+            cv2.fillConvexPoly(out, np.round(grown).astype(np.int32), (OCCLUDER_GRAY,) * 3)
+        return out
+
+
+def _smear(image: np.ndarray, shift_px: np.ndarray) -> np.ndarray:
+    """Average of the image shifted along ``shift_px`` (centred): linear motion blur."""
+    length = float(np.hypot(*shift_px))
+    if length < 0.5:
+        return image
+    n = min(32, max(2, math.ceil(length) + 1))
+    h, w = image.shape[:2]
+    acc = np.zeros(image.shape, dtype=np.float32)
+    for s in np.linspace(-0.5, 0.5, n):
+        m = np.array([[1.0, 0.0, s * shift_px[0]], [0.0, 1.0, s * shift_px[1]]])
+        acc += cv2.warpAffine(image, m, (w, h), borderMode=cv2.BORDER_REPLICATE)
+    return np.asarray(acc / n, dtype=np.float32).round().astype(np.uint8)
 
 
 def _check_size(width: int, height: int) -> None:
@@ -90,105 +201,143 @@ def _check_size(width: int, height: int) -> None:
         raise ValueError(f"height must be positive, got {height}")
 
 
-def _truth(
-    model: mujoco.MjModel, data: mujoco.MjData, cam: int, sid: int, width: int, height: int
-) -> np.ndarray:
-    """Projection of the site, shape (2,) [px]; NaN when behind the camera."""
-    try:
-        return project_point(model, data, cam, data.site_xpos[sid], width, height)
-    except ValueError:
-        return np.full(2, np.nan)
-
-
 def _in_image(xy: np.ndarray, width: int, height: int) -> bool:
-    """Whether a point, shape (2,) [px], lies on the image."""
-    return bool(-0.5 <= xy[0] <= width - 0.5 and -0.5 <= xy[1] <= height - 0.5)
+    """Whether every point, shape (p, 2) [px], lies on the image."""
+    xy = np.asarray(xy).reshape(-1, 2)
+    return bool(
+        np.all((xy[:, 0] >= -0.5) & (xy[:, 0] <= width - 0.5))
+        and np.all((xy[:, 1] >= -0.5) & (xy[:, 1] <= height - 0.5))
+    )
 
 
 class _SiteSource:
-    """What both sources share: camera/site ids, image size, noise/delay, a renderer."""
+    """What all sources share: camera/site ids, image size, noise/delay, faults, a renderer."""
 
     def __init__(
         self,
         camera: str,
-        site: str,
+        sites: str | Sequence[str],
         *,
         width: int,
         height: int,
         noise_px: float,
         latency_frames: int,
         seed: int | None,
-        renderer: HandCameraRenderer | None = None,
+        faults: CameraFaults | None = None,
+        marker_sites: Sequence[str] | None = None,
+        antialias: bool = False,
     ) -> None:
         _check_size(width, height)
-        self.camera, self.site, self.width, self.height = camera, site, width, height
+        self.camera, self.width, self.height = camera, width, height
+        self.sites = [sites] if isinstance(sites, str) else list(sites)
+        if not self.sites:
+            raise ValueError("sites: need at least one site")
+        self.site = self.sites[0]
+        self.antialias = antialias
+        self._marker_sites = list(marker_sites) if marker_sites is not None else None
         self._pipe = _NoiseDelay(noise_px, latency_frames, seed)
+        self._faults = _Faults(faults, seed)
         self._model: mujoco.MjModel | None = None
-        self._ids = (-1, -1)
+        self._cam = -1
+        self._sids: list[int] = []
+        self._marker_sids: list[int] | None = None
         self._renderer: HandCameraRenderer | None = None
-        self._shared = renderer  # lent by the caller (a warm start): never closed here
+        self._last: np.ndarray | None = None
 
     def _start(self, model: mujoco.MjModel, *, renderer: bool) -> None:
-        """Look up the ids, (re)create the renderer if wanted, clear noise/delay.
-
-        A lent renderer is used when it renders ``model`` (same camera and size);
-        otherwise the source makes its own.
+        """Look up the ids, (re)create the renderer if wanted, clear noise/delay/faults.
 
         Raises:
             ValueError: unknown camera or site.
         """
-        self._ids = (camera_id(model, self.camera), site_id(model, self.site))
+        self._cam = camera_id(model, self.camera)
+        self._sids = [site_id(model, s) for s in self.sites]
+        self._marker_sids = None
+        if self._marker_sites is not None:
+            self._marker_sids = [site_id(model, s) for s in self._marker_sites]
         if renderer and (self._renderer is None or model is not self._model):
             self.close()
-            lent = self._shared
-            if (
-                lent is not None
-                and lent.model is model
-                and (lent.camera, lent.width, lent.height) == (self.camera, self.width, self.height)
-            ):
-                self._renderer = lent
-            else:
-                self._renderer = HandCameraRenderer(model, self.camera, self.width, self.height)
+            self._renderer = HandCameraRenderer(
+                model, self.camera, self.width, self.height, msaa=self.antialias
+            )
         self._model = model
         self._pipe.reset()
+        self._faults.reset()
+        self._last = None
+
+    def _project(self, model: mujoco.MjModel, data: mujoco.MjData, sids: list[int]) -> np.ndarray:
+        out = np.full((len(sids), 2), np.nan)
+        for row, sid in enumerate(sids):
+            with contextlib.suppress(ValueError):  # behind the camera: stays NaN
+                out[row] = project_point(
+                    model, data, self._cam, data.site_xpos[sid], self.width, self.height
+                )
+        return out
 
     def _truth(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-        return _truth(model, data, *self._ids, self.width, self.height)
+        """Projection of the source's sites, shape (p, 2) [px]; NaN behind the camera."""
+        return self._project(model, data, self._sids)
+
+    def _marker(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """Projection of the marker's centre and corners (5, 2) [px], for the occluder."""
+        if self._marker_sids is None:
+            return np.full((5, 2), np.nan)
+        return self._project(model, data, self._marker_sids)
+
+    def _missing(self, status: FeatureStatus, reason: str, truth: np.ndarray) -> FeatureObservation:
+        held = self._last if self._last is not None else truth
+        return FeatureObservation(held.copy(), truth, 0.0, status, None, reason)
+
+    def _deliver(self, obs: FeatureObservation, truth: np.ndarray) -> FeatureObservation:
+        if obs.status == "ok":
+            self._last = obs.points_px.copy()
+        return self._pipe.push(obs, truth)
+
+    def _frame(
+        self, model: mujoco.MjModel, data: mujoco.MjData, truth: np.ndarray
+    ) -> FeatureObservation | np.ndarray:
+        """Render the frame with its faults, or the observation of a dropped frame."""
+        if self._faults.dropped():
+            return self._missing("dropped", "frame dropped", truth)
+        assert self._renderer is not None
+        image = self._renderer.render(data)
+        return self._faults.apply(image, data.time, self._marker(model, data))
 
     def close(self) -> None:
-        """Free the renderer, if any (a lent one stays open); a later `reset` makes a new one."""
+        """Free the renderer, if any; a later `reset` makes a new one."""
         if self._renderer is not None:
-            if self._renderer is not self._shared:
-                self._renderer.close()
+            self._renderer.close()
             self._renderer = None
 
 
 class ProjectionSource(_SiteSource):
-    """Ground-truth feature: the pinhole projection of a site (fast, no rendering).
+    """Ground-truth features: the pinhole projection of one or more sites (no rendering).
 
-    The observation is lost (score 0) while the site projects outside the
-    image or lies behind the camera. Noise is added, then the result is
-    delayed by ``latency_frames`` calls to `observe`; until that many calls
-    have been made after `reset`, the first observation is repeated.
+    The observation is ``lost`` (score 0) while a site projects outside the
+    image or lies behind the camera, ``dropped`` on a dropped frame and
+    ``occluded`` during an occlusion (light and blur do not act here). Noise is
+    added, then the result is delayed by ``latency_frames`` calls to `observe`;
+    until that many calls have been made after `reset`, the first observation
+    is repeated.
 
     Args:
         camera: camera name.
-        site: name of the site to observe.
+        sites: name of the site to observe, or several (one point each).
         width: image width [px].
         height: image height [px].
         noise_px: standard deviation of Gaussian noise on each of u, v [px].
         latency_frames: delay of the measurement [control cycles].
-        seed: noise seed; the generator restarts from it at every `reset`.
+        seed: noise and drop seed; the generators restart from it at every `reset`.
         render_image: also render the camera image into each observation
             (slower; off by default).
-        renderer: a renderer of this camera and size to use instead of making
-            one (a warm start, `server.sim.resources`); the source never closes it.
+        faults: camera faults (none by default).
+        antialias: render with multisampling (when rendering at all).
     """
 
     def __init__(
         self,
         camera: str,
-        site: str,
+        sites: str | Sequence[str],
         *,
         width: int = 320,
         height: int = 240,
@@ -196,22 +345,24 @@ class ProjectionSource(_SiteSource):
         latency_frames: int = 0,
         seed: int | None = None,
         render_image: bool = False,
-        renderer: HandCameraRenderer | None = None,
+        faults: CameraFaults | None = None,
+        antialias: bool = False,
     ) -> None:
         super().__init__(
             camera,
-            site,
+            sites,
             width=width,
             height=height,
             noise_px=noise_px,
             latency_frames=latency_frames,
             seed=seed,
-            renderer=renderer,
+            faults=faults,
+            antialias=antialias,
         )
         self.render_image = render_image
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Look up the camera and site and clear the noise/delay state.
+        """Look up the camera and sites and clear the noise/delay/fault state.
 
         Raises:
             ValueError: unknown camera or site.
@@ -219,7 +370,7 @@ class ProjectionSource(_SiteSource):
         self._start(model, renderer=self.render_image)
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> FeatureObservation:
-        """Project the site (see class doc for noise, delay and loss).
+        """Project the sites (see class doc for noise, delay, faults and loss).
 
         Raises:
             RuntimeError: before `reset`.
@@ -227,18 +378,27 @@ class ProjectionSource(_SiteSource):
         if self._model is None:
             raise RuntimeError("ProjectionSource.observe called before reset()")
         truth = self._truth(model, data)
-        visible = _in_image(truth, self.width, self.height)
+        if self._faults.dropped():
+            return self._deliver(self._missing("dropped", "frame dropped", truth), truth)
         image = self._renderer.render(data) if self._renderer is not None else None
-        obs = FeatureObservation(truth, truth, 1.0 if visible else 0.0, not visible, image)
-        return self._pipe.push(obs, truth)
+        if self._faults.occluded(data.time):
+            obs = self._missing("occluded", "marker occluded", truth)
+            obs = replace(obs, image=image)
+        elif not _in_image(truth, self.width, self.height):
+            obs = FeatureObservation(
+                truth, truth, 0.0, "lost", image, "the target point left the image"
+            )
+        else:
+            obs = FeatureObservation(truth, truth, 1.0, "ok", image)
+        return self._deliver(obs, truth)
 
 
 class VisionSource(_SiteSource):
-    """Feature measured by template tracking in the rendered hand-camera image.
+    """The marker centre measured by template tracking in the rendered hand image (the paper's).
 
     `reset` renders a frame and grabs the template centred on the site's
     projection; `observe` renders and tracks. When the tracker loses the
-    target, ``xy_px`` stays at its last good position. Noise and latency act
+    target, the point stays at its last good position. Noise and latency act
     as in `ProjectionSource`. Use from one thread; call `close` at the end.
 
     Args:
@@ -251,9 +411,11 @@ class VisionSource(_SiteSource):
         lost_threshold: tracker correlation threshold, unitless.
         noise_px: standard deviation of Gaussian noise on each of u, v [px].
         latency_frames: delay of the measurement [control cycles].
-        seed: noise seed; the generator restarts from it at every `reset`.
-        renderer: a renderer of this camera and size to use instead of making
-            one (a warm start, `server.sim.resources`); the source never closes it.
+        seed: noise and drop seed; the generators restart from it at every `reset`.
+        faults: camera faults (none by default).
+        marker_sites: the marker's centre and corner sites (where an occluder
+            is drawn); without them, occlusions draw nothing.
+        antialias: render with multisampling.
     """
 
     def __init__(
@@ -269,7 +431,9 @@ class VisionSource(_SiteSource):
         noise_px: float = 0.0,
         latency_frames: int = 0,
         seed: int | None = None,
-        renderer: HandCameraRenderer | None = None,
+        faults: CameraFaults | None = None,
+        marker_sites: Sequence[str] | None = None,
+        antialias: bool = False,
     ) -> None:
         super().__init__(
             camera,
@@ -279,12 +443,14 @@ class VisionSource(_SiteSource):
             noise_px=noise_px,
             latency_frames=latency_frames,
             seed=seed,
-            renderer=renderer,
+            faults=faults,
+            marker_sites=marker_sites,
+            antialias=antialias,
         )
         self.tracker = TemplateTracker(template_size_px, search_margin_px, lost_threshold)
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Render, initialise the tracker at the site's projection, clear noise/delay.
+        """Render, initialise the tracker at the site's projection, clear noise/delay/faults.
 
         Raises:
             ValueError: unknown camera or site, or the site's projection too
@@ -292,21 +458,142 @@ class VisionSource(_SiteSource):
         """
         self._start(model, renderer=True)
         assert self._renderer is not None
-        truth = self._truth(model, data)
+        truth = self._truth(model, data)[0]
         if not np.all(np.isfinite(truth)):
             raise ValueError(f"site {self.site!r} is behind camera {self.camera!r}")
         self.tracker.init(self._renderer.render(data), truth)
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> FeatureObservation:
-        """Render the current frame and track the template in it.
+        """Render the current frame (with its faults) and track the template in it.
 
         Raises:
             RuntimeError: before `reset` or after `close`.
         """
         if self._renderer is None:
             raise RuntimeError("VisionSource.observe called before reset() or after close()")
-        image = self._renderer.render(data)
-        res = self.tracker.update(image)
         truth = self._truth(model, data)
-        obs = FeatureObservation(res.center_px, truth, res.score, res.lost, image)
-        return self._pipe.push(obs, truth)
+        frame = self._frame(model, data, truth)
+        if isinstance(frame, FeatureObservation):
+            return self._deliver(frame, truth)
+        res = self.tracker.update(frame)
+        point = res.center_px.reshape(1, 2)
+        if not res.lost:
+            obs = FeatureObservation(point, truth, res.score, "ok", frame)
+        else:
+            occluded = self._faults.occluded(data.time)
+            why = f"tracker score {res.score:.3f}, threshold {self.tracker.lost_threshold:g}"
+            obs = FeatureObservation(
+                point,
+                truth,
+                res.score,
+                "occluded" if occluded else "lost",
+                frame,
+                f"marker occluded ({why})" if occluded else why,
+            )
+        return self._deliver(obs, truth)
+
+
+class ArucoSource(_SiteSource):
+    """Marker points measured by ArUco detection in the rendered hand image.
+
+    Every frame is searched for the marker (`server.sim.fiducial`): no template,
+    so rotation and scale do not matter. The observation is ``lost`` when the
+    marker is not found (out of view, partly outside the image, too blurred)
+    or its cell score is below ``lost_threshold``; the points then stay at
+    their last good values. Noise and latency act as in `ProjectionSource`.
+
+    Args:
+        camera: camera name.
+        points: marker points to report, names of `POINT_NAMES` (rows in order).
+        width: image width [px].
+        height: image height [px].
+        lost_threshold: lowest acceptable cell score, unitless in [0, 1].
+        noise_px: standard deviation of Gaussian noise on each of u, v [px].
+        latency_frames: delay of the measurement [control cycles].
+        seed: noise and drop seed; the generators restart from it at every `reset`.
+        faults: camera faults (none by default).
+        marker_id: the marker's id; dictionary: its ArUco dictionary.
+        antialias: render with multisampling (on by default: the corners are
+            located on edges, which aliasing quantises to half a pixel).
+    """
+
+    def __init__(
+        self,
+        camera: str,
+        points: Sequence[str] = POINT_NAMES,
+        *,
+        width: int = 320,
+        height: int = 240,
+        lost_threshold: float = 0.6,
+        noise_px: float = 0.0,
+        latency_frames: int = 0,
+        seed: int | None = None,
+        faults: CameraFaults | None = None,
+        marker_id: int = MARKER_ID,
+        dictionary: str = MARKER_DICTIONARY,
+        antialias: bool = True,
+    ) -> None:
+        unknown = [p for p in points if p not in POINT_NAMES]
+        if unknown or not points:
+            raise ValueError(f"points: use names of {', '.join(POINT_NAMES)}, got {list(points)}")
+        if not 0.0 <= lost_threshold <= 1.0:
+            raise ValueError(f"lost_threshold must be in [0, 1], got {lost_threshold}")
+        super().__init__(
+            camera,
+            [MARKER_SITES[p] for p in points],
+            width=width,
+            height=height,
+            noise_px=noise_px,
+            latency_frames=latency_frames,
+            seed=seed,
+            faults=faults,
+            marker_sites=[MARKER_SITES[p] for p in POINT_NAMES],
+            antialias=antialias,
+        )
+        self.points = list(points)
+        self._rows = [POINT_NAMES.index(p) for p in points]
+        self.lost_threshold = float(lost_threshold)
+        self.detector = ArucoMarkerDetector(marker_id, dictionary)
+
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Look up the sites, make the renderer, clear noise/delay/faults.
+
+        Raises:
+            ValueError: unknown camera or site.
+        """
+        self._start(model, renderer=True)
+        self.detector.reset()
+
+    def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> FeatureObservation:
+        """Render the current frame (with its faults) and detect the marker in it.
+
+        Raises:
+            RuntimeError: before `reset` or after `close`.
+        """
+        if self._renderer is None:
+            raise RuntimeError("ArucoSource.observe called before reset() or after close()")
+        truth = self._truth(model, data)
+        frame = self._frame(model, data, truth)
+        if isinstance(frame, FeatureObservation):
+            return self._deliver(frame, truth)
+        found = self.detector.detect(frame)
+        occluded = self._faults.occluded(data.time)
+        if found.found and found.score >= self.lost_threshold:
+            obs = FeatureObservation(found.points_px[self._rows], truth, found.score, "ok", frame)
+        else:
+            if found.found:
+                why = f"marker score {found.score:.3f}, threshold {self.lost_threshold:g}"
+            elif not _in_image(self._marker(model, data)[1:], self.width, self.height):
+                why = "marker not detected: it is partly or wholly outside the image"
+            else:
+                why = found.reason or "marker not detected"
+            held = self._last if self._last is not None else truth
+            obs = FeatureObservation(
+                held.copy(),
+                truth,
+                found.score,
+                "occluded" if occluded else "lost",
+                frame,
+                f"marker occluded ({why})" if occluded else why,
+            )
+        return self._deliver(obs, truth)

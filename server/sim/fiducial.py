@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from server.sim.camera import camera_id, project_point, site_id
+from server.sim.config import MARKER_POINTS
 
 __all__ = [
     "MARKER_DICTIONARY",
@@ -42,7 +43,7 @@ MARKER_DICTIONARY = "DICT_4X4_50"
 MARKER_ID = 14
 """The target marker's id in `MARKER_DICTIONARY` (models/pa10/assets/make_marker.py)."""
 
-POINT_NAMES: tuple[str, ...] = ("center", "c0", "c1", "c2", "c3")
+POINT_NAMES: tuple[str, ...] = MARKER_POINTS
 """The marker's points, in the row order of every (5, 2) point array."""
 
 MARKER_SITES: dict[str, str] = {

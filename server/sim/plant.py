@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import mujoco
@@ -23,6 +23,9 @@ DEFAULT_SCENE: Path = MODELS_DIR / "pa10" / "scene.xml"
 
 TARGET_BODY = "target"
 """Name of the mocap body carrying the target board."""
+
+HAND_CAMERA = "hand_camera"
+"""Name of the hand camera (the board follows it when the start posture changes)."""
 
 
 class PlantError(ValueError):
@@ -140,7 +143,7 @@ class Plant:
             raise PlantError(f"active_joints: duplicate joints in {result}")
         return tuple(int(j) for j in result)
 
-    def reset(self, keyframe: str = "home") -> None:
+    def reset(self, keyframe: str = "home", start_deg: Mapping[str, float] | None = None) -> None:
         """Load a keyframe and start in static equilibrium at exactly its angles.
 
         Each servo's activation (its position target) is offset from the joint
@@ -149,9 +152,14 @@ class Plant:
 
         Args:
             keyframe: Name of the keyframe.
+            start_deg: joint name → start angle [deg], replacing the keyframe's
+                for those joints. The target board (if any) is then moved so
+                that it sits in front of the hand camera exactly as at the
+                keyframe: the first image is the keyframe's.
 
         Raises:
-            PlantError: If the model has no such keyframe.
+            PlantError: If the model has no such keyframe, or a start angle names
+                an unknown joint or lies outside its range.
         """
         key_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, keyframe)
         if key_id < 0:
@@ -161,6 +169,8 @@ class Plant:
         d.qvel[:] = 0.0
         d.ctrl[:] = 0.0
         mujoco.mj_forward(m, d)
+        if start_deg:
+            self._move_start(start_deg)
         for i, act_id in enumerate(self._actuator_ids):
             # Servo force = gain * act + bias(q, qdot); make it equal the load.
             gear = m.actuator_gear[act_id, 0]
@@ -177,6 +187,35 @@ class Plant:
             lo, hi = m.actuator_actrange[act_id]
             d.act[self._act_adr[i]] = np.clip(act, lo, hi)
         mujoco.mj_forward(m, d)
+
+    def _move_start(self, start_deg: Mapping[str, float]) -> None:
+        """Set the start angles and carry the board along with the hand camera."""
+        m, d = self.model, self.data
+        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, HAND_CAMERA)
+        keep_board = self._target_mocap >= 0 and cam >= 0
+        if keep_board:
+            r_cam, p_cam = d.cam_xmat[cam].reshape(3, 3).copy(), d.cam_xpos[cam].copy()
+            p_rel = r_cam.T @ (d.mocap_pos[self._target_mocap] - p_cam)
+            q_board = np.zeros(9)
+            mujoco.mju_quat2Mat(q_board, d.mocap_quat[self._target_mocap])
+            r_rel = r_cam.T @ q_board.reshape(3, 3)
+        limits = self.joint_range_deg()
+        for name, value in start_deg.items():
+            if name not in JOINT_NAMES:
+                raise PlantError(f"start_deg: unknown joint {name!r}")
+            i = JOINT_NAMES.index(name)
+            lo, hi = limits[i]
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise PlantError(f"start_deg: {name}={value} outside its range [{lo}, {hi}] deg")
+            d.qpos[self._qpos_adr[i]] = math.radians(value)
+        mujoco.mj_forward(m, d)
+        if keep_board:
+            r_cam, p_cam = d.cam_xmat[cam].reshape(3, 3), d.cam_xpos[cam]
+            d.mocap_pos[self._target_mocap] = p_cam + r_cam @ p_rel
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, (r_cam @ r_rel).ravel())
+            d.mocap_quat[self._target_mocap] = quat
+            mujoco.mj_forward(m, d)
 
     @property
     def time_s(self) -> float:

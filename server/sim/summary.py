@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from server.sim.columns import SampleTable
+from server.sim.columns import FEATURE_STATUS_CODES, SampleTable
 from server.sim.config import JOINT_NAMES, RunConfig
 
 __all__ = [
@@ -132,6 +132,27 @@ class RunSummary(BaseModel):
     cycle_wall_ms_max: float | None = Field(
         default=None, description="Longest wall time a cycle worked [ms]"
     )
+    cycles_per_s: float | None = Field(
+        default=None, description="Control cycles computed per second of wall time [1/s]"
+    )
+    rms_tau_Nm: dict[str, float] = Field(
+        default_factory=dict, description=f"RMS servo torque {_PER_ACTIVE} [N·m]"
+    )
+    dropped_cycles: int = Field(default=0, description="Cycles whose frame was dropped [-]")
+    occluded_cycles: int = Field(
+        default=0, description="Cycles with the marker occluded and not measured [-]"
+    )
+    lost_cycles: int = Field(
+        default=0, description="Cycles with the tracker lost (no fault active) [-]"
+    )
+    explore_cycles: int = Field(
+        default=0, description="Cycles of the exploratory motion that measured Ĵ(0) [-]"
+    )
+    J0_measured: list[list[float]] | None = Field(
+        default=None,
+        description="Ĵ(0) measured by the exploration, features × active joints [px/deg]; "
+        "None when J0 was given",
+    )
 
 
 def settle_time_s(t: np.ndarray, err: np.ndarray, since_s: float, tol_px: float) -> float | None:
@@ -183,6 +204,7 @@ def summarize(config: RunConfig, columns: Sequence[str], rows: np.ndarray) -> Ru
     active = list(zip(config.active_joints, config.active_joint_names, strict=True))
     moves = {name: float(np.nansum(np.abs(s.u_deg(j)))) for j, name in active}
     measured = {name: float(np.abs(np.diff(s.theta_deg(j))).sum()) for j, name in active}
+    counts = _status_counts(s)
     return RunSummary(
         n_samples=s.n,
         features=features,
@@ -205,7 +227,22 @@ def summarize(config: RunConfig, columns: Sequence[str], rows: np.ndarray) -> Ru
             name: float(np.abs(s.tau_Nm(j)).max()) for j, name in enumerate(JOINT_NAMES, 1)
         },
         rms_track_err_px=_rms(s["track_err_px"]),
+        rms_tau_Nm={name: float(np.sqrt(np.mean(s.tau_Nm(j) ** 2))) for j, name in active},
+        dropped_cycles=counts.get("dropped", 0),
+        occluded_cycles=counts.get("occluded", 0),
+        lost_cycles=counts.get("lost", 0),
     )
+
+
+def _status_counts(s: SampleTable) -> dict[str, int]:
+    """Cycles per ``feature_status`` (dropped, occluded, lost); 0 for older rows without it."""
+    if "feature_status" not in s:
+        return {}
+    codes = s["feature_status"]
+    return {
+        name: int(np.sum(codes == FEATURE_STATUS_CODES[name]))
+        for name in ("dropped", "occluded", "lost")
+    }
 
 
 def _rms(values: np.ndarray) -> float | None:

@@ -62,7 +62,9 @@ class Snapshot:
         active_joints: the active joints, 1-based PA10 numbers (n of them).
         theta_deg: all 7 joint angles [deg]; tau_Nm: all 7 torques [N·m].
         qpos: MuJoCo qpos (for drawing the arm); x_px, xd_px, e_px: features (m,) [px].
-        tracked_xy_px / truth_xy_px: measured and projected (u, v) point [px].
+        tracked_xy_px / truth_xy_px: measured and projected (u, v) of the first point [px].
+        tracked_points_px / truth_points_px: the same for every tracked point (p, 2) [px],
+        named by ``points`` (marker points: center, c0 … c3).
         jhat, jtrue: Ĵ and the true Jacobian, (m, n) [px/deg]; phi: Φ (n, n).
         u_deg: command (n,) [deg]; track_score: tracker score [-].
         image: latest hand image (H, W, 3) uint8, or None.
@@ -91,6 +93,9 @@ class Snapshot:
     joint_ranges_deg: dict[str, tuple[float, float]] = field(default_factory=dict)
     alpha: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gain: float = 0.0
+    tracked_points_px: np.ndarray | None = None
+    truth_points_px: np.ndarray | None = None
+    points: tuple[str, ...] = ()
 
     @property
     def feature_axes(self) -> list[int]:

@@ -264,7 +264,7 @@ def fields_from_config(name: str, config: RunConfig) -> FieldValues:
         schedule=schedule,
         target_px=amount,
         period_s=period,
-        J0=tuple(tuple(float(v) for v in row) for row in config.J0),
+        J0=tuple(tuple(float(v) for v in row) for row in (config.J0 or [])),
         rho=float(config.rho),
         duration_s=float(config.duration_s),
         features=tuple(str(f) for f in config.features),
@@ -332,13 +332,16 @@ def config_from_fields(values: FieldValues, *, pace: str = "realtime") -> RunCon
     overrides: dict[str, object] = {
         "alpha": list(values.alpha),
         "gain": values.gain,
-        "target": values.target().model_dump(),
-        "J0": [list(row) for row in values.J0],
+        "J0": [list(row) for row in values.J0] or None,  # empty: measured (J0_init explore)
         "rho": values.rho,
         "duration_s": values.duration_s,
         "pace": pace,
     }
     base = preset(values.preset)
+    shown = fields_from_config(values.preset, base)
+    target_fields = (values.schedule, values.target_px, values.period_s)
+    if target_fields != (shown.schedule, shown.target_px, shown.period_s):
+        overrides["target"] = values.target().model_dump()  # edited (else the preset's own)
     if list(values.joints) != base.active_joints or list(values.features) != base.features:
         overrides["active_joints"] = list(values.joints)  # the shape of the run shown
         overrides["features"] = list(values.features)

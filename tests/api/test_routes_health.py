@@ -61,7 +61,7 @@ def _numeric(schemas: dict[str, Any], spec: dict[str, Any]) -> bool:
     return any(isinstance(s, dict) and s and _numeric(schemas, s) for s in inner)
 
 
-UNIT = re.compile(r"\[(-|s|ms|px|deg|N·m|px/deg|deg²)\]")
+UNIT = re.compile(r"\[(-|s|ms|px|deg|N·m|px/deg|deg²|1/s)\]")
 
 
 def test_every_numeric_summary_field_names_its_unit(tmp_path: Path) -> None:

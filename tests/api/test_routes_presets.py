@@ -15,7 +15,14 @@ from server.sim.config import PRESETS
 def test_presets_list_name_description_and_full_config(tmp_path: Path) -> None:
     with TestClient(create_app(Settings(data_dir=tmp_path, web_dir=None))) as client:
         presets = client.get("/api/presets").json()
-        assert [p["name"] for p in presets] == ["case1", "case2", "case3"]
+        assert [p["name"] for p in presets] == [
+            "case1",
+            "case2",
+            "case3",
+            "arm7_point",
+            "arm7_pose",
+            "arm7_limits",
+        ]
         for p in presets:
             description, config = PRESETS[p["name"]]
             assert p["description"] == description

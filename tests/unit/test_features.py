@@ -2,6 +2,7 @@
 
 import dataclasses
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +12,15 @@ import server  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 # isort: split
 import mujoco
 
-from server.sim.features import FeatureObservation, FeatureSource, ProjectionSource, VisionSource
+from server.sim.config import CameraFaults, Interval, LightChange
+from server.sim.features import (
+    ArucoSource,
+    FeatureObservation,
+    FeatureSource,
+    ProjectionSource,
+    VisionSource,
+)
+from server.sim.fiducial import MARKER_SITES, POINT_NAMES
 from tests.support.inline_scene import SCENE_XML
 
 
@@ -192,3 +201,123 @@ def test_vision_reset_after_close(model: mujoco.MjModel, data: mujoco.MjData) ->
     assert not source.observe(model, data).lost
     for s in sources:
         s.close()
+
+
+# --- several points, the ArUco source and camera faults (the PA10 scene) --------------
+
+PA10_SCENE = Path(__file__).resolve().parents[2] / "models" / "pa10" / "scene.xml"
+
+
+@pytest.fixture(scope="module")
+def pa10() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(PA10_SCENE))
+
+
+def _home(model: mujoco.MjModel, roll_deg: float = 0.0) -> mujoco.MjData:
+    d = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, d, model.key("home").id)
+    d.qpos[6] = np.radians(roll_deg)
+    mujoco.mj_forward(model, d)
+    return d
+
+
+@pytest.mark.parametrize("roll_deg", [0.0, 90.0, 180.0])
+def test_aruco_source_reports_the_chosen_points(pa10: mujoco.MjModel, roll_deg: float) -> None:
+    d = _home(pa10, roll_deg)
+    source = ArucoSource("hand_camera", ["c2", "center", "c0"])
+    try:
+        source.reset(pa10, d)
+        obs = source.observe(pa10, d)
+    finally:
+        source.close()
+    assert obs.status == "ok" and obs.reason is None and obs.score > 0.9
+    assert obs.points_px.shape == (3, 2)
+    assert np.linalg.norm(obs.points_px - obs.truth_px, axis=1).max() < 0.5
+    proj = ProjectionSource("hand_camera", [MARKER_SITES[p] for p in ("c2", "center", "c0")])
+    proj.reset(pa10, d)
+    np.testing.assert_allclose(proj.observe(pa10, d).points_px, obs.truth_px)
+
+
+def test_aruco_source_lost_when_the_marker_leaves_the_image(pa10: mujoco.MjModel) -> None:
+    d = _home(pa10)
+    source = ArucoSource("hand_camera", ["center"])
+    try:
+        source.reset(pa10, d)
+        good = source.observe(pa10, d)
+        d.qpos[5] += np.radians(19.0)  # W1 tilts the camera: the marker's top is cut off
+        mujoco.mj_forward(pa10, d)
+        cut = source.observe(pa10, d)
+    finally:
+        source.close()
+    assert cut.status == "lost" and cut.reason is not None and "outside the image" in cut.reason
+    np.testing.assert_array_equal(cut.points_px, good.points_px)  # held at the last good value
+
+
+def test_dropped_frames_are_seeded_and_at_the_configured_rate(pa10: mujoco.MjModel) -> None:
+    d = _home(pa10)
+    faults = CameraFaults(drop_probability=0.2)
+    sites = [MARKER_SITES[p] for p in POINT_NAMES]
+    source = ProjectionSource("hand_camera", sites, faults=faults, seed=3)
+    source.reset(pa10, d)
+    first = [source.observe(pa10, d).status for _ in range(2000)]
+    assert set(first) == {"ok", "dropped"}
+    assert first.count("dropped") / 2000 == pytest.approx(0.2, abs=0.03)
+    source.reset(pa10, d)
+    assert [source.observe(pa10, d).status for _ in range(2000)] == first
+    noisy = ProjectionSource("hand_camera", sites, faults=faults, seed=3, noise_px=1.0)
+    noisy.reset(pa10, d)  # noise draws do not change which frames drop
+    assert [noisy.observe(pa10, d).status for _ in range(2000)] == first
+
+
+@pytest.mark.parametrize("kind", ["projection", "template", "aruco"])
+def test_occlusion_hides_the_marker_for_its_interval(pa10: mujoco.MjModel, kind: str) -> None:
+    d = _home(pa10)
+    faults = CameraFaults(occlusions=[Interval(t_start_s=0.1, t_end_s=0.2)])
+    marker = [MARKER_SITES[p] for p in POINT_NAMES]
+    source: ProjectionSource | VisionSource | ArucoSource
+    if kind == "projection":
+        source = ProjectionSource("hand_camera", "target_marker", faults=faults)
+    elif kind == "template":
+        source = VisionSource("hand_camera", "target_marker", faults=faults, marker_sites=marker)
+    else:
+        source = ArucoSource("hand_camera", ["center"], faults=faults)
+    statuses = []
+    try:
+        source.reset(pa10, d)
+        for t in (0.0, 0.1, 0.15, 0.2):
+            d.time = t
+            obs = source.observe(pa10, d)
+            statuses.append(obs.status)
+            if obs.status == "occluded" and obs.image is not None:
+                u, v = np.round(obs.truth_px[0]).astype(int)
+                assert (obs.image[v, u] == 90).all()  # the occluder covers the marker
+    finally:
+        source.close()
+    assert statuses == ["ok", "occluded", "occluded", "ok"]
+
+
+def test_light_change_and_blur_alter_the_image_the_tracker_sees(pa10: mujoco.MjModel) -> None:
+    d = _home(pa10)
+    faults = CameraFaults(light_changes=[LightChange(t_s=0.05, gain=0.4)], motion_blur=1.0)
+    source = ArucoSource("hand_camera", ["center"], faults=faults)
+    try:
+        source.reset(pa10, d)
+        bright = source.observe(pa10, d)
+        d.time = 0.1
+        dim = source.observe(pa10, d)
+        d.qpos[5] += np.radians(1.5)  # ~8 px of image motion within the exposure
+        mujoco.mj_forward(pa10, d)
+        blurred = source.observe(pa10, d)
+    finally:
+        source.close()
+    assert bright.image is not None and dim.image is not None and blurred.image is not None
+    assert dim.image.max() <= 0.4 * 255 + 1 and bright.image.max() == 255
+    assert dim.status == "ok"  # ArUco thresholds adaptively: dimmer light is no problem
+    assert blurred.score < dim.score
+
+
+def test_aruco_source_argument_validation() -> None:
+    with pytest.raises(ValueError, match="points"):
+        ArucoSource("hand_camera", ["c7"])
+    with pytest.raises(ValueError, match="lost_threshold"):
+        ArucoSource("hand_camera", lost_threshold=1.5)

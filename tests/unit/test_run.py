@@ -168,4 +168,5 @@ def test_a_lost_target_ends_the_run_with_that_reason() -> None:
     res = run.result  # type: ignore[attr-defined]
     assert res.status == "failed"
     assert "target lost" in res.reason
-    assert 10 <= res.rows.shape[0] <= 13
+    # held still for camera_faults.lost_timeout_s (1 s ≈ 29 cycles), then ended
+    assert 38 <= res.rows.shape[0] <= 41
