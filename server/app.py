@@ -15,6 +15,7 @@ from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import require_read_token
 from server.api.errors import install_error_handlers
+from server.api.figure_service import FigureService
 from server.api.guard import RequestGuard
 from server.api.limits import BodySizeLimit
 from server.api.routes import figures, health, presets, runs
@@ -59,7 +60,7 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = RunStore(settings.db_path)
+        store = RunStore(settings.db_path, reserve_bytes=int(settings.store_reserve_mb * 1e6))
         manager = RunManager(
             store,
             max_parallel=settings.max_parallel,
@@ -72,6 +73,9 @@ def create_app(
         manager.start()
         app.state.store = store
         app.state.manager = manager
+        app.state.figures = FigureService(
+            settings.max_figure_renders, int(settings.figure_cache_mb * 1e6)
+        )
         app.state.view = None
         # --- live view hook: server/view/ plugs in through `view_factory` ---------------
         if view_factory is not None:
@@ -90,6 +94,7 @@ def create_app(
                 except Exception:
                     log.exception("closing the live view failed")
             await run_in_threadpool(manager.shutdown, settings.shutdown_timeout_s)
+            await run_in_threadpool(app.state.figures.close)
             store.close()
 
     # /docs from bundled Swagger UI files (no CDN: works offline); no /redoc, whose page
@@ -122,7 +127,8 @@ def create_app(
             allow_headers=["Authorization", "Content-Type"],
         )
     # outermost: a foreign Host (DNS rebinding) or ambiguous framing never reaches the app
-    app.add_middleware(RequestGuard, hosts=HostAllowList(settings.host, settings.allowed_hosts))
+    hosts = HostAllowList(settings.host, settings.allowed_hosts)
+    app.add_middleware(RequestGuard, hosts=hosts, origins=settings.cors_origins)
     if settings.token is None:
         _document_no_auth(app)
     if settings.web_dir is not None and settings.web_dir.is_dir():

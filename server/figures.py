@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from pydantic import BaseModel
 
+from server.sim.columns import SampleTable
 from server.sim.config import JOINT_NAMES
 
 FigureKind = Literal["joints", "error", "jacobian"]
@@ -76,24 +77,25 @@ class RunSeries:
             return self.config.model_dump(mode="json")
         return dict(self.config)
 
+    def table(self) -> SampleTable:
+        """The rows, read by column name."""
+        return SampleTable(self.columns, self.rows)
+
     def column(self, name: str) -> np.ndarray | None:
         """Column ``name``, strided to at most MAX_POINTS values (shape (≤N,)), or None."""
-        if name not in self.columns or self.rows.ndim != 2 or self.rows.shape[0] == 0:
+        if self.rows.ndim != 2 or self.rows.shape[0] == 0 or name not in self.columns:
             return None
         step = max(1, -(-self.rows.shape[0] // MAX_POINTS))
-        return np.asarray(self.rows[::step, list(self.columns).index(name)], dtype=np.float64)
+        return self.table()[name][::step]
 
     def active_joints(self) -> list[int]:
         """Active joints (1-based), from the ``u_{j}_deg`` columns, else from the config."""
-        found = [j for j in range(1, 8) if f"u_{j}_deg" in self.columns]
+        found = list(self.table().active_joints)
         return found or [int(j) for j in self.config_dict().get("active_joints", [])]
 
     def n_features(self) -> int:
         """Number of image features, from the ``e_{i}_px`` columns, else from the config."""
-        n = 0
-        while f"e_{n + 1}_px" in self.columns:
-            n += 1
-        return n or len(self.config_dict().get("features", []))
+        return self.table().m or len(self.config_dict().get("features", []))
 
     def feature_name(self, i: int) -> str:
         """Name ('u' or 'v') of feature i (1-based), or ``f{i}`` when unknown."""

@@ -1,11 +1,16 @@
 """The run manager: a queue of runs, each executed in its own thread and stored as it goes.
 
 Threads: the caller's threads (REST handlers, the viser view) call the public
-methods, which hold one short lock; each running run has its own thread, which
-alone owns that run's MuJoCo objects, renderer and controller
-(:class:`ServoRun.execute`) and writes its samples and events to the store.
-No long-lived worker thread exists: a run thread is started when a slot is
-free (at :meth:`RunManager.submit` or when another run ends).
+methods, which hold one short lock while they decide (in memory only: no SQLite,
+no files); what they decided is then written to the store outside the lock. Each
+running run has its own thread, which alone owns that run's MuJoCo objects,
+renderer and controller (:class:`ServoRun.execute`) and writes its samples and
+events to the store. No long-lived worker thread exists: a run thread is started
+when a slot is free (at :meth:`RunManager.submit` or when another run ends).
+
+A run counts as active (:meth:`RunManager.is_active`: it cannot be deleted, and
+its store row may still change) from the moment ``submit`` reserves its place
+until the store holds its end.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, NoReturn
+from typing import Any, ClassVar, NoReturn
 
 import numpy as np
 
@@ -25,17 +30,19 @@ from server.sim.live import validate_live_change
 from server.sim.run import ServoRun
 from server.sim.summary import RunSummary
 from server.sim.types import Command, Event, RunStatus, Snapshot
-from server.store import RunNotFound, RunStore
+from server.store import RunNotFound, RunStore, new_run_id
 
 __all__ = [
     "LimitExceeded",
     "ManagerClosed",
     "QueueFull",
-    "RunActive",
+    "RunAlreadyPaused",
     "RunManager",
     "RunNotFound",
+    "RunNotPaused",
     "RunNotRunning",
     "RunStateError",
+    "RunStillActive",
     "StatusCallback",
 ]
 
@@ -51,23 +58,54 @@ QUEUED_SHUTDOWN_REASON = "stopped: the server shut down before the run started"
 
 
 class RunStateError(RuntimeError):
-    """The run exists but is in the wrong state for the request (-> 409)."""
+    """The run exists but is in the wrong state for the request (-> 409).
+
+    Attributes:
+        problem: what is wrong, as a stable name for clients (e.g. ``run_not_running``).
+        status: the run's status when it is known.
+    """
+
+    problem: ClassVar[str] = "wrong_state"
+
+    def __init__(self, message: str, status: RunStatus | None = None) -> None:
+        super().__init__(message)
+        self.status = status
 
 
 class RunNotRunning(RunStateError):  # noqa: N818 - name fixed by docs/CONTRACTS.md
     """The run is not running (queued or ended), so it cannot be changed live."""
 
+    problem = "run_not_running"
 
-class RunActive(RunStateError):  # noqa: N818 - reads better at the call site
+
+class RunAlreadyPaused(RunStateError):  # noqa: N818 - reads better at the call site
+    """The run is paused already: pausing it again is refused (no second event)."""
+
+    problem = "run_already_paused"
+
+
+class RunNotPaused(RunStateError):  # noqa: N818 - reads better at the call site
+    """The run is running, not paused, so it cannot be resumed."""
+
+    problem = "run_not_paused"
+
+
+class RunStillActive(RunStateError):  # noqa: N818 - reads better at the call site
     """The run is still queued or running (e.g. it cannot be deleted yet)."""
+
+    problem = "run_still_active"
 
 
 class QueueFull(RuntimeError):  # noqa: N818 - name fixed by docs/CONTRACTS.md
     """The queue holds ``max_queue`` waiting runs (-> 429)."""
 
+    problem: ClassVar[str] = "queue_full"
+
 
 class ManagerClosed(RuntimeError):  # noqa: N818 - reads better at the call site
     """The manager is not started or is shutting down (-> 503)."""
+
+    problem: ClassVar[str] = "not_accepting_runs"
 
 
 class LimitExceeded(ValueError):  # noqa: N818 - reads better at the call site
@@ -78,22 +116,25 @@ class LimitExceeded(ValueError):  # noqa: N818 - reads better at the call site
         self.field = field_name
 
 
-@dataclass
+@dataclass(eq=False)
 class _Pending:
-    """A run waiting in the queue."""
+    """A run waiting in the queue; ``stored`` once its row exists (only then may it start)."""
 
     run_id: str
     config: RunConfig
+    stored: bool = False
+    stop_requested: bool = False  #: stopped while its row was being created
 
 
-@dataclass
+@dataclass(eq=False)
 class _Active:
-    """A running run; only its thread calls ``run.execute``."""
+    """A run given a slot; only its thread calls ``run.execute``."""
 
     run_id: str
     config: RunConfig  #: the config with every accepted live change
     run: ServoRun = field(init=False)
     thread: threading.Thread | None = None
+    paused: bool = False  #: as requested (the run applies it at its next cycle)
     stop_reason: str | None = None  #: reason to store if the run ends 'stopped'
     store_error: str | None = None  #: first storage failure; ends the run 'failed'
     image_snapshot: Snapshot | None = None  #: latest snapshot that carries an image
@@ -147,7 +188,10 @@ class RunManager:
         self.max_samples = max_samples
         self._flush_every_s = flush_every_s
         self._image_every = image_every
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # state only: never held during store or file I/O
+        self._submit_lock = threading.Lock()  # one submission at a time (not the state lock)
+        self._ending: set[str] = set()  # taken off the queue, end being stored
+        self._starting = False
         self._unstored_lock = threading.Lock()
         self._unstored: dict[str, tuple[RunStatus, str, dict[str, Any] | None]] = {}
         self._queue: deque[_Pending] = deque()
@@ -169,9 +213,15 @@ class RunManager:
         with self._lock:
             if self._closing:
                 raise ManagerClosed("the run manager has been shut down")
-            if self._started:
+            if self._started or self._starting:
                 return
-            interrupted = self._store.mark_interrupted()
+            self._starting = True
+        try:
+            interrupted = self._store.mark_interrupted()  # before any run is accepted
+        finally:
+            with self._lock:
+                self._starting = False
+        with self._lock:
             self._started = True
             for run_id in interrupted:
                 log.warning("run %s was left active by a previous server: interrupted", run_id)
@@ -179,7 +229,7 @@ class RunManager:
         self._deliver()
 
     def shutdown(self, timeout_s: float = 10.0) -> None:
-        """Stop queued runs at once and running runs at their next cycle; join their threads.
+        """Stop queued runs at once and running runs at their next cycle; wait for their ends.
 
         Both end ``stopped`` with a reason saying the server shut down. A run
         thread still alive after ``timeout_s`` [s] is left behind (daemon); the
@@ -187,27 +237,30 @@ class RunManager:
         """
         with self._lock:
             self._closing = True
-            pending = list(self._queue)
+            pending = [p for p in self._queue if p.stored]  # submit ends the others itself
             self._queue.clear()
-            for p in pending:
-                self._finish_quietly(p.run_id, RunStatus.STOPPED, QUEUED_SHUTDOWN_REASON)
-                self._emit_locked(p.run_id, RunStatus.STOPPED)
+            self._ending.update(p.run_id for p in pending)
             active = list(self._active.values())
             for entry in active:
                 if entry.stop_reason is None:
                     entry.stop_reason = SHUTDOWN_REASON
                     entry.run.stop()
+        for p in pending:
+            self._end_queued(p.run_id, QUEUED_SHUTDOWN_REASON)
         self._deliver()
         deadline = time.monotonic() + timeout_s
         for entry in active:
-            if entry.thread is not None:
+            if not entry.done.wait(max(0.0, deadline - time.monotonic())):
+                log.error("run %s did not stop within %.1f s", entry.run_id, timeout_s)
+            elif entry.thread is not None:
                 entry.thread.join(max(0.0, deadline - time.monotonic()))
-                if entry.thread.is_alive():
-                    log.error("run %s did not stop within %.1f s", entry.run_id, timeout_s)
 
     # --- runs -------------------------------------------------------------------
     def submit(self, config: RunConfig, preset: str | None = None) -> str:
         """Store a new run (status ``queued``) and start it when a slot is free.
+
+        Submissions are taken one at a time (``create_run`` is a serialised store write
+        anyway), so the queue never holds more than ``max_queue`` waiting runs.
 
         Returns:
             The new run id (32 lowercase hex digits).
@@ -218,22 +271,53 @@ class RunManager:
             ManagerClosed: the manager is not started or is shutting down.
         """
         self._check_limits(config)
-        with self._lock:
-            if not self._started or self._closing:
-                raise ManagerClosed("the run manager is not accepting runs (shutting down?)")
-            if len(self._queue) >= self.max_queue and not self._slot_free(config):
-                raise QueueFull(
-                    f"the queue is full ({self.max_queue} runs waiting); retry when a run ends"
+        with self._submit_lock:
+            pending = _Pending(new_run_id(), config)
+            with self._lock:
+                if not self._started or self._closing:
+                    raise ManagerClosed("the run manager is not accepting runs (shutting down?)")
+                if len(self._queue) >= self.max_queue and not self._slot_free(config):
+                    raise QueueFull(
+                        f"the queue is full ({self.max_queue} runs waiting); retry when a run ends"
+                    )
+                self._queue.append(pending)  # reserved: counted, active, not yet startable
+            try:
+                self._store.create_run(
+                    config.model_dump(mode="json"), preset, run_id=pending.run_id
                 )
-            run_id = self._store.create_run(config.model_dump(mode="json"), preset)
-            self._queue.append(_Pending(run_id, config))
-            self._emit_locked(run_id, RunStatus.QUEUED)
-            self._dispatch_locked()
+            except BaseException:
+                with self._lock:
+                    if pending in self._queue:
+                        self._queue.remove(pending)
+                raise
+            with self._lock:
+                queued = pending in self._queue  # else shut down meanwhile
+                if queued and pending.stop_requested:
+                    self._queue.remove(pending)
+                    self._ending.add(pending.run_id)
+                    self._emit_locked(pending.run_id, RunStatus.QUEUED)
+                    queued = False
+                if queued:
+                    pending.stored = True
+                    self._emit_locked(pending.run_id, RunStatus.QUEUED)
+                    starts = self._dispatch_locked()
+                elif self._closing:
+                    self._ending.add(pending.run_id)
+        if queued:
+            self._launch(starts)
+        elif pending.stop_requested:
+            self._end_queued(pending.run_id, QUEUED_STOP_REASON)
+        elif self._closing:
+            self._end_queued(pending.run_id, QUEUED_SHUTDOWN_REASON)
+            self._deliver()
+            raise ManagerClosed("the run manager shut down before the run was queued")
         self._deliver()
-        return run_id
+        return pending.run_id
 
     def stop(self, run_id: str) -> None:
         """Stop a run: a queued one ends ``stopped`` at once, a running one at its next cycle.
+
+        Stopping a run that is stopping already changes nothing (one ``stop`` event).
 
         Raises:
             RunNotFound: unknown id. RunNotRunning: the run has already ended.
@@ -245,21 +329,53 @@ class RunManager:
                     entry.stop_reason = STOP_REASON
                     entry.run.stop()
                 return
+            if run_id in self._ending:
+                return
             pending = self._find_pending(run_id)
-            if pending is None:
-                self._raise_not_running(run_id)
-            self._store.finish_run(run_id, RunStatus.STOPPED, QUEUED_STOP_REASON)
-            self._queue.remove(pending)
-            self._emit_locked(run_id, RunStatus.STOPPED)
+            if pending is not None and not pending.stored:  # submit is storing it: it ends it
+                pending.stop_requested = True
+                return
+            if pending is not None:
+                self._queue.remove(pending)
+                self._ending.add(run_id)
+        if pending is None:
+            self._raise_not_running(run_id)
+        self._end_queued(run_id, QUEUED_STOP_REASON)
         self._deliver()
 
     def pause(self, run_id: str) -> None:
-        """Pause a running run at its next cycle (recorded as an event)."""
-        self._command(run_id, Command("pause"))
+        """Pause a running run at its next cycle (recorded as a ``pause`` event).
+
+        Raises:
+            RunNotFound: unknown id. RunNotRunning: the run is not running.
+            RunAlreadyPaused: it is paused (or asked to pause) already: no second event.
+        """
+        with self._lock:
+            entry = self._active.get(run_id)
+            if entry is not None:
+                if entry.paused:
+                    raise RunAlreadyPaused(f"run {run_id} is paused already", RunStatus.RUNNING)
+                entry.paused = True
+                entry.run.submit(Command("pause"))
+                return
+        self._raise_not_running(run_id)
 
     def resume(self, run_id: str) -> None:
-        """Resume a paused run at its next cycle (recorded as an event)."""
-        self._command(run_id, Command("resume"))
+        """Resume a paused run at its next cycle (recorded as a ``resume`` event).
+
+        Raises:
+            RunNotFound: unknown id. RunNotRunning: the run is not running.
+            RunNotPaused: the run is running, not paused.
+        """
+        with self._lock:
+            entry = self._active.get(run_id)
+            if entry is not None:
+                if not entry.paused:
+                    raise RunNotPaused(f"run {run_id} is not paused", RunStatus.RUNNING)
+                entry.paused = False
+                entry.run.submit(Command("resume"))
+                return
+        self._raise_not_running(run_id)
 
     def patch(self, run_id: str, changes: Mapping[str, Any]) -> RunConfig:
         """Validate a live change now; the run applies it at its next cycle as a ``set`` event.
@@ -279,22 +395,22 @@ class RunManager:
         payload = dict(changes)
         with self._lock:
             entry = self._active.get(run_id)
-            if entry is None:
-                self._raise_not_running(run_id)
-            new = validate_live_change(entry.config, payload)
-            entry.config = new
-            entry.run.submit(Command("set", payload))
-        return new
+            if entry is not None:  # validated under the lock: changes apply in order
+                new = validate_live_change(entry.config, payload)
+                entry.config = new
+                entry.run.submit(Command("set", payload))
+                return new
+        self._raise_not_running(run_id)
 
     def delete(self, run_id: str) -> None:
         """Delete an ended run with its samples and events.
 
         Raises:
-            RunNotFound: unknown id. RunActive: the run is queued or running.
+            RunNotFound: unknown id. RunStillActive: the run is queued or running.
         """
         with self._lock:
-            if run_id in self._active or self._find_pending(run_id) is not None:
-                raise RunActive(f"run {run_id} is still active: stop it first")
+            if self._is_active_locked(run_id):
+                raise RunStillActive(f"run {run_id} is still active: stop it first")
         # An ended run never becomes active again, so the (possibly long) cascade delete
         # runs outside the lock: the live run and every other request keep going.
         if not self._store.delete_run(run_id):
@@ -326,14 +442,14 @@ class RunManager:
         return entry.config if entry is not None else None
 
     def is_paused(self, run_id: str) -> bool:
-        """True while a running run is paused."""
+        """True while a running run is paused (or asked to pause at its next cycle)."""
         entry = self._entry(run_id)
-        return entry is not None and entry.run.paused
+        return entry is not None and entry.paused
 
     def is_active(self, run_id: str) -> bool:
-        """True while the run is queued or running."""
+        """True while the run is queued or running (until the store holds its end)."""
         with self._lock:
-            return run_id in self._active or self._find_pending(run_id) is not None
+            return self._is_active_locked(run_id)
 
     def counts(self) -> dict[str, int]:
         """``{"queued": n, "running": n, "running_realtime": n}`` right now."""
@@ -351,15 +467,14 @@ class RunManager:
         while True:
             with self._lock:
                 entry = self._active.get(run_id)
-                queued = self._find_pending(run_id) is not None
-            if entry is None and not queued:
+                waiting = entry is None and self._is_active_locked(run_id)
+            if entry is None and not waiting:
                 return True
             left = None if deadline is None else deadline - time.monotonic()
             if left is not None and left <= 0:
                 return False
             if entry is not None:
-                if entry.done.wait(left):
-                    continue
+                entry.done.wait(left)
             else:
                 time.sleep(0.01 if left is None else min(0.01, left))
 
@@ -383,6 +498,13 @@ class RunManager:
                 f" exceed this server's limit of {self.max_samples} samples per run",
             )
 
+    def _is_active_locked(self, run_id: str) -> bool:
+        return (
+            run_id in self._active
+            or run_id in self._ending
+            or self._find_pending(run_id) is not None
+        )
+
     def _slot_free(self, config: RunConfig) -> bool:
         """Whether a run of this pace could start now (lock held)."""
         realtime = sum(e.realtime for e in self._active.values())
@@ -390,42 +512,74 @@ class RunManager:
             return realtime == 0
         return len(self._active) - realtime < self.max_parallel
 
-    def _dispatch_locked(self) -> None:
-        """Start the queued runs that fit (lock held)."""
+    def _dispatch_locked(self) -> list[_Active]:
+        """Give the stored queued runs that fit a slot (lock held); :meth:`_launch` starts them."""
+        starts: list[_Active] = []
         if self._closing:
-            return
+            return starts
         for pending in list(self._queue):
-            if not self._slot_free(pending.config):
+            if not pending.stored or not self._slot_free(pending.config):
                 continue
             self._queue.remove(pending)
-            try:
-                self._launch_locked(pending)
-            except Exception as exc:  # a store or thread failure: this run fails, others go on
-                log.exception("could not start run %s", pending.run_id)
-                self._active.pop(pending.run_id, None)
-                reason = f"could not start: {type(exc).__name__}: {exc}"
-                self._finish_quietly(pending.run_id, RunStatus.FAILED, reason)
-                self._emit_locked(pending.run_id, RunStatus.FAILED)
-            else:
-                self._emit_locked(pending.run_id, RunStatus.RUNNING)
+            entry = _Active(pending.run_id, pending.config)
+            entry.run = self._servo_run(entry)
+            self._active[entry.run_id] = entry
+            starts.append(entry)
+        return starts
 
-    def _launch_locked(self, pending: _Pending) -> None:
-        entry = _Active(pending.run_id, pending.config)
-        entry.run = ServoRun(
-            pending.config,
+    def _servo_run(self, entry: _Active) -> ServoRun:
+        return ServoRun(
+            entry.config,
             on_samples=lambda first_k, rows: self._on_samples(entry, first_k, rows),
             on_event=lambda event: self._on_event(entry, event),
             on_snapshot=lambda snap: self._on_snapshot(entry, snap),
             image_every=self._image_every,
             flush_every_s=self._flush_every_s,
         )
-        self._store.set_columns(entry.run_id, entry.run.columns)
-        self._store.mark_running(entry.run_id)
-        entry.thread = threading.Thread(
-            target=self._run_thread, args=(entry,), name=f"run-{entry.run_id[:8]}", daemon=True
-        )
-        self._active[entry.run_id] = entry
-        entry.thread.start()
+
+    def _launch(self, starts: list[_Active]) -> None:
+        """Mark the runs given a slot running in the store and start their threads (no lock)."""
+        while starts:
+            entry = starts.pop(0)
+            try:
+                self._store.set_columns(entry.run_id, entry.run.columns)
+                self._store.mark_running(entry.run_id)
+                with self._lock:
+                    closing = self._closing
+                    if not closing:  # before the thread exists: its end is emitted after this
+                        self._emit_locked(entry.run_id, RunStatus.RUNNING)
+                if closing:
+                    self._finish_quietly(entry.run_id, RunStatus.STOPPED, SHUTDOWN_REASON)
+                    starts += self._retire(entry, RunStatus.STOPPED)
+                    continue
+                entry.thread = threading.Thread(
+                    target=self._run_thread,
+                    args=(entry,),
+                    name=f"run-{entry.run_id[:8]}",
+                    daemon=True,
+                )
+                entry.thread.start()
+            except Exception as exc:  # a store or thread failure: this run fails, others go on
+                log.exception("could not start run %s", entry.run_id)
+                reason = f"could not start: {type(exc).__name__}: {exc}"
+                self._finish_quietly(entry.run_id, RunStatus.FAILED, reason)
+                starts += self._retire(entry, RunStatus.FAILED)
+
+    def _retire(self, entry: _Active, status: RunStatus) -> list[_Active]:
+        """Forget an ended run whose end is stored; return the runs that can start now."""
+        with self._lock:
+            self._active.pop(entry.run_id, None)
+            self._emit_locked(entry.run_id, status)
+            starts = self._dispatch_locked()
+        entry.done.set()
+        return starts
+
+    def _end_queued(self, run_id: str, reason: str) -> None:
+        """Store the end of a run taken off the queue (in ``_ending``), then forget it."""
+        self._finish_quietly(run_id, RunStatus.STOPPED, reason)
+        with self._lock:
+            self._ending.discard(run_id)
+            self._emit_locked(run_id, RunStatus.STOPPED)
 
     def _run_thread(self, entry: _Active) -> None:
         """Body of a run's thread: execute, store the end, start what waits."""
@@ -442,14 +596,12 @@ class RunManager:
             status, reason = RunStatus.FAILED, f"storing the run failed: {entry.store_error}"
         elif status is RunStatus.STOPPED and entry.stop_reason is not None:
             reason = entry.stop_reason
+        starts: list[_Active] = []
         try:
             self._finish_quietly(entry.run_id, status, reason, summary)
         finally:
-            with self._lock:
-                self._active.pop(entry.run_id, None)
-                self._emit_locked(entry.run_id, status)
-                self._dispatch_locked()  # may write to the store from this thread
-            entry.done.set()
+            starts = self._retire(entry, status)
+            self._launch(starts)  # may write to the store from this thread
             self._deliver()  # subscribers may read the store from this thread too
             self._release_connection()
 
@@ -487,6 +639,7 @@ class RunManager:
         reason: str | None,
         summary: RunSummary | None = None,
     ) -> None:
+        """Store a run's end (never under the lock); keep it in memory if the write fails."""
         stored = summary.model_dump(mode="json") if summary is not None else None
         try:
             self._store.finish_run(run_id, status, reason, stored)
@@ -522,13 +675,6 @@ class RunManager:
         except Exception:
             log.exception("could not close a run thread's store connection")
 
-    def _command(self, run_id: str, command: Command) -> None:
-        with self._lock:
-            entry = self._active.get(run_id)
-            if entry is None:
-                self._raise_not_running(run_id)
-            entry.run.submit(command)
-
     def _entry(self, run_id: str | None) -> _Active | None:
         rid = run_id if run_id is not None else self.live_run_id()
         if rid is None:
@@ -543,11 +689,11 @@ class RunManager:
         return None
 
     def _raise_not_running(self, run_id: str) -> NoReturn:
-        """Raise RunNotFound or RunNotRunning for a run that is not running (lock held)."""
+        """Raise RunNotFound or RunNotRunning for a run that is not running (no lock held)."""
         record = self._store.get_run(run_id)
         if record is None:
             raise RunNotFound(f"unknown run id {run_id!r}")
-        raise RunNotRunning(f"run {run_id} is {record.status.value}, not running")
+        raise RunNotRunning(f"run {run_id} is {record.status.value}, not running", record.status)
 
     def _emit_locked(self, run_id: str, status: RunStatus) -> None:
         """Queue a status change for the subscribers, in the order it happened (lock held)."""

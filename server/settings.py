@@ -89,7 +89,7 @@ class Settings(BaseSettings):
         description="Also require the token for reading (GET) endpoints, not only for changes",
     )
     max_figure_renders: int = Field(
-        default=2, ge=1, le=16, description="Figures rendered at the same time (more: 429) [-]"
+        default=1, ge=1, le=16, description="Figures rendered at the same time (more: 429) [-]"
     )
     figure_cache_mb: float = Field(
         default=32.0, ge=0.0, le=1024.0, description="Cache of finished runs' figures [MB]"

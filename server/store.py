@@ -2,25 +2,36 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
+import re
+import shutil
 import sqlite3
 import threading
 import uuid
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from pydantic import BaseModel
 
+from server.reserve import SpaceReserve, format_bytes
 from server.sim.types import ACTIVE_STATUSES, TERMINAL_STATUSES, RunStatus
 
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
 SCHEMA_VERSION = 1
+RESERVE_DISK_SHARE = 0.1
+"""Largest share of the data disk's size the reserve takes (a small disk gets less) [-]."""
 INTERRUPTED_REASON = "server stopped before the run ended"
 _F8 = np.dtype("<f8")
+_RUN_ID = re.compile(r"[0-9a-f]{32}")
 _RUN_FIELDS = "id, preset, status, config_json, columns_json, created_at, started_at, ended_at, "
 _RUN_FIELDS += "reason, summary_json, n_samples"
 _STATUS_SQL = ", ".join(f"'{s.value}'" for s in RunStatus)
@@ -53,7 +64,19 @@ class StoreError(RuntimeError):
 
 
 class StoreFullError(StoreError):
-    """The database or its disk is full; the failed write was rolled back."""
+    """The database or its disk is full; the failed write was rolled back.
+
+    Attributes:
+        free_bytes: free space on the data disk when it happened [bytes] (None: unknown).
+        needed_bytes: free space the store needs before it takes new data again [bytes].
+    """
+
+    def __init__(
+        self, message: str, free_bytes: int | None = None, needed_bytes: int | None = None
+    ) -> None:
+        super().__init__(message)
+        self.free_bytes = free_bytes
+        self.needed_bytes = needed_bytes
 
 
 class RunNotFound(KeyError):  # noqa: N818 - name fixed by the API
@@ -90,6 +113,11 @@ class EventRecord:
     wall_time: str  #: wall-clock time of the append (ISO-8601 UTC, as RunRecord)
     kind: str  #: short event kind, e.g. "target_changed"
     payload: dict[str, Any]  #: event data
+
+
+def new_run_id() -> str:
+    """A new run id: a uuid4 as 32 lowercase hex digits."""
+    return uuid.uuid4().hex
 
 
 def utc_now() -> str:
@@ -156,12 +184,21 @@ class RunStore:
     processes) and are atomic: a failed write is rolled back entirely. The
     database path must come from server settings, never from a client.
 
+    A full disk: the store keeps ``reserve_bytes`` of disk space in a file beside the
+    database (`server.reserve.SpaceReserve`). Deleting a run, ending a run and the
+    start-up writes (schema, `mark_interrupted`) release it when they hit a full disk and
+    try again, so they always work; until the disk has room for the reserve again, every
+    other write is refused at once with StoreFullError (saying how much space is needed),
+    so that nothing but deletes uses the released space. New databases use incremental
+    auto-vacuum: a delete gives its pages back to the file system.
+
     Args:
         path: Database file; its parent directory is created if missing.
         timeout_s: How long a write waits for another process's lock [s].
+        reserve_bytes: Disk space held in reserve [bytes] (0: none).
     """
 
-    def __init__(self, path: Path, timeout_s: float = 10.0) -> None:
+    def __init__(self, path: Path, timeout_s: float = 10.0, reserve_bytes: int = 0) -> None:
         self.path = Path(path)
         self._timeout_s = timeout_s
         self._local = threading.local()
@@ -170,7 +207,79 @@ class RunStore:
         self._conns: list[sqlite3.Connection] = []
         self._closed = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._migrate()
+        try:
+            disk = shutil.disk_usage(self.path.parent).total
+        except OSError:
+            disk = reserve_bytes
+        size = min(int(reserve_bytes), int(disk * RESERVE_DISK_SHARE))
+        self.reserve = SpaceReserve(self.path.with_name(self.path.name + ".reserve"), size)
+        self._degraded = False  # the reserve is released: only privileged writes run
+        self._privileged(self._migrate)
+        if not self.reserve.make():  # a full disk (e.g. its reserve was used before a restart)
+            self._degraded = True
+            log.warning(
+                "the data disk has no room for the %s reserve: new data is refused until "
+                "runs are deleted or disk space is freed",
+                format_bytes(self.reserve.size_bytes),
+            )
+
+    @property
+    def degraded(self) -> bool:
+        """Whether the disk was full and the reserve is not back yet (new data refused)."""
+        return self._degraded
+
+    def needed_bytes(self) -> int:
+        """Free disk space the store needs before it takes new data again [bytes]."""
+        return 2 * self.reserve.size_bytes
+
+    def _full_error(self, what: str, cause: object) -> StoreFullError:
+        free, needed = self.reserve.free_bytes(), self.needed_bytes()
+        return StoreFullError(
+            f"run store {self.path.name} is full while {what} ({cause}); nothing was written. "
+            f"{format_bytes(free)} free on its disk; it needs {format_bytes(needed)} free to "
+            f"store new data ({format_bytes(self.reserve.size_bytes)} of it held in reserve so "
+            "that deleting runs and restarting always work): delete runs "
+            "(DELETE /api/runs/<id>) or free disk space",
+            free_bytes=free,
+            needed_bytes=needed,
+        )
+
+    def _recover_locked(self) -> bool:
+        """Leave degraded mode if the disk has room for the reserve again (write lock held)."""
+        if not self._degraded:
+            return True
+        if self.reserve.free_bytes() >= self.needed_bytes() and self.reserve.make():
+            self._degraded = False
+            log.warning("the data disk has room again: the store takes new data")
+        return not self._degraded
+
+    def _privileged(self, write: Callable[[], T]) -> T:
+        """Run ``write`` (a delete, a run's end, a start-up write); on a full disk release
+        the reserve and run it once more. Then give freed pages back to the disk."""
+        try:
+            result = write()
+        except StoreFullError:
+            with self._write_lock:
+                released = self.reserve.release()
+                if released:
+                    self._degraded = True
+            if not released:
+                raise
+            result = write()
+        if self._degraded:
+            self._reclaim()
+        return result
+
+    def _reclaim(self) -> None:
+        """Return free pages and the WAL to the file system; take the reserve back if it fits."""
+        conn = self._conn()
+        with self._write_lock:
+            for pragma in ("incremental_vacuum", "wal_checkpoint(TRUNCATE)"):
+                try:
+                    conn.execute(f"PRAGMA {pragma}").fetchall()
+                except sqlite3.Error as exc:  # best effort: a reader may hold the WAL
+                    log.info("reclaiming space (%s) failed: %s", pragma, exc)
+            self._recover_locked()
 
     def _conn(self) -> sqlite3.Connection:
         """Return this thread's connection, opening it on first use."""
@@ -181,18 +290,32 @@ class RunStore:
             conn = sqlite3.connect(
                 self.path, timeout=self._timeout_s, isolation_level=None, check_same_thread=False
             )
-            for pragma in ("journal_mode=WAL", "synchronous=NORMAL", "foreign_keys=ON"):
-                conn.execute(f"PRAGMA {pragma}")
+            # auto_vacuum first: it takes effect only in a new file (a no-op in others)
+            pragmas = ("auto_vacuum=INCREMENTAL", "journal_mode=WAL", "synchronous=NORMAL")
+            try:
+                for pragma in (*pragmas, "foreign_keys=ON"):
+                    conn.execute(f"PRAGMA {pragma}")
+            except sqlite3.OperationalError as exc:  # e.g. a WAL recovery on a full disk
+                conn.close()
+                if _is_full(exc):
+                    raise self._full_error("opening the database", exc) from exc
+                raise
             self._local.conn = conn
             with self._conns_lock:
                 self._conns.append(conn)
         return conn
 
     @contextmanager
-    def _write(self, what: str) -> Iterator[sqlite3.Connection]:
-        """Run the body as one write transaction, rolled back on any error."""
+    def _write(self, what: str, *, privileged: bool = False) -> Iterator[sqlite3.Connection]:
+        """Run the body as one write transaction, rolled back on any error.
+
+        While the store is degraded (its reserve released on a full disk) only
+        ``privileged`` writes run; any other raises StoreFullError without touching SQLite.
+        """
         conn = self._conn()
         with self._write_lock:
+            if not privileged and not self._recover_locked():
+                raise self._full_error(what, "the disk reserve is in use")
             try:
                 conn.execute("BEGIN IMMEDIATE")
                 yield conn
@@ -201,14 +324,11 @@ class RunStore:
                 if conn.in_transaction:
                     conn.execute("ROLLBACK")
                 if isinstance(exc, sqlite3.OperationalError) and _is_full(exc):
-                    raise StoreFullError(
-                        f"run store {self.path.name} is full ({exc}) while {what}; nothing was"
-                        " written - free disk space or delete old runs"
-                    ) from exc
+                    raise self._full_error(what, exc) from exc
                 raise
 
     def _migrate(self) -> None:
-        with self._write("creating the schema") as conn:
+        with self._write("creating the schema", privileged=True) as conn:
             version = conn.execute("PRAGMA user_version").fetchone()[0]
             if version > SCHEMA_VERSION:
                 raise StoreError(
@@ -261,10 +381,20 @@ class RunStore:
         config: Mapping[str, Any],
         preset: str | None = None,
         status: RunStatus | str = RunStatus.QUEUED,
+        run_id: str | None = None,
     ) -> str:
-        """Create a run from a JSON-serialisable config and return its new id."""
+        """Create a run from a JSON-serialisable config and return its id.
+
+        Args:
+            run_id: the id to use (32 lowercase hex digits, see :func:`new_run_id`);
+                default: a new one.
+        """
         st = _check_status(status)
-        run_id, now = uuid.uuid4().hex, utc_now()
+        if run_id is None:
+            run_id = new_run_id()
+        elif not _RUN_ID.fullmatch(run_id):
+            raise ValueError(f"run_id must be 32 lowercase hex digits; got {run_id!r}")
+        now = utc_now()
         started = now if st is RunStatus.RUNNING else None
         ended = now if st.terminal else None
         row = (run_id, preset, st.value, _dumps(dict(config)), now, started, ended)
@@ -293,9 +423,11 @@ class RunStore:
                 raise ValueError(f"run {run_id} already has samples with other columns")
             conn.execute("UPDATE runs SET columns_json = ? WHERE id = ?", (_dumps(cols), run_id))
 
-    def _update_active(self, run_id: str, verb: str, sets: str, args: tuple[Any, ...]) -> None:
+    def _update_active(
+        self, run_id: str, verb: str, sets: str, args: tuple[Any, ...], privileged: bool = False
+    ) -> None:
         """Apply ``UPDATE runs SET <sets>`` to a run that is still queued or running."""
-        with self._write(f"{verb} run {run_id}") as conn:
+        with self._write(f"{verb} run {run_id}", privileged=privileged) as conn:
             status = self._fetch_run(conn, run_id).status
             if not status.active:
                 raise ValueError(f"cannot {verb} run {run_id}: status is already {status.value!r}")
@@ -324,7 +456,8 @@ class RunStore:
         st = _check_status(status, TERMINAL_STATUSES)
         summary_json = None if summary is None else _dumps(summary)
         sets = "status = ?, reason = ?, summary_json = ?, ended_at = ?"
-        self._update_active(run_id, "finish", sets, (st.value, reason, summary_json, utc_now()))
+        args = (st.value, reason, summary_json, utc_now())
+        self._privileged(lambda: self._update_active(run_id, "finish", sets, args, True))
 
     def get_run(self, run_id: str) -> RunRecord | None:
         """Return the run, or None if the id is unknown."""
@@ -351,9 +484,20 @@ class RunStore:
         return [_row_to_run(r) for r in rows]
 
     def delete_run(self, run_id: str) -> bool:
-        """Delete a run with its samples and events; False if it did not exist."""
-        with self._write(f"deleting run {run_id}") as conn:
-            return conn.execute("DELETE FROM runs WHERE id = ?", (run_id,)).rowcount > 0
+        """Delete a run with its samples and events; False if it did not exist.
+
+        Works on a full disk (see the class docs); the freed pages go back to the disk.
+        """
+
+        def delete() -> bool:
+            with self._write(f"deleting run {run_id}", privileged=True) as conn:
+                return bool(conn.execute("DELETE FROM runs WHERE id = ?", (run_id,)).rowcount)
+
+        deleted = self._privileged(delete)
+        if deleted and not self._degraded:
+            with self._write_lock, contextlib.suppress(sqlite3.Error):
+                self._conn().execute("PRAGMA incremental_vacuum").fetchall()
+        return deleted
 
     def mark_interrupted(self) -> list[str]:
         """Mark runs left 'queued'/'running' (by a crash) 'interrupted', keeping their data.
@@ -364,14 +508,21 @@ class RunStore:
             The ids of the runs changed, oldest first.
         """
         active = f"status IN ({_ACTIVE_SQL})"
-        with self._write("marking interrupted runs") as conn:
-            rows = conn.execute(f"SELECT id FROM runs WHERE {active} ORDER BY created_at, rowid")
-            ids = [r[0] for r in rows]
-            conn.execute(
-                f"UPDATE runs SET status = ?, reason = ?, ended_at = ? WHERE {active}",
-                (RunStatus.INTERRUPTED.value, INTERRUPTED_REASON, utc_now()),
-            )
-        return ids
+
+        def mark() -> list[str]:
+            with self._write("marking interrupted runs", privileged=True) as conn:
+                rows = conn.execute(
+                    f"SELECT id FROM runs WHERE {active} ORDER BY created_at, rowid"
+                )
+                ids = [r[0] for r in rows]
+                if ids:
+                    conn.execute(
+                        f"UPDATE runs SET status = ?, reason = ?, ended_at = ? WHERE {active}",
+                        (RunStatus.INTERRUPTED.value, INTERRUPTED_REASON, utc_now()),
+                    )
+            return ids
+
+        return self._privileged(mark)
 
     def append_samples(self, run_id: str, first_k: int, rows: np.ndarray) -> None:
         """Store rows for cycles ``first_k .. first_k + N - 1`` in one transaction.
@@ -453,7 +604,9 @@ class RunStore:
         """Yield the run's rows in k order as float64 arrays of shape (<= batch, C).
 
         The id is checked now (RunNotFound before streaming starts). Each batch
-        is its own short read, so a slow consumer never holds a transaction open.
+        is its own short read, so a slow consumer never holds a transaction open; a run
+        deleted while its batches are read raises RunNotFound at the end instead of
+        ending early (an export never looks complete when it is not).
         """
         if batch <= 0:
             raise ValueError("batch must be > 0")
@@ -466,6 +619,8 @@ class RunStore:
         while rows := self._conn().execute(query, (run_id, last_k, batch)).fetchall():
             last_k = rows[-1][0]
             yield _decode_rows([r[1] for r in rows], width)
+        if self._conn().execute("SELECT 1 FROM runs WHERE id = ?", (run_id,)).fetchone() is None:
+            raise RunNotFound(f"run {run_id} was deleted while its samples were read")
 
     def append_event(
         self, run_id: str, t_s: float | None, kind: str, payload: Mapping[str, Any] | None = None

@@ -12,6 +12,7 @@ from fastapi.responses import JSONResponse
 from pydantic import ValidationError
 
 from server.manager import LimitExceeded, ManagerClosed, QueueFull, RunStateError
+from server.sim.types import RunStatus
 from server.store import RunNotFound, StoreError, StoreFullError
 from server.validation import excerpt, issues, named_field, request_issues
 
@@ -43,9 +44,18 @@ def unprocessable(
 
 
 def _message(status_code: int, exc: Exception, headers: dict[str, str] | None = None) -> Any:
+    """``{"detail"}``, plus ``"problem"`` (and the run's ``"status"``) for state conflicts."""
     text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
-    detail = excerpt(text, MAX_DETAIL_CHARS)
-    return JSONResponse({"detail": detail}, status_code=status_code, headers=headers)
+    body: dict[str, Any] = {"detail": excerpt(text, MAX_DETAIL_CHARS)}
+    problem = getattr(exc, "problem", None)
+    if isinstance(exc, RunNotFound):
+        problem = "run_not_found"
+    if problem is not None:
+        body["problem"] = problem
+    run_status = getattr(exc, "status", None)
+    if isinstance(run_status, RunStatus):
+        body["status"] = run_status.value
+    return JSONResponse(body, status_code=status_code, headers=headers)
 
 
 def install_error_handlers(app: FastAPI) -> None:
@@ -64,7 +74,10 @@ def install_error_handlers(app: FastAPI) -> None:
         return _message(status.HTTP_503_SERVICE_UNAVAILABLE, exc)
 
     async def full(request: Request, exc: Exception) -> Any:
-        return _message(status.HTTP_507_INSUFFICIENT_STORAGE, exc)
+        body: dict[str, Any] = {"detail": excerpt(str(exc), 600)}
+        if isinstance(exc, StoreFullError):
+            body |= {"free_bytes": exc.free_bytes, "needed_bytes": exc.needed_bytes}
+        return JSONResponse(body, status_code=status.HTTP_507_INSUFFICIENT_STORAGE)
 
     async def limit(request: Request, exc: Exception) -> Any:
         field = exc.field if isinstance(exc, LimitExceeded) else "body"

@@ -2,7 +2,10 @@
 
 * `RequestGuard` (ASGI middleware, outermost): 400 for a ``Host`` not on the allow-list
   (DNS rebinding, see `server.hosts`) and for a request that has both ``Content-Length``
-  and ``Transfer-Encoding`` (request smuggling through a proxy that reads the other one).
+  and ``Transfer-Encoding`` (request smuggling through a proxy that reads the other one);
+  403 for a state-changing request (not GET/HEAD/OPTIONS) from a browser page of another
+  origin (its ``Origin`` is neither this server's nor in ``PA10_SERVO_CORS_ORIGINS``): a
+  page could otherwise send a JSON body without a Content-Type and start runs (CSRF).
 * `guarded_h11` (uvicorn protocol): a client must send a whole request (headers and body)
   within ``header_timeout_s`` of starting it; uvicorn itself only times out idle
   keep-alive connections, so a client sending a byte now and then (slowloris) would
@@ -12,7 +15,9 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Any
+from urllib.parse import urlsplit
 
 import h11
 from starlette.types import ASGIApp, Receive, Scope, Send
@@ -31,9 +36,10 @@ class RequestGuard:
         hosts: the names this server answers.
     """
 
-    def __init__(self, app: ASGIApp, hosts: HostAllowList) -> None:
+    def __init__(self, app: ASGIApp, hosts: HostAllowList, origins: Sequence[str] = ()) -> None:
         self.app = app
         self.hosts = hosts
+        self.origins = frozenset(o.strip().rstrip("/").lower() for o in origins)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] not in ("http", "websocket"):
@@ -51,9 +57,12 @@ class RequestGuard:
             k == b"content-length" for k, _ in headers
         ):
             problem = "a request may not have both Content-Length and Transfer-Encoding"
+        elif scope.get("method", "GET") not in _SAFE and not self._origin_ok(headers, hosts[0]):
+            problem = "a change from a page of another origin is refused (docs/SECURITY.md)"
         if problem is None:
             await self.app(scope, receive, send)
             return
+        code = 400 if "another origin" not in problem else 403
         if scope["type"] == "websocket":
             await send({"type": "websocket.close", "code": 1008})
             return
@@ -61,7 +70,7 @@ class RequestGuard:
         await send(
             {
                 "type": "http.response.start",
-                "status": 400,
+                "status": code,
                 "headers": [
                     (b"content-type", b"application/json"),
                     (b"content-length", str(len(body)).encode()),
@@ -70,6 +79,23 @@ class RequestGuard:
             }
         )
         await send({"type": "http.response.body", "body": body})
+
+    def _origin_ok(self, headers: list[tuple[bytes, bytes]], host: bytes) -> bool:
+        """No Origin (not a browser page), the server's own, or an allowed one."""
+        origins = [v for k, v in headers if k == b"origin"]
+        if not origins:
+            return True
+        origin = origins[0].decode("latin-1").strip().rstrip("/").lower()
+        if len(origins) > 1 or origin == "null":
+            return False
+        if origin in self.origins:
+            return True
+        parts = urlsplit(origin)
+        own = host.decode("latin-1").strip().lower()
+        return parts.scheme in ("http", "https") and parts.netloc == own
+
+
+_SAFE = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
 def guarded_h11(header_timeout_s: float) -> type[H11Protocol]:

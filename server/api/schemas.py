@@ -250,9 +250,18 @@ class Health(BaseModel):
 
 
 class ErrorOut(BaseModel):
-    """An error with a message."""
+    """An error with a message; conflicts (409, 429, 503) also name the problem."""
 
     detail: str = Field(description="What went wrong, in words")
+    problem: str | None = Field(
+        default=None,
+        description="What is wrong, for programs: run_not_found | run_not_running | "
+        "run_already_paused | run_not_paused | run_still_active | queue_full | "
+        "not_accepting_runs",
+    )
+    status: RunStatus | None = Field(
+        default=None, description="The run's status, when the problem is its state"
+    )
 
 
 class FieldError(BaseModel):

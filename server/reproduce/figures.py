@@ -11,7 +11,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from server.reproduce.experiment import CASES, PAPER_J0, RunOutcome
-from server.reproduce.metrics import Samples
+from server.sim.columns import SampleTable
 
 FIGURES: dict[str, str] = {
     "fig2_joint2.png": "Joint 2 (S2) angle [deg] against time [s], the three cases (paper Fig. 2)",
@@ -46,7 +46,7 @@ class Series:
     @classmethod
     def of(cls, outcome: RunOutcome) -> Series:
         """Extract the series of one finished run."""
-        s = Samples(outcome.result.columns, outcome.result.rows)
+        s = SampleTable(outcome.result.columns, outcome.result.rows)
         cfg = outcome.spec.config
         xd = s["xd_1_px"]
         rng = cfg.joint_ranges_deg.get("w1")

@@ -1,19 +1,22 @@
-"""The numbers of one run that the claims are judged on (pure numpy on the sample rows).
+"""The numbers of one run that the claims are judged on, built on the run's summary.
 
-"Motion" of a joint is Σ|u| over the run: the commanded joint displacement per sample
-[deg], the same as the run summary's ``motion_share``. The true Jacobian columns are
+The summary (:class:`server.sim.summary.RunSummary`) already holds each joint's motion
+Σ|u| and its share (None when nothing moved), the final error and how each ranged joint
+used its range; this module adds what only the reproduction needs (Ĵ against the true
+J, time within the range, who moved in which regime). The true Jacobian columns are
 simulator ground truth, used here for diagnostics only (the controller never sees them).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from server.sim.columns import SampleTable
 from server.sim.config import JOINT_NAMES, RunConfig, StepsTarget
+from server.sim.summary import RunSummary, motion_shares, range_use
 
 MIDDLE_HALF_WIDTH = 0.25
 """The middle of a range is its central half: |θ − θmid| ≤ 0.25 · (θmax − θmin) [-]."""
@@ -25,26 +28,6 @@ BANDS_DEG: tuple[float, ...] = (0.0, 0.5, 1.0)
 """Widening of the range for the "time within the range ± b" fractions [deg]."""
 
 
-class Samples:
-    """Column access to a run's rows.
-
-    Args:
-        columns: column names (see ``server.sim.columns``).
-        rows: samples, shape (N, C).
-    """
-
-    def __init__(self, columns: Sequence[str], rows: np.ndarray) -> None:
-        self.columns = list(columns)
-        self.rows = np.asarray(rows, dtype=np.float64)
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.rows[:, self.columns.index(name)]
-
-    def block(self, names: Sequence[str]) -> np.ndarray:
-        """Columns ``names`` as an array of shape (N, len(names))."""
-        return np.column_stack([self[n] for n in names])
-
-
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle between two vectors [deg] (NaN if either is zero or not finite)."""
     na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
@@ -52,11 +35,6 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
         return math.nan
     c = float(np.clip(np.dot(a, b) / (na * nb), -1.0, 1.0))
     return math.degrees(math.acos(c))
-
-
-def _shares(motion: dict[str, float]) -> dict[str, float | None]:
-    total = sum(motion.values())
-    return {k: (v / total if total > 0 else None) for k, v in motion.items()}
 
 
 def final_leg_start_s(config: RunConfig) -> float:
@@ -79,7 +57,7 @@ def final_leg_start_s(config: RunConfig) -> float:
     return 0.5 * config.duration_s
 
 
-def jacobian_metrics(config: RunConfig, s: Samples) -> dict[str, Any]:
+def jacobian_metrics(config: RunConfig, s: SampleTable) -> dict[str, Any]:
     """Ĵ against the true J (first feature row) [px/deg].
 
     Keys: ``J0``, ``jtrue_initial``, ``jhat_final``, ``jtrue_final``, ``angle_jhat_J0_deg``
@@ -90,9 +68,9 @@ def jacobian_metrics(config: RunConfig, s: Samples) -> dict[str, Any]:
     commands the current Ĵ gets wrong (eq. 4).
     """
     act = config.active_joints
-    jhat = s.block([f"Jhat_1_{j}" for j in act])
-    jtrue = s.block([f"Jtrue_1_{j}" for j in act])
-    u = s.block([f"u_{j}_deg" for j in act])
+    jhat = np.column_stack([s.jhat(1, j) for j in act])
+    jtrue = np.column_stack([s.jtrue(1, j) for j in act])
+    u = np.column_stack([s.u_deg(j) for j in act])
     ok = np.all(np.isfinite(jhat), axis=1) & np.all(np.isfinite(jtrue), axis=1)
     ok &= np.all(np.isfinite(u), axis=1)
     J0 = np.array(config.J0[0] if config.J0 else [np.nan] * len(act), dtype=float)
@@ -118,11 +96,13 @@ def jacobian_metrics(config: RunConfig, s: Samples) -> dict[str, Any]:
 
 
 def range_metrics(
-    config: RunConfig, s: Samples, joint: str, lo: float, hi: float
+    config: RunConfig, s: SampleTable, joint: str, lo: float, hi: float, summary: RunSummary
 ) -> dict[str, Any]:
     """How one ranged joint [deg] used its range (lo, hi), and who moved in which regime.
 
-    Regimes by the ranged joint's angle θ(k) [deg] at each sample:
+    ``range_deg``, ``min_reached_deg``, ``max_reached_deg`` and ``max_excursion_deg`` are the
+    summary's (``summary.joint_ranges``); added here: ``span_deg``, ``time_within`` and the
+    regimes, by the ranged joint's angle θ(k) [deg] at each sample:
 
     - ``middle``: |θ − θmid| ≤ :data:`MIDDLE_HALF_WIDTH` · (hi − lo);
     - ``near_limit_toward``: within :data:`NEAR_LIMIT_DEG` of a limit (or beyond) while
@@ -131,23 +111,24 @@ def range_metrics(
     - ``near_limit_away``: near a limit while the error asks it to move away.
 
     Each regime reports ``n_samples``, ``motion_deg`` (Σ|u| per active joint) and
-    ``share`` (of the regime's total).
+    ``share`` (of the regime's total; None when nothing moved in it).
     """
     num = JOINT_NAMES.index(joint) + 1
-    theta = s[f"theta_{num}_deg"]
+    theta = s.theta_deg(num)
+    use = summary.joint_ranges.get(joint) or range_use(theta, lo, hi)
     mid, width = 0.5 * (lo + hi), hi - lo
     excursion = np.maximum(lo - theta, theta - hi)
     out: dict[str, Any] = {
         "joint": joint,
-        "range_deg": [lo, hi],
-        "min_reached_deg": float(theta.min()),
-        "max_reached_deg": float(theta.max()),
-        "span_deg": float(theta.max() - theta.min()),
-        "max_excursion_deg": float(max(0.0, excursion.max())),
+        "range_deg": list(use.range_deg),
+        "min_reached_deg": use.min_reached_deg,
+        "max_reached_deg": use.max_reached_deg,
+        "span_deg": use.max_reached_deg - use.min_reached_deg,
+        "max_excursion_deg": use.max_excursion_deg,
         "time_within": {f"{b:g}": float(np.mean(excursion <= b)) for b in BANDS_DEG},
     }
     e = s["e_1_px"]
-    jcol = s[f"Jtrue_1_{num}"]
+    jcol = s.jtrue(1, num)
     wanted = -np.sign(e) * np.sign(jcol)  # direction of this joint that reduces |e|
     dist = np.minimum(theta - lo, hi - theta)
     near = dist <= NEAR_LIMIT_DEG
@@ -155,7 +136,7 @@ def range_metrics(
     away = near & (np.sign(theta - mid) * wanted < 0)
     middle = np.abs(theta - mid) <= MIDDLE_HALF_WIDTH * width
     u = {
-        name: np.abs(s[f"u_{j}_deg"])
+        name: np.abs(s.u_deg(j))
         for j, name in zip(config.active_joints, config.active_joint_names, strict=True)
     }
     regimes = {}
@@ -168,38 +149,34 @@ def range_metrics(
         regimes[name] = {
             "n_samples": int(mask.sum()),
             "motion_deg": motion,
-            "share": _shares(motion),
+            "share": motion_shares(motion),
         }
     out["regimes"] = regimes
     return out
 
 
-def run_metrics(config: RunConfig, columns: Sequence[str], rows: np.ndarray) -> dict[str, Any]:
+def run_metrics(config: RunConfig, summary: RunSummary, s: SampleTable) -> dict[str, Any]:
     """All numbers of one run.
 
-    Keys: ``n_samples``, ``motion_deg`` and ``share`` per active joint (Σ|u| [deg] and
-    its share [-]), ``final_error_px`` (|e| of the last sample [px]), ``jacobian``
-    (:func:`jacobian_metrics`), ``ranges`` per ranged joint (:func:`range_metrics`).
+    Keys: ``n_samples``, ``motion_deg`` and ``share`` per active joint (the summary's
+    ``total_motion_deg`` [deg] and ``motion_share`` [-], None when nothing moved),
+    ``final_error_px`` (the summary's [px]), ``phi_diag_final`` (Φ's diagonal at the last
+    sample [-]), ``jacobian`` (:func:`jacobian_metrics`), ``ranges`` per ranged joint
+    (:func:`range_metrics`).
     """
-    s = Samples(columns, rows)
-    out: dict[str, Any] = {"n_samples": int(s.rows.shape[0])}
-    if s.rows.shape[0] == 0:
+    out: dict[str, Any] = {"n_samples": summary.n_samples}
+    if s.n == 0:
         return out
-    motion = {
-        name: float(np.nansum(np.abs(s[f"u_{j}_deg"])))
-        for j, name in zip(config.active_joints, config.active_joint_names, strict=True)
-    }
-    out["motion_deg"] = motion
-    out["share"] = _shares(motion)
-    e = np.abs(s.block([f"e_{i}_px" for i in range(1, len(config.features) + 1)]))
-    out["final_error_px"] = float(e[-1].max())
+    out["motion_deg"] = dict(summary.total_motion_deg)
+    out["share"] = dict(summary.motion_share)
+    out["final_error_px"] = summary.final_error_px
     out["phi_diag_final"] = {
-        name: float(s[f"Phi_{j}_{j}"][-1])
+        name: float(s.phi(j, j)[-1])
         for j, name in zip(config.active_joints, config.active_joint_names, strict=True)
     }
     out["jacobian"] = jacobian_metrics(config, s)
     out["ranges"] = {
-        name: range_metrics(config, s, name, lo, hi)
+        name: range_metrics(config, s, name, lo, hi, summary)
         for name, (lo, hi) in config.joint_ranges_deg.items()
     }
     return out

@@ -19,6 +19,7 @@ from server.reproduce.experiment import (
 from server.reproduce.figures import write_figures
 from server.reproduce.metrics import run_metrics
 from server.reproduce.report import build_report, write_report
+from server.sim.columns import SampleTable
 
 
 @dataclass
@@ -61,7 +62,7 @@ def outcome_metrics(outcome: RunOutcome) -> dict[str, Any]:
         "wall_time_s": res.summary.wall_time_s,
         "settle_time_s": res.summary.settle_time_s,
         "rms_track_err_px": res.summary.rms_track_err_px,
-        **run_metrics(cfg, res.columns, res.rows),
+        **run_metrics(cfg, res.summary, SampleTable(res.columns, res.rows)),
     }
 
 

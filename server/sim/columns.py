@@ -190,7 +190,10 @@ class SampleTable:
 
     def __init__(self, columns: Sequence[str], rows: np.ndarray) -> None:
         self.columns = list(columns)
-        self.rows = np.asarray(rows, dtype=np.float64).reshape(-1, len(self.columns))
+        arr = np.asarray(rows, dtype=np.float64)
+        self.rows = (
+            arr.reshape(-1, len(self.columns)) if arr.size else arr.reshape(0, len(self.columns))
+        )
         self._index = {c: i for i, c in enumerate(self.columns)}
 
     @property

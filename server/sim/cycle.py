@@ -26,6 +26,7 @@ from server.sim.features import (
 from server.sim.fiducial import MARKER_SITES, POINT_NAMES
 from server.sim.live import validate_live_change
 from server.sim.plant import Plant
+from server.sim.render import HandCameraRenderer
 from server.sim.types import Snapshot
 
 __all__ = ["CAMERA", "TARGET_SITE", "Cycle", "make_controller", "make_feature_source"]
@@ -34,10 +35,14 @@ CAMERA = "hand_camera"
 TARGET_SITE = "target_marker"
 
 
-def make_feature_source(config: RunConfig) -> FeatureSource:
+def make_feature_source(
+    config: RunConfig, *, renderer: HandCameraRenderer | None = None
+) -> FeatureSource:
     """The feature source named by ``config.feature_source`` and ``config.tracker.kind``.
 
     Its points are ``config.feature_points`` (the template tracker: the centre only).
+    ``renderer``: a hand-camera renderer of the config's image size to lend the source
+    (a warm start); it stays open when the source closes.
     """
     t = config.tracker
     common: dict[str, Any] = {
@@ -48,6 +53,7 @@ def make_feature_source(config: RunConfig) -> FeatureSource:
         "seed": config.seed,
         "faults": config.camera_faults,
         "antialias": config.multisample,
+        "renderer": renderer,
     }
     points = config.feature_points
     if config.feature_source == "projection":

@@ -226,6 +226,7 @@ class _SiteSource:
         faults: CameraFaults | None = None,
         marker_sites: Sequence[str] | None = None,
         antialias: bool = False,
+        renderer: HandCameraRenderer | None = None,
     ) -> None:
         _check_size(width, height)
         self.camera, self.width, self.height = camera, width, height
@@ -242,10 +243,14 @@ class _SiteSource:
         self._sids: list[int] = []
         self._marker_sids: list[int] | None = None
         self._renderer: HandCameraRenderer | None = None
+        self._shared = renderer  # lent by the caller (a warm start): never closed here
         self._last: np.ndarray | None = None
 
     def _start(self, model: mujoco.MjModel, *, renderer: bool) -> None:
         """Look up the ids, (re)create the renderer if wanted, clear noise/delay/faults.
+
+        A lent renderer is used when it renders ``model`` (same camera and size, and
+        no multisampling wanted); otherwise the source makes its own.
 
         Raises:
             ValueError: unknown camera or site.
@@ -257,9 +262,18 @@ class _SiteSource:
             self._marker_sids = [site_id(model, s) for s in self._marker_sites]
         if renderer and (self._renderer is None or model is not self._model):
             self.close()
-            self._renderer = HandCameraRenderer(
-                model, self.camera, self.width, self.height, msaa=self.antialias
-            )
+            lent = self._shared
+            if (
+                lent is not None
+                and not self.antialias
+                and lent.model is model
+                and (lent.camera, lent.width, lent.height) == (self.camera, self.width, self.height)
+            ):
+                self._renderer = lent
+            else:
+                self._renderer = HandCameraRenderer(
+                    model, self.camera, self.width, self.height, msaa=self.antialias
+                )
         self._model = model
         self._pipe.reset()
         self._faults.reset()
@@ -304,9 +318,10 @@ class _SiteSource:
         return self._faults.apply(image, data.time, self._marker(model, data))
 
     def close(self) -> None:
-        """Free the renderer, if any; a later `reset` makes a new one."""
+        """Free the renderer, if any (a lent one stays open); a later `reset` makes a new one."""
         if self._renderer is not None:
-            self._renderer.close()
+            if self._renderer is not self._shared:
+                self._renderer.close()
             self._renderer = None
 
 
@@ -332,6 +347,8 @@ class ProjectionSource(_SiteSource):
             (slower; off by default).
         faults: camera faults (none by default).
         antialias: render with multisampling (when rendering at all).
+        renderer: a renderer of this camera and size to use instead of making
+            one (a warm start, `server.sim.resources`); the source never closes it.
     """
 
     def __init__(
@@ -347,6 +364,7 @@ class ProjectionSource(_SiteSource):
         render_image: bool = False,
         faults: CameraFaults | None = None,
         antialias: bool = False,
+        renderer: HandCameraRenderer | None = None,
     ) -> None:
         super().__init__(
             camera,
@@ -358,6 +376,7 @@ class ProjectionSource(_SiteSource):
             seed=seed,
             faults=faults,
             antialias=antialias,
+            renderer=renderer,
         )
         self.render_image = render_image
 
@@ -434,6 +453,7 @@ class VisionSource(_SiteSource):
         faults: CameraFaults | None = None,
         marker_sites: Sequence[str] | None = None,
         antialias: bool = False,
+        renderer: HandCameraRenderer | None = None,
     ) -> None:
         super().__init__(
             camera,
@@ -446,6 +466,7 @@ class VisionSource(_SiteSource):
             faults=faults,
             marker_sites=marker_sites,
             antialias=antialias,
+            renderer=renderer,
         )
         self.tracker = TemplateTracker(template_size_px, search_margin_px, lost_threshold)
 
@@ -532,6 +553,7 @@ class ArucoSource(_SiteSource):
         marker_id: int = MARKER_ID,
         dictionary: str = MARKER_DICTIONARY,
         antialias: bool = True,
+        renderer: HandCameraRenderer | None = None,
     ) -> None:
         unknown = [p for p in points if p not in POINT_NAMES]
         if unknown or not points:
@@ -549,6 +571,7 @@ class ArucoSource(_SiteSource):
             faults=faults,
             marker_sites=[MARKER_SITES[p] for p in POINT_NAMES],
             antialias=antialias,
+            renderer=renderer,
         )
         self.points = list(points)
         self._rows = [POINT_NAMES.index(p) for p in points]

@@ -18,8 +18,10 @@ from core import CoreError
 from server.sim.columns import sample_columns
 from server.sim.config import RunConfig
 from server.sim.cycle import CAMERA, TARGET_SITE, Cycle, make_controller, make_feature_source
+from server.sim.features import FeatureSource
 from server.sim.live import LIVE_FIELDS, jsonable_change, validate_live_change
 from server.sim.plant import Plant
+from server.sim.resources import SimResources
 from server.sim.summary import summarize, wall_timing
 from server.sim.types import Command, Event, RunResult, RunStatus, Snapshot
 
@@ -77,6 +79,8 @@ class ServoRun:
         image_every: attach the hand image to every N-th snapshot (0: never).
         flush_every_s: wall-clock interval of ``on_samples`` [s].
         progress: called with (k, n_cycles) after every cycle.
+        resources: the compiled model and renderers to reuse (a warm start,
+            :class:`server.sim.resources.SimResources`; same numbers as without).
     """
 
     def __init__(
@@ -89,8 +93,10 @@ class ServoRun:
         image_every: int = 3,
         flush_every_s: float = 0.5,
         progress: Callable[[int, int], None] | None = None,
+        resources: SimResources | None = None,
     ) -> None:
         self.config = config
+        self._resources = resources
         self.columns = sample_columns(config)
         self._on_samples = on_samples
         self._on_event = on_event
@@ -137,12 +143,11 @@ class ServoRun:
         reason: str | None = None
         wall0 = time.perf_counter()
         try:
-            plant = Plant(timestep_s=cfg.physics_timestep_s, active_joints=cfg.active_joints)
+            plant, source = self._plant_and_source(cfg)
             if cfg.start_deg:
                 plant.reset(start_deg=cfg.start_deg)
             explore = cfg.J0_init.kind == "explore"
             controller = None if explore else make_controller(cfg)  # explore: made later
-            source = make_feature_source(cfg)
         except (ValueError, RuntimeError) as exc:
             return self._result(RunStatus.FAILED, f"setup failed: {exc}", [], events, wall0)
         try:
@@ -209,6 +214,18 @@ class ServoRun:
             self._on_samples(flushed, np.array(rows[flushed:]))
         return self._result(status, reason, rows, events, wall0)
 
+    def _plant_and_source(self, cfg: RunConfig) -> tuple[Plant, FeatureSource]:
+        """A fresh plant and feature source; on the kept model and renderer if warm."""
+        res = self._resources
+        if res is None:
+            plant = Plant(timestep_s=cfg.physics_timestep_s, active_joints=cfg.active_joints)
+            return plant, make_feature_source(cfg)
+        plant = res.plant(timestep_s=cfg.physics_timestep_s, active_joints=cfg.active_joints)
+        renderer = None
+        if cfg.feature_source == "vision":
+            renderer = res.renderer(CAMERA, cfg.image_width_px, cfg.image_height_px)
+        return plant, make_feature_source(cfg, renderer=renderer)
+
     def _want_image(self, k: int) -> bool:
         return self._image_every > 0 and k % self._image_every == 0
 
@@ -238,7 +255,7 @@ class ServoRun:
                 **faults,
                 "wall_time_s": self.wall_time_s,
                 "realtime_factor": sim_s / self.wall_time_s if self.wall_time_s > 0 else None,
-                "cycles_per_s": len(rows) / self.wall_time_s if self.wall_time_s > 0 else None,
+                "cycles_per_wall_s": len(rows) / self.wall_time_s if self.wall_time_s > 0 else None,
                 **timing,
             }
         )

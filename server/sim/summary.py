@@ -132,7 +132,7 @@ class RunSummary(BaseModel):
     cycle_wall_ms_max: float | None = Field(
         default=None, description="Longest wall time a cycle worked [ms]"
     )
-    cycles_per_s: float | None = Field(
+    cycles_per_wall_s: float | None = Field(
         default=None, description="Control cycles computed per second of wall time [1/s]"
     )
     rms_tau_Nm: dict[str, float] = Field(

@@ -10,12 +10,18 @@ import numpy as np
 
 __all__ = [
     "VISIBLE_GROUPS",
+    "BoardSpec",
     "BodyPoses",
     "CameraSpec",
     "GeomSpec",
+    "JointHousing",
+    "board_spec",
     "body_poses",
+    "camera_pose",
     "camera_spec",
     "geom_world_pose",
+    "joint_housings",
+    "material_name",
     "visual_geoms",
 ]
 
@@ -243,3 +249,138 @@ def geom_world_pose(spec: GeomSpec, poses: BodyPoses) -> tuple[np.ndarray, np.nd
     mujoco.mju_quat2Mat(geom_rot, spec.wxyz)
     pos = poses.pos_m[spec.body_id] + rot_b @ spec.pos_m
     return pos, rot_b @ geom_rot.reshape(3, 3)
+
+
+def material_name(model: mujoco.MjModel, geom_id: int) -> str | None:
+    """Name of a geom's material, or None when it has none."""
+    mat = int(model.geom_matid[geom_id])
+    if mat < 0:
+        return None
+    return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_MATERIAL, mat)
+
+
+@dataclass(frozen=True)
+class JointHousing:
+    """The housing geom of a named hinge joint: where its band and label go.
+
+    Attributes:
+        joint: 1-based number of the joint in ``names`` (PA10: 1 = s1 … 7 = w2).
+        name: the joint's name.
+        body_id: the body the joint moves (its housing is on it).
+        geom_id: the housing geom (the body's first visual cylinder), or -1 if none.
+        pos_m: the housing's position in the body frame, shape (3,) [m].
+        wxyz: its orientation in the body frame (cylinder axis = local z), shape (4,).
+        radius_m: its radius [m]; half_length_m: its half-length [m].
+        range_deg: the joint's mechanical range (min, max) [deg].
+    """
+
+    joint: int
+    name: str
+    body_id: int
+    geom_id: int
+    pos_m: np.ndarray
+    wxyz: np.ndarray
+    radius_m: float
+    half_length_m: float
+    range_deg: tuple[float, float]
+
+
+def joint_housings(model: mujoco.MjModel, names: tuple[str, ...]) -> list[JointHousing]:
+    """The housing of each joint in ``names`` that the model has (by joint name).
+
+    The housing is the first visible cylinder on the joint's body (the PA10's
+    ``joint_housing`` class); a joint without one gets a small ring at the joint.
+    """
+    out = []
+    for number, name in enumerate(names, start=1):
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if jid < 0:
+            continue
+        body = int(model.jnt_bodyid[jid])
+        lo, hi = (float(np.degrees(v)) for v in model.jnt_range[jid])
+        geom = next(
+            (
+                g
+                for g in range(model.ngeom)
+                if int(model.geom_bodyid[g]) == body
+                and int(model.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_CYLINDER)
+                and int(model.geom_group[g]) in VISIBLE_GROUPS
+            ),
+            -1,
+        )
+        if geom >= 0:
+            pos, quat = model.geom_pos[geom], model.geom_quat[geom]
+            radius, half = float(model.geom_size[geom][0]), float(model.geom_size[geom][1])
+        else:  # a ring about the joint axis at the joint
+            axis = np.asarray(model.jnt_axis[jid], dtype=np.float64)
+            quat = np.zeros(4)
+            mujoco.mju_quatZ2Vec(quat, axis)
+            pos, radius, half = model.jnt_pos[jid], 0.03, 0.01
+        out.append(
+            JointHousing(
+                joint=number,
+                name=name,
+                body_id=body,
+                geom_id=geom,
+                pos_m=_frozen(pos),
+                wxyz=_frozen(quat),
+                radius_m=radius,
+                half_length_m=half,
+                range_deg=(lo, hi),
+            )
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class BoardSpec:
+    """The target board: a thin box whose front face carries the marker.
+
+    Attributes:
+        body_id: the board's body; geom_id: the board geom.
+        half_size_m: the box's half-extents (thin along x), shape (3,) [m].
+        pos_m: the box's position in the body frame, shape (3,) [m].
+        face_point_m: a point of the marker's face in the body frame, shape (3,) [m].
+        normal: the face's outward normal in the body frame (towards the robot), shape (3,).
+    """
+
+    body_id: int
+    geom_id: int
+    half_size_m: np.ndarray
+    pos_m: np.ndarray
+    face_point_m: np.ndarray
+    normal: np.ndarray
+
+
+def board_spec(
+    model: mujoco.MjModel, geom: str = "board", site: str = "target_marker"
+) -> BoardSpec | None:
+    """The target board of the scene (geom ``geom``, marker site ``site``), or None."""
+    g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom)
+    if g < 0 or int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_BOX):
+        return None
+    body = int(model.geom_bodyid[g])
+    s = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+    face = model.site_pos[s] if s >= 0 else model.geom_pos[g]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+    normal = -rot.reshape(3, 3)[:, 0]  # the thin axis; the face looks along −x
+    return BoardSpec(
+        body_id=body,
+        geom_id=g,
+        half_size_m=_frozen(model.geom_size[g]),
+        pos_m=_frozen(model.geom_pos[g]),
+        face_point_m=_frozen(face),
+        normal=_frozen(normal),
+    )
+
+
+def camera_pose(cam: CameraSpec, poses: BodyPoses) -> tuple[np.ndarray, np.ndarray]:
+    """World position (3,) [m] and rotation (3, 3) of a camera's OpenCV frame (columns:
+    image right, image down, forward)."""
+    body_rot = np.zeros(9)
+    mujoco.mju_quat2Mat(body_rot, poses.wxyz[cam.body_id])
+    rot_b = body_rot.reshape(3, 3)
+    cam_rot = np.zeros(9)
+    mujoco.mju_quat2Mat(cam_rot, cam.wxyz_cv)
+    return poses.pos_m[cam.body_id] + rot_b @ cam.pos_m, rot_b @ cam_rot.reshape(3, 3)

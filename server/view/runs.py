@@ -6,13 +6,20 @@ import threading
 from dataclasses import dataclass
 
 from server.sim.config import RunConfig
-from server.sim.types import Snapshot
+from server.sim.types import ACTIVE_STATUSES, RunStatus, Snapshot
 from server.view.protocol import RunManagerLike
 
-__all__ = ["LIVE_STATUSES", "RunCatalog", "RunState", "button_states"]
+__all__ = ["ENDED", "LIVE_STATUSES", "NONE", "PAUSED", "RunCatalog", "RunState", "button_states"]
 
-LIVE_STATUSES = ("queued", "running", "paused")
-"""Statuses in which a run can still be stopped."""
+PAUSED = "paused"
+"""The view's own status: a running run that is paused (the store says ``running``)."""
+ENDED = "ended"
+"""The view's own status: a run that ended, its end status unknown."""
+NONE = "none"
+"""The view's own status: no run is followed."""
+
+LIVE_STATUSES = (*sorted(ACTIVE_STATUSES), PAUSED)
+"""Statuses in which a run can still be stopped (RunStatus's active ones, and paused)."""
 
 
 @dataclass(frozen=True)
@@ -29,7 +36,7 @@ class RunState:
     """
 
     run_id: str | None = None
-    status: str = "none"
+    status: str = NONE
     snapshot: Snapshot | None = None
     config: RunConfig | None = None
     preset: str | None = None
@@ -45,8 +52,8 @@ def button_states(status: str) -> dict[str, bool]:
     live = status in LIVE_STATUSES
     return {
         "start": not live,
-        "pause": status == "running",
-        "resume": status == "paused",
+        "pause": status == RunStatus.RUNNING,
+        "resume": status == PAUSED,
         "stop": live,
         "reset": True,
     }

@@ -21,15 +21,17 @@ from server.hosts import HostAllowList
 from server.settings import is_loopback
 from server.sim.plant import DEFAULT_SCENE
 from server.sim.run import CAMERA, Snapshot
+from server.sim.types import ACTIVE_STATUSES, RunStatus
+from server.view.decor import frame_view
 from server.view.geoms import body_poses
 from server.view.guard import HandshakeGate, MessageFilter, ViewAccess, install_message_filter
 from server.view.gui import ControlPanel
-from server.view.images import annotate, placeholder_image
+from server.view.images import annotate, desired_point_px, placeholder_image
 from server.view.lock import ControlLock
 from server.view.plots import History, LivePlots, PlotLayout
 from server.view.protocol import RunManagerLike
-from server.view.runs import RunCatalog, RunState
-from server.view.scene import ArmScene
+from server.view.runs import ENDED, PAUSED, RunCatalog, RunState
+from server.view.scene import ArmScene, MarkInput
 from server.view.server import ViewError, start_viser
 
 __all__ = ["LiveView", "RateMeter", "ViewSettings", "create_live_view"]
@@ -38,6 +40,19 @@ log = logging.getLogger(__name__)
 
 RATE_WINDOW_S = 5.0
 """Window of the measured stream rates [s]."""
+PLOTS_WIDTH_PX = 400
+"""Width of the plots panel docked left [px]."""
+CONTROLS_WIDTH_PX = 380
+"""Width of the control panel docked right [px]."""
+VIEW_DIRECTION = (-0.6, -1.0, 0.45)
+"""Default camera: direction from the scene to the camera (behind left of the robot, above)."""
+VIEW_FOV_RAD = float(np.radians(45.0))
+"""Default camera's vertical field of view [rad] (viser's own 75° distorts the arm)."""
+VIEW_ASPECT = 0.6
+"""Width / height of the 3-D view the framing assumes: what the two docked panels leave of a
+1280 × 800 window (a wider window frames the scene with room to spare) [-]."""
+VIEW_FILL = 0.92
+"""Largest share of the canvas' half-width and half-height the framed scene takes [-]."""
 
 
 @dataclass(frozen=True)
@@ -179,12 +194,8 @@ class LiveView:
         server, gui = self.server, self.server.gui
         gui.configure_theme(control_width="large", show_share_button=False)
         server.scene.set_up_direction("+z")
-        # From the left front (−y): the pitch joints S2, E1, W1 move the arm in the x-z
-        # plane, and the board's marker faces the viewer; aimed right of the arm so that
-        # arm and board sit between the two docked panels.
-        server.initial_camera.position = (0.35, -2.7, 1.45)
-        server.initial_camera.look_at = (1.3, 0.0, 0.6)
         self.scene = ArmScene(server, self.model, camera=CAMERA)
+        self._frame_camera()
         self._image_wh = (320, 240)
         self.image = gui.add_image(
             placeholder_image(*self._image_wh),
@@ -205,7 +216,9 @@ class LiveView:
                 f"_x axis: simulated time [s], the last {self.settings.window_s:g} s._"
             )
         panel.dock_left()
-        panel.set_width(440)
+        panel.set_width(PLOTS_WIDTH_PX)
+        gui.main_panel.dock_right()  # the 3-D canvas is what the two docked panels leave
+        gui.main_panel.set_width(CONTROLS_WIDTH_PX)
         self.plots = LivePlots(gui, tab)
         self.history = History(self.settings.window_s)
         self._followed: str | None = None
@@ -221,7 +234,30 @@ class LiveView:
         self.cpu_pct = 0.0
         """CPU time of the view thread over the last second [% of one core]."""
         self._cpu_mark = (time.monotonic(), 0.0)
+        self._home_marks = MarkInput(
+            theta_deg=np.degrees(self._home_qpos[:7]), active_joints=(), task_ranges_deg={}
+        )
         self._show_pose(self._home_qpos)
+
+    def _frame_camera(self) -> None:
+        """Default camera: framing the arm at home, the hand camera and the board.
+
+        From the robot's back left, above: the pitch joints S2, E1, W1 move the arm across
+        the view and the board's marker faces the viewer at an angle.
+        """
+        server = self.server
+        poses = body_poses(self.model, self.data, self._home_qpos)
+        server.initial_camera.fov = VIEW_FOV_RAD
+        position, look_at = frame_view(
+            self.scene.framing_points(poses),
+            VIEW_DIRECTION,
+            fov_y_rad=VIEW_FOV_RAD,
+            aspect=VIEW_ASPECT,
+            fill=VIEW_FILL,
+        )
+        server.initial_camera.position = position
+        server.initial_camera.look_at = look_at
+        server.initial_camera.up = (0.0, 0.0, 1.0)
 
     # --- the thread ----------------------------------------------------------------
     def _loop(self) -> None:
@@ -264,7 +300,7 @@ class LiveView:
                 self.history.clear()
                 self.plots.ensure(layout)
             self.history.append(snap.t_s, layout.row(snap))
-            self._show_pose(snap.qpos)
+            self._show_pose(snap.qpos, self._marks_of(snap, state))
         self._show_image(state, now)
         self.panel.flush(now)
         if self._due("gui", now, self.settings.gui_hz):
@@ -295,13 +331,13 @@ class LiveView:
         except Exception:  # unknown to the manager (deleted): show it as ended
             active = False
         if not active:
-            status = self.catalog.status(run_id) or "ended"
-            if status in ("queued", "running"):
-                status = "ended"
+            status = self.catalog.status(run_id) or ENDED
+            if status in ACTIVE_STATUSES:
+                status = ENDED
         elif snap is None:
-            status = "queued"
+            status = RunStatus.QUEUED
         else:
-            status = "paused" if m.is_paused(run_id) else "running"
+            status = PAUSED if m.is_paused(run_id) else RunStatus.RUNNING
         self._state = RunState(run_id, status, snap, config, preset)
         return self._state
 
@@ -316,10 +352,29 @@ class LiveView:
         self.image.image = placeholder_image(*self._image_wh)
 
     # --- drawing -------------------------------------------------------------------
-    def _show_pose(self, qpos: np.ndarray) -> None:
+    def _marks_of(self, snap: Snapshot, state: RunState) -> MarkInput:
+        """The joint marks and image rays of a snapshot."""
+        axes = snap.feature_axes
+        tracked = np.asarray(snap.tracked_xy_px, dtype=float)
+        desired = None
+        if len(axes) == len(snap.xd_px):
+            desired = desired_point_px(tracked, np.asarray(snap.xd_px, dtype=float), axes)
+        cfg = state.config
+        wh = (cfg.image_width_px, cfg.image_height_px) if cfg is not None else self._image_wh
+        return MarkInput(
+            theta_deg=np.asarray(snap.theta_deg, dtype=float),
+            active_joints=tuple(int(j) for j in snap.active_joints),
+            task_ranges_deg=dict(snap.joint_ranges_deg),
+            tracked_uv_px=tracked,
+            desired_uv_px=desired,
+            image_wh_px=(int(wh[0]), int(wh[1])),
+        )
+
+    def _show_pose(self, qpos: np.ndarray, marks: MarkInput | None = None) -> None:
         poses = body_poses(self.model, self.data, qpos)
         with self.server.atomic():  # one atomic update per frame
             sent = self.scene.set_poses(poses)
+            self.scene.show_marks(poses, marks or self._home_marks)
         if sent:
             self.pose_rate.tick(time.monotonic())
 

@@ -3,22 +3,26 @@
 :func:`execute_run` runs a configuration in the calling thread and reports through
 :class:`RunHooks`; :func:`run_to_result` is the pure form (config in, result out) that a
 process pool or a Ray task calls. Both give the same numbers for the same config (seed
-included) wherever they run: a run owns its MuJoCo model, data and renderer, and nothing
-else feeds into it.
+included) wherever they run: a run owns its MuJoCo data, tracker and controller, and
+nothing else feeds into it. A thread that runs one run after another keeps the compiled
+model and the renderer (:class:`server.sim.resources.SimResources`, one per thread):
+only its first run pays for them.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from server.sim.config import RunConfig
+from server.sim.resources import SimResources
 from server.sim.run import ServoRun
 from server.sim.types import Event, RunResult, Snapshot
 
-__all__ = ["RunHooks", "build_run", "execute_run", "run_to_result"]
+__all__ = ["RunHooks", "build_run", "execute_run", "run_to_result", "thread_resources"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,16 @@ class RunHooks:
 
 NO_HOOKS = RunHooks()
 
+_local = threading.local()
+
+
+def thread_resources() -> SimResources:
+    """The calling thread's kept model and renderers (made on first use, kept until exit)."""
+    res: SimResources | None = getattr(_local, "resources", None)
+    if res is None:
+        res = _local.resources = SimResources()
+    return res
+
 
 def build_run(
     config: RunConfig,
@@ -58,11 +72,13 @@ def build_run(
     *,
     image_every: int = 0,
     flush_every_s: float = 0.5,
+    resources: SimResources | None = None,
 ) -> ServoRun:
     """A :class:`ServoRun` wired to ``hooks``; call ``execute()`` on it in the owning thread.
 
     Use this instead of :func:`execute_run` when another thread must send the run
-    commands (``run.submit``) while it executes.
+    commands (``run.submit``) while it executes. ``resources``: the model and renderers
+    to reuse; they belong to the thread that will call ``execute`` (None: fresh ones).
     """
     started = [False]
     on_start, on_snapshot = hooks.on_start, hooks.on_snapshot
@@ -83,6 +99,7 @@ def build_run(
         image_every=image_every,
         flush_every_s=flush_every_s,
         progress=hooks.on_progress,
+        resources=resources,
     )
 
 
@@ -92,6 +109,7 @@ def execute_run(
     *,
     image_every: int = 0,
     flush_every_s: float = 0.5,
+    warm: bool = True,
 ) -> RunResult:
     """Run ``config`` to its end in the calling thread and return the result.
 
@@ -100,12 +118,18 @@ def execute_run(
         hooks: callbacks (see :class:`RunHooks`).
         image_every: attach the hand image to every N-th snapshot (0: never).
         flush_every_s: wall-clock interval of ``hooks.on_samples`` [s].
+        warm: reuse this thread's compiled model and renderer (:func:`thread_resources`;
+            they stay allocated for the thread's next run); False: fresh ones, freed
+            at the end.
 
     Returns:
         How the run ended, with all its rows, events and summary. A run never raises
         for numerical trouble or a bad scene: it ends ``failed`` with a reason.
     """
-    run = build_run(config, hooks, image_every=image_every, flush_every_s=flush_every_s)
+    resources = thread_resources() if warm else None
+    run = build_run(
+        config, hooks, image_every=image_every, flush_every_s=flush_every_s, resources=resources
+    )
     return run.execute()
 
 

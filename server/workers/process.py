@@ -9,6 +9,9 @@ model, data and renderer). Its other two threads only move messages:
 - the *sender* sends what the run reports (sample batches, events, progress, the result)
   up the other pipe in order, so the control loop never waits on the pipe or the parent.
 
+The worker keeps one :class:`SimResources` (the compiled model, the renderer): it warms
+them up before it reports ready, and every run reuses them.
+
 Snapshots do not go through a pipe: they are written to the worker's shared
 :class:`SlotPair` (latest wins), at most every ``snapshot_interval_s``.
 """
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import os
 import pickle
 import queue
@@ -30,6 +34,8 @@ from typing import Any
 import numpy as np
 
 from server.sim.config import RunConfig
+from server.sim.cycle import CAMERA
+from server.sim.resources import SimResources
 from server.sim.run import ServoRun
 from server.sim.summary import RunSummary
 from server.sim.types import Event, RunResult, RunStatus, Snapshot
@@ -37,6 +43,8 @@ from server.workers.execute import RunHooks, build_run
 from server.workers.slot import SlotPair
 
 __all__ = ["RunJob", "worker_main"]
+
+log = logging.getLogger(__name__)
 
 PROGRESS_EVERY_S = 0.2
 """Wall-clock interval of progress messages from a worker [s]."""
@@ -134,10 +142,13 @@ class _Publisher:
 class _Worker:
     """The child side: builds runs from jobs, executes them, reports."""
 
-    def __init__(self, cmd_conn: Connection, out: _Sender, slots: SlotPair) -> None:
+    def __init__(
+        self, cmd_conn: Connection, out: _Sender, slots: SlotPair, resources: SimResources
+    ) -> None:
         self._cmd_conn = cmd_conn
         self._out = out
         self._slots = slots
+        self._resources = resources
         self._jobs: queue.SimpleQueue[tuple[RunJob, ServoRun, _Publisher] | None]
         self._jobs = queue.SimpleQueue()
         self._runs: dict[int, ServoRun] = {}
@@ -190,7 +201,11 @@ class _Worker:
             on_progress=on_progress,
         )
         run = build_run(
-            job.config, hooks, image_every=job.image_every, flush_every_s=job.flush_every_s
+            job.config,
+            hooks,
+            image_every=job.image_every,
+            flush_every_s=job.flush_every_s,
+            resources=self._resources,  # used by the main thread, which executes the run
         )
         with self._runs_lock:
             self._runs[job.job] = run
@@ -240,9 +255,16 @@ def worker_main(
     with contextlib.suppress(ValueError):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     out = _Sender(msg_conn)
-    worker = _Worker(cmd_conn, out, SlotPair(buffer, lock, capacity))
-    out.put(("ready", {"pid": os.getpid()}))
+    resources = SimResources()
+    worker = _Worker(cmd_conn, out, SlotPair(buffer, lock, capacity), resources)
+    t0 = time.perf_counter()
+    try:  # compile the model and make the usual renderer now, before the first run
+        resources.warm_up(CAMERA)
+    except Exception as exc:  # no GL here? vision runs will fail at set-up with the reason
+        log.warning("worker %d: warm-up failed: %s: %s", os.getpid(), type(exc).__name__, exc)
+    out.put(("ready", {"pid": os.getpid(), "warm_up_s": time.perf_counter() - t0}))
     try:
         worker.serve()
     finally:
         out.close()
+        resources.close()

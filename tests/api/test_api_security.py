@@ -135,3 +135,15 @@ def test_the_read_token_guards_reads(tmp_path: Path) -> None:
         assert c.get("/api/runs", headers=auth).status_code == 200
     with TestClient(create_app(settings(tmp_path / "b", token="s3cret"))) as c:
         assert c.get("/api/runs").status_code == 200  # default: reads are open
+
+
+def test_a_change_from_a_page_of_another_origin_is_refused(client: TestClient) -> None:
+    body = {"preset": "case3", "overrides": FAST | {"duration_s": 1.0}}
+    r = client.post("/api/runs", json=body, headers={"Origin": "http://evil.example"})
+    assert r.status_code == 403, r.text
+    r = client.post("/api/runs", content=b'{"preset": "case3"}', headers={"Origin": "null"})
+    assert r.status_code == 403
+    assert client.get("/api/runs").json()["runs"] == []
+    assert client.get("/api/runs", headers={"Origin": "http://evil.example"}).status_code == 200
+    own = client.post("/api/runs", json=body, headers={"Origin": "http://testserver"})
+    assert own.status_code == 201, own.text

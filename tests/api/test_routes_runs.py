@@ -20,8 +20,9 @@ from server.export import to_csv_bytes
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
+from server.sim.types import TERMINAL_STATUSES
 
-ENDED = {"finished", "stopped", "failed", "interrupted"}
+ENDED = TERMINAL_STATUSES
 FAST = {"feature_source": "projection", "pace": "fast"}
 UNKNOWN = "0" * 32
 
@@ -245,6 +246,13 @@ def test_wrong_states_are_409(client: TestClient) -> None:
     run_id = start(client, 300.0)
     r = client.delete(f"/api/runs/{run_id}")
     assert r.status_code == 409 and "still active" in r.json()["detail"]
+    assert r.json()["problem"] == "run_still_active"
+    r = client.post(f"/api/runs/{run_id}/resume")
+    assert r.status_code == 409 and r.json()["problem"] == "run_not_paused"
+    assert client.post(f"/api/runs/{run_id}/pause").status_code == 202
+    r = client.post(f"/api/runs/{run_id}/pause")  # twice: refused, no second event
+    assert r.status_code == 409
+    assert (r.json()["problem"], r.json()["status"]) == ("run_already_paused", "running")
     client.post(f"/api/runs/{run_id}/stop")
     wait_ended(client, run_id)
     for method, path, body in [
@@ -257,7 +265,15 @@ def test_wrong_states_are_409(client: TestClient) -> None:
         r = client.request(method, f"/api/runs/{run_id}{path}", json=body)
         assert r.status_code == 409, (method, path, r.text)
         assert "stopped" in r.json()["detail"]
+    assert [e["kind"] for e in client.get(f"/api/runs/{run_id}").json()["events"]] == [
+        "pause",
+        "stop",
+    ]
+    r = client.post(f"/api/runs/{run_id}/pause")
+    assert (r.json()["problem"], r.json()["status"]) == ("run_not_running", "stopped")
     assert client.delete(f"/api/runs/{run_id}").status_code == 204
+    r = client.delete(f"/api/runs/{run_id}")
+    assert r.status_code == 404 and r.json()["problem"] == "run_not_found"
     assert client.get(f"/api/runs/{run_id}").status_code == 404
 
 
@@ -270,6 +286,7 @@ def test_a_full_queue_is_429_and_queued_runs_stop_at_once(tmp_path: Path) -> Non
         assert r.status_code == 409 and "no samples" in r.json()["detail"]
         r = client.post("/api/runs", json={"preset": "case1", "overrides": FAST})
         assert r.status_code == 429 and "queue is full" in r.json()["detail"]
+        assert r.json()["problem"] == "queue_full"
         r = client.post(f"/api/runs/{second}/stop")
         assert r.status_code == 202 and r.json()["status"] == "stopped"
         queued = client.get("/api/runs", params={"status": "queued"}).json()["runs"]

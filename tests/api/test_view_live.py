@@ -141,7 +141,7 @@ def test_the_view_follows_the_live_run_and_draws_its_poses(
     snap = manager.snapshot(run_id)
     assert snap is not None
     poses = body_poses(view.model, mujoco.MjData(view.model), snap.qpos)
-    for b, frame in enumerate(view.scene._frames):
+    for b, frame in enumerate(view.scene.frames.handles):
         # viser (and the view) skip changes within np.allclose of the last pose sent
         np.testing.assert_allclose(frame.position, poses.pos_m[b], rtol=1e-5, atol=1e-8)
         np.testing.assert_allclose(frame.wxyz, poses.wxyz[b], rtol=1e-5, atol=1e-8)
@@ -256,7 +256,7 @@ def test_reset_stops_the_run_and_restores_the_preset(manager: FakeManager, view:
     assert float(view.panel.gain.value) == PRESETS["case3"][1].gain
     home = view.model.key("home").qpos
     poses = body_poses(view.model, mujoco.MjData(view.model), home)
-    np.testing.assert_allclose(view.scene._frames[-2].position, poses.pos_m[-2], atol=1e-6)
+    np.testing.assert_allclose(view.scene.frames.handles[-2].position, poses.pos_m[-2], atol=1e-6)
     assert len(view.history) == 0
 
 

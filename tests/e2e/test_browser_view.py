@@ -142,7 +142,7 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
     view, manager, store = live
     from server.sim.config import preset
 
-    run_id = manager.submit(preset("case3", {"pace": "realtime", "duration_s": 90.0}), "case3")
+    run_id = manager.submit(preset("case3", {"pace": "realtime", "duration_s": 600.0}), "case3")
     wait_for(lambda: view.state.status == "running", 20, "the run to be live")
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)

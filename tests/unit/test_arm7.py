@@ -31,7 +31,7 @@ def test_each_preset_runs_short(name: str, source: str) -> None:
     assert s.J0_measured is not None and np.asarray(s.J0_measured).shape == (m, n)
     assert set(s.final_abs_error_px) == set(cfg.features)
     assert set(s.rms_tau_Nm) == set(cfg.active_joint_names)
-    assert s.cycles_per_s is not None and s.cycles_per_s > 0
+    assert s.cycles_per_wall_s is not None and s.cycles_per_wall_s > 0
     if source == "vision":
         assert s.rms_track_err_px is not None and s.rms_track_err_px < 0.5
 

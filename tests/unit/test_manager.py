@@ -18,18 +18,21 @@ from pydantic import ValidationError
 from server.manager import (
     LimitExceeded,
     QueueFull,
-    RunActive,
+    RunAlreadyPaused,
     RunManager,
     RunNotFound,
+    RunNotPaused,
     RunNotRunning,
+    RunStillActive,
 )
 from server.sim import cycle as cycle_module
 from server.sim import run as run_module
 from server.sim.columns import sample_columns
 from server.sim.config import RunConfig, preset
+from server.sim.types import TERMINAL_STATUSES, RunStatus
 from server.store import RunStore, StoreFullError
 
-ENDED = {"finished", "stopped", "failed", "interrupted"}
+ENDED = TERMINAL_STATUSES
 
 
 def quick(duration_s: float = 1.0, **overrides: Any) -> RunConfig:
@@ -129,7 +132,7 @@ def test_queued_runs_stop_at_once_and_the_queue_is_bounded(store: RunStore) -> N
         rec = store.get_run(second)
         assert rec is not None
         assert (rec.status, rec.reason) == ("stopped", "stopped before it started")
-        with pytest.raises(RunActive):
+        with pytest.raises(RunStillActive):
             manager.delete(first)
         manager.stop(first)
         wait_all(manager, [first])
@@ -345,7 +348,7 @@ def test_concurrent_submit_patch_stop_leave_consistent_state(store: RunStore) ->
                         manager.pause(rng.choice(known))
                     else:
                         manager.resume(rng.choice(known))
-                except (QueueFull, RunNotRunning):
+                except (QueueFull, RunNotRunning, RunAlreadyPaused, RunNotPaused):
                     pass
                 time.sleep(rng.uniform(0.0, 0.02))
         except BaseException as exc:  # pragma: no cover - reported below
@@ -373,6 +376,189 @@ def test_concurrent_submit_patch_stop_leave_consistent_state(store: RunStore) ->
             np.testing.assert_array_equal(rows[:, 0], np.arange(rec.n_samples))
         kinds = [e.kind for e in store.events(run_id)]
         assert "stop" not in kinds[:-1]  # one stop at most, and nothing after it
+        toggles = [k for k in kinds if k in ("pause", "resume")]
+        assert toggles == ["pause", "resume"] * (len(toggles) // 2) + ["pause"] * (
+            len(toggles) % 2
+        )  # never two pauses (or resumes) in a row
         if rec.status == "finished":
             config = RunConfig.model_validate(rec.config)
             assert rec.n_samples == config.n_cycles
+
+
+def test_pausing_a_paused_run_is_refused_and_records_one_event(
+    manager: RunManager, store: RunStore
+) -> None:
+    run_id = manager.submit(quick(60.0))
+    with pytest.raises(RunNotPaused, match="not paused") as not_paused:
+        manager.resume(run_id)
+    assert not_paused.value.problem == "run_not_paused"
+    manager.pause(run_id)
+    assert manager.is_paused(run_id)  # as asked, before the next cycle applies it
+    with pytest.raises(RunAlreadyPaused, match="paused already") as again:
+        manager.pause(run_id)
+    assert (again.value.problem, again.value.status) == ("run_already_paused", "running")
+    manager.resume(run_id)
+    assert not manager.is_paused(run_id)
+    manager.stop(run_id)
+    wait_all(manager, [run_id])
+    assert [e.kind for e in store.events(run_id)] == ["pause", "resume", "stop"]
+    with pytest.raises(RunNotRunning) as ended:
+        manager.pause(run_id)
+    assert ended.value.status is RunStatus.STOPPED
+
+
+class _OwnedLock:
+    """A lock that knows its holder (the manager's state lock, watched by the tests)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.owner: int | None = None
+
+    def __enter__(self) -> _OwnedLock:
+        self._lock.acquire()
+        self.owner = threading.get_ident()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.owner = None
+        self._lock.release()
+
+    def held_here(self) -> bool:
+        return self.owner == threading.get_ident()
+
+
+class _WatchedStore:
+    """Delegates to a RunStore; records any call made while the caller holds ``lock``."""
+
+    def __init__(self, store: RunStore, lock: _OwnedLock) -> None:
+        self._store, self._lock = store, lock
+        self.under_lock: list[str] = []
+        self.calls: set[str] = set()
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(self._store, name)
+        if not callable(attr):
+            return attr
+
+        def call(*args: Any, **kwargs: Any) -> Any:
+            self.calls.add(name)
+            if self._lock.held_here():
+                self.under_lock.append(name)
+            return attr(*args, **kwargs)
+
+        return call
+
+
+def test_the_manager_never_calls_the_store_under_its_lock(store: RunStore) -> None:
+    lock = _OwnedLock()
+    watched = _WatchedStore(store, lock)
+    manager = RunManager(watched, max_parallel=1, max_queue=2, flush_every_s=0.05)  # type: ignore[arg-type]
+    manager._lock = lock  # type: ignore[assignment]
+    manager.start()
+    try:
+        a = manager.submit(quick(60.0))
+        b = manager.submit(quick(0.3))
+        manager.pause(a)
+        manager.patch(a, {"gain": 0.1})
+        with pytest.raises(RunNotRunning):
+            manager.patch(b, {"gain": 0.1})  # queued: the store names its status
+        with pytest.raises(RunNotFound):
+            manager.pause("0" * 32)
+        manager.stop(a)  # b starts when a ends
+        wait_all(manager, [a, b])
+        c = manager.submit(quick(60.0))
+        manager.stop(c)
+        manager.delete(b)
+        d = manager.submit(quick(60.0))
+        e = manager.submit(quick(60.0))  # queued behind d
+    finally:
+        manager.shutdown()
+    assert watched.calls >= {
+        "mark_interrupted", "create_run", "set_columns", "mark_running", "finish_run",
+        "get_run", "delete_run", "append_samples", "append_event",
+    }  # fmt: skip
+    assert watched.under_lock == []
+    for run_id, reason in ((d, "the server shut down"), (e, "before the run started")):
+        rec = store.get_run(run_id)
+        assert rec is not None and rec.status == "stopped" and reason in str(rec.reason)
+
+
+class _BlockingStore(RunStore):
+    """A RunStore whose chosen method, on its first call, waits for ``release`` (a slow disk)."""
+
+    def __init__(self, path: Path, method: str) -> None:
+        super().__init__(path)
+        self.method = method
+        self.entered = threading.Event()
+        self.release = threading.Event()
+        self.args: tuple[Any, ...] = ()
+        self.kwargs: dict[str, Any] = {}
+
+    def _block(self, name: str, args: tuple[Any, ...], kwargs: dict[str, Any]) -> None:
+        if name == self.method and not self.entered.is_set():
+            self.args, self.kwargs = args, kwargs
+            self.entered.set()
+            assert self.release.wait(60.0), "the test never released the store"
+
+    def create_run(self, *args: Any, **kwargs: Any) -> str:
+        self._block("create_run", args, kwargs)
+        return super().create_run(*args, **kwargs)
+
+    def finish_run(self, *args: Any, **kwargs: Any) -> None:
+        self._block("finish_run", args, kwargs)
+        super().finish_run(*args, **kwargs)
+
+
+def test_a_slow_submit_blocks_no_other_caller_and_its_run_is_active(tmp_path: Path) -> None:
+    store = _BlockingStore(tmp_path / "runs.sqlite3", "create_run")
+    manager = RunManager(store, max_parallel=1)
+    manager.start()
+    try:
+        result: dict[str, str] = {}
+        submitter = threading.Thread(target=lambda: result.update(id=manager.submit(quick(0.3))))
+        submitter.start()
+        assert store.entered.wait(30.0)
+        run_id = store.kwargs["run_id"]
+        # the state lock is free: these answer while the store write is stuck
+        assert manager.counts() == {"queued": 1, "running": 0, "running_realtime": 0}
+        assert manager.is_active(run_id) and manager.live_run_id() is None
+        with pytest.raises(RunStillActive):
+            manager.delete(run_id)  # its row is being created: not deletable
+        manager.stop(run_id)  # stopped before its row exists: submit ends it once stored
+        store.release.set()
+        submitter.join(30.0)
+        assert result["id"] == run_id
+        assert manager.wait(run_id, 30.0)
+        rec = store.get_run(run_id)
+        assert rec is not None
+        assert (rec.status, rec.reason) == ("stopped", "stopped before it started")
+    finally:
+        store.release.set()
+        manager.shutdown()
+        store.close()
+
+
+def test_a_run_whose_end_is_being_stored_cannot_be_deleted(tmp_path: Path) -> None:
+    store = _BlockingStore(tmp_path / "runs.sqlite3", "finish_run")
+    manager = RunManager(store, max_parallel=1, max_queue=2)
+    manager.start()
+    try:
+        first = manager.submit(quick(0.3))
+        queued = manager.submit(quick(0.3))
+        assert store.entered.wait(30.0)  # first's end is being written
+        assert store.args[0] == first
+        assert manager.is_active(first) and manager.is_active(queued)
+        with pytest.raises(RunStillActive):
+            manager.delete(first)
+        manager.stop(queued)  # waits for nothing of first's: the lock is free
+        assert manager.counts()["queued"] == 0
+        store.release.set()
+        assert manager.wait(first, 30.0) and manager.wait(queued, 30.0)
+        manager.delete(first)
+        assert store.get_run(first) is None
+        rec = store.get_run(queued)
+        assert rec is not None and rec.status == "stopped"
+    finally:
+        store.release.set()
+        manager.shutdown()
+        store.close()

@@ -14,7 +14,9 @@ from server.cli import main
 from server.reproduce import reproduce
 from server.reproduce.experiment import plan
 from server.reproduce.figures import FIGURES
-from server.sim.columns import sample_columns
+from server.reproduce.metrics import run_metrics
+from server.sim.columns import SampleTable, sample_columns
+from server.sim.summary import summarize
 
 RUN_KEYS = {
     "case1",
@@ -148,3 +150,26 @@ def test_claims_fail_when_the_method_is_broken(
     failed = {c.id for c in result.claims if not c.passed}
     assert must_fail <= failed, failed
     assert not result.all_passed
+
+
+def test_the_metrics_take_motion_and_ranges_from_the_summary() -> None:
+    """One answer for "nothing moved" (None: undefined share), from the summary down."""
+    cfg = plan("projection", quick=True)[2].config  # case3: S2, W1, W1 ranged
+    cols = sample_columns(cfg)
+    rows = np.zeros((6, len(cols)))
+    rows[:, cols.index("t_s")] = np.arange(6) * cfg.control_period_s
+    rows[:, cols.index("theta_6_deg")] = [50.0, 50.0, 53.5, 53.5, 50.0, 50.0]
+    table = SampleTable(cols, rows)
+    still = summarize(cfg, cols, rows)
+    m = run_metrics(cfg, still, table)
+    assert m["share"] == still.motion_share == {"s2": None, "w1": None}
+    w1 = m["ranges"]["w1"]
+    assert (w1["max_excursion_deg"], w1["max_reached_deg"]) == (0.5, 53.5)
+    assert w1["span_deg"] == 3.5
+    assert all(set(r["share"].values()) == {None} for r in w1["regimes"].values())
+    rows[:, cols.index("u_2_deg")] = [1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+    rows[:, cols.index("u_6_deg")] = [3.0, 3.0, 0.0, 0.0, 0.0, 0.0]
+    moved = summarize(cfg, cols, rows)
+    m = run_metrics(cfg, moved, SampleTable(cols, rows))
+    assert m["share"] == moved.motion_share == {"s2": 0.25, "w1": 0.75}
+    assert m["motion_deg"] == moved.total_motion_deg and m["final_error_px"] == 0.0

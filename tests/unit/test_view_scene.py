@@ -174,3 +174,61 @@ def test_the_pa10_scene_builds_one_frame_per_body(model: mujoco.MjModel) -> None
         assert scene.set_poses(poses) == model.nbody
     finally:
         server.stop()
+
+
+def test_active_joints_get_coloured_bands_labels_and_rays_to_the_board(
+    model: mujoco.MjModel,
+) -> None:
+    from server.view.decor import ACTIVE_RGB, BEYOND_RGB, HOUSING_RGB, LINK_RGB, NEAR_RGB
+    from server.view.geoms import camera_pose
+    from server.view.scene import MarkInput
+
+    viser = pytest.importorskip("viser")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = ArmScene(server, model)
+        # the white links and dark housings are drawn in the arm's colours
+        housing = scene.layout.housings[1]  # S2's
+        assert housing.name == "s2" and housing.body_id == model.body("s2_link").id
+        s2_geoms = [g for g in scene.geoms if g.body_id == housing.body_id]
+        colours = {g.geom_id: scene._colour(g) for g in s2_geoms}
+        assert colours.pop(housing.geom_id) == HOUSING_RGB
+        assert set(colours.values()) == {LINK_RGB}
+        qpos = model.key("home").qpos.copy()
+        poses = body_poses(model, mujoco.MjData(model), qpos)
+        theta = np.degrees(qpos)
+        marks = scene.marks
+        scene.show_marks(
+            poses,
+            MarkInput(
+                theta,
+                (2, 6),
+                {"w1": (47.0, 53.0)},
+                np.array([160.0, 120.0]),
+                np.array([160.0, 100.0]),
+            ),
+        )
+        assert marks.bands[2].visible and tuple(marks.bands[2].color) == ACTIVE_RGB
+        assert marks.bands[6].visible and tuple(marks.bands[6].color) == ACTIVE_RGB
+        assert not marks.bands[1].visible and not marks.bands[4].visible
+        assert marks.labels[2].text == "S2 30.0°" and marks.labels[1].text == "S1"
+        theta[5] = 52.8  # W1 near its upper limit, then beyond it
+        scene.show_marks(poses, MarkInput(theta, (2, 6), {"w1": (47.0, 53.0)}))
+        assert tuple(marks.bands[6].color) == NEAR_RGB
+        theta[5] = 53.5
+        scene.show_marks(
+            poses,
+            MarkInput(theta, (2, 6), {"w1": (47.0, 53.0)}, None, np.array([160.0, 100.0])),
+        )
+        assert tuple(marks.bands[6].color) == BEYOND_RGB
+        assert marks.labels[6].text == "W1 53.5° beyond 47–53°"
+        # the desired ray ends on the board's marker face; no tracked point: no ray
+        line, end = marks.rays["desired"]
+        assert line.visible and not marks.rays["tracked"][0].visible
+        origin, rot = camera_pose(scene.layout.camera, poses)
+        tip = origin + rot @ np.asarray(end.position)
+        face_x = poses.pos_m[model.body("target").id][0] + scene.layout.board.face_point_m[0]
+        assert tip[0] == pytest.approx(face_x, abs=1e-6)
+        assert tip[2] > origin[2]  # v = 100 < 120: above the optical axis
+    finally:
+        server.stop()

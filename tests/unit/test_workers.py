@@ -71,7 +71,10 @@ def test_a_run_in_a_worker_gives_the_in_process_csv_bit_for_bit(
     pool: WorkerPool, source: str
 ) -> None:
     config = _config(feature_source=source, noise_px=0.5, seed=7)
-    local = execute_run(config)
+    local = execute_run(config, warm=False)  # a fresh model and renderer, in this process
+    assert to_csv_bytes(local.columns, execute_run(config).rows) == to_csv_bytes(
+        local.columns, local.rows
+    )  # and this thread's kept ones give the same
     for _ in range(2):  # the second run reuses the warm worker
         batches = _Batches()
         handle = pool.submit("r", config, hooks=RunHooks(on_samples=batches))

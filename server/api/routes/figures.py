@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import functools
 import math
+import re
+from collections.abc import Callable
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Path, Query, Response
+from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Response
 
 from server.api.deps import RunId, StoreDep
+from server.api.figure_service import FigureService
+from server.api.schemas import RUN_ID_PATTERN
 from server.figures import MAX_COMPARE, FigureKind, RunSeries, render
 from server.store import RunRecord, RunStore
 
@@ -17,6 +22,8 @@ _PNG: dict[int | str, dict[str, Any]] = {
     200: {"content": {"image/png": {}}, "description": "The figure as a PNG image"}
 }
 _HEADERS = {"Cache-Control": "no-cache"}
+_E429 = {"description": "Too many figures are being rendered: retry (Retry-After)"}
+_ID = re.compile(RUN_ID_PATTERN.strip("^$"))
 
 
 KindPath = Annotated[
@@ -51,16 +58,64 @@ def _series(store: RunStore, run_id: str) -> RunSeries:
     return RunSeries(columns=columns, rows=rows, config=run.config, label=_label(run))
 
 
+def get_figures(request: Request) -> FigureService:
+    """The app's figure service (its threads, limit and cache); a default one for an app
+    whose lifespan made none (e.g. a bare app with only this router)."""
+    service: FigureService | None = getattr(request.app.state, "figures", None)
+    if service is None:
+        service = request.app.state.figures = FigureService(2, 32_000_000)
+    return service
+
+
+FiguresDep = Annotated[FigureService, Depends(get_figures)]
+
+
+def _draw(
+    kind: FigureKind, title: str | None, width_px: int, height_px: int, series: list[RunSeries]
+) -> bytes:
+    """The PNG (runs in a figure process: a top-level function, picklable)."""
+    if title is not None:
+        title = f"{series[0].label}: {title}"
+    return render(kind, series, title=title, width_px=width_px, height_px=height_px)
+
+
+async def _png(
+    service: FigureService,
+    store: RunStore,
+    run_ids: list[str],
+    key: tuple[Any, ...],
+    draw: Callable[[list[RunSeries]], bytes],
+) -> Response:
+    """The figure of ``run_ids`` (cached once every run has ended), drawn off the loop."""
+    cached = service.cache.get(key)
+    if cached is not None:
+        return Response(content=cached, media_type="image/png", headers=_HEADERS)
+    ended = False
+
+    def load() -> list[RunSeries]:
+        nonlocal ended
+        records = [store.get_run(run_id) for run_id in run_ids]
+        series = [_series(store, run_id) for run_id in run_ids]
+        ended = all(r is not None and not r.status.active for r in records)
+        return series
+
+    png = await service.render(load, draw)
+    if ended and all(store.get_run(run_id) is not None for run_id in run_ids):
+        service.cache.put(key, png, frozenset(run_ids))
+    return Response(content=png, media_type="image/png", headers=_HEADERS)
+
+
 @router.get(
     "/runs/{run_id}/figures/{kind}.png",
     response_class=Response,
-    responses={**_PNG, 404: {"description": "Unknown run id"}},
+    responses={**_PNG, 404: {"description": "Unknown run id"}, 429: _E429},
     summary="A figure of one run",
 )
-def run_figure_png(
+async def run_figure_png(
     run_id: RunId,
     kind: KindPath,
     store: StoreDep,
+    figures: FiguresDep,
     width_px: WidthQuery = 960,
     height_px: HeightQuery = 540,
 ) -> Response:
@@ -68,50 +123,57 @@ def run_figure_png(
 
     ``joints``: angles of the active joints [deg] vs t [s] with their Φ2 ranges shaded;
     ``error``: feature x, target x_d and error e [px]; ``jacobian``: Ĵ vs true J [px/deg].
+    At most ``max_figure_renders`` figures are rendered at once (429 beyond); figures of
+    ended runs are cached.
     """
-    series = _series(store, run_id)
     title = {
         "joints": "Joint angles θ [deg]",
         "error": "Image feature x, target x_d, error e = x − x_d [px]",
         "jacobian": "Ĵ (estimate) vs J (true) [px/deg]",
     }[kind]
-    png = render(
-        kind, [series], title=f"{series.label}: {title}", width_px=width_px, height_px=height_px
-    )
-    return Response(content=png, media_type="image/png", headers=_HEADERS)
+
+    key = ("run", kind, run_id, width_px, height_px)
+    draw = functools.partial(_draw, kind, title, width_px, height_px)
+    return await _png(figures, store, [run_id], key, draw)
 
 
 @router.get(
     "/compare.png",
     response_class=Response,
-    responses={**_PNG, 404: {"description": "An unknown run id"}},
+    responses={**_PNG, 404: {"description": "An unknown run id"}, 429: _E429},
     summary="A figure of several runs overlaid",
 )
-def compare_png(
+async def compare_png(
     store: StoreDep,
+    figures: FiguresDep,
     ids: Annotated[
-        str, Query(description=f"Comma-separated run ids, 2 … {MAX_COMPARE} distinct ones")
+        str,
+        Query(
+            max_length=MAX_COMPARE * 40,
+            description=f"Comma-separated run ids, 2 … {MAX_COMPARE} distinct ones",
+        ),
     ],
     kind: Annotated[FigureKind, Query(description="joints | error | jacobian")] = "error",
     width_px: WidthQuery = 960,
     height_px: HeightQuery = 540,
 ) -> Response:
-    """PNG figure ``kind`` with the given runs overlaid, one colour per run."""
+    """PNG figure ``kind`` with the given runs overlaid, one colour per run (limits as for
+    one run's figure)."""
     wanted = list(dict.fromkeys(part.strip() for part in ids.split(",") if part.strip()))
+    problem = None
     if not 2 <= len(wanted) <= MAX_COMPARE:
+        problem = f"give 2 … {MAX_COMPARE} distinct run ids, got {len(wanted)}"
+    elif not all(_ID.fullmatch(run_id) for run_id in wanted):
+        problem = "run ids are 32 lowercase hex digits"
+    if problem is not None:
         raise HTTPException(
             status_code=422,
-            detail=[
-                {
-                    "loc": ["query", "ids"],
-                    "msg": f"give 2 … {MAX_COMPARE} distinct run ids, got {len(wanted)}",
-                    "type": "value_error",
-                }
-            ],
+            detail=[{"loc": ["query", "ids"], "msg": problem, "type": "value_error"}],
         )
-    series = [_series(store, run_id) for run_id in wanted]
-    png = render(kind, series, width_px=width_px, height_px=height_px)
-    return Response(content=png, media_type="image/png", headers=_HEADERS)
+
+    key = ("compare", kind, *wanted, width_px, height_px)
+    draw = functools.partial(_draw, kind, None, width_px, height_px)
+    return await _png(figures, store, wanted, key, draw)
 
 
-__all__ = ["router"]
+__all__ = ["FiguresDep", "get_figures", "router"]

@@ -20,8 +20,12 @@ def _version() -> str:
 
 
 @router.get("", response_model=Health, summary="Liveness, load and limits")
-def health(request: Request, manager: ManagerDep, settings: SettingsDep) -> Health:
-    """The server answers; how many runs wait and run; what it accepts."""
+async def health(request: Request, manager: ManagerDep, settings: SettingsDep) -> Health:
+    """The server answers; how many runs wait and run; what it accepts.
+
+    Answered on the event loop (no worker thread), so it never waits behind figure
+    renders, exports or other requests.
+    """
     counts = manager.counts()
     view_on = getattr(request.app.state, "view", None) is not None
     return Health(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
+from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -14,6 +15,7 @@ from pydantic import ValidationError
 
 from server.api.deps import ManagerDep, Mutating, RunId, StoreDep
 from server.api.errors import unprocessable
+from server.api.routes.figures import FiguresDep
 from server.api.schemas import (
     ErrorOut,
     EventOut,
@@ -64,6 +66,17 @@ _BODY: dict[int | str, dict[str, Any]] = {
 MAX_BUILT_EXPORTS = 2
 """JSON/NPZ exports built at the same time (each holds a whole run in memory)."""
 _BUILT_EXPORTS = threading.BoundedSemaphore(MAX_BUILT_EXPORTS)
+MAX_CSV_STREAMS = 4
+"""CSV exports streamed at the same time (each holds a worker thread while it streams)."""
+_CSV_STREAMS = threading.BoundedSemaphore(MAX_CSV_STREAMS)
+
+
+def _released(chunks: Iterator[bytes], slot: threading.BoundedSemaphore) -> Iterator[bytes]:
+    """``chunks``, releasing ``slot`` when they end, fail or are dropped (client gone)."""
+    try:
+        yield from chunks
+    finally:
+        slot.release()
 
 
 def _record(store: RunStore, run_id: str) -> RunRecord:
@@ -98,6 +111,9 @@ def _status(rec: RunRecord, manager: RunManager) -> tuple[RunStatus, str | None]
         unstored = manager.ended_unstored(rec.id)
         if unstored is not None:
             return unstored
+        stored = manager.store.get_run(rec.id)  # the retry may have just stored the end
+        if stored is not None:
+            return stored.status, stored.reason
     return rec.status, rec.reason
 
 
@@ -258,7 +274,11 @@ def stop_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     summary="Pause a running run",
 )
 def pause_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
-    """The run holds still from its next cycle on (simulated time stops too)."""
+    """The run holds still from its next cycle on (simulated time stops too).
+
+    409 ``run_already_paused`` when it is paused already (no second ``pause`` event),
+    409 ``run_not_running`` when it is queued or has ended.
+    """
     manager.pause(run_id)
     return _state(store, run_id, "pauses at the next control cycle")
 
@@ -272,7 +292,7 @@ def pause_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     summary="Resume a paused run",
 )
 def resume_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
-    """The run goes on from its next cycle."""
+    """The run goes on from its next cycle; 409 ``run_not_paused`` when it is not paused."""
     manager.resume(run_id)
     return _state(store, run_id, "resumes at the next control cycle")
 
@@ -365,7 +385,20 @@ def export_run(
     headers = {"Content-Disposition": f'attachment; filename="{name}"'}
     columns = list(rec.columns)
     if format == "csv":
-        chunks = iter_csv_chunks(columns, store.iter_sample_batches(run_id))
+        # at most MAX_CSV_STREAMS at once; a run deleted mid-stream (or an I/O error) aborts
+        # the chunked body, so the client sees an incomplete download, never a short file
+        if not _CSV_STREAMS.acquire(blocking=False):
+            raise HTTPException(
+                status.HTTP_429_TOO_MANY_REQUESTS,
+                detail=f"{MAX_CSV_STREAMS} CSV exports are streaming; retry in a moment",
+                headers={"Retry-After": "2"},
+            )
+        try:
+            batches = store.iter_sample_batches(run_id)
+        except BaseException:
+            _CSV_STREAMS.release()
+            raise
+        chunks = _released(iter_csv_chunks(columns, batches), _CSV_STREAMS)
         return StreamingResponse(chunks, media_type=_EXPORT_TYPES["csv"], headers=headers)
     # JSON and NPZ are built in memory (a 200,000-cycle run: ~100 MB while it is built):
     # at most MAX_BUILT_EXPORTS at a time, so clients cannot exhaust the server's memory
@@ -395,9 +428,12 @@ def export_run(
     responses={401: _E401, 404: _E404, 409: _E409},
     summary="Delete a run",
 )
-def delete_run(run_id: RunId, manager: ManagerDep) -> Response:
-    """Delete an ended run with its samples and events (409 while queued or running)."""
+def delete_run(run_id: RunId, manager: ManagerDep, figures: FiguresDep) -> Response:
+    """Delete an ended run with its samples and events (409 while queued or running).
+
+    Works on a full disk (the store keeps space in reserve for deletes)."""
     manager.delete(run_id)
+    figures.cache.drop_run(run_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 

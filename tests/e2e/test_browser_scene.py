@@ -1,0 +1,118 @@
+"""The 3-D scene in a real headless Chromium: how large and how visible the arm is by default.
+
+The arm's footprint is measured, not guessed: two screenshots of the default view, one with
+the arm's bodies hidden, differ exactly where the arm is drawn. Its share of the 3-D canvas
+and its contrast against what it covers are written to a JSON file (directory from
+PA10_SERVO_SCREENSHOT) and must clear generous thresholds. Needs Debian's Chromium.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from server.view import LiveView, ViewSettings, create_live_view
+from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.view_fakes import FakeManager
+
+OUT_DIR = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir()))
+SCENE_NUMBERS = OUT_DIR / "pa10-servo-scene.json"
+"""The arm's measured share of the canvas and its contrast."""
+
+ARM_BODIES = ("base", "s1_link", "s2_link", "s3_link", "e1_link", "e2_link", "w1_link", "w2_link")
+MIN_FRACTION = 0.05
+"""Least share of the 3-D canvas the arm must cover in the default view [-]
+(measured: 0.07 in a 1280 × 800 window)."""
+MIN_CONTRAST = 40.0
+"""Least mean difference of grey level between the arm and what it hides [0–255]."""
+
+pytestmark = BROWSER_MARKS
+
+CANVAS_JS = """() => {
+  const rects = [...document.querySelectorAll('canvas')].map(c => c.getBoundingClientRect());
+  const r = rects.reduce((a, b) => (b.width * b.height > a.width * a.height ? b : a));
+  return {x: r.x, y: r.y, width: r.width, height: r.height};
+}"""
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.2)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def view() -> Iterator[LiveView]:
+    manager = FakeManager()
+    view = create_live_view(manager, ViewSettings(port=0))
+    try:
+        yield view
+    finally:
+        view.close()
+        manager.shutdown()
+
+
+def grey_canvas(page: Any) -> np.ndarray:
+    """The 3-D canvas of a screenshot, as grey levels (H, W) float."""
+    import cv2
+
+    box = page.evaluate(CANVAS_JS)
+    png = page.screenshot()
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+    x, y, w, h = (int(box[k]) for k in ("x", "y", "width", "height"))
+    return np.asarray(img[max(0, y) : y + h, max(0, x) : x + w], dtype=float)
+
+
+def test_the_arm_is_large_and_contrasted_in_the_default_view(view: LiveView) -> None:
+    from playwright.sync_api import sync_playwright
+
+    scene = view.scene
+    for label in scene.marks.labels.values():  # measure the arm itself, not its labels
+        label.visible = False
+    arm = [scene.body_names.index(name) for name in ARM_BODIES]
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(view.url)
+            page.get_by_text("Hand camera").first.wait_for(timeout=30_000)
+            wait_for(lambda: grey_canvas(page).std() > 25.0, 30, "a drawn canvas")
+            time.sleep(1.0)  # viser fades new nodes in
+            with_arm = grey_canvas(page)
+            for b in arm:
+                scene.frames.handles[b].visible = False
+
+            def arm_mask() -> np.ndarray | None:
+                without = grey_canvas(page)
+                mask = np.abs(with_arm - without) > 25.0
+                return (mask, without) if mask.mean() > 0.01 else None
+
+            mask, without = wait_for(arm_mask, 30, "the arm to disappear")
+            time.sleep(1.0)
+            without = grey_canvas(page)
+            mask = np.abs(with_arm - without) > 25.0
+        finally:
+            browser.close()
+    fraction = float(mask.mean())
+    contrast = float(np.abs(with_arm - without)[mask].mean())
+    numbers = {
+        "canvas_px": [int(mask.shape[1]), int(mask.shape[0])],
+        "arm_fraction_of_canvas": round(fraction, 4),
+        "arm_mean_contrast_grey_levels": round(contrast, 1),
+    }
+    SCENE_NUMBERS.write_text(json.dumps(numbers, indent=2))
+    print(f"\narm in the default view: {numbers}")
+    assert fraction > MIN_FRACTION, numbers
+    assert contrast > MIN_CONTRAST, numbers
