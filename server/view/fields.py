@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from server.sim.config import (
     PAPER_SCHEDULE,
@@ -21,12 +21,19 @@ from server.sim.config import (
 from server.validation import excerpt, one_line
 
 __all__ = [
+    "ALPHA_BOUNDS",
     "ALPHA_LOG_MAX",
     "ALPHA_LOG_MIN",
     "ALPHA_LOG_OFF",
     "ALPHA_MAX",
+    "ALPHA_SLIDER_MAX",
+    "DURATION_BOUNDS",
+    "GAIN_BOUNDS",
     "GAIN_MAX",
+    "PERIOD_BOUNDS",
+    "RHO_BOUNDS",
     "SCHEDULES",
+    "Bounds",
     "FieldError",
     "FieldValues",
     "Schedule",
@@ -42,6 +49,7 @@ __all__ = [
     "parse_number",
     "preset_fields",
     "round_sig",
+    "schema_bounds",
     "slider_to_alpha",
     "target_from_gui",
 ]
@@ -54,10 +62,73 @@ ALPHA_LOG_OFF = -7.0
 """Slider position meaning α = 0 (the potential switched off): the far left, one decade below
 `ALPHA_LOG_MIN`. The slider's value (shown in viser's box beside it) is log10 α on −6 … 1, and
 exactly −7 at the far left, where α = 0."""
-ALPHA_MAX = 10.0
-"""Largest α the GUI accepts (the slider's right end) [-, deg², -]."""
-GAIN_MAX = 2.0
-"""Largest gain K the GUI accepts (the config's limit: above 2 the loop diverges) [-]."""
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The range RunConfig allows for a number, read from its JSON schema.
+
+    Attributes:
+        lo, hi: the ends (−inf / inf: unbounded).
+        lo_open, hi_open: the end itself is not allowed (``exclusiveMinimum`` …).
+    """
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+
+    @property
+    def inclusive_lo(self) -> float | None:
+        """The lowest allowed value for a GUI number field (None: open or unbounded)."""
+        return None if self.lo_open or not math.isfinite(self.lo) else self.lo
+
+    @property
+    def inclusive_hi(self) -> float | None:
+        """The highest allowed value for a GUI number field (None: open or unbounded)."""
+        return None if self.hi_open or not math.isfinite(self.hi) else self.hi
+
+
+def _bounds_of(schema: dict[str, Any]) -> Bounds:
+    lo, hi, lo_open, hi_open = -math.inf, math.inf, False, False
+    if "exclusiveMinimum" in schema:
+        lo, lo_open = float(schema["exclusiveMinimum"]), True
+    elif "minimum" in schema:
+        lo = float(schema["minimum"])
+    if "exclusiveMaximum" in schema:
+        hi, hi_open = float(schema["exclusiveMaximum"]), True
+    elif "maximum" in schema:
+        hi = float(schema["maximum"])
+    return Bounds(lo, hi, lo_open, hi_open)
+
+
+def schema_bounds(model: type[BaseModel], name: str, item: int | None = None) -> Bounds:
+    """The bounds of field ``name`` of ``model`` (of its ``item``-th entry for a tuple)."""
+    prop = model.model_json_schema()["properties"][name]
+    if item is not None:
+        prop = prop["prefixItems"][item]
+    for option in prop.get("anyOf", ()):  # Optional[...]: the non-null branch
+        if option.get("type") != "null":
+            prop = option
+    return _bounds_of(prop)
+
+
+ALPHA_BOUNDS = tuple(schema_bounds(RunConfig, "alpha", i) for i in range(3))
+"""What RunConfig allows for α1, α2, α3 (each ≥ 0, no upper bound)."""
+GAIN_BOUNDS = schema_bounds(RunConfig, "gain")
+"""What RunConfig allows for K (0 < K ≤ 2: above 2 the loop diverges)."""
+DURATION_BOUNDS = schema_bounds(RunConfig, "duration_s")
+"""What RunConfig allows for the run length [s]."""
+RHO_BOUNDS = schema_bounds(RunConfig, "rho")
+"""What RunConfig allows for ρ [deg²]."""
+PERIOD_BOUNDS = schema_bounds(SineTarget, "period_s")
+"""What a sine target allows for its period [s]."""
+ALPHA_SLIDER_MAX = 10.0
+"""The α sliders' right end (10^1); larger weights are typed into the boxes."""
+ALPHA_MAX = ALPHA_BOUNDS[0].hi
+"""Largest α RunConfig accepts (none: inf) [-, deg², -]."""
+GAIN_MAX = GAIN_BOUNDS.hi
+"""Largest gain K RunConfig accepts (above 2 the loop diverges) [-]."""
 ALPHA_LOG_STEP = 0.05
 """Slider resolution [decades]."""
 
@@ -109,7 +180,11 @@ def parse_number(text: str, name: str, lo: float, hi: float, *, lo_open: bool = 
             names the field and the allowed range.
     """
     short = name.split()[0]
-    allowed = f"allowed {lo:g} {'<' if lo_open else '≤'} {short} ≤ {hi:g}"
+    low = "<" if lo_open else "≤"
+    if math.isfinite(hi):
+        allowed = f"allowed {lo:g} {low} {short} ≤ {hi:g}"
+    else:
+        allowed = f"allowed {short} {'>' if lo_open else '≥'} {lo:g}"
     s = str(text).strip()
     if not s:
         raise FieldError(short, f"{name} is empty: type a number, {allowed}")
@@ -131,13 +206,15 @@ ALPHA_NAMES = ("α1 [-]", "α2 [deg²]", "α3 [-]")
 
 
 def parse_alpha(text: str, i: int) -> float:
-    """The weight α_{i+1} typed into its box (0 ≤ α ≤ `ALPHA_MAX`; see `parse_number`)."""
-    return parse_number(text, ALPHA_NAMES[i], 0.0, ALPHA_MAX)
+    """The weight α_{i+1} typed into its box (RunConfig's range: α ≥ 0; see `parse_number`)."""
+    b = ALPHA_BOUNDS[i]
+    return parse_number(text, ALPHA_NAMES[i], b.lo, b.hi, lo_open=b.lo_open)
 
 
 def parse_gain(text: str) -> float:
-    """The gain K typed into its box (0 < K ≤ `GAIN_MAX`; see `parse_number`)."""
-    return parse_number(text, "K [-]", 0.0, GAIN_MAX, lo_open=True)
+    """The gain K typed into its box (RunConfig's range: 0 < K ≤ 2; see `parse_number`)."""
+    b = GAIN_BOUNDS
+    return parse_number(text, "K [-]", b.lo, b.hi, lo_open=b.lo_open)
 
 
 def format_number(value: float) -> str:

@@ -12,11 +12,15 @@ import viser
 
 from server.sim.config import JOINT_NAMES, PRESETS
 from server.view.fields import (
+    ALPHA_BOUNDS,
     ALPHA_LOG_MAX,
     ALPHA_LOG_OFF,
     ALPHA_LOG_STEP,
-    ALPHA_MAX,
+    ALPHA_SLIDER_MAX,
+    DURATION_BOUNDS,
     GAIN_MAX,
+    PERIOD_BOUNDS,
+    RHO_BOUNDS,
     SCHEDULES,
     FieldValues,
     alpha_to_slider,
@@ -136,7 +140,8 @@ class Widgets:
                     gui.add_text(
                         label,
                         "0",
-                        hint=f"{hint}; exact value, 0 ≤ α ≤ {ALPHA_MAX:g}; e.g. 0, 0.5, 2e-5. "
+                        hint=f"{hint}; exact value, α ≥ {ALPHA_BOUNDS[0].lo:g} (the slider ends "
+                        f"at {ALPHA_SLIDER_MAX:g}: type larger ones); e.g. 0, 0.5, 2e-5. "
                         f"{LIVE_HINT}",
                     )
                 )
@@ -177,8 +182,8 @@ class Widgets:
             self.period = gui.add_number(
                 "Sine period [s]",
                 10.0,
-                min=0.5,
-                max=120.0,
+                min=PERIOD_BOUNDS.inclusive_lo,
+                max=PERIOD_BOUNDS.inclusive_hi,
                 step=0.5,
                 visible=False,
                 hint=f"Period of the sine target [s]. {LIVE_HINT}",
@@ -190,15 +195,16 @@ class Widgets:
             self.rho = gui.add_number(
                 "ρ estimator [deg²]",
                 0.5,
-                min=1e-6,
+                min=RHO_BOUNDS.inclusive_lo,
+                max=RHO_BOUNDS.inclusive_hi,
                 step=0.01,
                 hint=f"ρ of the Broyden update, eq. (3) [deg²]. {NEXT_RUN_HINT}",
             )
             self.duration = gui.add_number(
                 "Duration [s]",
                 30.0,
-                min=1.0,
-                max=3600.0,
+                min=DURATION_BOUNDS.inclusive_lo,
+                max=DURATION_BOUNDS.inclusive_hi,
                 step=1.0,
                 hint=f"Length of the run in simulated time [s]. {NEXT_RUN_HINT}",
             )

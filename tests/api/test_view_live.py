@@ -196,7 +196,7 @@ def test_target_changes_live_and_invalid_values_are_reported(
     assert payload["target"]["schedule"] == {"kind": "constant", "offset_px": [-20.0]}
     user_sets(view.panel.alpha_boxes[0], "-1")  # below the field's minimum
     assert "⚠" in view.panel.input_text and "α1" in view.panel.input_text
-    assert "0 ≤ α1 ≤ 10" in view.panel.input_text
+    assert "α1 ≥ 0" in view.panel.input_text
     time.sleep(0.4)
     assert len(set_events(manager, run_id)) == 1  # never applied
 
@@ -414,8 +414,8 @@ def test_typed_alpha_and_k_are_validated_and_applied_exactly(
     panel = view.panel
     run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
-    user_sets(panel.alpha_boxes[2], "1e9")
-    assert "α3 [-]: 1e9 is out of range (allowed 0 ≤ α3 ≤ 10); not applied" in panel.input_text
+    user_sets(panel.alpha_boxes[2], "-1e9")
+    assert "α3 [-]: -1e9 is out of range (allowed α3 ≥ 0); not applied" in panel.input_text
     assert panel.alpha_sliders[2].value == 0.0  # still α3 = 1
     for bad in ("nan", "abc", "", "-1"):
         user_sets(panel.alpha_boxes[2], bad)

@@ -16,6 +16,7 @@ from server.view.fields import (
     ALPHA_LOG_MIN,
     ALPHA_LOG_OFF,
     ALPHA_MAX,
+    ALPHA_SLIDER_MAX,
     GAIN_MAX,
     FieldError,
     alpha_to_slider,
@@ -157,12 +158,12 @@ def test_alpha_boxes_read_scientific_notation(text: str, i: int, value: float) -
 @pytest.mark.parametrize(
     ("text", "i", "why"),
     [
-        ("1e9", 2, "α3 [-]: 1e9 is out of range (allowed 0 ≤ α3 ≤ 10)"),
-        ("-1", 0, "α1 [-]: -1 is out of range (allowed 0 ≤ α1 ≤ 10)"),
-        ("10.5", 1, "α2 [deg²]: 10.5 is out of range"),
-        ("nan", 1, "α2 [deg²]: 'nan' is not a finite number (allowed 0 ≤ α2 ≤ 10)"),
+        ("-1e9", 2, "α3 [-]: -1e9 is out of range (allowed α3 ≥ 0)"),
+        ("-1", 0, "α1 [-]: -1 is out of range (allowed α1 ≥ 0)"),
+        ("-0.5", 1, "α2 [deg²]: -0.5 is out of range"),
+        ("nan", 1, "α2 [deg²]: 'nan' is not a finite number (allowed α2 ≥ 0)"),
         ("inf", 0, "not a finite number"),
-        ("abc", 2, "α3 [-]: 'abc' is not a number (allowed 0 ≤ α3 ≤ 10"),
+        ("abc", 2, "α3 [-]: 'abc' is not a number (allowed α3 ≥ 0"),
         ("1,5", 2, "'1,5' is not a number"),
         ("", 0, "α1 [-] is empty"),
     ],
@@ -189,7 +190,7 @@ def test_numbers_are_shown_as_typed(value: float, text: str) -> None:
     assert format_number(value) == text
 
 
-@given(st.floats(min_value=0.0, max_value=ALPHA_MAX))
+@given(st.floats(min_value=0.0, max_value=1e300))
 def test_a_shown_alpha_reads_back_exactly(alpha: float) -> None:
     assert parse_alpha(format_number(alpha), 0) == alpha
 
@@ -198,12 +199,12 @@ def test_a_shown_alpha_reads_back_exactly(alpha: float) -> None:
 def test_every_allowed_alpha_is_on_the_slider_and_zero_is_its_far_left() -> None:
     assert alpha_to_slider(0.0) == ALPHA_LOG_OFF == -7.0  # the box beside it shows −7
     assert slider_to_alpha(ALPHA_LOG_OFF) == 0.0
-    assert alpha_to_slider(ALPHA_MAX) == ALPHA_LOG_MAX  # the right end: no clipping
+    assert alpha_to_slider(ALPHA_SLIDER_MAX) == ALPHA_LOG_MAX  # the right end: no clipping
     for alpha in (1e-6, 1e-4, 0.01, 1.0, 10.0):
         assert slider_to_alpha(alpha_to_slider(alpha)) == alpha  # every mark reads back
 
 
-@given(st.floats(min_value=0.0, max_value=ALPHA_MAX))
+@given(st.floats(min_value=0.0, max_value=1e300))
 def test_slider_positions_of_allowed_alphas_are_within_the_slider(alpha: float) -> None:
     assert ALPHA_LOG_OFF <= alpha_to_slider(alpha) <= ALPHA_LOG_MAX
 
@@ -225,3 +226,14 @@ def test_changed_fields_name_what_differs_from_the_preset() -> None:
     assert changed_fields(preset_fields("case3"), case1) == ["α1", "α2", "α3"]
     assert changed_fields(case1.with_(schedule="constant"), case1) == ["target"]
     assert changed_fields(case1.with_(period_s=3.0), case1) == []  # not a sine: unused
+
+
+def test_the_boxes_take_runconfig_s_own_bounds() -> None:
+    """No bound of the view's own: α has none above (RunConfig has none), K ≤ 2 as in it."""
+    import math
+
+    from server.sim.config import RunConfig
+
+    assert math.inf == ALPHA_MAX
+    assert parse_alpha("1e9", 2) == 1e9
+    assert RunConfig.model_json_schema()["properties"]["gain"]["maximum"] == GAIN_MAX
