@@ -266,7 +266,7 @@ class TrackerConfig(_Strict):
         "'auto': template for the paper's set-up (the centre's features, W2 not active), "
         "else aruco",
     )
-    antialias: bool | None = Field(
+    antialias: StrictBool | None = Field(
         default=None,
         description="Render the hand image with 4× multisampling (edges shaded by pixel "
         "coverage, as a real sensor); default: on for 'aruco', off for 'template'",
@@ -308,7 +308,7 @@ class LightChange(_Strict):
     """From ``t_s`` on, the hand image's brightness is scaled by ``gain``."""
 
     t_s: NonNegFloat = Field(description="Time the change takes effect [s]")
-    gain: float = Field(gt=0.0, le=4.0, description="Brightness factor [-] (1 = unchanged)")
+    gain: FiniteFloat = Field(gt=0.0, le=4.0, description="Brightness factor [-] (1 = unchanged)")
 
 
 class CameraFaults(_Strict):
@@ -319,7 +319,7 @@ class CameraFaults(_Strict):
     feature has been missing for longer than ``lost_timeout_s``.
     """
 
-    drop_probability: float = Field(
+    drop_probability: FiniteFloat = Field(
         default=0.0, ge=0.0, lt=1.0, description="Probability that a frame is dropped [-]"
     )
     occlusions: list[Interval] = Field(
@@ -327,7 +327,7 @@ class CameraFaults(_Strict):
         max_length=100,
         description="Intervals in which an occluder hides the marker [s]",
     )
-    motion_blur: float = Field(
+    motion_blur: FiniteFloat = Field(
         default=0.0,
         ge=0.0,
         le=1.0,
@@ -377,7 +377,7 @@ class JacobianInit(_Strict):
         "features' change divided by the joint's measured motion (the mean of both moves); "
         "these cycles are part of the run's samples",
     )
-    step_deg: float = Field(
+    step_deg: FiniteFloat = Field(
         default=0.5, gt=0.0, le=5.0, description="Exploratory step per joint [deg]"
     )
 
