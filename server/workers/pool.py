@@ -38,7 +38,7 @@ from server.sim.config import RunConfig
 from server.sim.summary import RunSummary
 from server.sim.types import Command, Event, RunResult, RunStatus, Snapshot
 from server.workers.execute import NO_HOOKS, RunHooks
-from server.workers.process import RunJob, worker_main
+from server.workers.process import RunJob, _Sender, worker_main
 from server.workers.slot import SlotPair
 
 __all__ = [
@@ -58,6 +58,9 @@ START_METHOD_ENV = "PA10_SERVO_WORKER_START"
 
 DEFAULT_SLOT_CAPACITY = 1_400_000
 """Bytes per snapshot slot: a pickled snapshot with a 640×480 RGB image (≈ 0.93 MB) fits."""
+
+MAX_EARLY_DEATHS = 3
+"""Workers in a row that may end before they are ready before the pool gives up."""
 
 _PRELOAD = ["server.workers.process"]
 """Modules the forkserver imports once, so that forked workers start with them loaded."""
@@ -122,15 +125,13 @@ class RunHandle:
     # --- commands ------------------------------------------------------------------------
     def submit(self, command: Command) -> None:
         """Send a command to the run (applied at its next cycle); ignored once it has ended."""
-        with self._lock:
+        with self._lock:  # never blocks: the worker's sender thread writes the pipe
             if self._done.is_set():
                 return
             if not self._launched:
                 self._pending.append(command)
-                return
-            worker = self._worker
-        if worker is not None:
-            worker.send(("command", self.job, command))
+            elif self._worker is not None:
+                self._worker.send(("command", self.job, command))
 
     def stop(self) -> None:
         """End the run as ``stopped`` at its next cycle."""
@@ -213,16 +214,15 @@ class RunHandle:
             return snap
 
     # --- called by the pool (reader threads) -----------------------------------------------
-    def _launch(self, worker: _Proc, job: RunJob) -> None:
+    def _launch(self, worker: _Proc) -> None:
+        assert self._job_message is not None
         with self._lock:
             self._worker = worker
-            sent = worker.send(("job", job))
+            worker.send(("job", self._job_message))
             for command in self._pending:
-                sent = sent and worker.send(("command", self.job, command))
+                worker.send(("command", self.job, command))
             self._pending.clear()
             self._launched = True
-        if not sent:
-            log.warning("run %s: could not reach its worker (it is being replaced)", self.run_id)
 
     def _on_message(self, kind: str, args: tuple[Any, ...]) -> None:
         hooks = self.hooks
@@ -280,36 +280,43 @@ class _Proc:
         self.pool = pool
         self.index = index
         self.slots = SlotPair.create(ctx, capacity)
-        cmd_child, cmd = ctx.Pipe(duplex=False)
-        msg, msg_child = ctx.Pipe(duplex=False)
+        self._cmd_child, self._cmd = ctx.Pipe(duplex=False)
+        self._msg, self._msg_child = ctx.Pipe(duplex=False)
         self.process = ctx.Process(  # type: ignore[attr-defined]
             target=worker_main,
-            args=(cmd_child, msg_child, self.slots.buffer, self.slots.lock, capacity),
+            args=(self._cmd_child, self._msg_child, self.slots.buffer, self.slots.lock, capacity),
             name=f"pa10-worker-{index}",
             daemon=True,
         )
-        self.process.start()
-        cmd_child.close()  # so that our reads see end-of-file when the worker dies
-        msg_child.close()
-        self._cmd = cmd
-        self._msg = msg
-        self._send_lock = threading.Lock()
         self.ready = False
         self.handle: RunHandle | None = None  # guarded by the pool's lock
         self.retiring = False
+        self._out = _Sender(self._cmd)  # what we send waits here, never in the caller
+        self.started = threading.Event()  # set once the process is started (or failed to)
+        # The reader thread starts the process (a forkserver start can take a second):
+        # nobody else waits for it, and messages sent meanwhile wait in the pipe.
         self.thread = threading.Thread(
-            target=self._read_loop, name=f"pa10-worker-{index}-reader", daemon=True
+            target=self._run, name=f"pa10-worker-{index}-reader", daemon=True
         )
         self.thread.start()
 
-    def send(self, message: tuple[Any, ...]) -> bool:
-        """Send to the worker; False if it is gone."""
-        with self._send_lock:
-            try:
-                self._cmd.send(message)
-            except (OSError, ValueError):
-                return False
-        return True
+    def send(self, message: tuple[Any, ...]) -> None:
+        """Queue a message for the worker (never blocks; lost if the worker is gone)."""
+        self._out.put(message)
+
+    def _run(self) -> None:
+        try:
+            self.process.start()
+        except Exception as exc:
+            log.error("could not start a worker process: %s: %s", type(exc).__name__, exc)
+            self.started.set()
+            self._out.close(timeout_s=1.0)
+            self.pool._on_exit(self)
+            return
+        self.started.set()
+        self._cmd_child.close()  # so that our reads see end-of-file when the worker dies
+        self._msg_child.close()
+        self._read_loop()
 
     def _read_loop(self) -> None:
         conn, sentinel = self._msg, self.process.sentinel
@@ -328,6 +335,7 @@ class _Proc:
             self._drain()
             break
         self.process.join(5.0)
+        self._out.close(timeout_s=1.0)
         with contextlib.suppress(OSError):
             conn.close()
         with contextlib.suppress(OSError):
@@ -386,10 +394,12 @@ class WorkerPool:
         self._size = size
         self._max = max(size, max_workers or size, 1)
         self._workers: list[_Proc] = []
-        self._queue: deque[tuple[RunHandle, RunJob]] = deque()
+        self._queue: deque[RunHandle] = deque()
         self._jobs = itertools.count(1)
         self._names = itertools.count(1)
         self._closing = False
+        self._early_deaths = 0  # workers in a row that ended before they were ready
+        self._broken: str | None = None  # why no worker can start (then runs fail at once)
         with self._lock:
             for _ in range(size):
                 self._spawn_locked()
@@ -418,9 +428,35 @@ class WorkerPool:
         Raises:
             RuntimeError: the pool is closed.
         """
+        handle = self.prepare(
+            run_id,
+            config,
+            hooks=hooks,
+            image_every=image_every,
+            flush_every_s=flush_every_s,
+            return_rows=return_rows,
+        )
+        self.start(handle)
+        return handle
+
+    def prepare(
+        self,
+        run_id: str,
+        config: RunConfig,
+        *,
+        hooks: RunHooks = NO_HOOKS,
+        image_every: int = 0,
+        flush_every_s: float = 0.5,
+        return_rows: bool = True,
+    ) -> RunHandle:
+        """A handle for a run that :meth:`start` will start (arguments as :meth:`submit`).
+
+        Commands sent to it before (``stop``, ``set``...) are kept and sent with the run.
+        Touches no lock of the pool and does no I/O.
+        """
         job = next(self._jobs)
         handle = RunHandle(job, run_id, config, hooks)
-        message = RunJob(
+        handle._job_message = RunJob(
             job,
             run_id,
             config,
@@ -429,12 +465,24 @@ class WorkerPool:
             return_rows=return_rows,
             snapshot_interval_s=self._snapshot_interval_s,
         )
+        return handle
+
+    def start(self, handle: RunHandle) -> None:
+        """Give a prepared run to an idle worker, or queue it until one is idle.
+
+        Raises:
+            RuntimeError: the pool is closed.
+        """
         with self._lock:
             if self._closing:
                 raise RuntimeError("the worker pool is closed")
-            self._queue.append((handle, message))
+            broken = self._broken
+            if broken is None:
+                self._queue.append(handle)
+        if broken is not None:
+            handle._fail(broken)
+            return
         self._assign()
-        return handle
 
     def ensure(self, size: int) -> None:
         """Keep at least ``size`` warm workers from now on (start the missing ones)."""
@@ -480,7 +528,7 @@ class WorkerPool:
             queued = list(self._queue)
             self._queue.clear()
             workers = list(self._workers)
-        for handle, _ in queued:
+        for handle in queued:
             width = len(handle.columns)
             handle._finish(
                 RunResult(
@@ -497,6 +545,8 @@ class WorkerPool:
             w.send(("exit",))
         deadline = time.monotonic() + timeout_s
         for w in workers:
+            if not w.started.wait(max(0.0, deadline - time.monotonic())) or w.process.pid is None:
+                continue
             w.process.join(max(0.0, deadline - time.monotonic()))
             if w.process.is_alive():
                 log.error("worker %s did not exit within %.1f s: killed", w.process.pid, timeout_s)
@@ -519,7 +569,7 @@ class WorkerPool:
 
     def _assign(self) -> None:
         """Give waiting runs to idle workers (start workers up to ``max_workers``)."""
-        launches: list[tuple[_Proc, RunHandle, RunJob]] = []
+        launches: list[tuple[_Proc, RunHandle]] = []
         with self._lock:
             while self._queue and not self._closing:
                 idle = [w for w in self._workers if w.handle is None and not w.retiring]
@@ -528,16 +578,18 @@ class WorkerPool:
                 if not idle:
                     break
                 worker = max(idle, key=lambda w: w.ready)  # a warm one first
-                handle, job = self._queue.popleft()
+                handle = self._queue.popleft()
                 worker.handle = handle
-                launches.append((worker, handle, job))
-        for worker, handle, job in launches:
-            handle._launch(worker, job)
+                launches.append((worker, handle))
+        for worker, handle in launches:
+            handle._launch(worker)
 
     def _on_message(self, worker: _Proc, message: tuple[Any, ...]) -> None:
         kind = message[0]
         if kind == "ready":
-            worker.ready = True
+            with self._lock:
+                worker.ready = True
+                self._early_deaths = 0
             return
         with self._lock:
             handle = worker.handle
@@ -552,13 +604,27 @@ class WorkerPool:
             handle._on_message(kind, message[2:])
 
     def _on_exit(self, worker: _Proc) -> None:
+        """A worker ended (or never started): fail its run, start a replacement."""
+        stranded: list[RunHandle] = []
         with self._lock:
             if worker in self._workers:
                 self._workers.remove(worker)
             handle, worker.handle = worker.handle, None
-            replace = not self._closing and len(self._workers) < self._size
+            if not worker.ready and not worker.retiring:
+                self._early_deaths += 1
+                if self._early_deaths >= MAX_EARLY_DEATHS and self._broken is None:
+                    self._broken = (
+                        f"no worker process could start ({self._early_deaths} in a row ended "
+                        f"before they were ready; last: {exit_reason(worker.process.exitcode)})"
+                    )
+                    log.error("worker pool: %s", self._broken)
+            if self._broken is not None and not any(w.ready for w in self._workers):
+                stranded, self._queue = list(self._queue), deque()
+            replace = not self._closing and self._broken is None and len(self._workers) < self._size
             if replace:
                 self._spawn_locked()
+        for waiting in stranded:
+            waiting._fail(self._broken or "no worker process")
         if handle is not None:
             reason = exit_reason(worker.process.exitcode)
             log.error("run %s failed: %s", handle.run_id, reason)
