@@ -1,12 +1,14 @@
-"""The run manager: a queue of runs, each executed in its own thread and stored as it goes.
+"""The run manager: a queue of runs, each executed in a worker process and stored as it goes.
 
 Threads: the caller's threads (REST handlers, the viser view) call the public
 methods, which hold one short lock while they decide (in memory only: no SQLite,
-no files); what they decided is then written to the store outside the lock. Each
-running run has its own thread, which alone owns that run's MuJoCo objects,
-renderer and controller (:class:`ServoRun.execute`) and writes its samples and
-events to the store. No long-lived worker thread exists: a run thread is started
-when a slot is free (at :meth:`RunManager.submit` or when another run ends).
+no files, no pipes); what they decided is then written to the store outside the
+lock. Each running run executes in a worker process of a
+:class:`server.workers.WorkerPool`, which alone owns that run's MuJoCo objects,
+renderer and controller; commands go down to it, and the pool's reader thread of
+that worker calls back here with the run's sample batches, events and end, which
+that thread writes to the store. Snapshots are read from the worker's shared slot
+when asked for (latest wins). A worker that dies fails its run with the reason.
 
 A run counts as active (:meth:`RunManager.is_active`: it cannot be deleted, and
 its store row may still change) from the moment ``submit`` reserves its place
@@ -27,10 +29,11 @@ import numpy as np
 
 from server.sim.config import RunConfig
 from server.sim.live import validate_live_change
-from server.sim.run import ServoRun
 from server.sim.summary import RunSummary
-from server.sim.types import Command, Event, RunStatus, Snapshot
+from server.sim.types import Command, Event, RunResult, RunStatus, Snapshot
 from server.store import RunNotFound, RunStore, new_run_id
+from server.workers import RunHandle, RunHooks, WorkerPool, shared_pool
+from server.workers.inline import InlinePool
 
 __all__ = [
     "LimitExceeded",
@@ -50,6 +53,9 @@ log = logging.getLogger(__name__)
 
 StatusCallback = Callable[[str, RunStatus], None]
 """``callback(run_id, new_status)``, called on every status change (from any thread)."""
+
+WARM_TIMEOUT_S = 60.0
+"""How long :meth:`RunManager.start` waits for the first warm worker [s]."""
 
 STOP_REASON = "stopped by request"
 SHUTDOWN_REASON = "stopped: the server shut down"
@@ -128,16 +134,14 @@ class _Pending:
 
 @dataclass(eq=False)
 class _Active:
-    """A run given a slot; only its thread calls ``run.execute``."""
+    """A run given a slot; it executes in a worker process (``run`` is its handle)."""
 
     run_id: str
     config: RunConfig  #: the config with every accepted live change
-    run: ServoRun = field(init=False)
-    thread: threading.Thread | None = None
+    run: RunHandle = field(init=False)
     paused: bool = False  #: as requested (the run applies it at its next cycle)
     stop_reason: str | None = None  #: reason to store if the run ends 'stopped'
     store_error: str | None = None  #: first storage failure; ends the run 'failed'
-    image_snapshot: Snapshot | None = None  #: latest snapshot that carries an image
     done: threading.Event = field(default_factory=threading.Event)
 
     @property
@@ -146,7 +150,7 @@ class _Active:
 
 
 class RunManager:
-    """Queues runs, executes each in its own thread, stores samples, events and status.
+    """Queues runs, executes each in a worker process, stores samples, events and status.
 
     Scheduling: at most one ``realtime`` run at a time, plus up to
     ``max_parallel`` ``fast`` runs; the others wait in a FIFO queue of at most
@@ -162,6 +166,9 @@ class RunManager:
         max_samples: most control cycles per run [-] (None: no limit).
         flush_every_s: wall-clock interval of sample writes [s].
         image_every: keep the hand image of every N-th cycle (0: never) [-].
+        pool: the worker processes to run in (default: this process's shared warm pool,
+            :func:`server.workers.shared_pool`, grown to ``max_parallel + 1`` workers at
+            :meth:`start`; the manager never closes a pool it was given or borrowed).
     """
 
     def __init__(
@@ -174,6 +181,7 @@ class RunManager:
         max_samples: int | None = None,
         flush_every_s: float = 0.5,
         image_every: int = 3,
+        pool: WorkerPool | InlinePool | None = None,
     ) -> None:
         if max_parallel < 1:
             raise ValueError(f"max_parallel must be >= 1, got {max_parallel}")
@@ -188,6 +196,7 @@ class RunManager:
         self.max_samples = max_samples
         self._flush_every_s = flush_every_s
         self._image_every = image_every
+        self._pool = pool
         self._lock = threading.Lock()  # state only: never held during store or file I/O
         self._submit_lock = threading.Lock()  # one submission at a time (not the state lock)
         self._ending: set[str] = set()  # taken off the queue, end being stored
@@ -209,7 +218,11 @@ class RunManager:
 
     # --- life cycle -----------------------------------------------------------
     def start(self) -> None:
-        """Mark runs left queued/running by a crash ``interrupted``; accept runs from now on."""
+        """Mark runs left queued/running by a crash ``interrupted``; accept runs from now on.
+
+        Also starts the warm worker processes and waits (up to ``WARM_TIMEOUT_S``) until
+        one is ready, so that the first run starts in milliseconds.
+        """
         with self._lock:
             if self._closing:
                 raise ManagerClosed("the run manager has been shut down")
@@ -218,6 +231,12 @@ class RunManager:
             self._starting = True
         try:
             interrupted = self._store.mark_interrupted()  # before any run is accepted
+            if self._pool is None:  # warm workers for one realtime run + max_parallel fast
+                self._pool = shared_pool(self.max_parallel + 1)
+            else:
+                self._pool.ensure(self.max_parallel + 1)
+            if not self._pool.wait_ready(WARM_TIMEOUT_S, count=1):  # the first run starts fast
+                log.warning("no worker process was ready within %.0f s", WARM_TIMEOUT_S)
         finally:
             with self._lock:
                 self._starting = False
@@ -231,9 +250,9 @@ class RunManager:
     def shutdown(self, timeout_s: float = 10.0) -> None:
         """Stop queued runs at once and running runs at their next cycle; wait for their ends.
 
-        Both end ``stopped`` with a reason saying the server shut down. A run
-        thread still alive after ``timeout_s`` [s] is left behind (daemon); the
-        next start-up marks its run ``interrupted``.
+        Both end ``stopped`` with a reason saying the server shut down. A run still
+        going after ``timeout_s`` [s] is left to its worker; the next start-up marks
+        it ``interrupted``.
         """
         with self._lock:
             self._closing = True
@@ -252,8 +271,6 @@ class RunManager:
         for entry in active:
             if not entry.done.wait(max(0.0, deadline - time.monotonic())):
                 log.error("run %s did not stop within %.1f s", entry.run_id, timeout_s)
-            elif entry.thread is not None:
-                entry.thread.join(max(0.0, deadline - time.monotonic()))
 
     # --- runs -------------------------------------------------------------------
     def submit(self, config: RunConfig, preset: str | None = None) -> str:
@@ -427,14 +444,18 @@ class RunManager:
         return entries[-1].run_id if entries else None
 
     def snapshot(self, run_id: str | None = None) -> Snapshot | None:
-        """The latest snapshot of a running run (default: the live run), else None."""
+        """The latest snapshot of a running run (default: the live run), else None.
+
+        Read from the run's worker when asked (latest wins; the same object until a
+        newer one arrives); nothing queues for a reader that asks rarely.
+        """
         entry = self._entry(run_id)
-        return entry.run.snapshot if entry is not None else None
+        return entry.run.snapshot() if entry is not None else None
 
     def image_snapshot(self, run_id: str | None = None) -> Snapshot | None:
         """The latest snapshot that carries a hand image (default: the live run), else None."""
         entry = self._entry(run_id)
-        return entry.image_snapshot if entry is not None else None
+        return entry.run.image_snapshot() if entry is not None else None
 
     def current_config(self, run_id: str) -> RunConfig | None:
         """A running run's config with every accepted live change, else None."""
@@ -522,23 +543,30 @@ class RunManager:
                 continue
             self._queue.remove(pending)
             entry = _Active(pending.run_id, pending.config)
-            entry.run = self._servo_run(entry)
+            entry.run = self._handle(entry)
             self._active[entry.run_id] = entry
             starts.append(entry)
         return starts
 
-    def _servo_run(self, entry: _Active) -> ServoRun:
-        return ServoRun(
-            entry.config,
+    def _handle(self, entry: _Active) -> RunHandle:
+        """The run's handle (no I/O: it starts in :meth:`_launch`; commands wait in it)."""
+        assert self._pool is not None
+        hooks = RunHooks(
             on_samples=lambda first_k, rows: self._on_samples(entry, first_k, rows),
             on_event=lambda event: self._on_event(entry, event),
-            on_snapshot=lambda snap: self._on_snapshot(entry, snap),
+            on_done=lambda result: self._run_ended(entry, result),
+        )
+        return self._pool.prepare(
+            entry.run_id,
+            entry.config,
+            hooks=hooks,
             image_every=self._image_every,
             flush_every_s=self._flush_every_s,
+            return_rows=False,  # the rows are in the store already, batch by batch
         )
 
     def _launch(self, starts: list[_Active]) -> None:
-        """Mark the runs given a slot running in the store and start their threads (no lock)."""
+        """Mark the runs given a slot running in the store and hand them to workers (no lock)."""
         while starts:
             entry = starts.pop(0)
             try:
@@ -552,14 +580,9 @@ class RunManager:
                     self._finish_quietly(entry.run_id, RunStatus.STOPPED, SHUTDOWN_REASON)
                     starts += self._retire(entry, RunStatus.STOPPED)
                     continue
-                entry.thread = threading.Thread(
-                    target=self._run_thread,
-                    args=(entry,),
-                    name=f"run-{entry.run_id[:8]}",
-                    daemon=True,
-                )
-                entry.thread.start()
-            except Exception as exc:  # a store or thread failure: this run fails, others go on
+                assert self._pool is not None
+                self._pool.start(entry.run)  # its end comes back through _run_ended
+            except Exception as exc:  # a store or pool failure: this run fails, others go on
                 log.exception("could not start run %s", entry.run_id)
                 reason = f"could not start: {type(exc).__name__}: {exc}"
                 self._finish_quietly(entry.run_id, RunStatus.FAILED, reason)
@@ -581,17 +604,16 @@ class RunManager:
             self._ending.discard(run_id)
             self._emit_locked(run_id, RunStatus.STOPPED)
 
-    def _run_thread(self, entry: _Active) -> None:
-        """Body of a run's thread: execute, store the end, start what waits."""
-        status = RunStatus.FAILED
-        reason: str | None = "internal error"
-        summary: RunSummary | None = None
-        try:
-            result = entry.run.execute()
-            status, reason, summary = result.status, result.reason, result.summary
-        except Exception as exc:  # never let a run take the manager down
-            log.exception("run %s crashed", entry.run_id)
-            reason = f"internal error: {type(exc).__name__}: {exc}"
+    def _run_ended(self, entry: _Active, result: RunResult) -> None:
+        """A run's end, from its worker's reader thread: store it, start what waits.
+
+        A worker that died ends its run ``failed`` with the reason (``worker process
+        died: signal 9 (SIGKILL)``) and no summary.
+        """
+        status, reason = result.status, result.reason
+        summary: RunSummary | None = result.summary
+        if entry.run.died:
+            summary = None  # the worker's rows since its last batch are lost with it
         if entry.store_error is not None:
             status, reason = RunStatus.FAILED, f"storing the run failed: {entry.store_error}"
         elif status is RunStatus.STOPPED and entry.stop_reason is not None:
@@ -603,7 +625,7 @@ class RunManager:
             starts = self._retire(entry, status)
             self._launch(starts)  # may write to the store from this thread
             self._deliver()  # subscribers may read the store from this thread too
-            self._release_connection()
+            self._release_connection()  # this reader thread serves the worker's next run
 
     def _on_samples(self, entry: _Active, first_k: int, rows: np.ndarray) -> None:
         if entry.store_error is not None:
@@ -620,11 +642,6 @@ class RunManager:
             self._store.append_event(entry.run_id, event.t_s, event.kind, event.payload)
         except Exception as exc:
             self._storage_failed(entry, exc)
-
-    @staticmethod
-    def _on_snapshot(entry: _Active, snap: Snapshot) -> None:
-        if snap.image is not None:
-            entry.image_snapshot = snap
 
     @staticmethod
     def _storage_failed(entry: _Active, exc: Exception) -> None:

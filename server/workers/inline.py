@@ -100,5 +100,9 @@ class InlinePool:
     def ensure(self, size: int) -> None:
         """Nothing to keep warm."""
 
+    def wait_ready(self, timeout_s: float = 60.0, count: int | None = None) -> bool:
+        """Always ready."""
+        return True
+
     def close(self, timeout_s: float = 10.0) -> None:
         """Nothing to close (runs end by themselves or by a stop)."""

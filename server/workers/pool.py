@@ -120,6 +120,7 @@ class RunHandle:
         self._started = threading.Event()
         self._result: RunResult | None = None
         self.paused = False
+        self.died = False  #: True if its worker process died (the result says why)
         self.progress: tuple[int, int] = (0, config.n_cycles)
 
     # --- commands ------------------------------------------------------------------------
@@ -250,7 +251,8 @@ class RunHandle:
         _call(self.hooks.on_done, result)
         self._done.set()
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, reason: str, *, died: bool = False) -> None:
+        self.died = died
         width = len(self.columns)
         self._finish(
             RunResult(
@@ -509,13 +511,17 @@ class WorkerPool:
         with self._lock:
             return sum(w.handle is None for w in self._workers)
 
-    def wait_ready(self, timeout_s: float = 60.0) -> bool:
-        """Block until every worker has started up (True) or ``timeout_s`` [s] passes."""
+    def wait_ready(self, timeout_s: float = 60.0, count: int | None = None) -> bool:
+        """Block until ``count`` workers (default: all) are warm (True), the pool cannot
+        start workers, or ``timeout_s`` [s] passes (False)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             with self._lock:
-                if all(w.ready for w in self._workers) and len(self._workers) >= self._size:
+                want = self._size if count is None else min(count, self._size)
+                if sum(w.ready for w in self._workers) >= want:
                     return True
+                if self._broken is not None:
+                    return False
             time.sleep(0.02)
         return False
 
@@ -628,7 +634,7 @@ class WorkerPool:
         if handle is not None:
             reason = exit_reason(worker.process.exitcode)
             log.error("run %s failed: %s", handle.run_id, reason)
-            handle._fail(reason)
+            handle._fail(reason, died=True)
         elif not worker.retiring:
             log.warning("idle %s", exit_reason(worker.process.exitcode))
         self._assign()

@@ -47,7 +47,10 @@ def test_start_change_gain_stop_and_download_the_csv(server: Server) -> None:
         run_id = created.json()["id"]
         patched = client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.1})
         assert patched.status_code == 200 and patched.json()["config"]["gain"] == 0.1
-        time.sleep(0.3)
+        deadline = time.monotonic() + 60.0
+        while client.get(f"/api/runs/{run_id}").json()["n_samples"] == 0:  # stored rows
+            assert time.monotonic() < deadline, "no samples stored"
+            time.sleep(0.05)
         assert client.post(f"/api/runs/{run_id}/stop").status_code == 202
         run = wait_ended(client, run_id)
         assert (run["status"], run["reason"]) == ("stopped", "stopped by request")

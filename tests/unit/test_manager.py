@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -31,6 +32,7 @@ from server.sim.columns import sample_columns
 from server.sim.config import RunConfig, preset
 from server.sim.types import TERMINAL_STATUSES, RunStatus
 from server.store import RunStore, StoreFullError
+from server.workers.inline import InlinePool
 
 ENDED = TERMINAL_STATUSES
 
@@ -207,9 +209,19 @@ def test_status_changes_reach_subscribers_in_order(manager: RunManager) -> None:
         assert [s for r, s in seen if r == run_id] == ["queued", "running", "finished"]
 
 
+@pytest.fixture
+def inline_manager(store: RunStore) -> Iterator[RunManager]:
+    """Runs in threads of this process: a patched simulation reaches them (not a worker's)."""
+    m = RunManager(store, max_parallel=2, max_queue=4, flush_every_s=0.1, pool=InlinePool())
+    m.start()
+    yield m
+    m.shutdown(timeout_s=10.0)
+
+
 def test_a_crash_inside_a_cycle_fails_the_run_and_keeps_its_data(
-    manager: RunManager, store: RunStore, monkeypatch: pytest.MonkeyPatch
+    inline_manager: RunManager, store: RunStore, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    manager = inline_manager
     original = cycle_module.Cycle.step
 
     def step(self: Any, k: int, *, want_image: bool) -> Any:
@@ -227,8 +239,10 @@ def test_a_crash_inside_a_cycle_fails_the_run_and_keeps_its_data(
 
 
 def test_an_exception_escaping_the_run_never_kills_the_manager(
-    manager: RunManager, store: RunStore, monkeypatch: pytest.MonkeyPatch
+    inline_manager: RunManager, store: RunStore, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    manager = inline_manager
+
     def explode(self: Any) -> Any:
         raise MemoryError("out of memory")
 
@@ -562,3 +576,25 @@ def test_a_run_whose_end_is_being_stored_cannot_be_deleted(tmp_path: Path) -> No
         store.release.set()
         manager.shutdown()
         store.close()
+
+
+def test_a_killed_worker_fails_its_run_with_the_reason_and_the_manager_goes_on(
+    manager: RunManager, store: RunStore
+) -> None:
+    run_id = manager.submit(quick(3600.0))
+    deadline = time.monotonic() + 60.0
+    while manager.snapshot(run_id) is None:  # it runs: its worker has published a cycle
+        assert time.monotonic() < deadline, "the run did not start"
+        time.sleep(0.01)
+    entry = manager._active[run_id]
+    pid = entry.run.pid
+    assert pid is not None and pid != os.getpid()  # the loop is in another process
+    os.kill(pid, signal.SIGKILL)
+    wait_all(manager, [run_id], timeout_s=60.0)
+    rec = store.get_run(run_id)
+    assert rec is not None and rec.status == "failed"
+    assert rec.reason == "worker process died: signal 9 (SIGKILL)"
+    assert rec.summary is None
+    again = manager.submit(quick(0.5))  # a new worker took the dead one's place
+    wait_all(manager, [again], timeout_s=60.0)
+    assert store.get_run(again).status == "finished"  # type: ignore[union-attr]
