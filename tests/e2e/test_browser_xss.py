@@ -1,0 +1,81 @@
+"""Stored XSS in the live view: HTML typed into a box by one browser is shown as text, and
+neither that browser nor a second one (real Chromium) runs it."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+from server.view import LiveView, ViewSettings, create_live_view
+from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS, input_box
+from tests.support.view_fakes import FakeManager
+
+pytestmark = BROWSER_MARKS
+
+PAYLOADS = (
+    '<img src=x onerror="window.top.__pwned=1">',
+    '<iframe srcdoc="<script>parent.__pwned=2</script>"></iframe>',
+)
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def view() -> Iterator[LiveView]:
+    manager = FakeManager()
+    v = create_live_view(manager, ViewSettings(port=0))
+    yield v
+    v.close()
+    manager.shutdown()
+
+
+def _pwned(page: Any) -> Any:
+    return page.evaluate("() => window.__pwned === undefined ? null : window.__pwned")
+
+
+def _frames(page: Any) -> int:
+    return int(page.evaluate("() => document.querySelectorAll('iframe[srcdoc]').length"))
+
+
+@pytest.mark.parametrize("payload", PAYLOADS, ids=["img-onerror", "iframe-srcdoc"])
+def test_typed_html_is_shown_as_text_and_never_runs(view: LiveView, payload: str) -> None:
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        try:
+            typist = browser.new_page(viewport={"width": 1280, "height": 900})
+            typist.goto(view.url)
+            typist.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
+            box: Any = input_box(typist, "K gain [-]")
+            box.fill(payload, force=True)
+            box.press("Enter")
+            wait_for(lambda: "gain" in view.panel._errors, 15, "the refusal of the typed text")
+
+            viewer = browser.new_page(viewport={"width": 1280, "height": 900})
+            viewer.goto(view.url)
+            viewer.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
+            shown = "K [-]: " + repr(payload)
+            for page in (viewer, typist):
+                wait_for(
+                    lambda page=page: shown in page.evaluate("document.body.innerText"),
+                    15,
+                    "the typed text shown literally",
+                )
+            time.sleep(1.0)  # an onerror / srcdoc script would have run by now
+            for page in (viewer, typist):
+                assert _pwned(page) is None
+                assert _frames(page) == 0
+        finally:
+            browser.close()
