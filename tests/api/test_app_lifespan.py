@@ -59,7 +59,10 @@ def test_shutdown_stops_running_runs_and_restart_keeps_them(tmp_path: Path) -> N
     with TestClient(create_app(s)) as client:
         body = {"preset": "case3", "overrides": FAST | {"duration_s": 600.0}}
         run_id = client.post("/api/runs", json=body).json()["id"]
-        time.sleep(0.3)
+        deadline = time.monotonic() + 60.0  # only a hang takes this long
+        while client.get(f"/api/runs/{run_id}").json()["n_samples"] == 0:
+            assert time.monotonic() < deadline, "no samples stored"
+            time.sleep(0.02)
     with RunStore(s.db_path) as store:
         rec = store.get_run(run_id)
         assert rec is not None and rec.status == "stopped"

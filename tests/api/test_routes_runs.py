@@ -51,7 +51,8 @@ def start(client: TestClient, duration_s: float = 1.0, **overrides: Any) -> str:
     return str(r.json()["id"])
 
 
-def wait_ended(client: TestClient, run_id: str, timeout_s: float = 30.0) -> dict[str, Any]:
+def wait_ended(client: TestClient, run_id: str, timeout_s: float = 120.0) -> dict[str, Any]:
+    """The run once ended; the timeout only catches a hang."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         run: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()
@@ -313,7 +314,7 @@ def test_runs_are_listed_newest_first_and_filtered(client: TestClient) -> None:
 
 def test_camera_png_shows_the_live_hand_image(client: TestClient) -> None:
     run_id = start(client, 300.0, feature_source="vision")
-    deadline = time.monotonic() + 20.0
+    deadline = time.monotonic() + 120.0
     r = client.get(f"/api/runs/{run_id}/camera.png")
     while r.status_code == 409 and time.monotonic() < deadline:
         assert "no image yet" in r.json()["detail"]

@@ -23,7 +23,8 @@ from server.view.view import RateMeter
 from tests.support.view_fakes import FakeManager, quick_config
 
 
-def wait_for(cond: Callable[[], object], timeout_s: float = 10.0, what: str = "") -> Any:
+def wait_for(cond: Callable[[], object], timeout_s: float = 60.0, what: str = "") -> Any:
+    """Poll ``cond`` until truthy; the timeout only catches a hang, never a slow machine."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = cond()
@@ -63,6 +64,16 @@ def set_events(manager: FakeManager, run_id: str) -> list[dict[str, Any]]:
     return [e.payload for e in manager.events[run_id] if e.kind == "set"]
 
 
+def patches(manager: FakeManager) -> list[Any]:
+    """The live changes the panel sent to the manager, in order."""
+    return [changes for kind, changes in manager.calls if kind == "patch"]
+
+
+def flushed(view: LiveView) -> bool:
+    """True once the view thread has dealt with every change typed so far (sent or not)."""
+    return not view.panel._pending
+
+
 # --- the server ---------------------------------------------------------------------
 def test_a_taken_port_fails_clearly_and_never_drifts(manager: FakeManager) -> None:
     with socket.socket() as holder:
@@ -87,7 +98,7 @@ def test_the_view_listens_on_exactly_the_requested_port(manager: FakeManager) ->
     finally:
         v.close()
         v.close()  # idempotent
-    assert wait_for(lambda: port_is_free("127.0.0.1", port), 5.0, "the port to be released")
+    assert wait_for(lambda: port_is_free("127.0.0.1", port), 60.0, "the port to be released")
 
 
 def test_a_non_loopback_host_is_refused_without_explicit_permission(manager: FakeManager) -> None:
@@ -137,16 +148,26 @@ def test_the_view_follows_the_live_run_and_draws_its_poses(
     wait_for(lambda: len(view.history) > 10, what="ten plotted cycles")
     manager.pause(run_id)
     wait_for(lambda: view.state.status == "paused", what="paused")
-    time.sleep(0.2)
     snap = manager.snapshot(run_id)
     assert snap is not None
     poses = body_poses(view.model, mujoco.MjData(view.model), snap.qpos)
+
+    def drawn() -> bool:
+        return all(
+            np.allclose(f.position, poses.pos_m[b], rtol=1e-5, atol=1e-8)
+            and np.allclose(f.wxyz, poses.wxyz[b], rtol=1e-5, atol=1e-8)
+            for b, f in enumerate(view.scene.frames.handles)
+        )
+
+    wait_for(drawn, what="the paused pose drawn")  # the view thread draws at its own rate
     for b, frame in enumerate(view.scene.frames.handles):
         # viser (and the view) skip changes within np.allclose of the last pose sent
         np.testing.assert_allclose(frame.position, poses.pos_m[b], rtol=1e-5, atol=1e-8)
         np.testing.assert_allclose(frame.wxyz, poses.wxyz[b], rtol=1e-5, atol=1e-8)
     assert view.plots.layout is not None
-    assert view.panel.pause.disabled and not view.panel.resume.disabled
+    wait_for(  # the panel follows at the GUI rate
+        lambda: view.panel.pause.disabled and not view.panel.resume.disabled, what="Resume"
+    )
     manager.resume(run_id)
     wait_for(lambda: view.state.status == "running", what="running again")
     manager.stop(run_id)
@@ -159,13 +180,59 @@ def test_gui_gain_change_is_a_patch_recorded_as_one_event(
 ) -> None:
     run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
-    for value in (0.08, 0.09, 0.1, 0.11, 0.12):  # a drag: debounced into one change
-        user_sets(view.panel.gain_slider, value)
-        time.sleep(0.02)
+    user_sets(view.panel.gain_slider, 0.12)
     wait_for(lambda: set_events(manager, run_id), what="the set event")
-    time.sleep(0.4)
+    wait_for(lambda: flushed(view), what="the change dealt with")
+    assert patches(manager) == [{"gain": 0.12}]
     assert set_events(manager, run_id) == [{"gain": 0.12}]
     wait_for(lambda: (s := manager.snapshot(run_id)) is not None and s.gain == 0.12)
+
+
+class PanelClock:
+    """``time`` for the panel module, moved on by the test."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+
+def test_a_drag_is_debounced_into_one_change(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On the panel's own clock (never this machine's speed): a change is sent once it has
+    been still for 0.15 s, or 0.5 s after it began, whichever comes first (the defaults)."""
+    from server.view import gui as gui_module
+
+    clock = PanelClock()
+    monkeypatch.setattr(gui_module, "time", clock)
+    m = FakeManager()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        panel = ControlPanel(server.gui, m, RunCatalog(m))
+        run_id = m.submit(quick_config(feature_source="projection"))
+        snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
+        panel.sync(RunState(run_id, "running", snap))
+        # (times in binary fractions of a second, so that the sums are exact)
+        for value in (0.08, 0.09, 0.1, 0.11, 0.12):  # a drag, a value every 1/16 s
+            user_sets(panel.gain_slider, value)
+            assert panel.flush(clock.now) == []
+            clock.now += 0.0625
+        t_last = clock.now - 0.0625
+        assert panel.flush(t_last + 0.125) == []  # still within the debounce
+        assert panel.flush(t_last + 0.1875) == [{"gain": 0.12}]
+        assert panel.flush(t_last + 10.0) == []  # sent once
+        # a drag that goes on (a value every 1/8 s): sent 0.5 s after it began, then again
+        t0 = clock.now = 128.0
+        for i in range(8):
+            clock.now = t0 + 0.125 * i
+            user_sets(panel.gain_slider, round(0.2 + 0.01 * i, 2))
+            sent = panel.flush(clock.now)
+            assert sent == ([{"gain": 0.24}] if i == 4 else []), (i, sent)
+        assert panel.flush(clock.now + 0.1875) == [{"gain": 0.27}]
+        assert patches(m) == [{"gain": 0.12}, {"gain": 0.24}, {"gain": 0.27}]
+    finally:
+        server.stop()
+        m.shutdown()
 
 
 def test_alpha_slider_is_log_scale_and_its_number_follows(
@@ -197,7 +264,8 @@ def test_target_changes_live_and_invalid_values_are_reported(
     user_sets(view.panel.alpha_boxes[0], "-1")  # below the field's minimum
     assert "⚠" in view.panel.input_text and "α1" in view.panel.input_text
     assert "α1 ≥ 0" in view.panel.input_text
-    time.sleep(0.4)
+    wait_for(lambda: flushed(view), what="the bad value dealt with")
+    assert len(patches(manager)) == 1  # never sent
     assert len(set_events(manager, run_id)) == 1  # never applied
 
 
@@ -304,20 +372,20 @@ def test_with_the_real_manager_gui_changes_are_stored_as_events(tmp_path: Any) -
     try:
         user_sets(view.panel.duration, 20.0)
         user_clicks(view.panel.start)
-        wait_for(lambda: view.state.status == "running", 20.0, "running")
+        wait_for(lambda: view.state.status == "running", 60.0, "running")
         run_id = view.state.run_id
         assert run_id is not None and view.state.preset == "case3"
-        wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, 10.0, "an image")
+        wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, 60.0, "an image")
         user_sets(view.panel.gain, "1.2e-1")
         wait_for(
             lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
-            10.0,
+            60.0,
             "the stored event",
         )
         user_clicks(view.panel.pause)
-        wait_for(lambda: view.state.status == "paused", 10.0, "paused")
+        wait_for(lambda: view.state.status == "paused", 60.0, "paused")
         user_clicks(view.panel.stop)
-        wait_for(lambda: view.state.status == "stopped", 10.0, "stopped")
+        wait_for(lambda: view.state.status == "stopped", 60.0, "stopped")
         assert [e.kind for e in store.events(run_id)] == ["set", "pause", "stop"]
     finally:
         view.close()
@@ -340,7 +408,7 @@ def test_the_app_starts_and_closes_the_view(tmp_path: Any) -> None:
         view = app.state.view
         assert isinstance(view, LiveView) and view.port == port
         assert not port_is_free("127.0.0.1", port)
-    assert wait_for(lambda: port_is_free("127.0.0.1", port), 5.0, "the port to be released")
+    assert wait_for(lambda: port_is_free("127.0.0.1", port), 60.0, "the port to be released")
 
 
 def test_a_run_of_another_shape_is_shown_with_its_own_fields(
@@ -421,8 +489,9 @@ def test_typed_alpha_and_k_are_validated_and_applied_exactly(
         user_sets(panel.alpha_boxes[2], bad)
         assert "⚠ α3 [-]" in panel.input_text, bad
     user_sets(panel.alpha_boxes[1], "3e-5")
-    time.sleep(0.4)
-    assert set_events(manager, run_id) == []  # α3 still invalid: nothing of α is sent
+    wait_for(lambda: flushed(view), what="the change dealt with")
+    assert patches(manager) == []  # α3 still invalid: nothing of α is sent
+    assert set_events(manager, run_id) == []
     user_sets(panel.alpha_boxes[2], "1e-1")
     assert panel.input_text == ""
     wait_for(lambda: set_events(manager, run_id), what="the alpha event")
@@ -442,7 +511,8 @@ def test_typed_alpha_and_k_are_validated_and_applied_exactly(
     user_sets(panel.gain_slider, 19.0)
     assert "K [-]: 19 is out of range" in panel.input_text
     assert panel.gain_slider.value == 0.005
-    time.sleep(0.4)
+    wait_for(lambda: flushed(view), what="the refused values dealt with")
+    assert len(patches(manager)) == 2
     assert len(set_events(manager, run_id)) == 2
     # the "applied … at the next cycle" line goes when the run ends
     assert panel.message_text.startswith("applied")

@@ -33,7 +33,10 @@ SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())
 )
 """Where the test leaves a full-page screenshot (directory from PA10_SERVO_SCREENSHOT)."""
 
-pytestmark = BROWSER_MARKS
+# the tests share one server and one page, in order (module fixtures): one xdist worker
+pytestmark = [*BROWSER_MARKS, pytest.mark.xdist_group("dashboard")]
+TIMEOUT_MS = 60_000
+"""Playwright's safety timeout: only a hang reaches it, never a busy machine."""
 
 
 def _free_port() -> int:
@@ -60,7 +63,7 @@ def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     thread = threading.Thread(target=srv.run, name="uvicorn", daemon=True)
     thread.start()
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 120
     while True:
         try:
             if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
@@ -89,7 +92,7 @@ def page(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[An
             viewport={"width": 1500, "height": 900},
         )
         pg = context.new_page()
-        pg.set_default_timeout(20_000)
+        pg.set_default_timeout(TIMEOUT_MS)
         errors: list[str] = []
         pg.on("pageerror", lambda exc: errors.append(str(exc)))
         pg.goto(base_url)
@@ -127,11 +130,11 @@ def _progress_s(page: Any, run_id: str) -> float:
     return float(done) if done not in {"", "—"} else 0.0
 
 
-def _wait_status(page: Any, run_id: str, status: str, timeout_ms: int = 20_000) -> None:
+def _wait_status(page: Any, run_id: str, status: str, timeout_ms: int = TIMEOUT_MS) -> None:
     _row(page, run_id).locator(f".badge.{status}").wait_for(timeout=timeout_ms)
 
 
-def _wait_images(page: Any, selectors: list[str], timeout_ms: int = 20_000) -> None:
+def _wait_images(page: Any, selectors: list[str], timeout_ms: int = TIMEOUT_MS) -> None:
     page.wait_for_function(
         "sels => sels.every(s => { const i = document.querySelector(s);"
         " return i && i.complete && i.naturalWidth > 0; })",
@@ -141,8 +144,9 @@ def _wait_images(page: Any, selectors: list[str], timeout_ms: int = 20_000) -> N
 
 
 def test_dashboard_start_stop_download_compare(page: Any, base_url: str) -> None:
-    # a realtime run (rendered hand image + tracking): appears, progresses, stops
-    live_id = _start(page, preset_name="case2", source="vision", pace="realtime", duration_s=30)
+    # a realtime run (rendered hand image + tracking): appears, progresses, stops (it lasts
+    # long enough to be stopped however slowly the steps in between go)
+    live_id = _start(page, preset_name="case2", source="vision", pace="realtime", duration_s=600)
     row = _row(page, live_id)
     row.wait_for()
     _wait_status(page, live_id, "running")
@@ -153,7 +157,12 @@ def test_dashboard_start_stop_download_compare(page: Any, base_url: str) -> None
         arg=live_id,
     )
     first = _progress_s(page, live_id)
-    page.wait_for_timeout(1500)
+    page.wait_for_function(  # the run progresses (fails only if it never does)
+        'args => { const r = document.querySelector(`#runs-body tr[data-run-id="${args[0]}"]`);'
+        " const t = r && r.querySelector('.progress span').textContent.split('/')[0];"
+        " return parseFloat(t) > args[1]; }",
+        arg=[live_id, first],
+    )
     assert _progress_s(page, live_id) > first, "the run does not progress"
 
     # the row has the full id for copying, and shows a live change of α with its time
@@ -182,13 +191,13 @@ def test_dashboard_start_stop_download_compare(page: Any, base_url: str) -> None
     download = info.value
     text = Path(download.path()).read_text()
     header = next(csv.reader(io.StringIO(text)))
-    config = preset("case2", {"feature_source": "vision", "pace": "realtime", "duration_s": 30})
+    config = preset("case2", {"feature_source": "vision", "pace": "realtime", "duration_s": 600})
     assert header == sample_columns(config)
     assert len(text.splitlines()) > 10  # header + the cycles run before the stop
 
     # a second, fast run, then both overlaid
     fast_id = _start(page, preset_name="case3", source="projection", pace="fast", duration_s=3)
-    _wait_status(page, fast_id, "finished", timeout_ms=30_000)
+    _wait_status(page, fast_id, "finished")
     for run_id in (live_id, fast_id):
         _row(page, run_id).locator("input.select").check()
     page.click("#compare-button")

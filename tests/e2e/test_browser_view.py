@@ -59,7 +59,11 @@ CONTROLS = [
 ]
 
 
-def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+TIMEOUT_S = 90.0
+"""The safety timeout of every wait: only a hang reaches it, never a busy machine."""
+
+
+def wait_for(cond: Callable[[], Any], what: str, timeout_s: float = TIMEOUT_S) -> Any:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = cond()
@@ -142,17 +146,18 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
     view, manager, store = live
     from server.sim.config import preset
 
-    run_id = manager.submit(preset("case3", {"pace": "realtime", "duration_s": 600.0}), "case3")
-    wait_for(lambda: view.state.status == "running", 20, "the run to be live")
+    # long enough to be still live at the end, however slowly the steps go
+    run_id = manager.submit(preset("case3", {"pace": "realtime", "duration_s": 900.0}), "case3")
+    wait_for(lambda: view.state.status == "running", "the run to be live")
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(view.url)
-            page.get_by_text("K gain [-]").first.wait_for(timeout=20_000)
+            page.set_default_timeout(TIMEOUT_S * 1000)
+            page.get_by_text("K gain [-]").first.wait_for()
             text = wait_for(
                 lambda: (t := page.evaluate("document.body.innerText")) and "Torque" in t and t,
-                20,
                 "the plots",
             )
             missing = [c for c in CONTROLS if c not in text]
@@ -162,14 +167,15 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
             assert "apply to the next run" in text
 
             # stream rates with a browser connected
-            wait_for(lambda: view.stats()["clients"] >= 1, 10, "the browser to connect")
-            time.sleep(5.5)  # the rates are averages over the last 5 s
-            rates = view.stats()
-            RATES.write_text(json.dumps(rates, indent=2))
-            print(f"\nlive view rates with a browser connected: {rates}")
+            wait_for(lambda: view.stats()["clients"] >= 1, "the browser to connect")
             # poses and images stream while a browser watches (the rates themselves are
             # measured by bench/live_timing.py, not asserted: these VMs stall at times)
-            assert rates["poses_hz"] > 0 and rates["image_hz"] > 0, rates
+            rates = wait_for(
+                lambda: (r := view.stats())["poses_hz"] > 0 and r["image_hz"] > 0 and r,
+                "poses and images streamed",
+            )
+            RATES.write_text(json.dumps(rates, indent=2))
+            print(f"\nlive view rates with a browser connected: {rates}")
 
             # the gain through the GUI, typed in scientific notation, recorded as an event
             box = number_box(page, "K gain [-]")
@@ -177,11 +183,10 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
             box.press("Enter")
             wait_for(
                 lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
-                10,
                 "the gain change stored as an event",
             )
-            wait_for(lambda: manager.snapshot(run_id).gain == 0.12, 5, "the run to use K")
-            wait_for(lambda: field(page, "K slider [-]")["value"] == "0.12", 5, "the K slider")
+            wait_for(lambda: manager.snapshot(run_id).gain == 0.12, "the run to use K")
+            wait_for(lambda: field(page, "K slider [-]")["value"] == "0.12", "the K slider")
 
             # a bad value is refused with a message naming the field and its range
             alpha3 = number_box(page, "α3 torque Φ3 [-]")
@@ -191,24 +196,25 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
             alpha3.scroll_into_view_if_needed()
             page.screenshot(path=str(PANEL_SCREENSHOT))
             alpha3.fill("1", force=True)
-            wait_for(lambda: message not in page.evaluate("document.body.innerText"), 10, "fixed")
+            wait_for(lambda: message not in page.evaluate("document.body.innerText"), "fixed")
             assert not any("alpha" in e.payload for e in store.events(run_id))
 
             # the 3-D canvas is drawn (viser fades in; SwiftShader is slow)
             # ... with the hand camera in view at the top of the control panel
             page.get_by_text("Hand camera").first.evaluate("e => e.scrollIntoView(true)")
-            std = wait_for(lambda: (s := canvas_std(page)) > 25.0 and s, 20, "a drawn canvas")
+            std = wait_for(lambda: (s := canvas_std(page)) > 25.0 and s, "a drawn canvas")
             print(f"3-D canvas pixel std {std:.1f}; screenshot {SCREENSHOT}")
 
             # shared with a second browser, and kept over a reload
             other = browser.new_page(viewport={"width": 800, "height": 600})
             other.goto(view.url)
-            other.get_by_text("K gain [-]").first.wait_for(timeout=20_000)
-            wait_for(lambda: field(other, "K gain [-]")["value"] == "1.2e-1", 10, "K")
+            other.set_default_timeout(TIMEOUT_S * 1000)
+            other.get_by_text("K gain [-]").first.wait_for()
+            wait_for(lambda: field(other, "K gain [-]")["value"] == "1.2e-1", "K")
             other.close()
             page.reload()
-            page.get_by_text("K gain [-]").first.wait_for(timeout=20_000)
-            wait_for(lambda: field(page, "K gain [-]")["value"] == "1.2e-1", 10, "K")
+            page.get_by_text("K gain [-]").first.wait_for()
+            wait_for(lambda: field(page, "K gain [-]")["value"] == "1.2e-1", "K")
             assert view.state.status == "running"
         finally:
             browser.close()

@@ -54,7 +54,8 @@ STEP2 = {"schedule": {"kind": "steps", "steps": [{"t_s": 0.5, "offset_px": [-20.
 SEEDED_ROWS = 20_000  #: a ~12 MB CSV: far more than the loopback socket buffers hold
 SIMULATE_ENV = "PA10_SERVO_TEST_SIMULATE_FULL_DISK"
 
-pytestmark = pytest.mark.slow
+# the tests share one server (a module fixture): one xdist worker runs them all
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("faults")]
 
 
 def open_fds(pid: int) -> int:
@@ -149,7 +150,7 @@ def test_clients_dropping_a_large_csv_download_leave_the_server_serving(
         assert (run["status"], run["n_samples"]) == ("finished", SEEDED_ROWS)
         assert client.get(f"/api/runs/{run_id}/export").content == expected
     # a connection (or a cursor) kept per dropped download would show here
-    wait_for(lambda: open_fds(server.pid) <= fds_before + 4, 10.0, "the descriptors to be freed")
+    wait_for(lambda: open_fds(server.pid) <= fds_before + 4, 60.0, "the descriptors to be freed")
     assert integrity(server.data / DB_FILE) == "ok"
 
 
@@ -228,7 +229,7 @@ def unmount(path: Path) -> None:
     assert not os.path.ismount(path), f"could not unmount {path}"
 
 
-def wait_stored_end(client: httpx.Client, run_id: str, timeout_s: float = 60.0) -> dict[str, Any]:
+def wait_stored_end(client: httpx.Client, run_id: str, timeout_s: float = 180.0) -> dict[str, Any]:
     """The run's record once it has ended; fails at once if the server let go of it unended."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -268,7 +269,7 @@ def _start_long_run(client: httpx.Client, min_samples: int) -> str:
     run_id = str(created.json()["id"])
     wait_for(
         lambda: client.get(f"/api/runs/{run_id}").json()["n_samples"] >= min_samples,
-        30.0,
+        120.0,
         "the first samples to be stored",
     )
     return run_id

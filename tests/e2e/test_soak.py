@@ -17,8 +17,10 @@ The child runs with ``MALLOC_ARENA_MAX=2``: glibc otherwise opens up to 8
 arenas per core for the short-lived run threads, and RSS then climbs for
 minutes before it levels off — allocator warm-up, not a leak.
 
-Length: ``PA10_SERVO_SOAK_S`` seconds of runs after a warm-up of 12 s (10 % of a long
-soak, at most 60 s): default 16; e.g. ``PA10_SERVO_SOAK_S=600`` for a long soak.
+Length is counted in batches, never in seconds, so that a slow or busy machine soaks
+as many runs as a fast one: ``PA10_SERVO_SOAK_BATCHES`` batches after a warm-up of
+4 batches (10 % of a long soak, at most 20): default 8; e.g.
+``PA10_SERVO_SOAK_BATCHES=300`` for a long soak.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from typing import Any
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SOAK_S = float(os.environ.get("PA10_SERVO_SOAK_S", "16"))
+SOAK_BATCHES = int(os.environ.get("PA10_SERVO_SOAK_BATCHES", "8"))
 MB = 2**20
 
 pytestmark = pytest.mark.slow
@@ -58,8 +60,8 @@ ENDED = {"finished", "stopped", "failed", "interrupted"}
 
 
 # --- limits ---------------------------------------------------------------------------
-def violations(samples: list[dict[str, Any]], warmup_s: float) -> list[str]:
-    """What grew too much after ``warmup_s``, from the child's per-batch samples.
+def violations(samples: list[dict[str, Any]], warmup: int) -> list[str]:
+    """What grew too much after ``warmup`` batches, from the child's per-batch samples.
 
     Growth is the median of the last three samples minus the median of the first
     three after the warm-up (last minus first with fewer than eight samples);
@@ -67,7 +69,7 @@ def violations(samples: list[dict[str, Any]], warmup_s: float) -> list[str]:
     is held to the same rate as a short one. ``rss_mb`` is measured after
     ``malloc_trim`` (free heap pages given back), ``rss_raw_mb`` before it.
     """
-    after = [s for s in samples if s["t_s"] >= warmup_s]
+    after = [s for s in samples if s["batch"] >= warmup]
     if len(after) < 4:
         return [f"only {len(after)} samples after the warm-up: too short to judge"]
     runs = after[-1]["runs"] - after[0]["runs"]
@@ -95,30 +97,41 @@ def violations(samples: list[dict[str, Any]], warmup_s: float) -> list[str]:
     return out
 
 
-def run_child(budget_s: float, warmup_s: float, leak: str = "") -> list[dict[str, Any]]:
-    """Run the soak child; its per-batch samples."""
+def run_child(batches: int, leak: str = "") -> list[dict[str, Any]]:
+    """Run the soak child for ``batches`` batches; its per-batch samples (one per batch).
+
+    The timeout is a safety net against a hang only (minutes a batch; a batch takes
+    seconds even on a busy machine): the length itself is the number of batches.
+    """
     env = os.environ | {"MALLOC_ARENA_MAX": "2"}
     env.pop("PA10_SERVO_TOKEN", None)
-    argv = [sys.executable, str(Path(__file__)), "--budget", str(budget_s)]
-    argv += ["--warmup", str(warmup_s), "--leak", leak]
+    argv = [sys.executable, str(Path(__file__)), "--batches", str(batches), "--leak", leak]
     done = subprocess.run(
-        argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=budget_s + 120, check=False
+        argv,
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600 + 120 * batches,
+        check=False,
     )
     assert done.returncode == 0, done.stderr[-4000:]
     samples = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
-    assert samples and all(not s["errors"] for s in samples), samples[-1:]
+    assert len(samples) == batches, (len(samples), samples[-1:])
+    assert all(not s["errors"] for s in samples), samples[-1:]
     return samples
 
 
-def _warmup(budget_s: float) -> float:
-    return min(max(12.0, 0.1 * budget_s), 60.0)
+def _warmup(batches: int) -> int:
+    """Warm-up batches before a soak of ``batches``: 10 %, between 4 and 20."""
+    return min(max(4, batches // 10), 20)
 
 
 def test_memory_and_descriptors_stay_flat_over_many_runs() -> None:
-    warmup = _warmup(SOAK_S)
-    samples = run_child(warmup + SOAK_S, warmup)
+    warmup = _warmup(SOAK_BATCHES)
+    samples = run_child(warmup + SOAK_BATCHES)
     last = samples[-1]
-    first = next(s for s in samples if s["t_s"] >= warmup)
+    first = samples[warmup]
     print(
         f"\nsoak: {last['runs']} runs in {last['t_s']:.0f} s; from the end of the warm-up: "
         + ", ".join(
@@ -126,14 +139,14 @@ def test_memory_and_descriptors_stay_flat_over_many_runs() -> None:
             for key in ("rss_mb", "rss_raw_mb", "heap_mb", "py_blocks", "fds")
         )
     )
-    assert last["runs"] >= 12
+    assert last["runs"] >= 3 * len(samples)
     problems = violations(samples, warmup)
     assert not problems, (problems, samples)
 
 
 def test_the_soak_catches_a_run_keeping_its_rows_in_memory() -> None:
-    samples = run_child(14.0, 2.0, leak="rows")
-    problems = violations(samples, 2.0)
+    samples = run_child(1 + 10, leak="rows")
+    problems = violations(samples, 1)
     flagged = {p.split()[0] for p in problems}
     assert {"rss_mb", "heap_mb"} <= flagged, (problems, samples)
 
@@ -238,8 +251,7 @@ def _batch(client: Any, i: int, errors: list[str]) -> int:
 def child_main(argv: list[str]) -> int:
     """The soak loop; prints one JSON line per batch."""
     parser = argparse.ArgumentParser()
-    parser.add_argument("--budget", type=float, required=True)
-    parser.add_argument("--warmup", type=float, required=True)
+    parser.add_argument("--batches", type=int, required=True)
     parser.add_argument("--leak", default="")
     args = parser.parse_args(argv)
     from fastapi.testclient import TestClient
@@ -256,16 +268,15 @@ def child_main(argv: list[str]) -> int:
         t0 = time.monotonic()
         runs = 0
         with TestClient(create_app(settings)) as client:
-            i = 0
-            while time.monotonic() - t0 < args.budget:
+            for i in range(args.batches):
                 errors: list[str] = []
                 runs += _batch(client, i, errors)
-                i += 1
                 gc.collect()
                 rss_raw = _rss_bytes()
                 ctypes.CDLL(None).malloc_trim(0)  # give free heap pages back: RSS = what is kept
                 heap, held = _malloc_bytes()
                 sample = {
+                    "batch": i,
                     "t_s": time.monotonic() - t0,
                     "runs": runs,
                     "rss_raw_mb": rss_raw / MB,

@@ -15,7 +15,6 @@ import sqlite3
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -24,7 +23,7 @@ import pytest
 
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from tests.support.live_server import ROOT, Server, wait_ended
+from tests.support.live_server import ROOT, Server, wait_ended, wait_for
 
 FAST = {"feature_source": "projection", "pace": "fast"}
 
@@ -47,10 +46,9 @@ def test_start_change_gain_stop_and_download_the_csv(server: Server) -> None:
         run_id = created.json()["id"]
         patched = client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.1})
         assert patched.status_code == 200 and patched.json()["config"]["gain"] == 0.1
-        deadline = time.monotonic() + 60.0
-        while client.get(f"/api/runs/{run_id}").json()["n_samples"] == 0:  # stored rows
-            assert time.monotonic() < deadline, "no samples stored"
-            time.sleep(0.05)
+        wait_for(  # some cycles stored before the stop, however busy the machine
+            lambda: client.get(f"/api/runs/{run_id}").json()["n_samples"] > 0, 120.0, "samples"
+        )
         assert client.post(f"/api/runs/{run_id}/stop").status_code == 202
         run = wait_ended(client, run_id)
         assert (run["status"], run["reason"]) == ("stopped", "stopped by request")
@@ -137,12 +135,11 @@ def test_a_killed_server_restarts_with_runs_interrupted_and_data_intact(tmp_path
             run_id = client.post("/api/runs", json=body).json()["id"]
             client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.08})
             queued = client.post("/api/runs", json=body).json()["id"]
-            deadline = time.monotonic() + 20.0
-            seen = 0
-            while seen < 20 and time.monotonic() < deadline:
-                seen = client.get(f"/api/runs/{run_id}").json()["n_samples"]
-                time.sleep(0.1)
-            assert seen >= 20
+            seen = wait_for(
+                lambda: (n := client.get(f"/api/runs/{run_id}").json()["n_samples"]) >= 20 and n,
+                120.0,
+                "20 stored samples",
+            )
     finally:
         first.proc.send_signal(signal.SIGKILL)
         first.proc.wait(timeout=10.0)
@@ -172,7 +169,7 @@ def test_the_httpx_example_runs_the_three_cases(server: Server, tmp_path: Path) 
     out = tmp_path / "csv"
     argv = [sys.executable, str(ROOT / "examples" / "api_three_cases.py"), "--url", server.url]
     argv += ["--out", str(out), "--set", 'feature_source="projection"', "--set", "duration_s=3"]
-    done = subprocess.run(argv, capture_output=True, text=True, timeout=120, check=False)
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
     assert [line.split('"case": "')[1][:5] for line in lines] == ["case1", "case2", "case3"]

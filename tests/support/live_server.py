@@ -26,7 +26,10 @@ def free_port() -> int:
 
 
 def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    """Poll ``cond`` until it is truthy and return its value; fail after ``timeout_s``."""
+    """Poll ``cond`` until it is truthy and return its value; fail after ``timeout_s``.
+
+    Give a timeout that only a hang reaches (a busy machine is slower, never wrong).
+    """
     deadline = time.monotonic() + timeout_s
     while True:
         value = cond()
@@ -36,7 +39,7 @@ def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
         time.sleep(0.05)
 
 
-def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 60.0) -> dict[str, Any]:
+def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 180.0) -> dict[str, Any]:
     """The run's record once it has ended."""
     ended: dict[str, Any] = wait_for(
         lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] in ENDED and r,
@@ -64,27 +67,39 @@ class Server:
         view: bool = False,
     ) -> None:
         self.data = data
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.log = log if log is not None else data.parent / f"server-{self.port}.log"
-        self.log.parent.mkdir(parents=True, exist_ok=True)
+        self._log_given = log
         environ = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
         environ.pop("PA10_SERVO_TOKEN", None)
         environ |= env or {}
+        for _ in range(5):  # a port taken between free_port() and the bind: other ones
+            if self._start(environ, extra, view):
+                return
+        raise RuntimeError(f"server did not start: {self.log.read_text(errors='replace')}")
+
+    def _start(self, environ: dict[str, str], extra: tuple[str, ...], view: bool) -> bool:
+        """Start on free ports; True once healthy, False if a port was taken meanwhile."""
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        log = self._log_given
+        self.log = log if log is not None else self.data.parent / f"server-{self.port}.log"
+        self.log.parent.mkdir(parents=True, exist_ok=True)
         argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
-        argv += ["--data", str(data), "--log-level", "warning", *extra]
+        argv += ["--data", str(self.data), "--log-level", "warning", *extra]
         self.view_port = free_port() if view else None
         argv += ["--viser-port", str(self.view_port)] if view else ["--no-view"]
         with self.log.open("wb") as out:
             self.proc = subprocess.Popen(argv, cwd=ROOT, env=environ, stdout=out, stderr=out)
         self.pid = self.proc.pid
-        deadline = time.monotonic() + 30.0
+        deadline = time.monotonic() + 120.0  # start-up (imports, MuJoCo) on a busy machine
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited: {self.log.read_text(errors='replace')}")
+                text = self.log.read_text(errors="replace")
+                if "in use" in text:
+                    return False
+                raise RuntimeError(f"server exited: {text}")
             try:
-                if httpx.get(f"{self.url}/api/health", timeout=1.0).status_code == 200:
-                    return
+                if httpx.get(f"{self.url}/api/health", timeout=5.0).status_code == 200:
+                    return True
             except httpx.TransportError:
                 time.sleep(0.1)
         self.kill()

@@ -85,7 +85,7 @@ class FakeManager:
         thread = threading.Thread(target=work, daemon=True)
         self._threads.append(thread)
         thread.start()
-        run.started.wait(30)
+        run.started.wait(120)
         return run_id
 
     def _running(self, run_id: str) -> ServoRun:
@@ -147,11 +147,11 @@ class FakeManager:
             if status == "running":
                 self.runs[run_id].stop()
         for thread in self._threads:
-            thread.join(10)
+            thread.join(60)
 
 
 def quick_config(**overrides: object) -> RunConfig:
-    """A short real-time case-3 run."""
-    base: dict[str, object] = {"pace": "realtime", "duration_s": 20.0}
+    """A real-time case-3 run, long enough to outlast any test that stops it (60 s)."""
+    base: dict[str, object] = {"pace": "realtime", "duration_s": 60.0}
     base.update(overrides)
     return preset("case3", base)

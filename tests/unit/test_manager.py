@@ -8,7 +8,7 @@ import random
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -59,12 +59,21 @@ def manager(store: RunStore) -> Iterator[RunManager]:
     m = RunManager(store, max_parallel=2, max_queue=4, flush_every_s=0.1)
     m.start()
     yield m
-    m.shutdown(timeout_s=10.0)
+    m.shutdown(timeout_s=60.0)
 
 
-def wait_all(manager: RunManager, ids: list[str], timeout_s: float = 30.0) -> None:
+def wait_all(manager: RunManager, ids: list[str], timeout_s: float = 120.0) -> None:
+    """Wait for the runs to end; the timeout only catches a hang."""
     for run_id in ids:
         assert manager.wait(run_id, timeout_s), f"run {run_id} did not end"
+
+
+def wait_until(cond: Callable[[], object], what: str, timeout_s: float = 60.0) -> None:
+    """Poll ``cond`` until true; the timeout only catches a hang, never a slow machine."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
 
 
 def test_a_run_is_stored_with_the_columns_of_the_cli(manager: RunManager, store: RunStore) -> None:
@@ -174,10 +183,8 @@ def test_one_realtime_run_at_a_time_and_fast_runs_up_to_max_parallel(store: RunS
         assert manager.is_active(fast[2]) and manager.current_config(fast[2]) is None
         manager.stop(fast[0])
         wait_all(manager, fast[:1])
-        deadline = time.monotonic() + 5.0
-        while manager.current_config(fast[2]) is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert manager.current_config(fast[2]) is not None  # the freed slot went to it
+        # the freed slot goes to it
+        wait_until(lambda: manager.current_config(fast[2]) is not None, "the queued run to start")
         for run_id in fast[1:]:
             manager.stop(run_id)
         wait_all(manager, fast)
@@ -186,8 +193,9 @@ def test_one_realtime_run_at_a_time_and_fast_runs_up_to_max_parallel(store: RunS
     a, b = (store.get_run(r) for r in realtime)
     assert a is not None and b is not None and a.status == b.status == "finished"
     assert a.ended_at is not None and b.started_at is not None and a.ended_at <= b.started_at
-    # realtime pacing: 0.3 s of simulated time took about 0.3 s of wall time
-    assert a.summary is not None and 0.5 < a.summary["realtime_factor"] < 1.2
+    # realtime pacing: 0.3 s of simulated time took at least 0.3 s of wall time (a busy
+    # machine only makes it slower; the pacing itself: test_run on a fake clock)
+    assert a.summary is not None and 0.0 < a.summary["realtime_factor"] <= 1.0 + 1e-3
     first, third = store.get_run(fast[0]), store.get_run(fast[2])
     assert first is not None and third is not None and third.status == "stopped"
     assert first.ended_at is not None and third.started_at is not None
@@ -204,7 +212,8 @@ def test_status_changes_reach_subscribers_in_order(manager: RunManager) -> None:
     manager.subscribe(broken)  # a broken subscriber changes nothing
     ids = [manager.submit(quick(0.5)) for _ in range(3)]
     wait_all(manager, ids)
-    time.sleep(0.05)
+    # the run's thread delivers its end to the subscribers just after ``wait`` returns
+    wait_until(lambda: sum(s == "finished" for _, s in seen) == 3, "three ends delivered")
     for run_id in ids:
         assert [s for r, s in seen if r == run_id] == ["queued", "running", "finished"]
 
@@ -304,7 +313,7 @@ def test_shutdown_stops_running_and_queued_runs(store: RunStore) -> None:
     manager.start()
     running = manager.submit(quick(600.0))
     queued = manager.submit(quick(1.0))
-    manager.shutdown(timeout_s=10.0)
+    manager.shutdown(timeout_s=60.0)
     a, b = store.get_run(running), store.get_run(queued)
     assert a is not None and (a.status, a.reason) == ("stopped", "stopped: the server shut down")
     assert b is not None and b.status == "stopped" and "before the run started" in str(b.reason)
@@ -319,8 +328,8 @@ def test_run_threads_release_their_store_connections(manager: RunManager) -> Non
     for _ in range(3):
         ids = [manager.submit(quick(0.2)) for _ in range(4)]
         wait_all(manager, ids)
-    time.sleep(0.1)
-    assert len(os.listdir("/proc/self/fd")) <= before + 2
+    # a run thread closes its connection just after its run ends: wait for that, not a time
+    wait_until(lambda: len(os.listdir("/proc/self/fd")) <= before + 2, "the descriptors freed")
 
 
 def test_concurrent_submit_patch_stop_leave_consistent_state(store: RunStore) -> None:

@@ -8,6 +8,7 @@ import pytest
 
 import core
 from server.sim import cycle as cycle_module
+from server.sim import run as run_module
 from server.sim.config import preset
 from server.sim.run import ServoRun
 from server.sim.types import Command
@@ -91,35 +92,98 @@ def test_vision_mode_tracks_within_half_a_pixel_of_the_projection() -> None:
     assert res.summary.rms_track_err_px < 0.5
 
 
-def test_realtime_pace_keeps_the_wall_clock() -> None:
+class FakeClock:
+    """``time`` for the run module: ``sleep`` moves the clock on; each cycle costs ``cost_s``."""
+
+    def __init__(self, cost_s: float) -> None:
+        self.now = 1000.0
+        self.cost_s = cost_s
+        self.slept: list[float] = []
+
+    def perf_counter(self) -> float:
+        return self.now
+
+    monotonic = perf_counter
+
+    def sleep(self, seconds: float) -> None:
+        assert seconds >= 0
+        self.slept.append(seconds)
+        self.now += seconds
+
+
+@pytest.mark.parametrize("cost_s", [0.0, 0.01, 0.05])
+def test_realtime_pace_keeps_the_wall_clock(monkeypatch: pytest.MonkeyPatch, cost_s: float) -> None:
+    """On a clock of its own (no verdict depends on this machine's speed): each cycle
+    sleeps until its deadline; a cycle slower than the period (0.05 s > 0.034 s) runs late
+    without sleeping, and the run never skips or rushes cycles to catch up."""
+    clock = FakeClock(cost_s)
+    monkeypatch.setattr(run_module, "time", clock)
+    original = cycle_module.Cycle.step
+
+    def costly_step(self: cycle_module.Cycle, k: int, *, want_image: bool):
+        clock.now += clock.cost_s
+        return original(self, k, want_image=want_image)
+
+    monkeypatch.setattr(cycle_module.Cycle, "step", costly_step)
     cfg = quick("case2", pace="realtime", duration_s=5.0)
-    run = ServoRun(cfg)
+    res = ServoRun(cfg).execute()
+    assert res.status == "finished"
+    n = res.summary.n_samples
+    assert n == cfg.n_cycles
+    period = cfg.control_period_s
+    expected_wall = max(n * period, n * cost_s)
+    assert res.summary.wall_time_s == pytest.approx(expected_wall, rel=1e-9)
+    assert res.summary.realtime_factor == pytest.approx(n * period / expected_wall)
+    if cost_s < period:
+        assert res.summary.realtime_factor == pytest.approx(1.0)  # keeps the wall clock
+        assert len(clock.slept) == n  # every cycle waits for its deadline
+        assert sum(clock.slept) == pytest.approx(n * (period - cost_s))
+    else:
+        assert clock.slept == []  # late: never sleeps
+
+
+def test_realtime_pace_never_runs_ahead_of_the_wall_clock() -> None:
+    """The real clock: a run paced in real time takes at least its simulated time.
+
+    (A busy machine can only make it slower; how close it keeps to 1.0 is measured by
+    ``bench/``, and the pacing itself is checked on a fake clock above.)
+    """
+    cfg = quick("case2", pace="realtime", duration_s=1.0)
     t0 = time.perf_counter()
-    res = run.execute()
+    res = ServoRun(cfg).execute()
     wall = time.perf_counter() - t0
     assert res.status == "finished"
-    factor = res.summary.sim_time_s / wall
-    assert abs(factor - 1.0) < 0.05, factor
+    assert wall >= res.summary.sim_time_s - 1e-3
+    assert res.summary.realtime_factor <= 1.0 + 1e-3
 
 
 def test_live_gain_change_is_applied_at_a_cycle_boundary_and_recorded() -> None:
-    run = ServoRun(quick("case2", pace="realtime", duration_s=3.0))
+    # submitted from another thread once the run is past the target step at 0.5 s (so
+    # e ≠ 0 around the change), whatever the speed of the machine: it waits for cycles
+    reached = {30: threading.Event(), 45: threading.Event()}
+
+    def progress(k: int, n: int) -> None:
+        for at, event in reached.items():
+            if k >= at:
+                event.set()
+
+    run = ServoRun(quick("case2", pace="realtime", duration_s=60.0), progress=progress)
     worker = threading.Thread(target=lambda: setattr(run, "result", run.execute()))
     worker.start()
-    assert run.started.wait(20)
-    time.sleep(1.0)  # after the target step at 0.5 s, so e ≠ 0 around the change
+    assert run.started.wait(120)
+    assert reached[30].wait(120)  # 30 cycles: t ≥ 1.02 s
     run.submit(Command("set", {"gain": 0.2}))
     run.submit(Command("set", {"gain": -1.0}))
-    time.sleep(0.3)
+    assert reached[45].wait(120)
     run.stop()
-    worker.join(20)
+    worker.join(120)
     res = run.result  # type: ignore[attr-defined]
     assert res.status == "stopped"
     kinds = [(e.kind, e.payload) for e in res.events]
     assert ("set", {"gain": 0.2}) in kinds
     assert any(k == "rejected" and "gain" in p["error"] for k, p in kinds)
     assert run.config.gain == 0.2
-    assert 1.0 < res.summary.sim_time_s < 3.0
+    assert 1.0 < res.summary.sim_time_s < 60.0
     # the rows themselves use the new K from the event's time on: recover K from
     # u = −J#(Ĵ, Φ) K e in each row
     c, rows = res.columns, res.rows
@@ -162,7 +226,7 @@ def test_a_lost_target_ends_the_run_with_that_reason() -> None:
     cycle_module.Cycle.step = step_then_hide  # type: ignore[method-assign]
     try:
         worker.start()
-        worker.join(60)
+        worker.join(120)
     finally:
         cycle_module.Cycle.step = original  # type: ignore[method-assign]
     res = run.result  # type: ignore[attr-defined]

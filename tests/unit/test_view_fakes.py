@@ -7,10 +7,10 @@ from tests.support.view_fakes import FakeManager, quick_config
 
 def test_fake_manager_runs_patches_and_records_events() -> None:
     m = FakeManager()
-    run_id = m.submit(quick_config(feature_source="projection", duration_s=2.0))
+    run_id = m.submit(quick_config(feature_source="projection"))
     assert m.live_run_id() == run_id
     m.patch(run_id, {"gain": 0.07})
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 60  # only a hang takes this long
     while not any(e.kind == "set" for e in m.events[run_id]) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert [e.payload for e in m.events[run_id] if e.kind == "set"] == [{"gain": 0.07}]
