@@ -12,7 +12,10 @@ HOST    ?= 127.0.0.1
 PORT    ?= 8000
 VIEW_PORT ?= 8080
 
-.PHONY: setup setup-test serve test lint typecheck pytest reproduce bench lock clean
+# pytest-xdist: one worker per core; tests that share a server or a browser stay together
+PYTEST_ARGS ?= -n auto --dist loadgroup --durations=30
+
+.PHONY: setup setup-test serve test lint typecheck pytest test-unit test-api test-e2e reproduce bench lock clean
 
 setup: $(STAMP)
 
@@ -42,7 +45,16 @@ typecheck: $(TEST_STAMP)
 	$(BIN)/mypy
 
 pytest: setup-test
-	$(BIN)/pytest
+	$(BIN)/pytest $(PYTEST_ARGS)
+
+test-unit: $(TEST_STAMP)
+	$(BIN)/pytest $(PYTEST_ARGS) tests/unit
+
+test-api: $(TEST_STAMP)
+	$(BIN)/pytest $(PYTEST_ARGS) tests/api
+
+test-e2e: setup-test
+	$(BIN)/pytest $(PYTEST_ARGS) tests/e2e
 
 test: lint typecheck pytest
 
