@@ -98,6 +98,15 @@ TARGET_MARGIN_PX = 1.0e4
 """Bound on the features' own coordinates [px] used when a schedule is checked for overflow
 (x_d = x(0) + offset with x(0) inside the image)."""
 
+MethodName = Literal[
+    "adaptive_wpinv",
+    "adaptive_pinv",
+    "adaptive_gradient_projection",
+    "adaptive_wln",
+    "calibrated_ibvs",
+]
+"""Names of the control methods (``core.methods.method_names()``, the paper's first)."""
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_assignment=True)
@@ -447,6 +456,26 @@ class RunConfig(_Strict):
         description="Start angles by joint name (s1 … w2) [deg], replacing the home posture's; "
         "the target board moves with the hand camera, so the first image is the same",
     )
+    method: MethodName = Field(
+        default="adaptive_wpinv",
+        description="Control law (docs/METHOD.md §Baselines): 'adaptive_wpinv' the paper's "
+        "weighted pseudo-inverse; 'adaptive_pinv' the same Ĵ with Φ = I; "
+        "'adaptive_gradient_projection' Liégeois's null-space descent of a joint-range "
+        "criterion; 'adaptive_wln' Chan–Dubey weighted least norm; 'calibrated_ibvs' an "
+        "oracle given the true image Jacobian",
+    )
+    feedforward: StrictBool = Field(
+        default=False,
+        description="Add J#·(x_d(k+1) − x_d(k)) to the command, so a moving target is "
+        "tracked without lag (every method)",
+    )
+    k_H_deg2: NonNegFloat = Field(
+        default=1.0,
+        description="Null-space gain k_H of adaptive_gradient_projection [deg² per period]",
+    )
+    wln_cap: FiniteFloat = Field(
+        default=1e6, gt=1.0, description="Largest Chan–Dubey weight of adaptive_wln [-]"
+    )
     target: Target = Field(default_factory=Target, description="Desired features x_d(t) [px]")
     control_period_s: FiniteFloat = Field(
         default=0.034, ge=0.002, le=1.0, description="Visual servo period T [s]"
@@ -568,6 +597,11 @@ class RunConfig(_Strict):
             raise ValueError(
                 f"features: {corner!r} needs tracker.kind 'aruco' (the template tracker "
                 "follows the marker centre only)"
+            )
+        if self.strict_limits and self.method != "adaptive_wpinv":
+            raise ValueError(
+                f"strict_limits: only the adaptive_wpinv method has a strict-limit mode "
+                f"(method is {self.method!r})"
             )
         if self.phi2_cap <= self.eps2:
             raise ValueError(f"phi2_cap: must be > eps2 ({self.phi2_cap} ≤ {self.eps2})")

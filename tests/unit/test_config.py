@@ -110,3 +110,32 @@ def test_parse_set_option() -> None:
     assert parse_set_option("alpha=[0,0,1]") == ("alpha", [0, 0, 1])
     with pytest.raises(ValueError, match="key=value"):
         parse_set_option("gain")
+
+
+def test_method_names_are_the_cores() -> None:
+    from typing import get_args
+
+    from core import method_names
+    from server.sim.config import MethodName
+
+    assert get_args(MethodName) == method_names()
+    cfg = RunConfig()
+    assert cfg.method == "adaptive_wpinv" and cfg.feedforward is False
+    assert all(p[1].method == "adaptive_wpinv" for p in PRESETS.values())
+
+
+def test_method_and_its_parameters_are_validated_naming_the_field() -> None:
+    cfg = RunConfig(method="adaptive_gradient_projection", k_H_deg2=2.5, feedforward=True)
+    assert cfg.k_H_deg2 == 2.5 and cfg.feedforward
+    with pytest.raises(ValidationError) as exc:
+        RunConfig(method="ibvs")  # type: ignore[arg-type]
+    assert "method" in error_fields(exc.value)
+    with pytest.raises(ValidationError) as exc:
+        RunConfig(k_H_deg2=-1.0)
+    assert "k_H_deg2" in error_fields(exc.value)
+    with pytest.raises(ValidationError) as exc:
+        RunConfig(method="adaptive_wln", wln_cap=1.0)
+    assert "wln_cap" in error_fields(exc.value)
+    with pytest.raises(ValidationError, match="strict_limits: only the adaptive_wpinv"):
+        RunConfig(method="adaptive_pinv", strict_limits=True)
+    assert preset("case3", {"method": "adaptive_wln"}).method == "adaptive_wln"
