@@ -1,0 +1,348 @@
+"""The methods section: CASE 3's schedule and goal run with every control method.
+
+The paper's method against plain pseudo-inverse, Liégeois's gradient projection,
+Chan–Dubey's weighted least norm (all over the same estimate Ĵ) and a calibrated IBVS
+that is handed the true Jacobian (an oracle); and a sine target with and without
+feed-forward. The methods: docs/METHOD.md §Baselines.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from core import method_class, method_names
+from server.reproduce.claims import Claim
+from server.reproduce.metrics import Samples
+from server.sim.config import JOINT_NAMES, RunConfig, SineTarget, Target
+
+METHOD_J0S: tuple[tuple[float, float], ...] = ((-10.0, -1.0), (-1.0, -10.0))
+"""Ĵ(0) [px/deg] every method starts from: the paper's, and the one that favours W1."""
+
+RANGE_JOINT = "w1"
+"""The joint whose range (47–53°) the methods must keep."""
+
+MAX_EXCURSION_DEG = 0.5
+"""A method keeps W1 in range when it never goes further than this beyond it [deg]
+(the bound of the paper's CASE 3 claim)."""
+
+LEAVES_RANGE_DEG = 3.0
+"""A method does not keep W1 in range when it goes this far beyond it [deg]."""
+
+FEEDFORWARD_RATIO = 0.5
+"""Feed-forward must cut the sine run's RMS error at least to this fraction [-]."""
+
+SINE_AMPLITUDE_PX = 30.0
+"""Amplitude of the sine target [px]."""
+
+SINE_METHOD = "adaptive_wpinv"
+"""The method of the sine runs (the paper's, with CASE 3's Φ)."""
+
+FIGURE = "fig_methods_w1.png"
+"""File of the overlay figure."""
+
+FIGURE_CAPTION = (
+    "Joint 6 (W1) angle [deg] against time [s] with every method, CASE 3's schedule, "
+    "W1 range 47–53° shaded; left Ĵ(0) = [−10, −1], right [−1, −10] px/deg"
+)
+
+
+def sine_target(quick: bool) -> tuple[Target, float]:
+    """The moving target of the feed-forward runs and its period [s].
+
+    ``A sin(2π t / P)`` about x(0), A = :data:`SINE_AMPLITUDE_PX`, P = 8 s (5 s quick).
+    """
+    period = 5.0 if quick else 8.0
+    sched = SineTarget(amplitude_px=[SINE_AMPLITUDE_PX], period_s=period)
+    return Target(schedule=sched), period
+
+
+def method_metrics(
+    config: RunConfig,
+    columns: Sequence[str],
+    rows: np.ndarray,
+    *,
+    rms_since_s: float = 0.0,
+) -> dict[str, Any]:
+    """The numbers of one methods run.
+
+    Keys: ``w1_min_deg`` / ``w1_max_deg`` (W1 reached [deg]), ``w1_max_excursion_deg``
+    (furthest beyond the range, 0 inside [deg]), ``w1_time_outside_s`` (time strictly
+    outside the range [s]), ``torque_sq_integral`` (∫τ²dt = Σ τ(k)² T per active joint
+    [N²·m²·s]), ``motion_deg`` and ``share`` (Σ|u| per active joint [deg] and its share
+    [-]), ``final_error_px`` (|e| of the last sample [px]), ``rms_error_px`` and
+    ``max_error_px`` (RMS and largest |e| from ``rms_since_s`` on [px]).
+    """
+    s = Samples(columns, rows)
+    out: dict[str, Any] = {"n_samples": int(s.rows.shape[0])}
+    if s.rows.shape[0] == 0:
+        return out
+    T = config.control_period_s
+    names = config.active_joint_names
+    rng = config.joint_ranges_deg.get(RANGE_JOINT)
+    if rng is not None:
+        lo, hi = rng
+        theta = s[f"theta_{JOINT_NAMES.index(RANGE_JOINT) + 1}_deg"]
+        beyond = np.maximum(lo - theta, theta - hi)
+        out |= {
+            "w1_range_deg": [lo, hi],
+            "w1_min_deg": float(theta.min()),
+            "w1_max_deg": float(theta.max()),
+            "w1_max_excursion_deg": float(max(0.0, beyond.max())),
+            "w1_time_outside_s": float(np.count_nonzero(beyond > 0.0) * T),
+        }
+    out["torque_sq_integral"] = {
+        n: float(np.sum(s[f"tau_{j}_Nm"] ** 2) * T)
+        for j, n in zip(config.active_joints, names, strict=True)
+    }
+    motion = {
+        n: float(np.nansum(np.abs(s[f"u_{j}_deg"])))
+        for j, n in zip(config.active_joints, names, strict=True)
+    }
+    total = sum(motion.values())
+    out["motion_deg"] = motion
+    out["share"] = {n: (v / total if total > 0 else None) for n, v in motion.items()}
+    e = s.block([f"e_{i}_px" for i in range(1, len(config.features) + 1)])
+    out["final_error_px"] = float(np.abs(e[-1]).max())
+    win = s["t_s"] >= rms_since_s - 1e-9
+    out["rms_error_px"] = float(np.sqrt(np.mean(e[win] ** 2))) if np.any(win) else None
+    out["max_error_px"] = float(np.abs(e[win]).max()) if np.any(win) else None
+    return out
+
+
+def _num(x: Any) -> float | None:
+    if isinstance(x, int | float) and math.isfinite(float(x)):
+        return float(x)
+    return None
+
+
+def _j0_text(J0: Sequence[float]) -> str:
+    return f"[{J0[0]:g}, {J0[1]:g}]"
+
+
+MethodRuns = Mapping[str, Mapping[str, Any]]
+"""Run key → metrics with ``method``, ``J0``, ``status`` (and ``feedforward`` for sines)."""
+
+
+def _of(runs: MethodRuns, method: str) -> list[Mapping[str, Any]]:
+    return [m for m in runs.values() if m.get("method") == method and m.get("section") == "methods"]
+
+
+def _excursions(runs: MethodRuns, method: str) -> tuple[float | None, str]:
+    vals, parts = [], []
+    for m in _of(runs, method):
+        x = _num(m.get("w1_max_excursion_deg"))
+        vals.append(x)
+        parts.append(f"Ĵ(0) = {_j0_text(m['J0'])}: {x:.2f}°" if x is not None else "n/a")
+    worst = None if not vals or any(v is None for v in vals) else max(vals)  # type: ignore[type-var]
+    return worst, "; ".join(parts)
+
+
+def methods_claims(runs: MethodRuns) -> list[Claim]:
+    """The measured claims of the methods section (thresholds in the module constants)."""
+    src = "docs/METHOD.md §Baselines"
+    claims: list[Claim] = []
+    for method, cid in (("adaptive_gradient_projection", "M1"), ("adaptive_wln", "M2")):
+        worst, text = _excursions(runs, method)
+        claims.append(
+            Claim(
+                id=cid,
+                source=src,
+                statement=f"{method_class(method).title} keeps W1 in its range 47–53° "
+                "from every Ĵ(0), up to the small crossing of a discrete step",
+                measured=f"largest excursion beyond the range {text}",
+                threshold=f"≤ {MAX_EXCURSION_DEG:g}° for every Ĵ(0)",
+                passed=worst is not None and worst <= MAX_EXCURSION_DEG,
+                value=worst,
+            )
+        )
+    pinv = {tuple(m["J0"]): m for m in _of(runs, "adaptive_pinv")}
+    flipped = pinv.get(METHOD_J0S[1])
+    paper = pinv.get(METHOD_J0S[0])
+    x_flip = _num(flipped.get("w1_max_excursion_deg")) if flipped else None
+    x_paper = _num(paper.get("w1_max_excursion_deg")) if paper else None
+    claims.append(
+        Claim(
+            id="M3",
+            source=src,
+            statement="The plain pseudo-inverse does not guard the range: from a Ĵ(0) that "
+            "favours W1 it takes W1 out of 47–53° (from the paper's Ĵ(0) it stays inside "
+            "only because that Ĵ(0) hands the task to S2)",
+            measured=f"largest excursion Ĵ(0) = {_j0_text(METHOD_J0S[1])}: "
+            f"{x_flip if x_flip is None else f'{x_flip:.2f}°'}; "
+            f"Ĵ(0) = {_j0_text(METHOD_J0S[0])}: "
+            f"{x_paper if x_paper is None else f'{x_paper:.2f}°'}",
+            threshold=f"≥ {LEAVES_RANGE_DEG:g}° from Ĵ(0) = {_j0_text(METHOD_J0S[1])}",
+            passed=x_flip is not None and x_flip >= LEAVES_RANGE_DEG,
+            value=x_flip,
+        )
+    )
+    sines = {bool(m.get("feedforward")): m for m in runs.values() if m.get("section") == "sine"}
+    plain = _num(sines[False].get("rms_error_px")) if False in sines else None
+    ff = _num(sines[True].get("rms_error_px")) if True in sines else None
+    ratio = ff / plain if plain and ff is not None else None
+    claims.append(
+        Claim(
+            id="M4",
+            source=src + " (feed-forward)",
+            statement="Feed-forward J#·(x_d(k+1) − x_d(k)) cuts the RMS tracking error of a "
+            "sine target at least in half (the paper's method, CASE 3's Φ)",
+            measured=f"RMS error without {plain if plain is None else f'{plain:.2f} px'}, "
+            f"with {ff if ff is None else f'{ff:.2f} px'} (ratio "
+            f"{ratio if ratio is None else f'{ratio:.3f}'})",
+            threshold=f"ratio ≤ {FEEDFORWARD_RATIO:g}",
+            passed=ratio is not None and ratio <= FEEDFORWARD_RATIO,
+            value=ratio,
+        )
+    )
+    claims.append(_torque_claim(runs, src))
+    done = [m for m in runs.values() if m.get("section") in ("methods", "sine")]
+    failed = [m["key"] for m in done if m.get("status") != "finished"]
+    errs = [_num(m.get("final_error_px")) for m in done if m.get("section") == "methods"]
+    worst_e = None if not errs or any(e is None for e in errs) else max(errs)  # type: ignore[type-var]
+    claims.append(
+        Claim(
+            id="M5",
+            source=src,
+            statement="Every method finishes and brings the feature to its final target",
+            measured=f"{len(done) - len(failed)} of {len(done)} finished"
+            + (f" (failed: {', '.join(failed)})" if failed else "")
+            + f"; largest final |e| {worst_e if worst_e is None else f'{worst_e:.3f} px'}",
+            threshold="all finished, final |e| ≤ 1 px",
+            passed=not failed and worst_e is not None and worst_e <= 1.0,
+            value=worst_e,
+        )
+    )
+    return claims
+
+
+def _torque_claim(runs: MethodRuns, src: str) -> Claim:
+    """M6: the paper's method spends the least S2 torque, from every Ĵ(0)."""
+    parts, ok, margins = [], True, []
+    for J0 in METHOD_J0S:
+        at = {
+            m["method"]: _num((m.get("torque_sq_integral") or {}).get("s2"))
+            for m in runs.values()
+            if m.get("section") == "methods" and tuple(m["J0"]) == J0
+        }
+        own = at.get("adaptive_wpinv")
+        others = [v for k, v in at.items() if k != "adaptive_wpinv"]
+        if own is None or not others or any(v is None for v in others):
+            ok = False
+            continue
+        least = min(v for v in others if v is not None)
+        margins.append(1.0 - own / least)
+        ok = ok and own <= least
+        parts.append(
+            f"Ĵ(0) = {_j0_text(J0)}: paper {own:.0f}, least other {least:.0f} N²·m²·s"
+            f" ({100 * (1.0 - own / least):.1f} % less)"
+        )
+    return Claim(
+        id="M6",
+        source=src,
+        statement="The paper's method spends the least torque on the heavily loaded S2 "
+        "(∫τ²dt; mostly its gravity load, so the differences are small)",
+        measured="; ".join(parts) or "n/a",
+        threshold="S2 ∫τ²dt of adaptive_wpinv ≤ that of every other method, for every Ĵ(0)",
+        passed=ok and len(margins) == len(METHOD_J0S),
+        value=min(margins) if margins else None,
+    )
+
+
+def _f(v: Any, fmt: str = ".3f") -> str:
+    x = _num(v)
+    return "n/a" if x is None else format(x, fmt)
+
+
+def methods_table(runs: MethodRuns) -> list[str]:
+    """The markdown table of the methods runs, one row per method and Ĵ(0)."""
+    lines = [
+        "| method | Ĵ(0) [px/deg] | W1 reached [deg] | largest excursion [deg] | time outside "
+        "[s] | ∫τ²dt S2 [N²·m²·s] | ∫τ²dt W1 [N²·m²·s] | S2 share | W1 share | final \\|e\\| "
+        "[px] | settle [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    order = {n: i for i, n in enumerate(method_names())}
+    rows = sorted(
+        (m for m in runs.values() if m.get("section") == "methods"),
+        key=lambda m: (tuple(m["J0"]) != METHOD_J0S[0], order.get(m["method"], 99)),
+    )
+    for m in rows:
+        tq, sh = m.get("torque_sq_integral", {}), m.get("share", {})
+        name = f"`{m['method']}`" + (" (oracle)" if method_class(m["method"]).oracle else "")
+        lines.append(
+            f"| {name} | {_j0_text(m['J0'])} | {_f(m.get('w1_min_deg'), '.2f')}–"
+            f"{_f(m.get('w1_max_deg'), '.2f')} | {_f(m.get('w1_max_excursion_deg'), '.2f')} | "
+            f"{_f(m.get('w1_time_outside_s'), '.2f')} | {_f(tq.get('s2'), '.0f')} | "
+            f"{_f(tq.get('w1'), '.3f')} | {_f(sh.get('s2'))} | {_f(sh.get('w1'))} | "
+            f"{_f(m.get('final_error_px'))} | {_f(m.get('settle_time_s'), '.2f')} |"
+        )
+    return lines
+
+
+def sine_table(runs: MethodRuns) -> list[str]:
+    """The markdown table of the sine runs (with and without feed-forward)."""
+    lines = [
+        "| run | feed-forward | RMS error [px] | largest \\|e\\| [px] | W1 reached [deg] |",
+        "|---|---|---|---|---|",
+    ]
+    for key, m in runs.items():
+        if m.get("section") != "sine":
+            continue
+        lines.append(
+            f"| `{key}` | {'on' if m.get('feedforward') else 'off'} | "
+            f"{_f(m.get('rms_error_px'), '.2f')} | {_f(m.get('max_error_px'), '.2f')} | "
+            f"{_f(m.get('w1_min_deg'), '.2f')}–{_f(m.get('w1_max_deg'), '.2f')} |"
+        )
+    return lines
+
+
+METHOD_COLORS = {
+    "adaptive_wpinv": "tab:green",
+    "adaptive_pinv": "tab:blue",
+    "adaptive_gradient_projection": "tab:orange",
+    "adaptive_wln": "tab:red",
+    "calibrated_ibvs": "black",
+}
+
+
+def overlay_figure(
+    series: Sequence[tuple[str, tuple[float, float], np.ndarray, np.ndarray]],
+    range_deg: tuple[float, float],
+    path: Path,
+) -> Path:
+    """W1(t) of every method, one panel per Ĵ(0).
+
+    Args:
+        series: (method, Ĵ(0), t [s], W1 angle [deg]) per run.
+        range_deg: W1's range (lo, hi) [deg], shaded.
+        path: the PNG to write.
+    """
+    fig = Figure(figsize=(11.0, 4.2), dpi=130, layout="constrained")
+    axes = fig.subplots(1, len(METHOD_J0S), sharey=True, squeeze=False)[0]
+    for ax, J0 in zip(axes, METHOD_J0S, strict=True):
+        ax.axhspan(*range_deg, color="tab:green", alpha=0.12, lw=0, label="W1 range")
+        for method, j0, t, w1 in series:
+            if tuple(j0) != J0:
+                continue
+            oracle = method_class(method).oracle
+            ax.plot(
+                t,
+                w1,
+                color=METHOD_COLORS.get(method, "gray"),
+                lw=1.3,
+                ls="--" if oracle else "-",
+                label=method + (" (oracle)" if oracle else ""),
+            )
+        ax.set_title(f"Ĵ(0) = {_j0_text(J0)} px/deg")
+        ax.set_xlabel("time t [s]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("W1 (joint 6) angle [deg]")
+    axes[-1].legend(loc="best", fontsize=8)
+    fig.savefig(path)
+    return path
