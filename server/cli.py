@@ -10,6 +10,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from core import method_names
+
 
 def _format_validation(exc: ValidationError) -> str:
     from server.validation import error_lines
@@ -182,7 +184,8 @@ def make_parser() -> argparse.ArgumentParser:
         "--set",
         action="append",
         metavar="KEY=VALUE",
-        help='override a config field; VALUE is JSON, e.g. --set gain=0.1 --set alpha="[0,0,1]"',
+        help='override a config field; VALUE is JSON, e.g. --set gain=0.1 --set alpha="[0,0,1]"; '
+        "the control method: --set method=NAME, NAME one of " + ", ".join(method_names()),
     )
     run.add_argument("--out", metavar="FILE.csv", help="write the samples CSV and a JSON sidecar")
     run.add_argument("--quiet", action="store_true", help="no progress bar")

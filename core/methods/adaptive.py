@@ -50,6 +50,11 @@ class AdaptiveMethod(LeastNormMethod):
             return np.array(self.estimator.J)
         return self.estimator.update(x - self._prev_x, self._prev_u)
 
+    @property
+    def estimate(self) -> FloatArray:
+        """The current estimate Ĵ, shape (m, n) [px/deg] (a copy)."""
+        return np.array(self.estimator.J)
+
     def reset(self) -> None:
         """Restart: Ĵ back to Ĵ(0), no history."""
         self.estimator.reset()

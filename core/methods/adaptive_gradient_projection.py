@@ -42,12 +42,13 @@ class AdaptiveGradientProjection(AdaptiveMethod):
     name: ClassVar[str] = "adaptive_gradient_projection"
     title: ClassVar[str] = "adaptive gradient projection (Liégeois)"
     reference: ClassVar[str] = "Liégeois 1977, IEEE Trans. SMC 7(12)"
+    settings: ClassVar[tuple[str, ...]] = ("k_H_deg2",)
 
     def __init__(
         self,
         estimator: JacobianEstimator,
         *,
-        k_H_deg2: float = 1.0,
+        k_H_deg2: float = 5.0,
         gain: float | ArrayLike = 0.05,
         joint_ranges_deg: Sequence[JointRange] | None = None,
         feedforward: bool = False,

@@ -40,6 +40,7 @@ class AdaptiveWeightedLeastNorm(AdaptiveMethod):
     name: ClassVar[str] = "adaptive_wln"
     title: ClassVar[str] = "adaptive weighted least norm (Chan–Dubey)"
     reference: ClassVar[str] = "Chan & Dubey 1995, IEEE Trans. Robot. Autom. 11(2)"
+    settings: ClassVar[tuple[str, ...]] = ("wln_cap",)
 
     def __init__(
         self,

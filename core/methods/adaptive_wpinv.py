@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import ClassVar
 
+import numpy as np
 from numpy.typing import ArrayLike
 
 from core.controller import ServoController
@@ -32,6 +33,14 @@ class AdaptiveWeightedPseudoInverse(Method):
     name: ClassVar[str] = "adaptive_wpinv"
     title: ClassVar[str] = "adaptive weighted pseudo-inverse (the paper)"
     reference: ClassVar[str] = "Ishida, Hosoda & Asada, eqs. (3), (6)–(13)"
+    settings: ClassVar[tuple[str, ...]] = (
+        "alpha",
+        "eps2",
+        "eps3",
+        "epsilon",
+        "phi2_cap",
+        "strict_limits",
+    )
     uses_alpha: ClassVar[bool] = True
     supports_strict_limits: ClassVar[bool] = True
 
@@ -48,6 +57,11 @@ class AdaptiveWeightedPseudoInverse(Method):
         """One period of :meth:`ServoController.step` (a true Jacobian is refused)."""
         self._true_jacobian(true_jacobian)
         return self.controller.step(obs)
+
+    @property
+    def estimate(self) -> FloatArray:
+        """The current estimate Ĵ, shape (m, n) [px/deg] (a copy)."""
+        return np.array(self.controller.estimator.J)
 
     def reset(self) -> None:
         """Restart: Ĵ back to Ĵ(0), torque integral and history cleared."""

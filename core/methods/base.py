@@ -30,6 +30,9 @@ class Method(abc.ABC):
         oracle: True when :meth:`step` needs ``true_jacobian``.
         uses_alpha: True when (α1, α2, α3) mean something to the method.
         supports_strict_limits: True when strict-limit mode is available.
+        settings: the :class:`~core.methods.MethodSettings` fields the method reads beyond
+            the common ones (J0 and the estimator's, gain, joint ranges, feedforward,
+            max_step_deg).
 
     Instance attributes:
         m, n: numbers of features and of controlled joints.
@@ -41,6 +44,7 @@ class Method(abc.ABC):
     oracle: ClassVar[bool] = False
     uses_alpha: ClassVar[bool] = False
     supports_strict_limits: ClassVar[bool] = False
+    settings: ClassVar[tuple[str, ...]] = ()
 
     m: int
     n: int
@@ -81,6 +85,12 @@ class Method(abc.ABC):
         Raises:
             InvalidParameterError: no step has been taken yet.
         """
+
+    @property
+    def estimate(self) -> FloatArray | None:
+        """The current estimate Ĵ, shape (m, n) [px/deg] (a copy); ``None`` for a method
+        that keeps none (an oracle)."""
+        return None
 
     @property
     @abc.abstractmethod

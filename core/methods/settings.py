@@ -55,7 +55,7 @@ class MethodSettings:
     epsilon: float = 1e-9
     phi2_cap: float = 1e6
     strict_limits: bool = False
-    k_H_deg2: float = 1.0
+    k_H_deg2: float = 5.0
     wln_cap: float = 1e6
 
     def estimator(self) -> JacobianEstimator:

@@ -192,6 +192,25 @@ class SamplesPage(BaseModel):
     )
 
 
+class MethodOut(BaseModel):
+    """A control method (RunConfig ``method``)."""
+
+    name: str = Field(description="The value of RunConfig's 'method'")
+    title: str = Field(description="Short human label")
+    reference: str = Field(description="The published source of the control law")
+    default: bool = Field(description="True for the paper's method, the default")
+    oracle: bool = Field(
+        description="True when the method is handed the true image Jacobian (a reference, "
+        "not available to an uncalibrated controller)"
+    )
+    uses_alpha: bool = Field(description="True when α (and its live changes) apply")
+    supports_strict_limits: bool = Field(description="True when strict_limits may be on")
+    settings: list[str] = Field(
+        description="RunConfig fields the method reads beyond the common ones (J0, rho, "
+        "estimator, W_diag, forgetting, gain, joint_ranges_deg, feedforward)"
+    )
+
+
 class PresetOut(BaseModel):
     """A named configuration (the paper's cases)."""
 

@@ -470,7 +470,7 @@ class RunConfig(_Strict):
         "tracked without lag (every method)",
     )
     k_H_deg2: NonNegFloat = Field(
-        default=1.0,
+        default=5.0,
         description="Null-space gain k_H of adaptive_gradient_projection [deg² per period]",
     )
     wln_cap: FiniteFloat = Field(

@@ -1,7 +1,9 @@
-"""One control cycle: observe → ServoController.step → command → advance → a row and a snapshot.
+"""One control cycle: observe → Method.step → command → advance → a row and a snapshot.
 
 :class:`Cycle` is owned by the run's thread (it holds the plant, the controller and the
-feature source); the factories build those from a :class:`RunConfig`.
+feature source); the factories build those from a :class:`RunConfig`. The controller is
+the :class:`core.Method` named by ``config.method`` (the paper's by default); only an
+oracle method is handed the true image Jacobian.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from core import JacobianEstimator, Observation, ServoController, StepRecord
+from core import Method, MethodSettings, Observation, StepRecord, make_method, method_class
 from server.sim.camera import image_jacobian_px_per_deg
 from server.sim.columns import FEATURE_STATUS_CODES, RowLayout
 from server.sim.config import RunConfig, parse_feature
@@ -29,7 +31,14 @@ from server.sim.plant import Plant
 from server.sim.render import HandCameraRenderer
 from server.sim.types import Snapshot
 
-__all__ = ["CAMERA", "TARGET_SITE", "Cycle", "make_controller", "make_feature_source"]
+__all__ = [
+    "CAMERA",
+    "TARGET_SITE",
+    "Cycle",
+    "make_controller",
+    "make_feature_source",
+    "method_settings",
+]
 
 CAMERA = "hand_camera"
 TARGET_SITE = "target_marker"
@@ -71,8 +80,8 @@ def make_feature_source(
     )
 
 
-def make_controller(config: RunConfig, J0: np.ndarray | None = None) -> ServoController:
-    """The core controller built from a config (the controller sees nothing else).
+def method_settings(config: RunConfig, J0: np.ndarray | None = None) -> MethodSettings:
+    """The core's settings of the run's method, from a config (units as in RunConfig).
 
     Args:
         config: the run configuration.
@@ -81,29 +90,41 @@ def make_controller(config: RunConfig, J0: np.ndarray | None = None) -> ServoCon
     Raises:
         ValueError: no Ĵ(0) (``config.J0`` is null and none is given).
     """
-    W = None if config.W_diag is None else np.diag(config.W_diag)
     if J0 is None:
         if config.J0 is None:
             raise ValueError("J0: none given (J0_init 'explore' measures it at the start)")
         J0 = np.array(config.J0)
-    est = JacobianEstimator(
-        np.asarray(J0, dtype=float),
-        rho=config.rho,
-        W=W,
-        mode=config.estimator,
-        forgetting=config.forgetting,
-    )
-    return ServoController(
-        est,
+    return MethodSettings(
+        J0=np.asarray(J0, dtype=float),
         gain=config.gain,
-        alpha=config.alpha,
         joint_ranges_deg=active_ranges(config),
+        feedforward=config.feedforward,
+        rho=config.rho,
+        W=None if config.W_diag is None else np.diag(config.W_diag),
+        estimator_mode=config.estimator,
+        forgetting=config.forgetting,
+        alpha=config.alpha,
         eps2=config.eps2,
         eps3=config.eps3,
         epsilon=config.epsilon,
         phi2_cap=config.phi2_cap,
         strict_limits=config.strict_limits,
+        k_H_deg2=config.k_H_deg2,
+        wln_cap=config.wln_cap,
     )
+
+
+def make_controller(config: RunConfig, J0: np.ndarray | None = None) -> Method:
+    """The core method named by ``config.method`` (the controller sees nothing else).
+
+    Args:
+        config: the run configuration.
+        J0: Ĵ(0) (m, n) [px/deg] measured by exploration; default ``config.J0``.
+
+    Raises:
+        ValueError: no Ĵ(0) (``config.J0`` is null and none is given).
+    """
+    return make_method(config.method, method_settings(config, J0))
 
 
 def active_ranges(config: RunConfig) -> list[tuple[float, float] | None]:
@@ -191,12 +212,13 @@ class Cycle:
         *,
         config: RunConfig,
         plant: Plant,
-        controller: ServoController | None,
+        controller: Method | None,
         source: FeatureSource,
     ) -> None:
         self.config = config
         self.plant = plant
         self.controller = controller
+        self.oracle = method_class(config.method).oracle
         self.source = source
         self.layout = RowLayout.of(config)
         self.features = tuple(config.features)
@@ -276,6 +298,7 @@ class Cycle:
         if self.initial_px is None:
             self.initial_px = [float(v) for v in x_truth]
         xd = np.array(cfg.target.value_px(self.t_s, self.initial_px))
+        xd_next = np.array(cfg.target.value_px(self.t_s + cfg.control_period_s, self.initial_px))
         theta = plant.theta_deg()
         tau = plant.tau_Nm()
         jtrue = self._jtrue(m, d)
@@ -308,9 +331,13 @@ class Cycle:
                 theta_deg=theta[self.active_idx],
                 tau_Nm=tau[self.active_idx],
                 period_s=cfg.control_period_s,
+                next_target_px=xd_next,
             )
             assert self.controller is not None
-            rec = self.controller.step(obs)
+            if self.controller.oracle:  # ground truth goes to an oracle, and only to it
+                rec = self.controller.step(obs, true_jacobian=jtrue)
+            else:
+                rec = self.controller.step(obs)
             u_sent = self._sent(rec)
         jhat = self._jhat() if rec is None else rec.jhat
         row = self.layout.encode(
@@ -353,6 +380,8 @@ class Cycle:
             joint_ranges_deg=dict(cfg.joint_ranges_deg),
             alpha=cfg.alpha,
             gain=cfg.gain,
+            method=cfg.method,
+            oracle=self.oracle,
         )
         # hold still (zero velocity) while the features are missing
         sent = u_sent if u_sent is not None else np.zeros(n)
@@ -361,10 +390,11 @@ class Cycle:
         return row, snap, lost
 
     def _jhat(self) -> np.ndarray | None:
-        """The current Ĵ (m, n) [px/deg] when not stepping (None while exploring)."""
+        """The current Ĵ (m, n) [px/deg] when not stepping (None while exploring, or for an
+        oracle, which keeps no estimate)."""
         if self.controller is None:
             return None
-        return np.array(self.controller.estimator.J)
+        return self.controller.estimate
 
     def _explore_step(self, x: np.ndarray | None, theta: np.ndarray) -> np.ndarray:
         """One cycle of the Ĵ(0) exploration; makes the controller when it is complete."""

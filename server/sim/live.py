@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from core import method_class
 from server.sim.config import RunConfig, Target
 
 __all__ = ["LIVE_FIELDS", "jsonable_change", "validate_live_change"]
@@ -18,12 +19,16 @@ def validate_live_change(config: RunConfig, changes: Mapping[str, Any]) -> RunCo
     """Return ``config`` with ``changes`` applied, validated as a whole.
 
     Raises:
-        ValueError: a field that cannot change live (named), or an invalid value
-            (pydantic's ValidationError names the field).
+        ValueError: a field that cannot change live (named; ``method`` is fixed for a
+            run), α for a method without it, or an invalid value (pydantic's
+            ValidationError names the field).
     """
     for key in changes:
         if key not in LIVE_FIELDS:
             raise ValueError(f"{key}: cannot be changed while a run is running")
+    cls = method_class(config.method)
+    if "alpha" in changes and not cls.uses_alpha:
+        raise ValueError(f"alpha: the method {config.method!r} has no (α1, α2, α3)")
     data = config.model_dump()
     data.update(changes)
     new = RunConfig.model_validate(data)

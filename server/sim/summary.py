@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from core import method_class
 from server.sim.columns import FEATURE_STATUS_CODES, SampleTable
 from server.sim.config import JOINT_NAMES, RunConfig
 
@@ -51,6 +52,18 @@ class RunSummary(BaseModel):
 
     model_config = ConfigDict(extra="ignore")
 
+    method: str = Field(
+        default="adaptive_wpinv",
+        description="The control method that ran (docs/METHOD.md §Baselines)",
+    )
+    oracle: bool = Field(
+        default=False,
+        description="True when that method was handed the true image Jacobian (an oracle, "
+        "not available to an uncalibrated controller)",
+    )
+    feedforward: bool = Field(
+        default=False, description="True when the command included the feed-forward term"
+    )
     n_samples: int = Field(default=0, description="Sample rows, one per control cycle [-]")
     features: list[str] = Field(
         default_factory=list, description="The run's features in order, 'u' | 'v' (m of them)"
@@ -196,8 +209,16 @@ def summarize(config: RunConfig, columns: Sequence[str], rows: np.ndarray) -> Ru
     s = SampleTable(columns, rows)
     features: list[str] = list(config.features)
     joints = list(config.active_joint_names)
+    method, oracle, ff = config.method, method_class(config.method).oracle, config.feedforward
     if s.n == 0:
-        return RunSummary(n_samples=0, features=features, joints=joints)
+        return RunSummary(
+            n_samples=0,
+            features=features,
+            joints=joints,
+            method=method,
+            oracle=oracle,
+            feedforward=ff,
+        )
     t = s["t_s"]
     e = np.abs(s.e_px())
     err = e.max(axis=1)
@@ -206,6 +227,9 @@ def summarize(config: RunConfig, columns: Sequence[str], rows: np.ndarray) -> Ru
     measured = {name: float(np.abs(np.diff(s.theta_deg(j))).sum()) for j, name in active}
     counts = _status_counts(s)
     return RunSummary(
+        method=method,
+        oracle=oracle,
+        feedforward=ff,
         n_samples=s.n,
         features=features,
         joints=joints,

@@ -70,6 +70,8 @@ class Snapshot:
         image: latest hand image (H, W, 3) uint8, or None.
         joint_ranges_deg: the Φ2 ranges in force [deg]; alpha: (α1 [-], α2 [deg²], α3 [-]);
         gain: K [-] (all three as changed live).
+        method: the control method that runs (docs/METHOD.md §Baselines; fixed for a run);
+        oracle: True when that method is handed the true Jacobian.
     """
 
     k: int
@@ -96,6 +98,8 @@ class Snapshot:
     tracked_points_px: np.ndarray | None = None
     truth_points_px: np.ndarray | None = None
     points: tuple[str, ...] = ()
+    method: str = "adaptive_wpinv"
+    oracle: bool = False
 
     @property
     def feature_axes(self) -> list[int]:

@@ -71,3 +71,27 @@ def test_serve_refuses_a_taken_port_and_names_it(tmp_path: Path) -> None:
             assert out.returncode == 2
             assert f"127.0.0.1:{port} is not free" in out.stderr
             assert ("live view" in out.stderr) == (flag == "--viser-port")
+
+
+def test_run_with_a_baseline_method_says_which_ran(tmp_path: Path) -> None:
+    out = pa10(
+        "run",
+        "--set",
+        "method=adaptive_gradient_projection",
+        "--set",
+        "k_H_deg2=2.5",
+        "--set",
+        "feature_source=projection",
+        "--set",
+        "duration_s=1",
+        "--quiet",
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    line = json.loads(out.stdout.strip().splitlines()[-1])
+    assert line["status"] == "finished" and line["method"] == "adaptive_gradient_projection"
+    assert line["oracle"] is False
+    bad = pa10("run", "--set", "method=nope", cwd=tmp_path)
+    assert bad.returncode != 0 and "method" in bad.stderr
+    helptext = pa10("run", "--help", cwd=tmp_path).stdout
+    assert "calibrated_ibvs" in helptext

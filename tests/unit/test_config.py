@@ -139,3 +139,10 @@ def test_method_and_its_parameters_are_validated_naming_the_field() -> None:
     with pytest.raises(ValidationError, match="strict_limits: only the adaptive_wpinv"):
         RunConfig(method="adaptive_pinv", strict_limits=True)
     assert preset("case3", {"method": "adaptive_wln"}).method == "adaptive_wln"
+
+
+def test_each_methods_settings_are_run_config_fields() -> None:
+    from core import method_class, method_names
+
+    for name in method_names():
+        assert set(method_class(name).settings) <= set(RunConfig.model_fields), name

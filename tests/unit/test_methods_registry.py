@@ -207,3 +207,9 @@ def test_settings_are_validated_by_the_method_naming_the_field() -> None:
         build("calibrated_ibvs", gain=0.0)
     with pytest.raises(ShapeError, match="joint_ranges_deg"):
         build("adaptive_pinv", joint_ranges_deg=[None])
+
+
+def test_each_methods_own_settings_are_method_settings_fields() -> None:
+    fields = set(MethodSettings.__dataclass_fields__)
+    for name in NAMES:
+        assert set(method_class(name).settings) <= fields, name
