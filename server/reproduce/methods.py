@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 
 from core import method_class, method_names
 from server.reproduce.claims import Claim
-from server.reproduce.metrics import Samples
+from server.sim.columns import SampleTable
 from server.sim.config import JOINT_NAMES, RunConfig, SineTarget, Target
 
 METHOD_J0S: tuple[tuple[float, float], ...] = ((-10.0, -1.0), (-1.0, -10.0))
@@ -78,9 +78,9 @@ def method_metrics(
     [-]), ``final_error_px`` (|e| of the last sample [px]), ``rms_error_px`` and
     ``max_error_px`` (RMS and largest |e| from ``rms_since_s`` on [px]).
     """
-    s = Samples(columns, rows)
-    out: dict[str, Any] = {"n_samples": int(s.rows.shape[0])}
-    if s.rows.shape[0] == 0:
+    s = SampleTable(columns, rows)
+    out: dict[str, Any] = {"n_samples": s.n}
+    if s.n == 0:
         return out
     T = config.control_period_s
     names = config.active_joint_names
