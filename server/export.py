@@ -27,12 +27,16 @@ from server.sim.columns import column_unit, column_units
 from server.sim.types import RunStatus
 
 __all__ = [
+    "COLUMN_CHUNK_VALUES",
     "CSV_CHUNK_ROWS",
     "FORMAT",
+    "ColumnSpool",
     "EventLike",
     "column_unit",
     "column_units",
     "iter_csv_chunks",
+    "iter_json_chunks",
+    "iter_npz_chunks",
     "run_meta",
     "to_csv_bytes",
     "to_json_bytes",
@@ -45,6 +49,8 @@ __all__ = [
 FORMAT = "pa10-servo.run.v1"
 #: Rows formatted per CSV chunk (bounds the memory of one chunk).
 CSV_CHUNK_ROWS = 4096
+#: Values of one column formatted or written per JSON/NPZ chunk (512 KiB of float64).
+COLUMN_CHUNK_VALUES = 65536
 _INTEGRAL = re.compile(r"\.0(?=[,\n])")
 
 
@@ -257,6 +263,176 @@ def to_npz_bytes(
             with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, values, allow_pickle=False)
     return buf.getvalue()
+
+
+class ColumnSpool:
+    """Row batches in, one column at a time out, through a temporary file.
+
+    JSON and NPZ hold the samples column by column while the store yields them row by
+    row: the spool writes each batch's columns to their places in a column-major
+    temporary file (``n_rows`` × C float64, deleted when closed), then reads a column
+    back in chunks. Memory: one batch plus one chunk, whatever the run's length.
+
+    Args:
+        n_rows: rows to keep (later ones are ignored: a running run's export is the
+            prefix it had when the export began).
+        n_columns: C.
+        directory: where the temporary file goes (default: the system's).
+
+    Raises:
+        ValueError: fewer than ``n_rows`` rows were added when a column is read.
+    """
+
+    def __init__(self, n_rows: int, n_columns: int, directory: Path | None = None) -> None:
+        self.n_rows, self.n_columns = int(n_rows), int(n_columns)
+        self._file = tempfile.TemporaryFile(dir=directory)  # noqa: SIM115 - see close()
+        self._filled = 0
+
+    def add(self, rows: np.ndarray) -> None:
+        """Append rows of shape (N, C) (beyond ``n_rows``: dropped)."""
+        arr = np.asarray(rows, dtype="<f8")
+        if arr.ndim != 2 or arr.shape[1] != self.n_columns:
+            raise ValueError(f"rows must have shape (N, {self.n_columns}); got {arr.shape}")
+        arr = arr[: max(0, self.n_rows - self._filled)]
+        if arr.shape[0] == 0:
+            return
+        fd = self._file.fileno()
+        for c in range(self.n_columns):
+            offset = (c * self.n_rows + self._filled) * 8
+            os.pwrite(fd, np.ascontiguousarray(arr[:, c]).tobytes(), offset)
+        self._filled += arr.shape[0]
+
+    def column(self, c: int, chunk: int = COLUMN_CHUNK_VALUES) -> Iterator[np.ndarray]:
+        """Column ``c`` in order, as float64 arrays of at most ``chunk`` values."""
+        if self._filled < self.n_rows:
+            raise ValueError(f"the spool holds {self._filled} of {self.n_rows} rows")
+        fd = self._file.fileno()
+        for start in range(0, self.n_rows, chunk):
+            n = min(chunk, self.n_rows - start)
+            data = os.pread(fd, n * 8, (c * self.n_rows + start) * 8)
+            yield np.frombuffer(data, dtype="<f8")
+
+    def close(self) -> None:
+        """Delete the temporary file."""
+        self._file.close()
+
+    def __enter__(self) -> ColumnSpool:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def _spooled(
+    columns: Sequence[str],
+    n_rows: int,
+    row_batches: Iterable[np.ndarray],
+    directory: Path | None,
+) -> ColumnSpool:
+    spool = ColumnSpool(n_rows, len(columns), directory)
+    try:
+        for batch in row_batches:
+            spool.add(_check_rows(columns, batch))
+            if spool._filled >= n_rows:
+                break
+    except BaseException:
+        spool.close()
+        raise
+    return spool
+
+
+def iter_json_chunks(
+    meta: Mapping[str, Any],
+    columns: Sequence[str],
+    n_rows: int,
+    row_batches: Iterable[np.ndarray],
+    *,
+    directory: Path | None = None,
+) -> Iterator[bytes]:
+    """Yield the document of :func:`to_json_bytes` as UTF-8 chunks, byte for byte the same.
+
+    The first ``n_rows`` rows of ``row_batches`` go through a :class:`ColumnSpool`
+    (in ``directory``), so memory stays at one batch and one chunk of one column.
+
+    Raises:
+        ValueError: a batch of the wrong width, or fewer than ``n_rows`` rows.
+    """
+    if "samples" in meta:
+        raise ValueError("meta must not contain the reserved key 'samples'")
+    head = _dumps(_document(meta, columns))
+    with _spooled(columns, n_rows, row_batches, directory) as spool:
+        yield head[:-1] + b',"samples":{'
+        for i, name in enumerate(columns):
+            parts = [b"," if i else b"", _dumps(name), b":["]
+            first = True
+            for chunk in spool.column(i):
+                text = _dumps(_column_values(chunk))[1:-1]
+                parts.append(text if first else b"," + text)
+                first = False
+            parts.append(b"]")
+            yield b"".join(parts)
+        yield b"}}"
+
+
+class _Sink:
+    """A write-only, unseekable file that collects what a ZipFile writes (for streaming)."""
+
+    def __init__(self) -> None:
+        self._parts: list[bytes] = []
+
+    def write(self, data: bytes) -> int:
+        self._parts.append(bytes(data))
+        return len(data)
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def take(self) -> bytes:
+        data, self._parts = b"".join(self._parts), []
+        return data
+
+
+def iter_npz_chunks(
+    meta: Mapping[str, Any],
+    columns: Sequence[str],
+    n_rows: int,
+    row_batches: Iterable[np.ndarray],
+    *,
+    compress: bool = True,
+    directory: Path | None = None,
+) -> Iterator[bytes]:
+    """Yield an archive with the contents of :func:`to_npz_bytes`, streamed.
+
+    The same members (one ``<column>.npy`` of shape (n_rows,) each, then
+    ``meta_json``), written by ``zipfile`` to an unseekable stream (sizes in data
+    descriptors, which ``np.load`` reads), through a :class:`ColumnSpool`.
+
+    Raises:
+        ValueError: a column named ``meta_json``, a batch of the wrong width, or fewer
+            than ``n_rows`` rows.
+    """
+    if "meta_json" in columns:
+        raise ValueError("a column must not be named 'meta_json'")
+    meta_json = np.array(_dumps(_document(meta, columns)).decode())
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    header = {"descr": "<f8", "fortran_order": False, "shape": (n_rows,)}
+    with _spooled(columns, n_rows, row_batches, directory) as spool:
+        sink = _Sink()
+        with zipfile.ZipFile(sink, "w", compression=method) as zf:
+            for i, name in enumerate(columns):
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array_header_1_0(f, header)
+                    for chunk in spool.column(i):
+                        f.write(chunk.tobytes())
+                        if len(sink._parts) > 16:
+                            yield sink.take()
+                yield sink.take()
+            with zf.open("meta_json.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, meta_json, allow_pickle=False)
+        yield sink.take()
 
 
 def _atomic_write(path: Path, chunks: Iterable[bytes]) -> None:

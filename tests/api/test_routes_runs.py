@@ -116,7 +116,7 @@ def test_json_and_npz_exports_carry_config_events_and_summary(client: TestClient
         np.testing.assert_array_equal(data["k"], np.arange(15))
         assert json.loads(str(data["meta_json"]))["id"] == run_id
     assert client.get(f"/api/runs/{run_id}/export", params={"format": "xml"}).status_code == 422
-    # JSON/NPZ are built in memory: only MAX_BUILT_EXPORTS at once, then 429 (CSV streams)
+    # JSON/NPZ keep a core busy: only MAX_BUILT_EXPORTS at once, then 429 (CSV still goes)
     from server.api.routes import runs as runs_route
 
     held = [runs_route._BUILT_EXPORTS.acquire(blocking=False) for _ in range(2)]

@@ -271,3 +271,52 @@ def test_run_meta_is_the_one_run_document() -> None:
     assert RunSummary.model_validate(doc["summary"]).motion_share == {"s2": None}
     with pytest.raises(ValueError):
         run_meta(config={}, status="paused", reason=None, summary=None, events=[])
+
+
+# --- JSON and NPZ as streams --------------------------------------------------------------
+def _run_like(n: int) -> tuple[list[str], np.ndarray, list[np.ndarray]]:
+    cols = ["k", "t_s", "x_1_px", "Jhat_1_2"]
+    rows = np.random.default_rng(3).normal(size=(n, len(cols)))
+    rows[:, 0] = np.arange(n)
+    if n > 7:
+        rows[7, 2] = np.nan
+        rows[3, 3] = np.inf
+    return cols, rows, [rows[i : i + 1000] for i in range(0, n, 1000)]
+
+
+@pytest.mark.parametrize("n", [0, 1, 2500, 70_000])
+def test_the_streamed_json_is_the_built_one_byte_for_byte(n: int, tmp_path: Path) -> None:
+    from server.export import iter_json_chunks, to_json_bytes
+
+    cols, rows, batches = _run_like(n)
+    meta = {"id": "r", "events": [{"t_s": 0.0, "kind": "set"}], "summary": {"x_px": 1.5}}
+    streamed = b"".join(iter_json_chunks(meta, cols, n, batches, directory=tmp_path))
+    assert streamed == to_json_bytes(meta, cols, rows)
+    assert list(tmp_path.iterdir()) == []  # the spool file is gone
+
+
+@pytest.mark.parametrize("n", [0, 2500, 70_000])
+def test_the_streamed_npz_holds_what_the_built_one_holds(n: int) -> None:
+    from server.export import iter_npz_chunks, to_npz_bytes
+
+    cols, rows, batches = _run_like(n)
+    meta = {"id": "r"}
+    streamed = b"".join(iter_npz_chunks(meta, cols, n, batches))
+    with (
+        np.load(io.BytesIO(streamed), allow_pickle=False) as got,
+        np.load(io.BytesIO(to_npz_bytes(meta, cols, rows)), allow_pickle=False) as want,
+    ):
+        assert got.files == want.files
+        for name in cols:
+            np.testing.assert_array_equal(got[name], want[name])
+        assert str(got["meta_json"]) == str(want["meta_json"])
+
+
+def test_a_stream_keeps_the_rows_present_when_it_began_and_refuses_missing_ones() -> None:
+    from server.export import iter_json_chunks, to_json_bytes
+
+    cols, rows, batches = _run_like(2500)
+    prefix = b"".join(iter_json_chunks({}, cols, 1200, batches))  # rows arrived later
+    assert prefix == to_json_bytes({}, cols, rows[:1200])
+    with pytest.raises(ValueError, match="holds 2500 of 3000 rows"):
+        b"".join(iter_json_chunks({}, cols, 3000, batches))

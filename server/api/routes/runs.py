@@ -35,10 +35,10 @@ from server.camera_image import camera_png
 from server.export import (
     column_units,
     iter_csv_chunks,
+    iter_json_chunks,
+    iter_npz_chunks,
     run_meta,
-    to_json_bytes,
     to_jsonable,
-    to_npz_bytes,
 )
 from server.manager import LimitExceeded, RunManager
 from server.sim.config import RunConfig, preset
@@ -64,7 +64,8 @@ _BODY: dict[int | str, dict[str, Any]] = {
 
 
 MAX_BUILT_EXPORTS = 2
-"""JSON/NPZ exports built at the same time (each holds a whole run in memory)."""
+"""JSON/NPZ exports streamed at the same time (each spools its run to a temporary file
+beside the database and formats it column by column: bounded memory, but CPU-bound)."""
 _BUILT_EXPORTS = threading.BoundedSemaphore(MAX_BUILT_EXPORTS)
 MAX_CSV_STREAMS = 4
 """CSV exports streamed at the same time (each holds a worker thread while it streams)."""
@@ -400,8 +401,9 @@ def export_run(
             raise
         chunks = _released(iter_csv_chunks(columns, batches), _CSV_STREAMS)
         return StreamingResponse(chunks, media_type=_EXPORT_TYPES["csv"], headers=headers)
-    # JSON and NPZ are built in memory (a 200,000-cycle run: ~100 MB while it is built):
-    # at most MAX_BUILT_EXPORTS at a time, so clients cannot exhaust the server's memory
+    # JSON and NPZ are streamed too: the rows present now go through a column-major
+    # temporary file beside the database (memory: a batch and a chunk, whatever the run's
+    # length); at most MAX_BUILT_EXPORTS at a time, as each one keeps a core busy
     if not _BUILT_EXPORTS.acquire(blocking=False):
         raise HTTPException(
             status.HTTP_429_TOO_MANY_REQUESTS,
@@ -409,16 +411,16 @@ def export_run(
             headers={"Retry-After": "2"},
         )
     try:
-        _, rows = store.samples(run_id)
         meta = _meta(store, rec)
-        data = (
-            to_json_bytes(meta, columns, rows)
-            if format == "json"
-            else to_npz_bytes(meta, columns, rows)
-        )
-    finally:
+        batches = store.iter_sample_batches(run_id)
+        write = iter_json_chunks if format == "json" else iter_npz_chunks
+        chunks = write(meta, columns, rec.n_samples, batches, directory=store.path.parent)
+    except BaseException:
         _BUILT_EXPORTS.release()
-    return Response(data, media_type=_EXPORT_TYPES[format], headers=headers)
+        raise
+    return StreamingResponse(
+        _released(chunks, _BUILT_EXPORTS), media_type=_EXPORT_TYPES[format], headers=headers
+    )
 
 
 @router.delete(
