@@ -466,5 +466,5 @@ def camera(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Response:
             else "no image yet: the run is starting"
         )
         raise HTTPException(status.HTTP_409_CONFLICT, detail=f"run {run_id}: {why}")
-    png = camera_png(snap, config.features)
+    png = camera_png(snap, snap.features)
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
