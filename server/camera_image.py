@@ -40,8 +40,8 @@ LEGEND_SCALE = 0.38
 
 
 def feature_axes(features: Sequence[str]) -> list[int]:
-    """Image axes of the features: 0 for ``u`` (column), 1 for ``v`` (row)."""
-    return [0 if f == "u" else 1 for f in features]
+    """Image axes of the features: 0 for ``u``/``<point>.u`` (column), 1 for ``v`` (row)."""
+    return [0 if f.rpartition(".")[2] == "u" else 1 for f in features]
 
 
 def desired_point_px(

@@ -76,7 +76,8 @@ class RunSummary(BaseModel):
         default=None, description="Largest |e| over the features at the last sample [px]"
     )
     final_abs_error_px: dict[str, float] = Field(
-        default_factory=dict, description="|e| at the last sample per feature, keyed 'u'/'v' [px]"
+        default_factory=dict,
+        description="|e| at the last sample per feature, keyed by its name [px]",
     )
     settle_time_s: float | None = Field(
         default=None,

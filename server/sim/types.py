@@ -58,7 +58,8 @@ class Snapshot:
 
     Attributes:
         k: cycle index [-]; t_s: simulated time [s].
-        features: the run's features in order, e.g. ``("v",)`` or ``("u", "v")`` (m of them).
+        features: the run's features in order, e.g. ``("v",)``, ``("u", "v")`` or
+            ``("c0.u", "c0.v")`` (m of them).
         active_joints: the active joints, 1-based PA10 numbers (n of them).
         theta_deg: all 7 joint angles [deg]; tau_Nm: all 7 torques [N·m].
         qpos: MuJoCo qpos (for drawing the arm); x_px, xd_px, e_px: features (m,) [px].
@@ -103,8 +104,12 @@ class Snapshot:
 
     @property
     def feature_axes(self) -> list[int]:
-        """Image axis of each feature: 0 for ``u`` (column), 1 for ``v`` (row)."""
-        return [0 if f == "u" else 1 for f in self.features]
+        """Image axis of each feature: 0 for ``u`` (column), 1 for ``v`` (row).
+
+        ``"u"``/``"v"`` are the marker centre's, ``"c0.u"`` a marker point's (see
+        :func:`server.sim.config.parse_feature`).
+        """
+        return [0 if f.rpartition(".")[2] == "u" else 1 for f in self.features]
 
 
 EventKind = Literal["set", "stop", "pause", "resume", "rejected"]

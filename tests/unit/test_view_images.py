@@ -90,3 +90,9 @@ def test_caption_and_legend_are_ascii() -> None:
     assert legend_items([0, 1]) == ["tracked", "desired", "error"]
     for text in (caption(two), *legend_items([0])):
         assert text.isascii()
+
+
+def test_marker_point_features_keep_their_axes() -> None:
+    s = snap(features=("c0.u", "c0.v", "v"))
+    assert s.feature_axes == [0, 1, 1]
+    assert feature_axes(["c2.u", "u", "center.v"]) == [0, 0, 1]
