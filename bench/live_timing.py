@@ -108,6 +108,7 @@ def machine() -> dict[str, Any]:
         "cpus": os.cpu_count(),
         "cpu_model": model,
         "mujoco_gl": os.environ.get("MUJOCO_GL"),
+        "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],
     }
 
 

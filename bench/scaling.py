@@ -1,24 +1,29 @@
 """Parallel ``fast`` runs on the run manager: prints JSON lines (a benchmark, not a test).
 
-For each N (default 1, 2, 4) starts a real ``pa10-servo serve`` subprocess
+For each N (default 1, 2) starts a real ``pa10-servo serve`` subprocess
 (no view) with ``PA10_SERVO_MAX_PARALLEL=N``, submits N identical ``fast`` CASE 3
 runs of ``--cycles`` control cycles each at once, and reads the runs' stored
 start and end times. Figures per N and feature source: wall time (first start
 to last end), aggregate cycles per second, mean cycles per second of one run,
 and the speed-up of the aggregate over N = 1.
 
-Usage: ``python bench/scaling.py [--cycles 600] [--n 1 2 4] [--source vision projection]``.
+Each run executes in a worker process of the server's warm pool (``max_parallel + 1``
+workers), so N runs use N processes.
+
+Usage: ``python bench/scaling.py [--cycles 600] [--n 1 2] [--source vision projection]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from datetime import datetime
+from pathlib import Path
 from typing import Any
 
 import httpx
-from live_timing import ENDED, ServerProcess, emit, machine, temp_data_dir
+from live_timing import ENDED, ServerProcess, cpu_seconds, emit, machine, temp_data_dir
 
 from server.sim.types import RunStatus
 
@@ -26,6 +31,20 @@ from server.sim.types import RunStatus
 def parse_time(stamp: str) -> float:
     """Seconds since the epoch of a store time stamp (``...T12:00:00.000000Z``)."""
     return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
+
+
+def tree_cpu_seconds(pid: int) -> float:
+    """CPU time [s] used so far by a process and all its descendants (its workers)."""
+    total, todo = 0.0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            total += cpu_seconds(p)
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+    return total
 
 
 def measure(n: int, source: str, cycles: int) -> dict[str, Any]:
@@ -42,6 +61,7 @@ def measure(n: int, source: str, cycles: int) -> dict[str, Any]:
         overrides = {"pace": "fast", "feature_source": source, "duration_s": cycles * 0.034}
         body = {"preset": "case3", "overrides": overrides}
         ids = []
+        cpu0, t0 = tree_cpu_seconds(srv.pid), time.monotonic()
         for _ in range(n):
             r = client.post("/api/runs", json=body)
             r.raise_for_status()
@@ -57,6 +77,7 @@ def measure(n: int, source: str, cycles: int) -> dict[str, Any]:
                 time.sleep(0.1)
             else:
                 raise RuntimeError(f"run {run_id} did not end")
+        cpu1, t1 = tree_cpu_seconds(srv.pid), time.monotonic()
     bad = [r["status"] for r in runs if r["status"] != RunStatus.FINISHED]
     if bad:
         raise RuntimeError(f"runs did not finish: {bad}")
@@ -73,6 +94,11 @@ def measure(n: int, source: str, cycles: int) -> dict[str, Any]:
         "aggregate_cycles_per_s": total / (end - start),
         "mean_run_cycles_per_s": sum(per_run) / len(per_run),
         "aggregate_realtime_factor": total * 0.034 / (end - start),
+        # CPU of the server and its workers over the measurement (polling included): cores
+        # actually obtained, and work per CPU second (flat in N when nothing serialises)
+        "server_tree_cores": (cpu1 - cpu0) / (t1 - t0),
+        "cycles_per_cpu_s": total / (cpu1 - cpu0) if cpu1 > cpu0 else None,
+        "load_average_1min": os.getloadavg()[0],
     }
 
 
@@ -80,7 +106,7 @@ def main() -> None:
     """Parse the options, measure every N, print."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--cycles", type=int, default=600, help="control cycles per run")
-    parser.add_argument("--n", type=int, nargs="+", default=[1, 2, 4], help="parallel runs")
+    parser.add_argument("--n", type=int, nargs="+", default=[1, 2], help="parallel runs")
     parser.add_argument(
         "--source", nargs="+", default=["vision", "projection"], choices=["vision", "projection"]
     )
