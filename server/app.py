@@ -18,7 +18,7 @@ from server.api.errors import install_error_handlers
 from server.api.figure_service import FigureService
 from server.api.guard import RequestGuard
 from server.api.limits import BodySizeLimit
-from server.api.routes import figures, health, methods, presets, runs
+from server.api.routes import configs, figures, health, methods, presets, runs
 from server.hosts import HostAllowList
 from server.manager import RunManager
 from server.settings import Settings
@@ -115,7 +115,7 @@ def create_app(
     install_error_handlers(app)
     reads = [Depends(require_read_token)]  # a no-op unless settings.read_token
     app.include_router(health.router, prefix="/api")
-    for router in (presets.router, methods.router, runs.router):
+    for router in (presets.router, configs.router, methods.router, runs.router):
         app.include_router(router, prefix="/api", dependencies=reads)
     app.include_router(figures.router, dependencies=reads)  # its paths start with /api
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_request_bytes)

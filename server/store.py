@@ -26,7 +26,7 @@ from server.sim.types import ACTIVE_STATUSES, TERMINAL_STATUSES, RunStatus
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 RESERVE_DISK_SHARE = 0.1
 """Largest share of the data disk's size the reserve takes (a small disk gets less) [-]."""
 INTERRUPTED_REASON = "server stopped before the run ended"
@@ -55,6 +55,10 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
             run_id TEXT NOT NULL REFERENCES runs (id) ON DELETE CASCADE,
             seq INTEGER NOT NULL, t_s REAL, wall_time TEXT NOT NULL, kind TEXT NOT NULL,
             payload_json TEXT NOT NULL, PRIMARY KEY (run_id, seq)) WITHOUT ROWID""",
+    ),
+    2: (
+        """CREATE TABLE presets (name TEXT PRIMARY KEY, description TEXT NOT NULL,
+            config_json TEXT NOT NULL, created_at TEXT NOT NULL) WITHOUT ROWID""",
     ),
 }
 
@@ -113,6 +117,20 @@ class EventRecord:
     wall_time: str  #: wall-clock time of the append (ISO-8601 UTC, as RunRecord)
     kind: str  #: short event kind, e.g. "target_changed"
     payload: dict[str, Any]  #: event data
+
+
+@dataclass(frozen=True)
+class PresetRecord:
+    """A run configuration saved under a name (by a user; the built-in cases live in code)."""
+
+    name: str  #: unique name
+    description: str  #: what it is for (free text)
+    config: dict[str, Any]  #: the full run configuration, as saved
+    created_at: str  #: when it was saved (ISO-8601 UTC, as RunRecord)
+
+
+class PresetExists(ValueError):  # noqa: N818 - reads as the condition it reports
+    """A preset with that name is already saved."""
 
 
 def new_run_id() -> str:
@@ -652,3 +670,48 @@ class RunStore:
             (run_id,),
         )
         return [EventRecord(r[0], r[1], r[2], r[3], r[4], json.loads(r[5])) for r in rows]
+
+    # --- saved presets -------------------------------------------------------------
+    def save_preset(self, name: str, description: str, config: Mapping[str, Any]) -> PresetRecord:
+        """Save a configuration under a new name.
+
+        Raises:
+            PresetExists: a preset with this name is saved already (nothing is written).
+            StoreFullError: the database or disk is full.
+        """
+        now = utc_now()
+        with self._write(f"saving preset {name!r}") as conn:
+            try:
+                conn.execute(
+                    "INSERT INTO presets (name, description, config_json, created_at)"
+                    " VALUES (?, ?, ?, ?)",
+                    (name, description, _dumps(dict(config)), now),
+                )
+            except sqlite3.IntegrityError as exc:
+                raise PresetExists(f"a preset named {name!r} is saved already") from exc
+        return PresetRecord(name, description, dict(config), now)
+
+    def list_presets(self) -> list[PresetRecord]:
+        """The saved presets, oldest first."""
+        rows = self._conn().execute(
+            "SELECT name, description, config_json, created_at FROM presets"
+            " ORDER BY created_at, name"
+        )
+        return [PresetRecord(r[0], r[1], json.loads(r[2]), r[3]) for r in rows]
+
+    def get_preset(self, name: str) -> PresetRecord | None:
+        """A saved preset by name, or None."""
+        r = (
+            self._conn()
+            .execute(
+                "SELECT name, description, config_json, created_at FROM presets WHERE name = ?",
+                (name,),
+            )
+            .fetchone()
+        )
+        return None if r is None else PresetRecord(r[0], r[1], json.loads(r[2]), r[3])
+
+    def delete_preset(self, name: str) -> bool:
+        """Delete a saved preset; False if there was none of that name."""
+        with self._write(f"deleting preset {name!r}", privileged=True) as conn:
+            return conn.execute("DELETE FROM presets WHERE name = ?", (name,)).rowcount > 0

@@ -30,11 +30,7 @@ const state = {
   lastFigureAt: 0,      // when the detail figures were last requested [ms]
   wasActive: false,     // the detail run was queued/running at the previous refresh
   copied: { id: null, until: 0 }, // run id copied last, for the button's feedback
-  // bounds of the start form's number fields (RunConfig's; refined from /openapi.json)
-  bounds: {
-    gain: { min: 0, minExclusive: true, max: 2, maxExclusive: false },
-    duration_s: { min: 0, minExclusive: true, max: 3600, maxExclusive: false },
-  },
+  form: { ui: null, loaded: false }, // the start form (web/form.js), built from the API's schema
 };
 
 const $ = (id) => document.getElementById(id);
@@ -59,7 +55,7 @@ function el(tag, attrs = {}, ...children) {
 // ---------------------------------------------------------------- REST client
 
 class ApiError extends Error {
-  constructor(status, message) { super(message); this.status = status; }
+  constructor(status, message, detail = null) { super(message); this.status = status; this.detail = detail; }
 }
 
 const LOC_CONTAINERS = new Set(["body", "overrides", "config", "query", "path"]);
@@ -119,7 +115,7 @@ async function api(method, path, body) {
   try { data = text ? JSON.parse(text) : null; } catch { data = text; }
   if (!resp.ok) {
     if (resp.status === 401 || resp.status === 403) askToken();
-    throw new ApiError(resp.status, errorText(resp.status, data));
+    throw new ApiError(resp.status, errorText(resp.status, data), data && data.detail !== undefined ? data.detail : null);
   }
   return data;
 }
@@ -348,93 +344,66 @@ function setLiveLink(h) {
   $("token-button").classList.toggle("hidden", !h.auth_required && !localStorage.getItem(TOKEN_KEY));
 }
 
-async function loadPresets() {
+const CUSTOM = ""; // the preset menu's entry for settings that came from a run, not a preset
+
+async function loadPresets(select = null) {
   const data = await api("GET", "/api/presets");
-  const list = Array.isArray(data) ? data : (data.presets || Object.entries(data).map(([name, p]) => ({ name, ...p })));
-  const select = $("f-preset");
-  select.replaceChildren();
+  const list = Array.isArray(data) ? data : (data.presets || []);
+  state.presets = {};
+  const menu = $("f-preset");
+  const previous = menu.value;
+  const builtin = el("optgroup", { label: "built in (the paper's cases)" });
+  const saved = el("optgroup", { label: "saved" });
   for (const p of list) {
     state.presets[p.name] = p;
-    select.append(el("option", { value: p.name }, p.name));
+    const text = p.builtin === false ? `${p.name}${p.problem ? " (no longer valid)" : ""}` : p.name;
+    (p.builtin === false ? saved : builtin).append(el("option", { value: p.name }, text));
   }
-  if (state.presets.case3) select.value = "case3";
-  fillForm();
+  menu.replaceChildren(builtin, ...(saved.children.length ? [saved] : []),
+    el("option", { value: CUSTOM, hidden: true }, "custom (from a run)"));
+  const want = select ?? (previous && state.presets[previous] ? previous : (state.presets.case3 ? "case3" : list[0] && list[0].name));
+  menu.value = want || CUSTOM;
+  if (select !== null || !state.form.loaded) loadPreset(menu.value);
+  else showPresetInfo();
 }
 
-function fillForm() {
+/** The preset menu's description line and the Delete button (saved presets only). */
+function showPresetInfo() {
   const p = state.presets[$("f-preset").value];
-  if (!p) return;
-  const cfg = p.config || {};
-  $("preset-desc").textContent = p.description || "";
-  $("f-gain").value = cfg.gain;
-  const alpha = cfg.alpha || [0, 0, 0];
-  $("f-a1").value = alpha[0]; $("f-a2").value = alpha[1]; $("f-a3").value = alpha[2];
-  $("f-source").value = cfg.feature_source || "vision";
-  $("f-pace").value = "realtime";
-  $("f-duration").value = cfg.duration_s;
-  checkForm();
+  $("preset-desc").textContent = p ? (p.description || (p.builtin === false ? `saved ${fmtTime(p.created_at)}` : "")) : "settings taken from a run (no preset)";
+  $("preset-delete").classList.toggle("hidden", !p || p.builtin !== false);
 }
 
-// ---------------------------------------------------------------- start form checks
-
-const FORM_FIELDS = [ // input id, name in messages, bounds key (else: ≥ 0)
-  ["f-gain", "gain", "gain"],
-  ["f-a1", "α1", null], ["f-a2", "α2", null], ["f-a3", "α3", null],
-  ["f-duration", "duration_s", "duration_s"],
-];
-
-/** Bounds of a number property of the RunConfig JSON schema (/openapi.json), or null. */
-function schemaBounds(prop) {
-  if (!prop || typeof prop !== "object") return null;
-  const b = {};
-  if (typeof prop.exclusiveMinimum === "number") Object.assign(b, { min: prop.exclusiveMinimum, minExclusive: true });
-  else if (typeof prop.minimum === "number") Object.assign(b, { min: prop.minimum, minExclusive: false });
-  if (typeof prop.exclusiveMaximum === "number") Object.assign(b, { max: prop.exclusiveMaximum, maxExclusive: true });
-  else if (typeof prop.maximum === "number") Object.assign(b, { max: prop.maximum, maxExclusive: false });
-  return Object.keys(b).length ? b : null;
+/** Put a preset's settings into the form (a built-in case starts in real time, to watch it). */
+function loadPreset(name) {
+  const p = state.presets[name];
+  showPresetInfo();
+  if (!p || !state.form.ui) return;
+  const config = JSON.parse(JSON.stringify(p.config || {}));
+  if (p.builtin !== false) config.pace = "realtime";
+  state.form.ui.load(config);
+  state.form.loaded = true;
 }
 
-/** Take the form's bounds from the server's schema, so the form checks what the server checks. */
-async function loadBounds() {
-  try {
-    const doc = await api("GET", "/openapi.json");
-    const props = doc.components.schemas.RunConfig.properties;
-    for (const key of Object.keys(state.bounds)) {
-      const b = schemaBounds(props[key]);
-      if (b) state.bounds[key] = { ...state.bounds[key], ...b };
-    }
-  } catch { /* keep the built-in bounds */ }
-  const g = state.bounds.gain;
-  if (g.max !== undefined) $("f-gain").max = String(g.max);
-  $("f-gain").closest("label").title = `Gain K of the control law u = −J# K e (eq. 7): ${boundsText(g)}`;
-  checkForm();
+/** Load the API's schema and build the start form from RunConfig. */
+async function buildForm() {
+  const doc = await api("GET", "/openapi.json");
+  state.form.ui = new ConfigForm($("config-form"), doc, {
+    check: async (config) => {
+      try {
+        await api("POST", "/api/configs/validate", { config });
+        return [];
+      } catch (err) {
+        if (err.status === 422 && Array.isArray(err.detail)) return err.detail;
+        throw err;
+      }
+    },
+  });
 }
 
-function boundsText(b) {
-  const lo = b.min === undefined ? "" : `${b.minExclusive ? ">" : "≥"} ${b.min}`;
-  const hi = b.max === undefined ? "" : `${b.maxExclusive ? "<" : "≤"} ${b.max}`;
-  return [lo, hi].filter(Boolean).join(" and ");
-}
-
-/** What is wrong with a number field's value ("" if nothing), e.g. "must be > 0". */
-function fieldProblem(value, b) {
-  if (String(value).trim() === "" || !Number.isFinite(Number(value))) return "must be a number";
-  const v = Number(value);
-  if (b.min !== undefined && (b.minExclusive ? v <= b.min : v < b.min)) return `must be ${b.minExclusive ? ">" : "≥"} ${b.min}`;
-  if (b.max !== undefined && (b.maxExclusive ? v >= b.max : v > b.max)) return `must be ${b.maxExclusive ? "<" : "≤"} ${b.max}`;
-  return "";
-}
-
-/** Mark the invalid fields (the browser then refuses to submit); return their messages. */
-function checkForm() {
-  const problems = [];
-  for (const [id, name, key] of FORM_FIELDS) {
-    const input = $(id);
-    const problem = fieldProblem(input.value, key ? state.bounds[key] : { min: 0, minExclusive: false });
-    input.setCustomValidity(problem ? `${name}: ${problem}` : "");
-    if (problem) problems.push(`${name}: ${problem}`);
-  }
-  return problems;
+/** The body of POST /api/runs for the form: its preset (if one is chosen) and every field. */
+function runBody(config, presetName) {
+  return presetName && state.presets[presetName] ? { preset: presetName, overrides: config } : { config };
 }
 
 /** The start message: ok (with the new run), bad, or progress; a failure drops the old run id. */
@@ -452,26 +421,85 @@ function startMessage(kind, text, runId = null) {
 
 async function startRun(event) {
   event.preventDefault();
+  const form = state.form.ui;
+  if (!form) { startMessage("bad", "not started: the form is not ready (no schema)"); return; }
   const button = $("start-button");
-  const problems = checkForm();
-  if (problems.length) { startMessage("bad", `not started: ${problems.join("; ")}`); return; }
-  const overrides = {
-    gain: Number($("f-gain").value),
-    alpha: [Number($("f-a1").value), Number($("f-a2").value), Number($("f-a3").value)],
-    feature_source: $("f-source").value,
-    pace: $("f-pace").value,
-    duration_s: Number($("f-duration").value),
-  };
   button.disabled = true;
-  startMessage("", "starting…");
+  startMessage("", "checking…");
   try {
-    const run = await api("POST", "/api/runs", { preset: $("f-preset").value, overrides });
+    await form.check();
+    const problems = form.problems();
+    if (problems.length) { startMessage("bad", `not started: ${problems.join("; ")}`); return; }
+    startMessage("", "starting…");
+    const run = await api("POST", "/api/runs", runBody(form.value, $("f-preset").value));
     startMessage("ok", `(${run.status})`, run.id);
     await refreshRuns();
   } catch (err) {
     startMessage("bad", err.status === 429 ? `queue full: ${err.message}` : `not started: ${err.message}`);
   } finally {
     button.disabled = false;
+  }
+}
+
+/** Save the form as a named preset (in the server's database), then select it. */
+async function savePreset() {
+  const form = state.form.ui;
+  const msg = $("preset-msg");
+  const name = $("preset-name").value.trim();
+  msg.className = "msg";
+  if (!form || !name) { msg.className = "msg bad"; msg.textContent = "give the preset a name"; return; }
+  try {
+    await api("POST", "/api/presets", { name, description: $("preset-description").value.trim(), config: form.value });
+    await loadPresets(name);
+    msg.className = "msg ok";
+    msg.textContent = `saved as “${name}”`;
+  } catch (err) {
+    msg.className = "msg bad";
+    msg.textContent = `not saved: ${err.message}`;
+  }
+}
+
+async function deletePreset() {
+  const name = $("f-preset").value;
+  const p = state.presets[name];
+  if (!p || p.builtin !== false || !confirm(`Delete the saved preset “${name}”?`)) return;
+  try {
+    await api("DELETE", `/api/presets/${encodeURIComponent(name)}`);
+    await loadPresets(state.presets.case3 ? "case3" : null);
+    $("preset-msg").className = "msg ok";
+    $("preset-msg").textContent = `deleted “${name}”`;
+  } catch (err) {
+    $("preset-msg").className = "msg bad";
+    $("preset-msg").textContent = `not deleted: ${err.message}`;
+  }
+}
+
+/** The settings a run started with, into the form (its preset selected if it still exists). */
+function editFromRun(run) {
+  if (!state.form.ui || !run || !run.config) return;
+  const menu = $("f-preset");
+  menu.value = run.preset && state.presets[run.preset] ? run.preset : CUSTOM;
+  showPresetInfo();
+  state.form.ui.load(run.config);
+  startMessage("", `settings of run ${shortId(run.id)} loaded: change them, then press Start`);
+  $("start-card").scrollIntoView({ behavior: "smooth", block: "start" });
+}
+
+/** Start a new run with exactly the settings a run started with. */
+async function startAgain(run) {
+  const msg = $("d-again-msg");
+  msg.className = "msg";
+  msg.textContent = "starting…";
+  try {
+    const body = run.preset && state.presets[run.preset] ? { preset: run.preset, overrides: run.config } : { config: run.config };
+    const created = await api("POST", "/api/runs", body);
+    msg.className = "msg ok";
+    msg.replaceChildren("started run ", el("a", { href: `#run=${created.id}`, title: created.id }, el("code", {}, shortId(created.id))));
+    msg.dataset.runId = created.id;
+    await refreshRuns();
+  } catch (err) {
+    msg.className = "msg bad";
+    msg.textContent = `not started: ${err.message}`;
   }
 }
 
@@ -697,6 +725,7 @@ function openDetail(id) {
   $("d-copy").classList.add("hidden");
   $("d-exports").replaceChildren();
   $("d-stop").classList.add("hidden");
+  $("d-again-msg").textContent = "";
   for (const kind of KINDS) $(`d-fig-${kind}`).removeAttribute("src");
   $("d-fig-time").textContent = "";
   state.figureId = null;
@@ -775,6 +804,8 @@ async function refreshDetail() {
   ].filter(Boolean).join(" · ");
   $("d-exports").replaceChildren(exportLinks(run.id));
   $("d-stop").classList.toggle("hidden", !active);
+  $("d-again").onclick = () => startAgain(run);
+  $("d-edit").onclick = () => editFromRun(run);
   $("d-stop").onclick = () => stopRun(run.id);
   const ranges = Object.entries(cfg.joint_ranges_deg || {})
     .map(([j, [lo, hi]]) => `${j.toUpperCase()} ${num(lo)}–${num(hi)}`).join(", ") || "none";
@@ -883,12 +914,9 @@ function route() {
 
 function init() {
   $("start-form").addEventListener("submit", startRun);
-  // the browser refuses to submit invalid fields: say why in the form's message too
-  $("start-form").addEventListener("invalid", () => {
-    startMessage("bad", `not started: ${checkForm().join("; ")}`);
-  }, true);
-  $("start-form").addEventListener("input", () => { checkForm(); });
-  $("f-preset").addEventListener("change", fillForm);
+  $("f-preset").addEventListener("change", () => loadPreset($("f-preset").value));
+  $("preset-save").addEventListener("click", savePreset);
+  $("preset-delete").addEventListener("click", deletePreset);
   $("status-filter").addEventListener("change", refreshRuns);
   $("compare-button").addEventListener("click", () => {
     const ids = state.order.filter((id) => state.selected.has(id)).reverse(); // oldest first
@@ -899,8 +927,10 @@ function init() {
   $("token-button").addEventListener("click", askToken);
   window.addEventListener("hashchange", route);
   setInterval(loadHealth, 15000);
-  loadPresets().catch((err) => startMessage("bad", `presets unavailable: ${err.message}`));
-  loadBounds();
+  buildForm()
+    .catch((err) => startMessage("bad", `the start form needs the API schema: ${err.message}`))
+    .then(() => loadPresets())
+    .catch((err) => startMessage("bad", `presets unavailable: ${err.message}`));
   loadHealth().then(refreshRuns).then(route); // the statuses first: they tell active runs
 }
 

@@ -105,9 +105,9 @@ def _start(page: Any, *, preset_name: str, source: str, pace: str, duration_s: f
     """Fill the start form, submit it, return the new run's id."""
     page.wait_for_selector(f"#f-preset option[value={preset_name}]", state="attached")
     page.select_option("#f-preset", preset_name)
-    page.select_option("#f-source", source)
+    page.select_option("#f-feature_source", source)
     page.select_option("#f-pace", pace)
-    page.fill("#f-duration", str(duration_s))
+    page.fill("#f-duration_s", str(duration_s))
     previous = page.get_attribute("#start-msg", "data-run-id")
     page.click("#start-button")
     page.wait_for_function(
@@ -235,7 +235,13 @@ def test_narrow_viewport_and_form_checks(page: Any, base_url: str) -> None:
         page.goto(base_url)
         page.wait_for_selector("#runs-body tr")
         assert page.evaluate("document.documentElement.scrollWidth") <= 800
-        for selector in ("#f-pace", "#f-source", "#f-a3", "#status-filter", "#compare-button"):
+        for selector in (
+            "#f-pace",
+            "#f-feature_source",
+            "#f-alpha-2",
+            "#status-filter",
+            "#compare-button",
+        ):
             assert _inside(page, selector, 800), f"{selector} is outside the 800 px viewport"
         header = page.locator("header.top").bounding_box()
         assert header is not None and header["width"] >= 799

@@ -440,3 +440,39 @@ def test_full_disk_raises_store_full_and_rolls_back(store: RunStore) -> None:
     store.append_samples(run_id, 100, _rows(5000, k0=100))  # usable again once space is back
     run = store.get_run(run_id)
     assert run is not None and run.n_samples == 5100
+
+
+def test_presets_are_saved_listed_refused_twice_and_deleted(store: RunStore) -> None:
+    from server.store import PresetExists
+
+    first = store.save_preset("a", "first", {"gain": 0.1})
+    store.save_preset("b", "", {"gain": 0.2, "alpha": (0.0, 1.0, 0.0)})
+    assert [p.name for p in store.list_presets()] == ["a", "b"]
+    assert store.get_preset("b") is not None and store.get_preset("b").config["alpha"] == [0, 1, 0]
+    assert store.get_preset("a") == first
+    with pytest.raises(PresetExists, match="'a'"):
+        store.save_preset("a", "again", {})
+    assert store.get_preset("a").description == "first"  # unchanged
+    assert store.delete_preset("a") and not store.delete_preset("a")
+    assert store.get_preset("a") is None and [p.name for p in store.list_presets()] == ["b"]
+
+
+def test_a_version_1_database_gains_the_presets_table_and_keeps_its_runs(tmp_path: Path) -> None:
+    from server.store import MIGRATIONS
+
+    path = tmp_path / "old.db"
+    with sqlite3.connect(path) as conn:  # a database written before presets existed
+        for statement in MIGRATIONS[1]:
+            conn.execute(statement)
+        conn.execute(
+            "INSERT INTO runs (id, status, config_json, created_at) VALUES (?, ?, ?, ?)",
+            ("0" * 32, "finished", "{}", "2025-01-01T00:00:00.000000Z"),
+        )
+        conn.execute("PRAGMA user_version = 1")
+    with RunStore(path) as s:
+        assert [r.id for r in s.list_runs()] == ["0" * 32]
+        assert s.list_presets() == []
+        s.save_preset("kept", "", {"gain": 0.3})
+    with RunStore(path) as s:
+        assert s.get_preset("kept") is not None
+        assert s._conn().execute("PRAGMA user_version").fetchone() == (SCHEMA_VERSION,)

@@ -16,6 +16,7 @@ from pydantic import ValidationError
 from server.api.deps import ManagerDep, Mutating, RunId, StoreDep
 from server.api.errors import unprocessable
 from server.api.routes.figures import FiguresDep
+from server.api.routes.presets import resolve_config
 from server.api.schemas import (
     ErrorOut,
     EventOut,
@@ -41,7 +42,7 @@ from server.export import (
     to_jsonable,
 )
 from server.manager import LimitExceeded, RunManager
-from server.sim.config import RunConfig, preset
+from server.sim.config import RunConfig
 from server.sim.live import LIVE_FIELDS
 from server.sim.summary import RunSummary
 from server.sim.types import RunStatus
@@ -166,15 +167,7 @@ def create_run(body: RunCreate, manager: ManagerDep, store: StoreDep, response: 
     One ``realtime`` run runs at a time, plus up to ``max_parallel`` ``fast``
     runs (GET /api/health shows the limits).
     """
-    prefix = ["body", "config"]
-    if body.config is not None:
-        config: RunConfig = body.config
-    else:
-        prefix = ["body", "overrides"]
-        try:
-            config = preset(body.preset or "", body.overrides)
-        except ValidationError as exc:
-            unprocessable(exc, prefix)
+    config, prefix = resolve_config(body, store)
     try:
         run_id = manager.submit(config, preset=body.preset)
     except LimitExceeded as exc:
