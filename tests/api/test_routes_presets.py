@@ -62,7 +62,7 @@ def test_a_saved_preset_is_listed_started_from_and_survives_a_restart(tmp_path: 
         assert detail["config"]["duration_s"] == 0.5  # the override wins
     with _client(tmp_path) as client:  # a new server on the same data directory
         names = [p["name"] for p in client.get("/api/presets").json()]
-        assert names == ["case1", "case2", "case3", "my J0"]
+        assert names == [*PRESETS, "my J0"]
         saved = client.get("/api/presets/my J0").json()
         assert saved["config"] == _mine() and saved["description"] == "d"
 
