@@ -148,6 +148,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         quick=args.quick,
         workers=args.workers,
         quiet=args.quiet,
+        methods=not args.no_methods,
     )
     for c in result.claims:
         print(f"{c.verdict}  {c.id}: {c.measured}  [{c.threshold}]")
@@ -169,6 +170,12 @@ def _add_reproduce_parser(sub: Any) -> None:
     rep.add_argument("--quick", action="store_true", help="short schedule (a few seconds)")
     rep.add_argument("--workers", type=int, default=1, help="runs at the same time (default 1)")
     rep.add_argument("--quiet", action="store_true", help="no progress bars")
+    rep.add_argument(
+        "--no-methods",
+        action="store_true",
+        help="skip the methods section (every control method on CASE 3's schedule, a sine "
+        "target with and without feed-forward; docs/METHOD.md §Baselines)",
+    )
     rep.set_defaults(func=cmd_reproduce)
 
 

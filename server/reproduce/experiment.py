@@ -47,17 +47,23 @@ class RunSpec:
         case: preset name (``case1`` … ``case3``).
         J0: Ĵ(0) (S2, W1) [px/deg].
         config: the validated run configuration.
+        section: ``paper`` (the paper's cases), ``methods`` (CASE 3's schedule with each
+            control method) or ``sine`` (a moving target, with and without feed-forward).
+        title: the label's head instead of the case's (the methods sections).
     """
 
     key: str
     case: str
     J0: tuple[float, float]
     config: RunConfig
+    section: Literal["paper", "methods", "sine"] = "paper"
+    title: str | None = None
 
     @property
     def label(self) -> str:
         """Human label, e.g. ``CASE 1: Φ = Φ1, Ĵ(0) = [-1, -10]``."""
-        return f"{CASES[self.case]}, Ĵ(0) = [{self.J0[0]:g}, {self.J0[1]:g}] px/deg"
+        head = CASES[self.case] if self.title is None else self.title
+        return f"{head}, Ĵ(0) = [{self.J0[0]:g}, {self.J0[1]:g}] px/deg"
 
 
 def _key(case: str, J0: tuple[float, float]) -> str:
@@ -106,6 +112,8 @@ def run_one(
     meta = run_meta(
         run=spec.key,
         preset=spec.case,
+        section=spec.section,
+        method=spec.config.method,
         label=spec.label,
         config=spec.config,
         status=result.status,

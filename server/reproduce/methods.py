@@ -18,8 +18,16 @@ from matplotlib.figure import Figure
 
 from core import method_class, method_names
 from server.reproduce.claims import Claim
+from server.reproduce.experiment import (
+    PAPER_J0,
+    QUICK_DURATION_S,
+    FeatureSource,
+    RunOutcome,
+    RunSpec,
+    quick_target,
+)
 from server.sim.columns import SampleTable
-from server.sim.config import JOINT_NAMES, RunConfig, SineTarget, Target
+from server.sim.config import JOINT_NAMES, RunConfig, SineTarget, Target, preset
 
 METHOD_J0S: tuple[tuple[float, float], ...] = ((-10.0, -1.0), (-1.0, -10.0))
 """Ĵ(0) [px/deg] every method starts from: the paper's, and the one that favours W1."""
@@ -60,6 +68,75 @@ def sine_target(quick: bool) -> tuple[Target, float]:
     period = 5.0 if quick else 8.0
     sched = SineTarget(amplitude_px=[SINE_AMPLITUDE_PX], period_s=period)
     return Target(schedule=sched), period
+
+
+SINE_DURATION_S = 30.0
+"""Length of a full sine run [s] (``--quick``: :data:`QUICK_DURATION_S`)."""
+
+
+def _key(section: str, name: str, J0: tuple[float, float]) -> str:
+    tail = "" if J0 == PAPER_J0 else f"_J0_{J0[0]:g}_{J0[1]:g}"
+    return f"{section}_{name}{tail}"
+
+
+def methods_plan(feature_source: FeatureSource = "vision", quick: bool = False) -> list[RunSpec]:
+    """The runs of the methods section.
+
+    Every method from every Ĵ(0) of :data:`METHOD_J0S` with CASE 3's settings, schedule
+    and goal (W1 in 47–53°, little torque; the paper's method with CASE 3's Φ), then the
+    paper's method on :func:`sine_target` without and with feed-forward. ``quick`` uses
+    :func:`~server.reproduce.experiment.quick_target` and shorter runs.
+    """
+    base: dict[str, object] = {"feature_source": feature_source}
+    if quick:
+        base |= {"target": quick_target(), "duration_s": QUICK_DURATION_S}
+    specs: list[RunSpec] = []
+    for J0 in METHOD_J0S:
+        for name in method_names():
+            cfg = preset("case3", base | {"J0": [list(J0)], "method": name})
+            title = f"{method_class(name).title}, CASE 3's schedule"
+            key = _key("methods", name, J0)
+            specs.append(RunSpec(key, "case3", J0, cfg, section="methods", title=title))
+    target, _ = sine_target(quick)
+    duration = QUICK_DURATION_S if quick else SINE_DURATION_S
+    for ff in (False, True):
+        over = {"J0": [list(PAPER_J0)], "method": SINE_METHOD, "target": target}
+        cfg = preset("case3", base | over | {"duration_s": duration, "feedforward": ff})
+        title = (
+            f"{method_class(SINE_METHOD).title}, sine target, feed-forward {'on' if ff else 'off'}"
+        )
+        key = "sine_feedforward" if ff else "sine"
+        specs.append(RunSpec(key, "case3", PAPER_J0, cfg, section="sine", title=title))
+    return specs
+
+
+def outcome_metrics(outcome: RunOutcome, *, quick: bool) -> dict[str, Any]:
+    """The metrics of one methods-section run plus its identity, status and files.
+
+    The RMS error of a sine run is taken from its second period on (the first lets Ĵ
+    learn); of a methods run over the whole run.
+    """
+    spec, res = outcome.spec, outcome.result
+    cfg = spec.config
+    _, period = sine_target(quick)
+    since = period if spec.section == "sine" else 0.0
+    return {
+        "key": spec.key,
+        "label": spec.label,
+        "section": spec.section,
+        "method": cfg.method,
+        "oracle": method_class(cfg.method).oracle,
+        "feedforward": cfg.feedforward,
+        "J0": list(spec.J0),
+        "status": str(res.status),
+        "reason": res.reason,
+        "csv": outcome.csv_name,
+        "json": outcome.json_name,
+        "settle_time_s": res.summary.settle_time_s,
+        "wall_time_s": res.summary.wall_time_s,
+        "rms_since_s": since,
+        **method_metrics(cfg, res.columns, res.rows, rms_since_s=since),
+    }
 
 
 def method_metrics(
@@ -207,7 +284,7 @@ def methods_claims(runs: MethodRuns) -> list[Claim]:
     worst_e = None if not errs or any(e is None for e in errs) else max(errs)  # type: ignore[type-var]
     claims.append(
         Claim(
-            id="M5",
+            id="M6",
             source=src,
             statement="Every method finishes and brings the feature to its final target",
             measured=f"{len(done) - len(failed)} of {len(done)} finished"
@@ -222,7 +299,7 @@ def methods_claims(runs: MethodRuns) -> list[Claim]:
 
 
 def _torque_claim(runs: MethodRuns, src: str) -> Claim:
-    """M6: the paper's method spends the least S2 torque, from every Ĵ(0)."""
+    """M5: the paper's method spends the least S2 torque, from every Ĵ(0)."""
     parts, ok, margins = [], True, []
     for J0 in METHOD_J0S:
         at = {
@@ -243,7 +320,7 @@ def _torque_claim(runs: MethodRuns, src: str) -> Claim:
             f" ({100 * (1.0 - own / least):.1f} % less)"
         )
     return Claim(
-        id="M6",
+        id="M5",
         source=src,
         statement="The paper's method spends the least torque on the heavily loaded S2 "
         "(∫τ²dt; mostly its gravity load, so the differences are small)",
@@ -326,7 +403,7 @@ def overlay_figure(
     fig = Figure(figsize=(11.0, 4.2), dpi=130, layout="constrained")
     axes = fig.subplots(1, len(METHOD_J0S), sharey=True, squeeze=False)[0]
     for ax, J0 in zip(axes, METHOD_J0S, strict=True):
-        ax.axhspan(*range_deg, color="tab:green", alpha=0.12, lw=0, label="W1 range")
+        ax.axhspan(*range_deg, color="0.5", alpha=0.15, lw=0, label="W1 range")
         for method, j0, t, w1 in series:
             if tuple(j0) != J0:
                 continue
@@ -346,3 +423,104 @@ def overlay_figure(
     axes[-1].legend(loc="best", fontsize=8)
     fig.savefig(path)
     return path
+
+
+def write_overlay(outcomes: Sequence[RunOutcome], out_dir: Path) -> Path:
+    """The overlay figure of the methods runs, :data:`FIGURE` in ``out_dir``."""
+    series = []
+    rng: tuple[float, float] = (47.0, 53.0)
+    for o in outcomes:
+        if o.spec.section != "methods":
+            continue
+        s = SampleTable(o.result.columns, o.result.rows)
+        w1 = s[f"theta_{JOINT_NAMES.index(RANGE_JOINT) + 1}_deg"]
+        series.append((o.spec.config.method, o.spec.J0, s["t_s"], w1))
+        r = o.spec.config.joint_ranges_deg.get(RANGE_JOINT)
+        if r is not None:
+            rng = (float(r[0]), float(r[1]))
+    return overlay_figure(series, rng, out_dir / FIGURE)
+
+
+def methods_section(specs: Sequence[RunSpec], runs: MethodRuns, quick: bool) -> dict[str, Any]:
+    """The report's data of the methods section (JSON-able)."""
+    _, period = sine_target(quick)
+    first = next((s.config for s in specs if s.section == "methods"), None)
+    return {
+        "methods": [
+            {
+                "name": n,
+                "title": method_class(n).title,
+                "reference": method_class(n).reference,
+                "oracle": method_class(n).oracle,
+            }
+            for n in method_names()
+        ],
+        "J0s": [list(j) for j in METHOD_J0S],
+        "k_H_deg2": first.k_H_deg2 if first else None,
+        "wln_cap": first.wln_cap if first else None,
+        "sine": {
+            "method": SINE_METHOD,
+            "amplitude_px": SINE_AMPLITUDE_PX,
+            "period_s": period,
+            "rms_since_s": period,
+        },
+        "figure": {"name": FIGURE, "caption": FIGURE_CAPTION},
+        "runs": dict(runs),
+    }
+
+
+def methods_markdown(section: Mapping[str, Any]) -> list[str]:
+    """The methods section of ``report.md``."""
+    runs = section["runs"]
+    sine = section["sine"]
+    fig = section["figure"]
+    lines = [
+        "## Methods side by side",
+        "",
+        "CASE 3's schedule and goal (keep W1 in 47–53°, spend little torque) run with every "
+        "control method of docs/METHOD.md §Baselines, from the paper's Ĵ(0) = [−10, −1] and "
+        "from [−1, −10], which favours W1. All adaptive methods share the estimator (eq. 3), "
+        "the gain and Ĵ(0); `calibrated_ibvs` is an **oracle**: it is handed the true "
+        "Jacobian each cycle, which no uncalibrated controller has. Gradient projection uses "
+        f"k_H = {section['k_H_deg2']:g} deg² per period, WLN caps its weights at "
+        f'{section["wln_cap"]:g}. "Time outside" counts the samples with W1 strictly '
+        'outside its range; ∫τ²dt = Σ τ(k)² T over the run; "settle" is the time after '
+        "the last target change from which |e| stays below 1 px.",
+        "",
+        *methods_table(runs),
+        "",
+        f"![{fig['caption']}]({fig['name']})",
+        "",
+        f"*{fig['caption']}.*",
+        "",
+        _torque_note(runs),
+        "",
+        f"**Moving target.** x_d = x(0) + {sine['amplitude_px']:g} px · sin(2π t / "
+        f"{sine['period_s']:g} s), the paper's method with CASE 3's Φ, without and with "
+        "feed-forward (docs/METHOD.md §Baselines); the RMS error is taken from "
+        f"t = {sine['rms_since_s']:g} s on.",
+        "",
+        *sine_table(runs),
+        "",
+    ]
+    return lines
+
+
+def _torque_note(runs: MethodRuns) -> str:
+    """What the ∫τ² column says, with the measured spread between methods."""
+    s2 = [
+        _num((m.get("torque_sq_integral") or {}).get("s2"))
+        for m in runs.values()
+        if m.get("section") == "methods"
+    ]
+    vals = [v for v in s2 if v is not None]
+    if not vals:
+        return ""
+    spread = 100.0 * (max(vals) - min(vals)) / min(vals)
+    return (
+        "S2 carries almost all of the torque whatever the method, because it holds the arm "
+        f"against gravity: its ∫τ²dt differs between the methods by at most {spread:.1f} %, "
+        "and the wrist's is tiny. The paper's method saves S2 torque by moving the light W1 "
+        "wherever W1 may go (up to its limits, where Φ2 stops it); gradient projection and "
+        "WLN keep W1 near the middle of its range and let S2 do more of the work."
+    )

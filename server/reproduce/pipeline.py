@@ -17,6 +17,13 @@ from server.reproduce.experiment import (
     run_all,
 )
 from server.reproduce.figures import write_figures
+from server.reproduce.methods import (
+    methods_claims,
+    methods_plan,
+    methods_section,
+    write_overlay,
+)
+from server.reproduce.methods import outcome_metrics as method_outcome_metrics
 from server.reproduce.metrics import run_metrics
 from server.reproduce.report import build_report, write_report
 from server.sim.columns import SampleTable
@@ -104,6 +111,7 @@ def reproduce(
     quick: bool = False,
     workers: int = 1,
     quiet: bool = False,
+    methods: bool = True,
 ) -> ReproduceResult:
     """Run the paper's experiment and write runs, figures and the report into ``out_dir``.
 
@@ -115,21 +123,34 @@ def reproduce(
             two threads were slower overall (the per-cycle Python work holds the GIL, and
             the software renderer already uses both cores).
         quiet: no progress bars.
+        methods: also run the methods section (every control method on CASE 3's schedule,
+            a sine target with and without feed-forward; docs/METHOD.md §Baselines).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = plan(feature_source, quick)
+    extra_specs = methods_plan(feature_source, quick) if methods else []
     factory, bars = _tqdm_progress(quiet)
     try:
-        outcomes = run_all(specs, out_dir, workers=workers, progress=factory)
+        outcomes = run_all(specs + extra_specs, out_dir, workers=workers, progress=factory)
     finally:
         for bar in bars:
             bar.close()
-    runs = {o.spec.key: outcome_metrics(o) for o in outcomes}
+    paper = [o for o in outcomes if o.spec.section == "paper"]
+    extra = [o for o in outcomes if o.spec.section != "paper"]
+    runs = {o.spec.key: outcome_metrics(o) for o in paper}
     claims = evaluate(runs)
     shares = {k: (m.get("share") or {}).get("s2") for k, m in runs.items()}
-    figures = write_figures(outcomes, shares, out_dir)
-    report = build_report(specs, runs, claims, feature_source=feature_source, quick=quick)
+    figures = write_figures(paper, shares, out_dir)
+    section = None
+    if methods:
+        mruns = {o.spec.key: method_outcome_metrics(o, quick=quick) for o in extra}
+        claims += methods_claims(mruns)
+        figures.append(write_overlay(extra, out_dir))
+        section = methods_section(extra_specs, mruns, quick)
+    report = build_report(
+        specs, runs, claims, feature_source=feature_source, quick=quick, methods=section
+    )
     md, js = write_report(report, out_dir)
     files = [o.csv_name for o in outcomes] + [o.json_name for o in outcomes]
     files += [p.name for p in figures] + [md.name, js.name]

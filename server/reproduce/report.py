@@ -12,6 +12,7 @@ from server.export import to_jsonable
 from server.reproduce.claims import Claim
 from server.reproduce.experiment import CASES, RunSpec
 from server.reproduce.figures import FIGURES
+from server.reproduce.methods import methods_markdown
 from server.reproduce.metrics import MIDDLE_HALF_WIDTH, NEAR_LIMIT_DEG
 from server.sim.config import StepsTarget
 
@@ -173,6 +174,7 @@ def build_report(
     *,
     feature_source: str,
     quick: bool,
+    methods: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The report as JSON-able data.
 
@@ -182,6 +184,8 @@ def build_report(
         claims: the evaluated claims.
         feature_source: "vision" or "projection".
         quick: whether the short schedule was used.
+        methods: the methods section (:func:`server.reproduce.methods.methods_section`),
+            or None when it was not run.
     """
     paper = next(s for s in specs if s.key == "case1")
     schedule = _schedule(paper)
@@ -213,6 +217,7 @@ def build_report(
             "runs": dict(runs),
             "figures": FIGURES,
             "differences": DIFFERENCES,
+            "methods": dict(methods) if methods is not None else None,
         }
     )
 
@@ -339,9 +344,10 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         "converges to the true one; "
         "the S2 entry stays at Ĵ(0). In CASE 3 both joints move and Ĵ approaches J.",
         "",
-        "## Figures",
-        "",
     ]
+    if report.get("methods"):
+        out += methods_markdown(report["methods"])
+    out += ["## Figures", ""]
     for name, caption in report["figures"].items():
         out += [f"![{caption}]({name})", "", f"*{caption}.*", ""]
     out += [

@@ -173,3 +173,32 @@ def test_the_metrics_take_motion_and_ranges_from_the_summary() -> None:
     m = run_metrics(cfg, moved, SampleTable(cols, rows))
     assert m["share"] == moved.motion_share == {"s2": 0.25, "w1": 0.75}
     assert m["motion_deg"] == moved.total_motion_deg and m["final_error_px"] == 0.0
+
+
+def test_the_methods_section_in_quick_mode(quick_out: tuple[Path, int, str]) -> None:
+    from server.reproduce.methods import FIGURE, METHOD_J0S, methods_plan
+
+    out = quick_out[0]
+    report = _report(out)
+    section = report["methods"]
+    runs = section["runs"]
+    specs = methods_plan("projection", quick=True)
+    assert set(runs) == {s.key for s in specs}
+    assert len(runs) == len(core.method_names()) * len(METHOD_J0S) + 2
+    for spec in specs:
+        m = runs[spec.key]
+        assert m["method"] == spec.config.method and m["status"] == "finished"
+        side = json.loads((out / f"{spec.key}.json").read_text())
+        assert side["config"]["method"] == spec.config.method  # the files say which ran
+        assert side["summary"]["method"] == spec.config.method
+        assert side["method"] == spec.config.method and side["section"] == spec.section
+    oracle = [m for m in runs.values() if m["oracle"]]
+    assert oracle and all(m["method"] == "calibrated_ibvs" for m in oracle)
+    ids = {c["id"] for c in report["claims"]}
+    assert {"M1", "M2", "M3", "M4", "M5", "M6"} <= ids
+    assert (out / FIGURE).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "report.md").read_text()
+    assert "## Methods side by side" in md and f"]({FIGURE})" in md
+    assert "`calibrated_ibvs` (oracle)" in md and "feed-forward" in md
+    sine = {m["feedforward"]: m["rms_error_px"] for m in runs.values() if m["section"] == "sine"}
+    assert sine[True] < 0.5 * sine[False]

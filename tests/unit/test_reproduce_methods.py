@@ -86,10 +86,10 @@ def test_claims_pass_on_the_expected_behaviour_and_fail_otherwise() -> None:
     assert not claims["M3"].passed and not claims["M4"].passed
     assert claims["M4"].value == pytest.approx(0.6)
     bad["methods_adaptive_wln_-1"]["torque_sq_integral"]["s2"] = 5.2e4
-    assert claims["M6"].passed
-    assert not {c.id: c for c in methods_claims(bad)}["M6"].passed  # WLN spent less
+    assert claims["M5"].passed
+    assert not {c.id: c for c in methods_claims(bad)}["M5"].passed  # WLN spent less
     bad["methods_adaptive_wln_-10"]["status"] = "failed"
-    assert not {c.id: c for c in methods_claims(bad)}["M5"].passed
+    assert not {c.id: c for c in methods_claims(bad)}["M6"].passed
 
 
 def test_tables_list_every_method_and_mark_the_oracle() -> None:
