@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 from server.export import run_meta, write_run_files
 from server.sim.config import RunConfig, Target, preset, staircase
-from server.sim.run import ServoRun
 from server.sim.types import RunResult
+from server.workers import RunHooks, WorkerPool, execute_run
 
 FeatureSource = Literal["vision", "projection"]
 
@@ -107,8 +106,15 @@ ProgressFactory = Callable[[RunSpec, int], Callable[[int, int], None]]
 def run_one(
     spec: RunSpec, out_dir: Path, progress: Callable[[int, int], None] | None
 ) -> RunOutcome:
-    """Run ``spec`` headless and write ``<key>.csv`` + ``<key>.json`` into ``out_dir``."""
-    result = ServoRun(spec.config, progress=progress, image_every=0).execute()
+    """Run ``spec`` headless (in this thread) and write ``<key>.csv`` + ``<key>.json``.
+
+    Runs one after another in a thread reuse its compiled model and renderer.
+    """
+    return _written(spec, execute_run(spec.config, RunHooks(on_progress=progress)), out_dir)
+
+
+def _written(spec: RunSpec, result: RunResult, out_dir: Path) -> RunOutcome:
+    """Write a run's ``<key>.csv`` + ``<key>.json`` into ``out_dir``."""
     meta = run_meta(
         run=spec.key,
         preset=spec.case,
@@ -133,22 +139,35 @@ def run_all(
     workers: int = 1,
     progress: ProgressFactory | None = None,
 ) -> list[RunOutcome]:
-    """Run every spec (``workers`` at a time, each run in its own thread), in spec order.
+    """Run every spec, in spec order; ``workers`` > 1: that many worker processes at once.
 
-    Each run owns its MuJoCo model, renderer and controller, so runs are independent
-    and the results do not depend on ``workers``; with ``workers <= 1`` they run one
-    after the other in the calling thread.
+    Each run owns its MuJoCo data, renderer and controller, so runs are independent and
+    the results do not depend on ``workers`` (a worker runs the same code as this
+    thread); with ``workers <= 1`` they run one after the other in the calling thread.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     lock = threading.Lock()
 
-    def job(indexed: tuple[int, RunSpec]) -> RunOutcome:
-        i, spec = indexed
-        with lock:
-            cb = progress(spec, i) if progress is not None else None
-        return run_one(spec, out_dir, cb)
+    def lazy(spec: RunSpec, i: int) -> Callable[[int, int], None] | None:
+        """The run's progress callback, made when it first reports (its bar starts then)."""
+        if progress is None:
+            return None
+        made: list[Callable[[int, int], None]] = []
 
+        def report(k: int, n: int) -> None:
+            with lock:
+                if not made:
+                    made.append(progress(spec, i))
+            made[0](k, n)
+
+        return report
+
+    callbacks = [lazy(spec, i) for i, spec in enumerate(specs)]
     if workers <= 1:
-        return [job(x) for x in enumerate(specs)]
-    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="reproduce") as pool:
-        return list(pool.map(job, enumerate(specs)))
+        return [run_one(spec, out_dir, cb) for spec, cb in zip(specs, callbacks, strict=True)]
+    with WorkerPool(min(workers, len(specs))) as pool:
+        handles = [
+            pool.submit(spec.key, spec.config, hooks=RunHooks(on_progress=cb))
+            for spec, cb in zip(specs, callbacks, strict=True)
+        ]
+        return [_written(s, h.result(), out_dir) for s, h in zip(specs, handles, strict=True)]

@@ -119,9 +119,8 @@ def reproduce(
         out_dir: output folder (created if missing).
         feature_source: "vision" (rendered image + tracker) or "projection".
         quick: the short schedule (a few seconds in projection mode).
-        workers: runs executed at the same time (threads). Default 1: on a 2-core machine
-            two threads were slower overall (the per-cycle Python work holds the GIL, and
-            the software renderer already uses both cores).
+        workers: runs executed at the same time, each in a worker process (default 1:
+            one after another in this process, reusing its model and renderer).
         quiet: no progress bars.
         methods: also run the methods section (every control method on CASE 3's schedule,
             a sine target with and without feed-forward; docs/METHOD.md §Baselines).
