@@ -203,6 +203,39 @@ function changeNote(changes, started) {
   return el("span", { class: "changed", title }, fmtChange(last) + more);
 }
 
+// ---------------------------------------------------------------- control methods
+
+/** Name -> {title, reference, oracle, uses_alpha, settings} from GET /api/methods. */
+const METHODS = new Map();
+const DEFAULT_METHOD = "adaptive_wpinv"; // RunConfig's default: runs stored before it have none
+
+async function loadMethods() {
+  try {
+    const list = await api("GET", "/api/methods");
+    for (const m of list) METHODS.set(m.name, m);
+  } catch { /* the names alone still show */ }
+}
+
+function methodOf(cfg) {
+  return (cfg && cfg.method) || DEFAULT_METHOD;
+}
+
+/** True when (α1, α2, α3) mean something to the run's method (the paper's). */
+function usesAlpha(cfg) {
+  const m = METHODS.get(methodOf(cfg));
+  return m ? m.uses_alpha : methodOf(cfg) === DEFAULT_METHOD;
+}
+
+/** The run's control method, e.g. "adaptive_wln + FF", the oracle marked. */
+function fmtMethod(cfg) {
+  const name = methodOf(cfg);
+  const m = METHODS.get(name);
+  const oracle = m ? m.oracle : name === "calibrated_ibvs";
+  const title = m ? `${m.title}; ${m.reference}` : name;
+  return el("span", { class: `method${oracle ? " oracle" : ""}`, title },
+    name, oracle ? " (oracle)" : null, cfg && cfg.feedforward ? " + FF" : null);
+}
+
 function fmtJ0(cfg) {
   const j0 = cfg && cfg.J0;
   if (!Array.isArray(j0)) return "—";
@@ -601,11 +634,13 @@ function fillRow(tr, run) {
     el("td", { class: "id-cell" },
       el("a", { href: `#run=${run.id}`, class: "run-id", title: `${run.id} (details)` }, el("code", {}, shortId(run.id))),
       copyButton(run.id)),
-    el("td", {}, run.preset || "custom"),
+    el("td", {}, run.preset || "custom", el("br"), fmtMethod(cfg)),
     el("td", {}, el("span", { class: `badge ${run.status}`, title: run.reason || "" }, run.status)),
     el("td", { class: "nowrap" }, fmtTime(run.created_at)),
     el("td", { class: "progress-cell" }, progress),
-    el("td", { class: "nowrap alpha" }, fmtAlpha({ alpha: now.alpha }), changeNote(alphaChanges, fmtAlpha(cfg))),
+    usesAlpha(cfg)
+      ? el("td", { class: "nowrap alpha" }, fmtAlpha({ alpha: now.alpha }), changeNote(alphaChanges, fmtAlpha(cfg)))
+      : el("td", { class: "nowrap alpha", title: `${methodOf(cfg)} has no α` }, "—"),
     el("td", { class: "num gain" }, num(now.gain), changeNote(gainChanges, `K = ${num(cfg.gain)}`)),
     el("td", { class: "nowrap" }, fmtJ0(cfg)),
     el("td", { class: "num" }, active ? "…" : sig3(s.final_error_px)),
@@ -812,6 +847,10 @@ async function refreshDetail() {
   const alphaChanges = params.changes.filter((c) => c.name !== "K");
   const gainChanges = params.changes.filter((c) => c.name === "K");
   kv($("d-config"), [
+    ["control method", fmtMethod(cfg)],
+    ["feed-forward", cfg.feedforward ? "on: u += J#·(x_d(k+1) − x_d(k))" : "off"],
+    ...(methodOf(cfg) === "adaptive_gradient_projection" ? [["k_H [deg² per period]", num(cfg.k_H_deg2)]] : []),
+    ...(methodOf(cfg) === "adaptive_wln" ? [["WLN weight cap [-]", num(cfg.wln_cap)]] : []),
     ["active joints", (cfg.active_joints || []).map((j) => JOINTS[j - 1].toUpperCase()).join(", ")],
     ["features", (cfg.features || []).join(", ") + " [px]"],
     ["α = (α1, α2, α3)", el("span", {}, `${fmtAlpha({ alpha: params.alpha })} [-, deg², -]`,
@@ -931,7 +970,8 @@ function init() {
     .catch((err) => startMessage("bad", `the start form needs the API schema: ${err.message}`))
     .then(() => loadPresets())
     .catch((err) => startMessage("bad", `presets unavailable: ${err.message}`));
-  loadHealth().then(refreshRuns).then(route); // the statuses first: they tell active runs
+  // the statuses and the methods first: they tell active runs and what α means
+  Promise.all([loadHealth(), loadMethods()]).then(refreshRuns).then(route);
 }
 
 document.addEventListener("DOMContentLoaded", init);

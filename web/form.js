@@ -9,7 +9,7 @@
 /* exported ConfigForm */
 
 const GROUPS = [
-  ["task", "Task", ["method", "active_joints", "features", "gain", "joint_ranges_deg", "strict_limits", "settle_tolerance_px"]],
+  ["task", "Task", ["method", "feedforward", "k_H_deg2", "wln_cap", "active_joints", "features", "gain", "joint_ranges_deg", "strict_limits", "settle_tolerance_px"]],
   ["estimator", "Estimator", ["J0", "rho", "estimator", "W_diag", "forgetting"]],
   ["weights", "Weights Φ", ["alpha", "eps2", "eps3", "epsilon", "phi2_cap"]],
   ["target", "Target schedule", ["target"]],
