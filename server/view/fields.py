@@ -8,6 +8,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ValidationError
 
+from core import DEFAULT_METHOD
 from server.sim.config import (
     PAPER_SCHEDULE,
     ConstantTarget,
@@ -308,6 +309,8 @@ class FieldValues:
         duration_s: run length [s].
         features: the features ('u'/'v'), rows of Ĵ(0).
         joints: the active joints (1-based), columns of Ĵ(0).
+        method: the control method (docs/METHOD.md §Baselines), fixed for a run.
+        feedforward: add J#·(x_d(k+1) − x_d(k)) to the command.
     """
 
     preset: str
@@ -321,6 +324,8 @@ class FieldValues:
     duration_s: float
     features: tuple[str, ...] = ("v",)
     joints: tuple[int, ...] = (2, 6)
+    method: str = DEFAULT_METHOD
+    feedforward: bool = False
 
     def with_(self, **changes: Any) -> FieldValues:
         """A copy with ``changes``."""
@@ -346,6 +351,8 @@ def fields_from_config(name: str, config: RunConfig) -> FieldValues:
         duration_s=float(config.duration_s),
         features=tuple(str(f) for f in config.features),
         joints=tuple(int(j) for j in config.active_joints),
+        method=str(config.method),
+        feedforward=bool(config.feedforward),
     )
 
 
@@ -362,7 +369,8 @@ def changed_fields(values: FieldValues, reference: FieldValues) -> list[str]:
     """Names of the fields in which ``values`` differ from ``reference`` (e.g. its preset).
 
     Returns:
-        In panel order, from: α1, α2, α3, K, target, Ĵ(0), ρ, duration, joints.
+        In panel order, from: α1, α2, α3, K, target, Ĵ(0), ρ, duration, joints, method,
+        feed-forward.
     """
 
     def same(a: float, b: float) -> bool:
@@ -396,6 +404,10 @@ def changed_fields(values: FieldValues, reference: FieldValues) -> list[str]:
         out.append("duration")
     if not shape_same:
         out.append("joints")
+    if values.method != reference.method:
+        out.append("method")
+    if values.feedforward != reference.feedforward:
+        out.append("feed-forward")
     return out
 
 
@@ -413,6 +425,8 @@ def config_from_fields(values: FieldValues, *, pace: str = "realtime") -> RunCon
         "rho": values.rho,
         "duration_s": values.duration_s,
         "pace": pace,
+        "method": values.method,
+        "feedforward": values.feedforward,
     }
     base = preset(values.preset)
     shown = fields_from_config(values.preset, base)

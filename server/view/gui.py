@@ -1,4 +1,4 @@
-"""The control panel: preset, run buttons, live α/K/target, Ĵ(0)/ρ for the next run.
+"""The control panel: preset, run buttons, live α/K/target, method/Ĵ(0)/ρ for the next run.
 
 Every control acts through the run manager (``submit``, ``patch``, ``pause``,
 ``resume``, ``stop``): the path of the REST API, so each change is validated,
@@ -129,6 +129,8 @@ class ControlPanel(Widgets):
         self.preset.on_update(self._preset_cb)
         self.rho.on_update(self._next_cb)
         self.duration.on_update(self._next_cb)
+        self.method.on_update(self._method_cb)
+        self.feedforward.on_update(self._next_cb)
         self.start.on_click(lambda e: self._guarded(self._do_start))
         self.pause.on_click(lambda e: self._guarded(self._do_pause))
         self.resume.on_click(lambda e: self._guarded(self._do_resume))
@@ -186,6 +188,8 @@ class ControlPanel(Widgets):
                 duration_s=float(self.duration.value),
                 features=self._shape[0],
                 joints=self._shape[1],
+                method=str(self.method.value),
+                feedforward=bool(self.feedforward.value),
             )
 
     def values(self) -> FieldValues:
@@ -337,6 +341,12 @@ class ControlPanel(Widgets):
             return
         with self._lock:
             self._refresh_preset()
+
+    def _method_cb(self, event: viser.GuiEvent[Any]) -> None:
+        """A new method for the next run: α applies to the paper's only (greyed otherwise)."""
+        self._next_cb(event)
+        with self._lock:
+            self.show_status(self._state)
 
     def _preset_cb(self, event: viser.GuiEvent[Any]) -> None:
         if not _is_user(event):

@@ -10,6 +10,7 @@ from typing import Any
 
 import viser
 
+from core import DEFAULT_METHOD, method_class, method_names
 from server.sim.config import JOINT_NAMES, PRESETS
 from server.view.fields import (
     ALPHA_BOUNDS,
@@ -188,8 +189,22 @@ class Widgets:
                 visible=False,
                 hint=f"Period of the sine target [s]. {LIVE_HINT}",
             )
-        with gui.add_folder("Next run: Ĵ(0), ρ"):
+        with gui.add_folder("Next run: method, Ĵ(0), ρ"):
             self.next_md = gui.add_markdown("")
+            self.method = gui.add_dropdown(
+                "Method",
+                method_names(),
+                initial_value=DEFAULT_METHOD,
+                hint="Control law (docs/METHOD.md §Baselines): adaptive_wpinv the paper's; "
+                "adaptive_pinv Φ = I; adaptive_gradient_projection Liégeois; adaptive_wln "
+                "Chan–Dubey; calibrated_ibvs an oracle given the true Jacobian. " + NEXT_RUN_HINT,
+            )
+            self.feedforward = gui.add_checkbox(
+                "Feed-forward",
+                False,
+                hint="Add J#·(x_d(k+1) − x_d(k)): a moving target is tracked without lag. "
+                + NEXT_RUN_HINT,
+            )
             self._j0_folder = gui.add_folder("Ĵ(0) [px/deg]", expand_by_default=True)
             self.j0: list[list[viser.GuiNumberHandle[float]]] = []
             self.rho = gui.add_number(
@@ -254,6 +269,8 @@ class Widgets:
                 set_value(h, value)
         set_value(self.rho, v.rho)
         set_value(self.duration, v.duration_s)
+        set_value(self.method, v.method)
+        set_value(self.feedforward, v.feedforward)
 
     def show_preset(self, name: str, changed: Sequence[str]) -> None:
         """Show the chosen preset and whether the panel differs from it.
@@ -289,6 +306,12 @@ class Widgets:
             text = f"**{state.status}** · run `{state.run_id[:8]}`"
             if state.preset:
                 text += f" ({state.preset})"
+            method: str | None = state.config.method if state.config is not None else None
+            if method is None and state.snapshot is not None:
+                method = state.snapshot.method
+            if method is not None:
+                oracle = " (oracle)" if method_class(method).oracle else ""
+                text += f" · `{method}`{oracle}"
             if state.snapshot is not None:
                 dur = f" of {state.config.duration_s:g}" if state.config is not None else ""
                 text += f" · t = {state.snapshot.t_s:.2f}{dur} s"
@@ -305,12 +328,20 @@ class Widgets:
             if handle.disabled == enabled[name]:
                 handle.disabled = not enabled[name]
         locked = state.live
-        for field in [self.preset, self.rho, self.duration, *(h for r in self.j0 for h in r)]:
+        next_run: list[Any] = [self.preset, self.method, self.feedforward, self.rho, self.duration]
+        for field in [*next_run, *(h for r in self.j0 for h in r)]:
             if field.disabled != locked:
                 field.disabled = locked
+        # α means something to the paper's method only: the live run's, else the next one's
+        live_method = state.config.method if locked and state.config is not None else None
+        no_alpha = not method_class(live_method or str(self.method.value)).uses_alpha
+        alpha_handles: list[Any] = [*self.alpha_sliders, *self.alpha_boxes]
+        for box in alpha_handles:
+            if box.disabled != no_alpha:
+                box.disabled = no_alpha
         note = (
-            "_A run is live: Ĵ(0), ρ, duration and the preset set up a run at t = 0, so they "
-            "apply to the next run and are locked until this one ends._"
+            "_A run is live: the method, Ĵ(0), ρ, duration and the preset set up a run at "
+            "t = 0, so they apply to the next run and are locked until this one ends._"
             if locked
             else "_Used by the next Start._"
         )

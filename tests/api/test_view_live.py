@@ -518,3 +518,38 @@ def test_typed_alpha_and_k_are_validated_and_applied_exactly(
     assert panel.message_text.startswith("applied")
     manager.stop(run_id)
     wait_for(lambda: panel.message_text == "", what="the message to clear")
+
+
+def test_the_method_is_chosen_for_the_next_run_and_locked_while_one_is_live(
+    manager: FakeManager, view: LiveView
+) -> None:
+    panel = view.panel
+    assert panel.method.value == "adaptive_wpinv" and not panel.method.disabled
+    assert not any(h.disabled for h in panel.alpha_boxes)
+    user_sets(panel.method, "adaptive_gradient_projection")
+    wait_for(lambda: all(h.disabled for h in panel.alpha_boxes), what="α greyed out")
+    assert "method" in panel.preset_md.content  # the panel differs from the preset
+    user_sets(panel.feedforward, True)
+    user_clicks(panel.start)
+    kind, config = manager.calls[-1]
+    assert kind == "submit"
+    assert config.method == "adaptive_gradient_projection" and config.feedforward is True
+    wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: panel.method.disabled and panel.feedforward.disabled, what="method locked")
+    wait_for(lambda: "adaptive_gradient_projection" in panel.status_md.content, what="shown")
+    assert all(h.disabled for h in panel.alpha_sliders)  # the live method has no α
+    manager.stop(view.state.run_id or "")
+    wait_for(lambda: not panel.method.disabled, what="method unlocked")
+    user_sets(panel.preset, "case3")  # picking the preset again restores its method
+    wait_for(lambda: panel.method.value == "adaptive_wpinv", what="preset's method")
+    wait_for(lambda: not any(h.disabled for h in panel.alpha_boxes), what="α back")
+
+
+def test_a_run_with_an_oracle_says_so_in_the_status(manager: FakeManager, view: LiveView) -> None:
+    run_id = manager.submit(
+        quick_config(feature_source="projection", method="calibrated_ibvs"), preset="case3"
+    )
+    wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: "`calibrated_ibvs` (oracle)" in view.panel.status_md.content, what="oracle")
+    assert view.panel.method.value == "calibrated_ibvs"  # the followed run's method is shown
+    manager.stop(run_id)

@@ -237,3 +237,14 @@ def test_the_boxes_take_runconfig_s_own_bounds() -> None:
     assert math.inf == ALPHA_MAX
     assert parse_alpha("1e9", 2) == 1e9
     assert RunConfig.model_json_schema()["properties"]["gain"]["maximum"] == GAIN_MAX
+
+
+def test_the_method_and_feedforward_go_into_the_config_and_count_as_changes() -> None:
+    from server.view.fields import changed_fields, config_from_fields, preset_fields
+
+    case3 = preset_fields("case3")
+    assert case3.method == "adaptive_wpinv" and case3.feedforward is False
+    edited = case3.with_(method="adaptive_wln", feedforward=True)
+    assert changed_fields(edited, case3) == ["method", "feed-forward"]
+    config = config_from_fields(edited)
+    assert config.method == "adaptive_wln" and config.feedforward is True
