@@ -1,5 +1,6 @@
 # pa10-servo: `make serve` sets up and starts the server; `make test` sets up and runs the checks.
-# `make setup` installs what the server needs; `make setup-test` adds the test and lint tools.
+# `make setup` installs what the server needs; `make setup-test` adds the test and lint tools
+# and the `cluster` extra (Ray), whose study backend the tests run on a local Ray instance.
 # Both install the versions pinned in constraints.txt (`make lock` refreshes it).
 VENV    ?= .venv
 PYTHON  ?= python3
@@ -27,7 +28,7 @@ $(STAMP): pyproject.toml $(CONSTRAINTS) scripts/install-system-deps.sh
 	touch $(STAMP)
 
 $(TEST_STAMP): $(STAMP)
-	$(PIP) -e '.[test]'
+	$(PIP) -e '.[test,cluster]'
 	touch $(TEST_STAMP)
 
 setup-test: $(TEST_STAMP)

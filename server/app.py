@@ -18,11 +18,13 @@ from server.api.errors import install_error_handlers
 from server.api.figure_service import FigureService
 from server.api.guard import RequestGuard
 from server.api.limits import BodySizeLimit
-from server.api.routes import configs, figures, health, methods, presets, runs
+from server.api.routes import configs, figures, health, methods, presets, runs, studies
 from server.hosts import HostAllowList
 from server.manager import RunManager
 from server.settings import Settings
 from server.store import RunStore
+from server.studies.service import StudyService
+from server.studies.spec import StudyLimits
 
 __all__ = ["View", "ViewFactory", "create_app"]
 
@@ -50,7 +52,7 @@ def create_app(
     manager (marking runs a crash left active ``interrupted``), start the
     view if a factory is given; at shutdown close the view, stop running runs
     (``stopped``) and close the store. State lives on ``app.state``:
-    ``settings``, ``store``, ``manager``, ``view``.
+    ``settings``, ``store``, ``manager``, ``studies``, ``view``.
 
     Args:
         settings: server settings (default: from the environment).
@@ -71,8 +73,22 @@ def create_app(
             image_every=settings.image_every,
         )
         manager.start()
+        study_service = StudyService(
+            store,
+            manager,
+            limits=StudyLimits(
+                max_runs=settings.max_study_runs,
+                max_duration_s=settings.max_duration_s,
+                max_samples=settings.max_samples,
+                max_study_samples=settings.max_study_samples,
+            ),
+            ray_address=settings.ray_address,
+            ray_cpus=settings.ray_cpus,
+        )
+        study_service.start()
         app.state.store = store
         app.state.manager = manager
+        app.state.studies = study_service
         app.state.figures = FigureService(
             settings.max_figure_renders, int(settings.figure_cache_mb * 1e6)
         )
@@ -93,6 +109,7 @@ def create_app(
                     view.close()
                 except Exception:
                     log.exception("closing the live view failed")
+            await run_in_threadpool(study_service.shutdown, settings.shutdown_timeout_s)
             await run_in_threadpool(manager.shutdown, settings.shutdown_timeout_s)
             await run_in_threadpool(app.state.figures.close)
             store.close()
@@ -115,7 +132,7 @@ def create_app(
     install_error_handlers(app)
     reads = [Depends(require_read_token)]  # a no-op unless settings.read_token
     app.include_router(health.router, prefix="/api")
-    for router in (presets.router, configs.router, methods.router, runs.router):
+    for router in (presets.router, configs.router, methods.router, runs.router, studies.router):
         app.include_router(router, prefix="/api", dependencies=reads)
     app.include_router(figures.router, dependencies=reads)  # its paths start with /api
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_request_bytes)

@@ -1,9 +1,10 @@
-"""Command line: ``pa10-servo run | reproduce | serve``."""
+"""Command line: ``pa10-servo run | reproduce | serve | study``."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -157,6 +158,147 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0 if result.all_passed else 1
 
 
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    """Run a study (a sweep of run parameters) with a progress bar; write its files."""
+    import time
+
+    from tqdm import tqdm
+
+    from server.manager import RunManager
+    from server.store import RunStore
+    from server.studies.files import safe_name, write_study_files
+    from server.studies.service import StudyService, ray_available
+    from server.studies.spec import StudyInvalid, StudyLimits, StudySpec
+
+    try:
+        raw = json.loads(Path(args.spec).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        print(f"error: cannot read the study spec {args.spec}: {exc}", file=sys.stderr)
+        return 2
+    backend = args.backend or (raw.pop("backend", None) if isinstance(raw, dict) else None)
+    if isinstance(raw, dict):
+        raw.pop("backend", None)
+    backend = backend or "local"
+    if backend not in ("local", "ray"):
+        print(f"error: backend must be local or ray, got {backend!r}", file=sys.stderr)
+        return 2
+    try:
+        spec = StudySpec.model_validate(raw)
+    except ValidationError as exc:
+        print(_format_validation(exc).replace("configuration", "study spec"), file=sys.stderr)
+        return 2
+    if backend == "ray" and not ray_available():
+        print("error: --backend ray needs Ray: pip install 'pa10-servo[cluster]'", file=sys.stderr)
+        return 2
+    workers = args.workers or _cores()
+    if workers < 1:
+        print("error: --workers must be at least 1", file=sys.stderr)
+        return 2
+    out = Path(args.out or f"study-{safe_name(spec.name)}")
+    out.mkdir(parents=True, exist_ok=True)
+    store = RunStore(out / "study.sqlite3")
+    manager = RunManager(
+        store, max_parallel=workers, max_queue=2 * workers, image_every=0, flush_every_s=1.0
+    )
+    service = StudyService(
+        store,
+        manager,
+        limits=StudyLimits(max_duration_s=manager.max_duration_s),
+        ray_address=args.ray_address,
+        ray_cpus=workers,
+    )
+    try:
+        manager.start()
+        service.start()
+        try:
+            study_id, n_runs = service.create(spec, "ray" if backend == "ray" else "local")
+        except StudyInvalid as exc:
+            print("invalid study:", file=sys.stderr)
+            for issue in exc.issues:
+                loc = ".".join(str(p) for p in issue["loc"]) or "spec"
+                print(f"  {loc}: {issue['msg']}", file=sys.stderr)
+            return 2
+        where = f"Ray ({args.ray_address or 'RAY_ADDRESS or a local instance'})"
+        print(
+            f"study {spec.name} ({study_id}): {n_runs} runs on "
+            f"{where if backend == 'ray' else f'{workers} worker(s)'}; files in {out}",
+            file=sys.stderr,
+        )
+        bar = tqdm(total=n_runs, unit="run", disable=args.quiet, file=sys.stderr)
+        try:
+            while service.is_active(study_id):
+                p = service.progress(study_id)
+                bar.update(p["done"] - bar.n)
+                bar.set_postfix(failed=p["failed"], running=p["running"], refresh=False)
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            print("cancelling the study …", file=sys.stderr)
+            service.cancel(study_id)
+        p = service.progress(study_id)
+        bar.update(p["done"] - bar.n)
+        bar.set_postfix(failed=p["failed"], running=0)
+        bar.close()
+        doc = write_study_files(service, study_id, out)
+    finally:
+        service.shutdown()
+        manager.shutdown()
+        store.close()
+    for problem in doc["figure_problems"]:
+        print(f"warning: {problem}", file=sys.stderr)
+    line = {
+        "study_id": study_id,
+        "status": doc["status"],
+        "reason": doc["reason"],
+        "n_runs": doc["n_runs"],
+        "finished": doc["progress"]["finished"],
+        "failed": doc["progress"]["failed"],
+        "wall_time_s": doc["progress"]["elapsed_s"],
+        "out": str(out),
+    }
+    print(json.dumps(line, allow_nan=False))
+    return 0 if doc["status"] == "finished" else 1
+
+
+def _add_study_parser(sub: Any) -> None:
+    """The ``study`` subcommand's arguments."""
+    st = sub.add_parser(
+        "study",
+        help="run a study: a sweep of run parameters (examples/studies/)",
+        description="Expand SPEC.json into runs (grid, runs, random, repeats), validate them "
+        "all, run them on all cores (--backend local) or as Ray tasks (--backend ray), and "
+        "write table.csv/.json, the figures and each run's CSV + JSON into --out.",
+    )
+    st.add_argument("spec", metavar="SPEC.json", help="the study spec (README.md, Studies)")
+    st.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        help="local: worker processes on this machine (default); ray: Ray tasks",
+    )
+    st.add_argument(
+        "--workers",
+        type=int,
+        help="runs at the same time (default: the number of cores); with ray and no "
+        "cluster: the local Ray instance's CPUs",
+    )
+    st.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="Ray cluster to use (default: RAY_ADDRESS, else a local Ray instance)",
+    )
+    st.add_argument(
+        "--out", metavar="DIR", help="output folder (default: study-<name> in this folder)"
+    )
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
+    st.set_defaults(func=cmd_study)
+
+
 def _add_reproduce_parser(sub: Any) -> None:
     """The ``reproduce`` subcommand's arguments."""
     rep = sub.add_parser("reproduce", help="reproduce the paper's experiment (docs/METHOD.md)")
@@ -223,6 +365,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     serve.set_defaults(func=cmd_serve)
     _add_reproduce_parser(sub)
+    _add_study_parser(sub)
     return parser
 
 

@@ -273,11 +273,19 @@ class RunManager:
                 log.error("run %s did not stop within %.1f s", entry.run_id, timeout_s)
 
     # --- runs -------------------------------------------------------------------
-    def submit(self, config: RunConfig, preset: str | None = None) -> str:
+    def submit(
+        self,
+        config: RunConfig,
+        preset: str | None = None,
+        *,
+        study_id: str | None = None,
+        study_point: Mapping[str, Any] | None = None,
+    ) -> str:
         """Store a new run (status ``queued``) and start it when a slot is free.
 
         Submissions are taken one at a time (``create_run`` is a serialised store write
-        anyway), so the queue never holds more than ``max_queue`` waiting runs.
+        anyway), so the queue never holds more than ``max_queue`` waiting runs. A study's
+        run carries its ``study_id`` and its point in the study (stored with the run).
 
         Returns:
             The new run id (32 lowercase hex digits).
@@ -300,7 +308,11 @@ class RunManager:
                 self._queue.append(pending)  # reserved: counted, active, not yet startable
             try:
                 self._store.create_run(
-                    config.model_dump(mode="json"), preset, run_id=pending.run_id
+                    config.model_dump(mode="json"),
+                    preset,
+                    run_id=pending.run_id,
+                    study_id=study_id,
+                    study_point=study_point,
                 )
             except BaseException:
                 with self._lock:

@@ -54,6 +54,22 @@ class Settings(BaseSettings):
     max_samples: int = Field(
         default=200_000, ge=1, description="Most control cycles (sample rows) per run [-]"
     )
+    max_study_runs: int = Field(
+        default=10_000, ge=1, le=10_000, description="Most runs one study may have [-]"
+    )
+    max_study_samples: int = Field(
+        default=10_000_000,
+        ge=1,
+        description="Most control cycles (sample rows) of all of one study's runs [-]",
+    )
+    ray_address: str | None = Field(
+        default=None,
+        description="Ray cluster of the 'ray' study backend (default: RAY_ADDRESS, else a "
+        "local Ray instance)",
+    )
+    ray_cpus: int | None = Field(
+        default=None, ge=1, le=1024, description="CPUs of a local Ray instance [-] (default: all)"
+    )
     max_request_bytes: int = Field(
         default=1_000_000, ge=1024, description="Largest accepted request body [bytes]"
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import enum
 import json
 import logging
 import re
@@ -26,16 +27,42 @@ from server.sim.types import ACTIVE_STATUSES, TERMINAL_STATUSES, RunStatus
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 RESERVE_DISK_SHARE = 0.1
 """Largest share of the data disk's size the reserve takes (a small disk gets less) [-]."""
 INTERRUPTED_REASON = "server stopped before the run ended"
 _F8 = np.dtype("<f8")
 _RUN_ID = re.compile(r"[0-9a-f]{32}")
 _RUN_FIELDS = "id, preset, status, config_json, columns_json, created_at, started_at, ended_at, "
-_RUN_FIELDS += "reason, summary_json, n_samples"
+_RUN_FIELDS += "reason, summary_json, n_samples, study_id, study_point_json"
 _STATUS_SQL = ", ".join(f"'{s.value}'" for s in RunStatus)
 _ACTIVE_SQL = ", ".join(sorted(f"'{s.value}'" for s in ACTIVE_STATUSES))
+
+
+class StudyStatus(enum.StrEnum):
+    """Life cycle of a study: queued → running → finished | cancelled | failed.
+
+    ``interrupted``: the server stopped while the study was queued or running (its ended
+    runs are kept; ``resume`` runs the rest). The values are stored and sent as they are.
+    """
+
+    QUEUED = "queued"
+    RUNNING = "running"
+    FINISHED = "finished"
+    CANCELLED = "cancelled"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"
+
+    @property
+    def active(self) -> bool:
+        """True while the study is queued or running."""
+        return self in (StudyStatus.QUEUED, StudyStatus.RUNNING)
+
+
+_STUDY_STATUS_SQL = ", ".join(f"'{s.value}'" for s in StudyStatus)
+_STUDY_FIELDS = "id, name, status, spec_json, backend, n_runs, created_at, started_at, "
+_STUDY_FIELDS += "ended_at, reason"
+STUDY_INTERRUPTED_REASON = "server stopped before the study ended"
 
 #: Schema statements by target version; entry N upgrades a database at version N - 1.
 MIGRATIONS: dict[int, tuple[str, ...]] = {
@@ -59,6 +86,17 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
     2: (
         """CREATE TABLE presets (name TEXT PRIMARY KEY, description TEXT NOT NULL,
             config_json TEXT NOT NULL, created_at TEXT NOT NULL) WITHOUT ROWID""",
+    ),
+    3: (
+        "ALTER TABLE runs ADD COLUMN study_id TEXT",
+        "ALTER TABLE runs ADD COLUMN study_point_json TEXT",
+        "CREATE INDEX runs_study ON runs (study_id)",
+        f"""CREATE TABLE studies (id TEXT PRIMARY KEY, name TEXT NOT NULL,
+            status TEXT NOT NULL CHECK (status IN ({_STUDY_STATUS_SQL})),
+            spec_json TEXT NOT NULL, backend TEXT NOT NULL, n_runs INTEGER NOT NULL,
+            created_at TEXT NOT NULL, started_at TEXT, ended_at TEXT, reason TEXT,
+            points_json TEXT NOT NULL)""",
+        "CREATE INDEX studies_created ON studies (created_at)",
     ),
 }
 
@@ -105,6 +143,25 @@ class RunRecord:
     reason: str | None  #: why the run ended (free text)
     summary: dict[str, Any] | None  #: summary metrics written when the run ended
     n_samples: int  #: number of stored sample rows (control cycles)
+    study_id: str | None = None  #: the study this run belongs to, if any
+    #: its point in the study: ``{"index", "repeat", "params"}`` (None: not a study run)
+    study_point: dict[str, Any] | None = None
+
+
+@dataclass(frozen=True)
+class StudyRecord:
+    """One stored study (times as in :class:`RunRecord`)."""
+
+    id: str  #: 32 lowercase hex digits, like a run id
+    name: str  #: the spec's name
+    status: StudyStatus  #: the study's life-cycle status
+    spec: dict[str, Any]  #: the study spec as submitted (JSON)
+    backend: str  #: 'local' | 'ray'
+    n_runs: int  #: runs the spec expands to [-]
+    created_at: str  #: creation time
+    started_at: str | None  #: time the study started running
+    ended_at: str | None  #: time it reached a final status
+    reason: str | None  #: why it ended (free text)
 
 
 @dataclass(frozen=True)
@@ -183,7 +240,26 @@ def _row_to_run(r: tuple[Any, ...]) -> RunRecord:
     columns = tuple(cols) if cols is not None else None
     config, summary = json.loads(r[3]), _loads(r[9])
     status = RunStatus(r[2])
-    return RunRecord(r[0], r[1], status, config, columns, r[5], r[6], r[7], r[8], summary, r[10])
+    return RunRecord(
+        r[0],
+        r[1],
+        status,
+        config,
+        columns,
+        r[5],
+        r[6],
+        r[7],
+        r[8],
+        summary,
+        r[10],
+        r[11],
+        _loads(r[12]),
+    )
+
+
+def _row_to_study(r: tuple[Any, ...]) -> StudyRecord:
+    status = StudyStatus(r[2])
+    return StudyRecord(r[0], r[1], status, json.loads(r[3]), r[4], r[5], r[6], r[7], r[8], r[9])
 
 
 def _decode_rows(blobs: Sequence[bytes], width: int) -> np.ndarray:
@@ -400,12 +476,16 @@ class RunStore:
         preset: str | None = None,
         status: RunStatus | str = RunStatus.QUEUED,
         run_id: str | None = None,
+        *,
+        study_id: str | None = None,
+        study_point: Mapping[str, Any] | None = None,
     ) -> str:
         """Create a run from a JSON-serialisable config and return its id.
 
         Args:
             run_id: the id to use (32 lowercase hex digits, see :func:`new_run_id`);
                 default: a new one.
+            study_id: the study the run belongs to (its point: ``study_point``, JSON).
         """
         st = _check_status(status)
         if run_id is None:
@@ -415,11 +495,12 @@ class RunStore:
         now = utc_now()
         started = now if st is RunStatus.RUNNING else None
         ended = now if st.terminal else None
-        row = (run_id, preset, st.value, _dumps(dict(config)), now, started, ended)
+        point = None if study_point is None else _dumps(dict(study_point))
+        row = (run_id, preset, st.value, _dumps(dict(config)), now, started, ended, study_id, point)
         with self._write(f"creating run {run_id}") as conn:
             conn.execute(
                 "INSERT INTO runs (id, preset, status, config_json, created_at, started_at,"
-                " ended_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                " ended_at, study_id, study_point_json) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 row,
             )
         return run_id
@@ -485,13 +566,23 @@ class RunStore:
             return None
 
     def list_runs(
-        self, status: RunStatus | str | None = None, limit: int = 100, offset: int = 0
+        self,
+        status: RunStatus | str | None = None,
+        limit: int = 100,
+        offset: int = 0,
+        *,
+        study_id: str | None = None,
     ) -> list[RunRecord]:
-        """Return runs newest first, optionally only those with the given status."""
-        where = ""
+        """Return runs newest first, optionally only those with the given status / study."""
+        conds: list[str] = []
         args_t: tuple[str, ...] = ()
         if status is not None:
-            where, args_t = "WHERE status = ?", (_check_status(status).value,)
+            conds.append("status = ?")
+            args_t += (_check_status(status).value,)
+        if study_id is not None:
+            conds.append("study_id = ?")
+            args_t += (study_id,)
+        where = f"WHERE {' AND '.join(conds)}" if conds else ""
         if limit < 0 or offset < 0:
             raise ValueError("limit and offset must be >= 0")
         rows = self._conn().execute(
@@ -715,3 +806,146 @@ class RunStore:
         """Delete a saved preset; False if there was none of that name."""
         with self._write(f"deleting preset {name!r}", privileged=True) as conn:
             return conn.execute("DELETE FROM presets WHERE name = ?", (name,)).rowcount > 0
+
+    # --- studies ------------------------------------------------------------------
+    def create_study(
+        self,
+        study_id: str,
+        name: str,
+        spec: Mapping[str, Any],
+        *,
+        backend: str,
+        points: Sequence[Mapping[str, Any]],
+    ) -> None:
+        """Store a new study (status ``queued``) with its runs' points, in run order."""
+        if not _RUN_ID.fullmatch(study_id):
+            raise ValueError(f"study_id must be 32 lowercase hex digits; got {study_id!r}")
+        row = (study_id, name, StudyStatus.QUEUED.value, _dumps(dict(spec)), backend, len(points))
+        with self._write(f"creating study {study_id}") as conn:
+            conn.execute(
+                "INSERT INTO studies (id, name, status, spec_json, backend, n_runs, created_at,"
+                " points_json) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (*row, utc_now(), _dumps([dict(p) for p in points])),
+            )
+
+    def study_points(self, study_id: str) -> list[dict[str, Any]]:
+        """The study's runs' points (``{"index", "point", "repeat", "seed", "params"}``).
+
+        Raises:
+            RunNotFound: unknown study id.
+        """
+        row = (
+            self._conn()
+            .execute("SELECT points_json FROM studies WHERE id = ?", (study_id,))
+            .fetchone()
+        )
+        if row is None:
+            raise RunNotFound(f"unknown study id {study_id!r}")
+        points: list[dict[str, Any]] = json.loads(row[0])
+        return points
+
+    def get_study(self, study_id: str) -> StudyRecord | None:
+        """The study, or None if the id is unknown."""
+        row = (
+            self._conn()
+            .execute(f"SELECT {_STUDY_FIELDS} FROM studies WHERE id = ?", (study_id,))
+            .fetchone()
+        )
+        return None if row is None else _row_to_study(row)
+
+    def list_studies(self, limit: int = 100, offset: int = 0) -> list[StudyRecord]:
+        """Studies, newest first."""
+        if limit < 0 or offset < 0:
+            raise ValueError("limit and offset must be >= 0")
+        rows = self._conn().execute(
+            f"SELECT {_STUDY_FIELDS} FROM studies ORDER BY created_at DESC, rowid DESC"
+            " LIMIT ? OFFSET ?",
+            (limit, offset),
+        )
+        return [_row_to_study(r) for r in rows]
+
+    def set_study_status(
+        self, study_id: str, status: StudyStatus | str, reason: str | None = None
+    ) -> None:
+        """Set a study's status; ``running`` sets ``started_at`` (once), a final one
+        ``ended_at`` and ``reason``; ``queued``/``running`` clear the end (a resume).
+
+        Raises:
+            RunNotFound: unknown study id.
+        """
+        st = StudyStatus(status)
+        now = utc_now()
+        args: tuple[Any, ...]
+        if st is StudyStatus.RUNNING:
+            sets = "started_at = COALESCE(started_at, ?), ended_at = NULL, reason = NULL"
+            args = (now,)
+        elif st is StudyStatus.QUEUED:
+            sets, args = "ended_at = NULL, reason = NULL", ()
+        else:
+            sets, args = "ended_at = ?, reason = ?", (now, reason)
+
+        def write() -> None:
+            with self._write(f"updating study {study_id}", privileged=True) as conn:
+                cur = conn.execute(
+                    f"UPDATE studies SET status = ?, {sets} WHERE id = ?",
+                    (st.value, *args, study_id),
+                )
+                if not cur.rowcount:
+                    raise RunNotFound(f"unknown study id {study_id!r}")
+
+        self._privileged(write)
+
+    def study_runs(self, study_id: str) -> list[RunRecord]:
+        """The study's runs in point order (oldest first within a point)."""
+        rows = self._conn().execute(
+            f"SELECT {_RUN_FIELDS} FROM runs WHERE study_id = ?"
+            " ORDER BY json_extract(study_point_json, '$.index'), created_at, rowid",
+            (study_id,),
+        )
+        return [_row_to_run(r) for r in rows]
+
+    def study_counts(self, study_id: str) -> dict[str, int]:
+        """``{run status: count}`` of the study's runs (statuses with none left out)."""
+        rows = self._conn().execute(
+            "SELECT status, COUNT(*) FROM runs WHERE study_id = ? GROUP BY status", (study_id,)
+        )
+        return {r[0]: int(r[1]) for r in rows}
+
+    def delete_study(self, study_id: str) -> bool:
+        """Delete a study and all its runs (with their samples and events); False if unknown.
+
+        The caller makes sure none of its runs is active. Works on a full disk.
+        """
+
+        def delete() -> bool:
+            with self._write(f"deleting study {study_id}", privileged=True) as conn:
+                conn.execute("DELETE FROM runs WHERE study_id = ?", (study_id,))
+                return bool(conn.execute("DELETE FROM studies WHERE id = ?", (study_id,)).rowcount)
+
+        deleted = self._privileged(delete)
+        if deleted and not self._degraded:
+            with self._write_lock, contextlib.suppress(sqlite3.Error):
+                self._conn().execute("PRAGMA incremental_vacuum").fetchall()
+        return deleted
+
+    def mark_studies_interrupted(self) -> list[str]:
+        """Mark studies left queued/running (by a crash or a restart) ``interrupted``.
+
+        Call once at start-up, before any study starts. Returns their ids, oldest first.
+        """
+        active = f"status IN ('{StudyStatus.QUEUED.value}', '{StudyStatus.RUNNING.value}')"
+
+        def mark() -> list[str]:
+            with self._write("marking interrupted studies", privileged=True) as conn:
+                rows = conn.execute(
+                    f"SELECT id FROM studies WHERE {active} ORDER BY created_at, rowid"
+                )
+                ids = [r[0] for r in rows]
+                if ids:
+                    conn.execute(
+                        f"UPDATE studies SET status = ?, reason = ?, ended_at = ? WHERE {active}",
+                        (StudyStatus.INTERRUPTED.value, STUDY_INTERRUPTED_REASON, utc_now()),
+                    )
+            return ids
+
+        return self._privileged(mark)

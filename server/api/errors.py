@@ -13,7 +13,8 @@ from pydantic import ValidationError
 
 from server.manager import LimitExceeded, ManagerClosed, QueueFull, RunStateError
 from server.sim.types import RunStatus
-from server.store import RunNotFound, StoreError, StoreFullError
+from server.store import RunNotFound, StoreError, StoreFullError, StudyStatus
+from server.studies.service import StudyNotFound, StudyStateError
 from server.validation import excerpt, issues, named_field, request_issues
 
 __all__ = ["field_errors", "install_error_handlers", "request_errors", "unprocessable"]
@@ -48,12 +49,14 @@ def _message(status_code: int, exc: Exception, headers: dict[str, str] | None = 
     text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
     body: dict[str, Any] = {"detail": excerpt(text, MAX_DETAIL_CHARS)}
     problem = getattr(exc, "problem", None)
-    if isinstance(exc, RunNotFound):
+    if isinstance(exc, StudyNotFound):
+        problem = "study_not_found"
+    elif isinstance(exc, RunNotFound):
         problem = "run_not_found"
     if problem is not None:
         body["problem"] = problem
     run_status = getattr(exc, "status", None)
-    if isinstance(run_status, RunStatus):
+    if isinstance(run_status, RunStatus | StudyStatus):
         body["status"] = run_status.value
     return JSONResponse(body, status_code=status_code, headers=headers)
 
@@ -100,6 +103,7 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, invalid_request)
     app.add_exception_handler(RunNotFound, not_found)
     app.add_exception_handler(RunStateError, conflict)
+    app.add_exception_handler(StudyStateError, conflict)
     app.add_exception_handler(QueueFull, too_many)
     app.add_exception_handler(ManagerClosed, closed)
     app.add_exception_handler(StoreFullError, full)

@@ -148,6 +148,14 @@ class RunInfo(BaseModel):
     summary: RunSummary | None = Field(
         description="Summary metrics once the run has ended (units per field), else None"
     )
+    study_id: str | None = Field(
+        default=None, description="The study this run belongs to (GET /api/studies/{id})"
+    )
+    study_point: dict[str, Any] | None = Field(
+        default=None,
+        description="Its point in the study: index, point, repeat [-], seed [-], params "
+        "(swept field path → value, RunConfig units); None for a run outside a study",
+    )
 
 
 class RunList(BaseModel):

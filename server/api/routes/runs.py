@@ -132,6 +132,8 @@ def _info(rec: RunRecord, manager: RunManager) -> RunInfo:
         n_samples=rec.n_samples,
         config=_stored_config(rec),
         summary=_stored_summary(rec),
+        study_id=rec.study_id,
+        study_point=rec.study_point,
     )
 
 
@@ -185,9 +187,14 @@ def list_runs(
     ] = None,
     limit: Annotated[int, Query(ge=1, le=1000, description="Page size [-]")] = 100,
     offset: Annotated[int, Query(ge=0, le=_MAX_OFFSET, description="Runs to skip [-]")] = 0,
+    study: Annotated[
+        str | None,
+        Query(pattern="^[0-9a-f]{32}$", description="Only the runs of this study (its id)"),
+    ] = None,
 ) -> Any:
-    """Runs, newest first, optionally filtered by status."""
-    runs = [_info(r, manager) for r in store.list_runs(status_, limit=limit, offset=offset)]
+    """Runs, newest first, optionally filtered by status and by study."""
+    records = store.list_runs(status_, limit=limit, offset=offset, study_id=study)
+    runs = [_info(r, manager) for r in records]
     return RunList(runs=runs, offset=offset, limit=limit)
 
 

@@ -1,0 +1,187 @@
+"""The ``ray`` backend: a study's runs as Ray tasks on a local instance or a cluster.
+
+Each task calls :func:`server.workers.run_to_result`, the run function every worker
+process calls, so a config gives the same numbers here as in the local backend (its
+``seed`` fixes the pixel noise). The driver (the server or the CLI) stores each run as it
+ends: the row is created and marked running when the task is submitted; the samples,
+events and end are written when its result arrives. A task whose worker dies fails its
+run with the reason (``max_retries=0``: a run is never silently repeated).
+
+Ray is an optional extra (``pip install 'pa10-servo[cluster]'``); nothing here imports it
+before :class:`RayBackend` is made. Connecting: ``address`` (``--ray-address``), else the
+usual ``RAY_ADDRESS``, else a local instance of ``num_cpus`` CPUs (no dashboard). The
+cluster's workers need pa10-servo installed (the same image or venv, see the Dockerfile).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from server.sim.columns import sample_columns
+from server.sim.config import RunConfig
+from server.sim.types import RunStatus
+from server.store import RunNotFound, RunStore
+from server.studies.spec import StudyPoint
+
+__all__ = ["RayBackend", "ray_run"]
+
+log = logging.getLogger(__name__)
+
+ROWS_PER_WRITE = 5000
+"""Sample rows stored per transaction when a task's result arrives [-]."""
+WAIT_S = 0.5
+"""How long the driver waits for a task to end before it looks at cancel/shutdown [s]."""
+CANCELLED_REASON = "stopped: its study was cancelled"
+SHUTDOWN_REASON = "stopped: the server shut down"
+
+
+def ray_run(config_json: dict[str, Any]) -> dict[str, Any]:
+    """Body of a Ray task: run one config to its end in this worker, return plain data.
+
+    Returns:
+        ``{"status", "reason", "columns", "rows" (N, C) float64, "events": [(t_s, kind,
+        payload)], "summary"}`` (the summary as JSON).
+    """
+    from server.workers import run_to_result
+
+    result = run_to_result(RunConfig.model_validate(config_json))
+    return {
+        "status": RunStatus(result.status).value,
+        "reason": result.reason,
+        "columns": list(result.columns),
+        "rows": np.asarray(result.rows, dtype=np.float64),
+        "events": [(e.t_s, e.kind, dict(e.payload)) for e in result.events],
+        "summary": result.summary.model_dump(mode="json") if result.summary else None,
+    }
+
+
+class RayBackend:
+    """A connection to Ray (made at construction) that runs studies' points as tasks.
+
+    Args:
+        address: the cluster (``ray://…`` or ``host:port``); None: ``RAY_ADDRESS``, else
+            a local instance.
+        num_cpus: CPUs of a local instance (None: all of this machine's).
+    """
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None) -> None:
+        import ray
+
+        self._ray = ray
+        self._owned = not ray.is_initialized()
+        if self._owned:
+            kwargs: dict[str, Any] = {
+                "include_dashboard": False,
+                "log_to_driver": False,
+                "configure_logging": False,
+            }
+            target = address or os.environ.get("RAY_ADDRESS") or None
+            if target is None:
+                kwargs["num_cpus"] = num_cpus or os.cpu_count() or 1
+            ray.init(address=target, **kwargs)
+        self._task = ray.remote(num_cpus=1, max_retries=0)(ray_run)
+
+    @property
+    def cpus(self) -> int:
+        """CPUs of the cluster (at least 1)."""
+        return max(1, int(self._ray.cluster_resources().get("CPU", 1)))
+
+    def close(self) -> None:
+        """Disconnect (and stop a local instance this backend started)."""
+        if self._owned and self._ray.is_initialized():
+            self._ray.shutdown()
+
+    def run_study(
+        self,
+        store: RunStore,
+        *,
+        study_id: str,
+        preset: str | None,
+        points: Sequence[StudyPoint],
+        stopping: Callable[[], bool],
+        cancelled: Callable[[], bool],
+    ) -> None:
+        """Run ``points`` as tasks, at most one per cluster CPU at once; store each run.
+
+        Returns when every point has run, or when ``stopping()`` turns true (the runs
+        under way are cancelled and stored ``stopped``).
+        """
+        ray = self._ray
+        width = self.cpus
+        todo = list(points)
+        todo.reverse()
+        in_flight: dict[Any, tuple[str, StudyPoint]] = {}
+        while todo or in_flight:
+            if stopping():
+                break
+            while todo and len(in_flight) < width:
+                point = todo.pop()
+                run_id = store.create_run(
+                    point.config.model_dump(mode="json"),
+                    preset,
+                    study_id=study_id,
+                    study_point=point.stored(),
+                )
+                store.set_columns(run_id, sample_columns(point.config))
+                store.mark_running(run_id)
+                ref = self._task.remote(point.config.model_dump(mode="json"))
+                in_flight[ref] = (run_id, point)
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=WAIT_S)
+            for ref in ready:
+                run_id, _point = in_flight.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as exc:  # a crashed worker, a lost node, a task error
+                    _finish(store, run_id, RunStatus.FAILED, _failure(exc))
+                    continue
+                _store_result(store, run_id, result)
+        reason = CANCELLED_REASON if cancelled() else SHUTDOWN_REASON
+        for ref, (run_id, _point) in in_flight.items():
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # ended meanwhile
+                log.debug("could not cancel the task of run %s", run_id, exc_info=True)
+            _finish(store, run_id, RunStatus.STOPPED, reason)
+
+
+def _failure(exc: BaseException) -> str:
+    """A run's failure reason from a Ray exception (first line, named)."""
+    text = str(exc).strip().splitlines()
+    first = next((line for line in text if line.strip()), "")
+    name = type(exc).__name__
+    if "WorkerCrashed" in name or "died" in first.lower():
+        return f"worker process died ({name}): {first[:200]}"
+    return f"ray task failed ({name}): {first[:200]}"
+
+
+def _finish(store: RunStore, run_id: str, status: RunStatus, reason: str | None) -> None:
+    try:
+        store.finish_run(run_id, status, reason)
+    except (RunNotFound, ValueError):  # deleted, or ended meanwhile
+        log.info("run %s: its end (%s) was not stored", run_id, status)
+
+
+def _store_result(store: RunStore, run_id: str, result: dict[str, Any]) -> None:
+    """Write a task's samples, events and end to its run."""
+    try:
+        record = store.get_run(run_id)
+        if record is None:
+            raise RunNotFound(run_id)
+        rows = np.asarray(result["rows"], dtype=np.float64)
+        if list(result["columns"]) != list(record.columns or ()):
+            store.set_columns(run_id, result["columns"])
+        for first in range(0, rows.shape[0], ROWS_PER_WRITE):
+            store.append_samples(run_id, first, rows[first : first + ROWS_PER_WRITE])
+        for t_s, kind, payload in result["events"]:
+            store.append_event(run_id, t_s, kind, payload)
+        store.finish_run(run_id, result["status"], result["reason"], result["summary"])
+    except RunNotFound:
+        log.info("run %s was deleted before its result arrived", run_id)
+    except Exception as exc:
+        log.exception("storing the result of run %s failed", run_id)
+        _finish(store, run_id, RunStatus.FAILED, f"storing the run failed: {exc}")

@@ -1,0 +1,188 @@
+"""/api/studies through TestClient with the lifespan running: create, inspect, table,
+figures, cancel, resume, delete; refusals (422 naming the field), 404, 409, token."""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.settings import Settings
+
+UNKNOWN = "0" * 32
+BASE = {"preset": "case3", "overrides": {"feature_source": "projection", "duration_s": 0.34}}
+
+
+def settings(tmp_path: Path, **kw: Any) -> Settings:
+    base: dict[str, Any] = {
+        "data_dir": tmp_path,
+        "web_dir": None,
+        "max_duration_s": 600.0,
+        "flush_every_s": 0.1,
+    }
+    return Settings(**(base | kw))
+
+
+@pytest.fixture
+def client(tmp_path: Path) -> Iterator[TestClient]:
+    with TestClient(create_app(settings(tmp_path))) as c:
+        yield c
+
+
+def create(client: TestClient, **kw: Any) -> dict[str, Any]:
+    body = {"name": "sweep", "base": BASE, **kw}
+    r = client.post("/api/studies", json=body)
+    assert r.status_code == 201, r.text
+    out: dict[str, Any] = r.json()
+    return out
+
+
+def wait_ended(client: TestClient, study_id: str, timeout_s: float = 120.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        study: dict[str, Any] = client.get(f"/api/studies/{study_id}").json()
+        if study["status"] not in ("queued", "running"):
+            return study
+        time.sleep(0.05)
+    raise AssertionError(f"study {study_id} did not end within {timeout_s} s")
+
+
+def test_the_study_flow(client: TestClient) -> None:
+    created = create(client, grid={"alpha.1": [0.0, 2e-5], "gain": [0.05, 0.1]})
+    assert created["n_runs"] == 4 and created["status"] in ("queued", "running")
+    study_id = created["id"]
+    study = wait_ended(client, study_id)
+    assert study["status"] == "finished" and study["reason"] is None
+    assert study["progress"]["finished"] == 4 and study["progress"]["pending"] == 0
+    assert [s["path"] for s in study["swept"]] == ["alpha.1", "gain"]
+    assert study["swept"][0]["unit"] == "deg²"
+    assert [r["params"] for r in study["runs"]][1] == {"alpha.1": 0.0, "gain": 0.1}
+    assert all(r["status"] == "finished" and r["summary"] for r in study["runs"])
+    assert "joint_ranges.w1.max_excursion_deg" in study["metrics"]
+    listed = client.get("/api/studies").json()["studies"]
+    assert [s["id"] for s in listed] == [study_id]
+
+    # its runs are ordinary runs
+    run_id = study["runs"][3]["run_id"]
+    run = client.get(f"/api/runs/{run_id}").json()
+    assert run["study_id"] == study_id and run["study_point"]["index"] == 3
+    assert run["config"]["gain"] == 0.1 and run["config"]["alpha"][1] == 2e-5
+    in_study = client.get("/api/runs", params={"study": study_id}).json()["runs"]
+    assert len(in_study) == 4
+    assert client.get(f"/api/runs/{run_id}/export?format=csv").status_code == 200
+
+    # the table
+    text = client.get(f"/api/studies/{study_id}/table?format=csv").text
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert len(rows) == 4
+    header = text.splitlines()[0].split(",")
+    assert header[:5] == ["index [-]", "point [-]", "repeat [-]", "alpha.1 [deg²]", "gain [-]"]
+    assert "final_error_px [px]" in header and "motion_share.s2 [-]" in header
+    assert rows[3]["run_id"] == run_id
+    assert float(rows[3]["final_error_px [px]"]) == pytest.approx(run["summary"]["final_error_px"])
+    js = client.get(f"/api/studies/{study_id}/table?format=json").json()
+    assert js["columns"][3] == {
+        "name": "alpha.1",
+        "unit": "deg²",
+        "kind": "parameter",
+        "header": "alpha.1 [deg²]",
+    }
+    assert len(js["rows"]) == 4
+
+    # the figures
+    for name, query in (
+        ("heatmap", {"metric": "motion_share.s2"}),
+        ("lines", {"x": "gain", "y": "alpha.1", "agg": "max"}),
+    ):
+        r = client.get(f"/api/studies/{study_id}/figures/{name}.png", params=query)
+        assert r.status_code == 200, r.text
+        assert r.headers["content-type"] == "image/png"
+        img = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == (600, 960, 3)
+    bad = client.get(f"/api/studies/{study_id}/figures/heatmap.png", params={"metric": "nope"})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["query", "metric"]
+    bad = client.get(f"/api/studies/{study_id}/figures/heatmap.png", params={"x": "rho"})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["query", "x"]
+
+    # resume of a finished study: nothing to do; cancel of an ended one: 409
+    r = client.post(f"/api/studies/{study_id}/resume")
+    assert r.status_code == 202 and r.json()["n_runs"] == 0
+    r = client.post(f"/api/studies/{study_id}/cancel")
+    assert r.status_code == 409 and r.json()["problem"] == "study_not_active"
+
+    # delete, with its runs
+    assert client.delete(f"/api/studies/{study_id}").status_code == 204
+    assert client.get(f"/api/studies/{study_id}").status_code == 404
+    assert client.get(f"/api/runs/{run_id}").status_code == 404
+
+
+def test_cancel_then_resume(client: TestClient) -> None:
+    long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
+    created = create(client, base=long, grid={"gain": [0.05, 0.06, 0.07, 0.08]})
+    study_id = created["id"]
+    r = client.delete(f"/api/studies/{study_id}")
+    assert r.status_code == 409 and r.json()["problem"] == "study_still_active"
+    r = client.post(f"/api/studies/{study_id}/cancel")
+    assert r.status_code == 202 and r.json()["status"] == "cancelled"
+    study = client.get(f"/api/studies/{study_id}").json()
+    assert study["progress"]["pending"] >= 2
+    assert {r["status"] for r in study["runs"]} <= {"stopped", "pending"}
+
+
+@pytest.mark.parametrize(
+    ("body", "loc", "needle"),
+    [
+        ({"grid": {"gain": [0.05, 7.0]}}, ["body", "grid", "gain"], "gain=7.0"),
+        ({"grid": {"nonsense": [1]}}, ["body", "grid"], "unknown field 'nonsense'"),
+        ({"grid": {"gain": [0.05] * 101, "rho": [0.5] * 100}}, ["body"], "10,100 runs"),
+        ({"grid": {"duration_s": [1.0, 700.0]}}, ["body", "grid", "duration_s"], "limit"),
+        ({"base": {"preset": "nope"}}, ["body", "base", "preset"], "unknown preset"),
+        ({"grid": {"pace": ["realtime"]}}, ["body", "grid", "pace"], "fast"),
+    ],
+)
+def test_refusals_name_the_field(
+    client: TestClient, body: dict[str, Any], loc: list[str], needle: str
+) -> None:
+    r = client.post("/api/studies", json={"name": "bad", "base": BASE, **body})
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert detail[0]["loc"] == loc, detail
+    assert needle in detail[0]["msg"]
+    assert client.get("/api/studies").json()["studies"] == []  # nothing was stored or run
+
+
+def test_unknown_ids(client: TestClient) -> None:
+    for method, path in (
+        ("GET", f"/api/studies/{UNKNOWN}"),
+        ("GET", f"/api/studies/{UNKNOWN}/table"),
+        ("GET", f"/api/studies/{UNKNOWN}/figures/lines.png"),
+        ("POST", f"/api/studies/{UNKNOWN}/cancel"),
+        ("POST", f"/api/studies/{UNKNOWN}/resume"),
+        ("DELETE", f"/api/studies/{UNKNOWN}"),
+    ):
+        r = client.request(method, path)
+        assert r.status_code == 404, (method, path)
+        assert r.json()["problem"] == "study_not_found"
+    assert client.get("/api/studies/not-an-id").status_code == 422
+
+
+def test_the_token_guards_every_change(tmp_path: Path) -> None:
+    with TestClient(create_app(settings(tmp_path, token="s3cret"))) as c:
+        body = {"name": "t", "base": BASE, "grid": {"gain": [0.05]}}
+        assert c.post("/api/studies", json=body).status_code == 401
+        for path in (f"/api/studies/{UNKNOWN}/cancel", f"/api/studies/{UNKNOWN}/resume"):
+            assert c.post(path).status_code == 401
+        assert c.delete(f"/api/studies/{UNKNOWN}").status_code == 401
+        auth = {"Authorization": "Bearer s3cret"}
+        r = c.post("/api/studies", json=body, headers=auth)
+        assert r.status_code == 201
+        assert c.get("/api/studies").status_code == 200  # reads stay open by default

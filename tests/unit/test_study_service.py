@@ -1,0 +1,141 @@
+"""The study service on the local backend: runs through the real run manager, the study's
+record and its runs, cancel mid-study, shutdown mid-study then resume, delete."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from server.manager import RunManager
+from server.sim.types import RunStatus
+from server.store import RunStore, StudyStatus
+from server.studies.service import StudyNotActive, StudyService, StudyStillActive
+from server.studies.spec import StudySpec
+
+BASE = {"preset": "case3", "overrides": {"feature_source": "projection", "duration_s": 0.34}}
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float = 120.0, what: str = "it") -> Any:
+    deadline = time.monotonic() + timeout_s
+    while not (value := cond()):
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+    return value
+
+
+class Stack:
+    """A store, a started manager and a started study service on one database file."""
+
+    def __init__(self, path: Path, max_parallel: int = 2) -> None:
+        self.store = RunStore(path)
+        self.manager = RunManager(self.store, max_parallel=max_parallel, flush_every_s=0.05)
+        self.manager.start()
+        self.studies = StudyService(self.store, self.manager)
+        self.studies.start()
+
+    def close(self) -> None:
+        self.studies.shutdown()
+        self.manager.shutdown()
+        self.store.close()
+
+    def wait_done(self, study_id: str) -> StudyStatus:
+        wait_for(lambda: not self.studies.is_active(study_id), what=f"study {study_id}")
+        return self.studies.get(study_id).status
+
+
+@pytest.fixture
+def stack(tmp_path: Path) -> Iterator[Stack]:
+    s = Stack(tmp_path / "runs.sqlite3")
+    yield s
+    s.close()
+
+
+def spec(**kw: Any) -> StudySpec:
+    return StudySpec.model_validate({"name": "t", "base": BASE, **kw})
+
+
+def test_a_local_study_runs_every_point_as_an_ordinary_run(stack: Stack) -> None:
+    study_id, n = stack.studies.create(spec(grid={"gain": [0.05, 0.1]}, repeats=2))
+    assert n == 4
+    assert stack.wait_done(study_id) is StudyStatus.FINISHED
+    runs = stack.store.study_runs(study_id)
+    assert len(runs) == 4 and all(r.status is RunStatus.FINISHED for r in runs)
+    assert sorted(r.study_point["index"] for r in runs) == [0, 1, 2, 3]  # type: ignore[index]
+    assert {r.id for r in stack.store.list_runs(study_id=study_id)} == {r.id for r in runs}
+    by_index = {r.study_point["index"]: r for r in runs}  # type: ignore[index]
+    assert by_index[2].config["gain"] == 0.1 and by_index[3].config["seed"] == 1
+    progress = stack.studies.progress(study_id)
+    assert progress["done"] == progress["finished"] == 4 and progress["pending"] == 0
+    table = stack.studies.table(study_id)
+    assert table.parameters == ["gain"]
+    assert table.column("gain") == [0.05, 0.05, 0.1, 0.1]
+    assert table.column("repeat") == [0, 1, 0, 1]
+    assert all(v is not None for v in table.column("final_error_px"))
+    header = table.to_csv().splitlines()[0]
+    assert "gain [-]" in header and "final_error_px [px]" in header
+    assert "joint_ranges.w1.max_excursion_deg [deg]" in header
+
+
+def test_cancel_mid_study_stops_the_runs_under_way(tmp_path: Path) -> None:
+    s = Stack(tmp_path / "runs.sqlite3", max_parallel=1)
+    try:
+        long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
+        raw = {"name": "t", "base": long, "grid": {"gain": [0.05, 0.06, 0.07]}}
+        study_id, _ = s.studies.create(StudySpec.model_validate(raw))
+        wait_for(lambda: s.studies.progress(study_id)["running"] == 1, what="a running run")
+        assert s.studies.cancel(study_id) is StudyStatus.CANCELLED
+        record = s.studies.get(study_id)
+        assert record.reason == "cancelled by request"
+        runs = s.store.study_runs(study_id)
+        assert [r.status for r in runs] == [RunStatus.STOPPED]  # the others never started
+        assert s.studies.progress(study_id)["pending"] == 2
+        with pytest.raises(StudyNotActive):
+            s.studies.cancel(study_id)
+    finally:
+        s.close()
+
+
+def test_shutdown_mid_study_then_resume_runs_only_what_is_missing(tmp_path: Path) -> None:
+    db = tmp_path / "runs.sqlite3"
+    first = Stack(db, max_parallel=1)
+    study_id, n = first.studies.create(spec(grid={"gain": [0.04, 0.05, 0.06, 0.07, 0.08]}))
+    wait_for(lambda: first.studies.progress(study_id)["finished"] >= 2, what="two runs")
+    first.close()  # the server stops mid-study
+    second = Stack(db, max_parallel=1)
+    try:
+        record = second.studies.get(study_id)
+        assert record.status is StudyStatus.INTERRUPTED
+        before = {
+            r.study_point["index"]: r.id  # type: ignore[index]
+            for r in second.store.study_runs(study_id)
+            if r.status is RunStatus.FINISHED
+        }
+        assert 2 <= len(before) < n
+        again = second.studies.resume(study_id)
+        assert again == n - len(before)
+        assert second.wait_done(study_id) is StudyStatus.FINISHED
+        runs = second.store.study_runs(study_id)
+        assert len(runs) == n and all(r.status is RunStatus.FINISHED for r in runs)
+        after = {r.study_point["index"]: r.id for r in runs}  # type: ignore[index]
+        assert all(after[i] == rid for i, rid in before.items())  # finished runs kept as they were
+        assert second.studies.resume(study_id) == 0  # nothing is missing now
+    finally:
+        second.close()
+
+
+def test_delete_removes_the_study_and_its_runs(stack: Stack) -> None:
+    long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
+    study_id, _ = stack.studies.create(
+        StudySpec.model_validate({"name": "t", "base": long, "grid": {"gain": [0.05]}})
+    )
+    with pytest.raises(StudyStillActive):
+        stack.studies.delete(study_id)
+    stack.studies.cancel(study_id)
+    run_ids = [r.id for r in stack.store.study_runs(study_id)]
+    stack.studies.delete(study_id)
+    assert stack.store.get_study(study_id) is None
+    assert all(stack.store.get_run(r) is None for r in run_ids)
