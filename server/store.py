@@ -11,6 +11,7 @@ import shutil
 import sqlite3
 import threading
 import uuid
+import weakref
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -269,6 +270,10 @@ def _decode_rows(blobs: Sequence[bytes], width: int) -> np.ndarray:
     return flat.reshape(len(blobs), width).astype(np.float64)
 
 
+class _Connection(sqlite3.Connection):
+    """A connection the store can hold weakly (see ``RunStore._conns``)."""
+
+
 class RunStore:
     """Thread-safe store of runs in one SQLite file.
 
@@ -298,7 +303,9 @@ class RunStore:
         self._local = threading.local()
         self._write_lock = threading.Lock()
         self._conns_lock = threading.Lock()
-        self._conns: list[sqlite3.Connection] = []
+        # weak: a thread that ends (e.g. a request thread of the server's pool) drops its
+        # thread-local connection, which then closes with its file descriptors
+        self._conns: weakref.WeakSet[sqlite3.Connection] = weakref.WeakSet()
         self._closed = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
@@ -382,7 +389,11 @@ class RunStore:
         conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
         if conn is None:
             conn = sqlite3.connect(
-                self.path, timeout=self._timeout_s, isolation_level=None, check_same_thread=False
+                self.path,
+                timeout=self._timeout_s,
+                isolation_level=None,
+                check_same_thread=False,
+                factory=_Connection,
             )
             # auto_vacuum first: it takes effect only in a new file (a no-op in others)
             pragmas = ("auto_vacuum=INCREMENTAL", "journal_mode=WAL", "synchronous=NORMAL")
@@ -396,7 +407,7 @@ class RunStore:
                 raise
             self._local.conn = conn
             with self._conns_lock:
-                self._conns.append(conn)
+                self._conns.add(conn)
         return conn
 
     @contextmanager
@@ -438,7 +449,7 @@ class RunStore:
         """Close all connections; later calls raise StoreError. Stop workers first."""
         self._closed = True
         with self._conns_lock:
-            conns, self._conns = self._conns, []
+            conns, self._conns = list(self._conns), weakref.WeakSet()
         for conn in conns:
             conn.close()
 
@@ -454,8 +465,7 @@ class RunStore:
             return
         self._local.conn = None
         with self._conns_lock:
-            if conn in self._conns:
-                self._conns.remove(conn)
+            self._conns.discard(conn)
         conn.close()
 
     def __enter__(self) -> RunStore:
