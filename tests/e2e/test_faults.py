@@ -106,26 +106,44 @@ def _abort(sock: socket.socket) -> None:
     sock.close()
 
 
+def _open_download(server: Server, request: bytes) -> tuple[socket.socket, bytes]:
+    """A CSV download that the server has started to answer with 200; its first bytes.
+
+    While ``MAX_CSV_STREAMS`` earlier downloads are still streaming (the server has not yet
+    noticed that their clients went) it answers 429: then this waits for a slot, as a
+    client would. Only a slot never given back (a leak) reaches the timeout.
+    """
+    deadline = time.monotonic() + 120.0
+    while True:
+        sock = socket.create_connection(("127.0.0.1", server.port), timeout=30.0)
+        sock.sendall(request)
+        got = sock.recv(65536)
+        if got.startswith(b"HTTP/1.1 200"):
+            return sock, got
+        sock.close()
+        assert got.startswith(b"HTTP/1.1 429"), got[:200]
+        assert time.monotonic() < deadline, "the dropped downloads never gave their slot back"
+        time.sleep(0.05)
+
+
 def _drop_downloads(server: Server, run_id: str, rounds: int) -> None:
     request = (
         f"GET /api/runs/{run_id}/export?format=csv HTTP/1.1\r\n"
         f"Host: 127.0.0.1:{server.port}\r\nAccept: */*\r\n\r\n"
     ).encode()
     for i in range(rounds):
-        sock = socket.create_connection(("127.0.0.1", server.port), timeout=20.0)
-        sock.sendall(request)
-        got = b""
+        sock, got = _open_download(server, request)
         while len(got) < 64 * 1024:  # the headers and the first rows
             chunk = sock.recv(65536)
             assert chunk, "the server closed the download early"
             got += chunk
-        assert got.startswith(b"HTTP/1.1 200"), got[:200]
         if i % 2:
             _abort(sock)
         else:
             sock.close()  # unread data in the buffer: the kernel resets the connection too
-    # several at once, dropped before reading anything
-    socks = [socket.create_connection(("127.0.0.1", server.port), timeout=20.0) for _ in range(6)]
+    # several at once, dropped before reading anything (beyond the streams allowed at once
+    # the server answers 429 at once: an answer too)
+    socks = [socket.create_connection(("127.0.0.1", server.port), timeout=30.0) for _ in range(6)]
     for sock in socks:
         sock.sendall(request)
     for sock in socks:
@@ -144,13 +162,20 @@ def test_clients_dropping_a_large_csv_download_leave_the_server_serving(
     fds_before = open_fds(server.pid)
     _drop_downloads(server, run_id, 16)
     assert server.proc.poll() is None
-    with httpx.Client(base_url=server.url, timeout=30.0) as client:
+    with httpx.Client(base_url=server.url, timeout=60.0) as client:
         assert client.get("/api/health").json()["status"] == "ok"
         run = client.get(f"/api/runs/{run_id}").json()
         assert (run["status"], run["n_samples"]) == ("finished", SEEDED_ROWS)
-        assert client.get(f"/api/runs/{run_id}/export").content == expected
-    # a connection (or a cursor) kept per dropped download would show here
-    wait_for(lambda: open_fds(server.pid) <= fds_before + 4, 60.0, "the descriptors to be freed")
+        # every slot comes back once the server has noticed the dropped clients
+        export = wait_for(
+            lambda: (r := client.get(f"/api/runs/{run_id}/export")).status_code != 429 and r,
+            120.0,
+            "a CSV stream slot",
+        )
+        assert export.status_code == 200 and export.content == expected
+    # a connection (or a cursor) kept per dropped download would show here; the request
+    # threads' own connections close with their threads
+    wait_for(lambda: open_fds(server.pid) <= fds_before + 4, 120.0, "the descriptors to be freed")
     assert integrity(server.data / DB_FILE) == "ok"
 
 
