@@ -7,7 +7,8 @@ and, once it runs, sends ``--requests`` GET /api/runs/{id} (default 2,000) from
 paced together at ``--rate`` requests/s (default 200). Bounded: the load ends after
 that many requests; the run then goes on to its end.
 
-Figures: requests/s achieved, latency p50/p95/p99/max, errors; the run's real-time
+Figures: requests/s achieved, latency p50/p95/p99/max, errors, the server process's CPU
+per request (its worker processes not counted: a load-independent cost); the run's real-time
 factor (whole run, and T / mean period), its control period p50/p95/p99/max, and the
 real-time factor seen by the load (simulated time over wall time during the load,
 from the ``n_samples`` the answers carry).
@@ -25,6 +26,7 @@ from typing import Any
 import httpx
 from live_timing import (
     ServerProcess,
+    cpu_seconds,
     emit,
     machine,
     percentiles_ms,
@@ -107,7 +109,11 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             if time.monotonic() > deadline:
                 raise RuntimeError("the run did not start")
             time.sleep(0.1)
+        cpu0 = cpu_seconds(srv.pid)
         figures = asyncio.run(load(srv.url, run_id, args.clients, args.rate, args.requests))
+        figures["server_cpu_ms_per_request"] = (
+            1e3 * (cpu_seconds(srv.pid) - cpu0) / max(1, figures["rest_requests"])
+        )
         client.post(f"/api/runs/{run_id}/stop")
         run = wait_ended(client, run_id, args.duration + 60.0)
     s = run["summary"] or {}

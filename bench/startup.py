@@ -11,6 +11,9 @@ Two measurements, each in fresh interpreters (a benchmark, not a test):
   the config), building the config, the run stack (numpy, MuJoCo, OpenCV, core),
   the model compile (``Plant``), the feature source (renderer, first image, template)
   and the first cycle.
+- ``server``: on a running ``pa10-servo serve`` (no view), the time from POST /api/runs
+  to the run's first cycle (the first GET /api/runs/{id} whose ``live.k`` is set; polled
+  every 5 ms), ``--repeat`` runs one after another: the warm worker's start.
 
 Usage: ``python bench/startup.py [--repeat 5] [--source vision|projection]``.
 """
@@ -120,6 +123,32 @@ def phases_once(source: str) -> dict[str, float]:
     return out
 
 
+def server_starts(source: str, repeat: int) -> list[float]:
+    """Seconds from POST /api/runs to the first cycle, ``repeat`` runs one after another."""
+    import httpx
+    from live_timing import ServerProcess, temp_data_dir
+
+    times = []
+    with (
+        temp_data_dir("pa10-bench-start-") as data,
+        ServerProcess(data, view=False) as srv,
+        httpx.Client(base_url=srv.url, timeout=30.0) as client,
+    ):
+        body = {"preset": "case3", "overrides": {"feature_source": source, "duration_s": 0.34}}
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            run_id = client.post("/api/runs", json=body).json()["id"]
+            while True:
+                run = client.get(f"/api/runs/{run_id}").json()
+                if (run.get("live") or {}).get("k") is not None or run["n_samples"] > 0:
+                    times.append(time.perf_counter() - t0)
+                    break
+                time.sleep(0.005)
+            while client.get(f"/api/runs/{run_id}").json()["status"] in ("queued", "running"):
+                time.sleep(0.05)
+    return times
+
+
 def main() -> None:
     """Parse the options, measure, print one JSON line per figure."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -141,6 +170,17 @@ def main() -> None:
     runs = [phases_once(args.source) for _ in range(args.repeat)]
     median = {k: round(statistics.median(r[k] for r in runs), 3) for k in runs[0]}
     print(json.dumps({"figure": "startup_phases_s", "feature_source": args.source, **median}))
+    starts = server_starts(args.source, args.repeat)
+    print(
+        json.dumps(
+            {
+                "figure": "server_post_to_first_cycle_s",
+                "feature_source": args.source,
+                "runs_s": [round(t, 3) for t in starts],
+                "median_s": round(statistics.median(starts), 3),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":
