@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import logging
 import threading
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.responses import StreamingResponse
 from pydantic import ValidationError
+from starlette.background import BackgroundTask
 
 from server.api.deps import ManagerDep, Mutating, RunId, StoreDep
 from server.api.errors import unprocessable
@@ -73,12 +74,46 @@ MAX_CSV_STREAMS = 4
 _CSV_STREAMS = threading.BoundedSemaphore(MAX_CSV_STREAMS)
 
 
-def _released(chunks: Iterator[bytes], slot: threading.BoundedSemaphore) -> Iterator[bytes]:
-    """``chunks``, releasing ``slot`` when they end, fail or are dropped (client gone)."""
-    try:
-        yield from chunks
-    finally:
+def _streamed(
+    chunks: Iterator[bytes],
+    slot: threading.BoundedSemaphore,
+    media_type: str,
+    headers: dict[str, str],
+) -> StreamingResponse:
+    """Stream ``chunks``, giving ``slot`` back once when they end, fail or the client goes.
+
+    Starlette stops iterating when the client disconnects but never closes the iterator,
+    so a ``finally`` in it would run only when the generator is garbage-collected; the
+    background task (run after the response, a disconnect included) closes it at once.
+    """
+    lock = threading.Lock()
+    held = [True]
+
+    def give_back() -> None:
+        with lock:
+            if not held[0]:
+                return
+            held[0] = False
         slot.release()
+
+    def body() -> Generator[bytes]:
+        try:
+            yield from chunks
+        finally:
+            give_back()
+
+    stream = body()
+
+    def finish() -> None:
+        try:
+            stream.close()  # closes ``chunks`` too (temporary files, store reads)
+        except ValueError:  # still executing in a worker thread: it releases when done
+            return
+        give_back()
+
+    return StreamingResponse(
+        stream, media_type=media_type, headers=headers, background=BackgroundTask(finish)
+    )
 
 
 def _record(store: RunStore, run_id: str) -> RunRecord:
@@ -399,8 +434,8 @@ def export_run(
         except BaseException:
             _CSV_STREAMS.release()
             raise
-        chunks = _released(iter_csv_chunks(columns, batches), _CSV_STREAMS)
-        return StreamingResponse(chunks, media_type=_EXPORT_TYPES["csv"], headers=headers)
+        chunks = iter_csv_chunks(columns, batches)
+        return _streamed(chunks, _CSV_STREAMS, _EXPORT_TYPES["csv"], headers)
     # JSON and NPZ are streamed too: the rows present now go through a column-major
     # temporary file beside the database (memory: a batch and a chunk, whatever the run's
     # length); at most MAX_BUILT_EXPORTS at a time, as each one keeps a core busy
@@ -418,9 +453,7 @@ def export_run(
     except BaseException:
         _BUILT_EXPORTS.release()
         raise
-    return StreamingResponse(
-        _released(chunks, _BUILT_EXPORTS), media_type=_EXPORT_TYPES[format], headers=headers
-    )
+    return _streamed(chunks, _BUILT_EXPORTS, _EXPORT_TYPES[format], headers)
 
 
 @router.delete(
