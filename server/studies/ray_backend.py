@@ -15,8 +15,13 @@ cluster's workers need pa10-servo installed (the same image or venv, see the Doc
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import queue
+import signal
+import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -36,6 +41,8 @@ ROWS_PER_WRITE = 5000
 """Sample rows stored per transaction when a task's result arrives [-]."""
 WAIT_S = 0.5
 """How long the driver waits for a task to end before it looks at cancel/shutdown [s]."""
+AGENT_GRACE_S = 15.0
+"""How long the local instance's agents get to exit after shutdown before they are killed [s]."""
 CANCELLED_REASON = "stopped: its study was cancelled"
 SHUTDOWN_REASON = "stopped: the server shut down"
 
@@ -74,27 +81,75 @@ class RayBackend:
 
         self._ray = ray
         self._owned = not ray.is_initialized()
+        self._closed = threading.Event()
+        self._owner: threading.Thread | None = None
         if self._owned:
-            kwargs: dict[str, Any] = {
-                "include_dashboard": False,
-                "log_to_driver": False,
-                "configure_logging": False,
-            }
-            target = address or os.environ.get("RAY_ADDRESS") or None
-            if target is None:
-                kwargs["num_cpus"] = num_cpus or os.cpu_count() or 1
-            ray.init(address=target, **kwargs)
+            # ray.init starts the local instance's processes with a parent-death signal,
+            # which Linux sends when the *thread* that started them ends: so a thread of
+            # this backend starts them and lives until close(), not a study's thread
+            ready: queue.SimpleQueue[BaseException | None] = queue.SimpleQueue()
+            self._owner = threading.Thread(
+                target=self._own, args=(address, num_cpus, ready), name="ray-owner", daemon=True
+            )
+            self._owner.start()
+            failure = ready.get()
+            if failure is not None:
+                raise failure
         self._task = ray.remote(num_cpus=1, max_retries=0)(ray_run)
+
+    def _own(
+        self,
+        address: str | None,
+        num_cpus: int | None,
+        ready: queue.SimpleQueue[BaseException | None],
+    ) -> None:
+        kwargs: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "configure_logging": False,
+        }
+        target = address or os.environ.get("RAY_ADDRESS") or None
+        if target is None:
+            kwargs["num_cpus"] = num_cpus or os.cpu_count() or 1
+        try:
+            self._ray.init(address=target, **kwargs)
+        except BaseException as exc:
+            ready.put(exc)
+            return
+        ready.put(None)
+        self._closed.wait()
+        agents = _children(self._raylet_pid())
+        self._ray.shutdown()
+        deadline = time.monotonic() + AGENT_GRACE_S
+        while agents and time.monotonic() < deadline:
+            agents = [pid for pid in agents if _alive(pid)]
+            time.sleep(0.2)
+        for pid in agents:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
 
     @property
     def cpus(self) -> int:
         """CPUs of the cluster (at least 1)."""
         return max(1, int(self._ray.cluster_resources().get("CPU", 1)))
 
-    def close(self) -> None:
-        """Disconnect (and stop a local instance this backend started)."""
-        if self._owned and self._ray.is_initialized():
-            self._ray.shutdown()
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Disconnect (and stop a local instance this backend started).
+
+        The raylet's agents (dashboard and runtime-env agent) should follow it when it
+        stops; on a loaded machine they may not, so the ones still alive after
+        ``AGENT_GRACE_S`` are killed (by pid: only this instance's).
+        """
+        self._closed.set()
+        if self._owner is not None:
+            self._owner.join(timeout_s)
+
+    def _raylet_pid(self) -> int | None:
+        try:
+            node: Any = self._ray._private.worker._global_node
+            return int(node.all_processes["raylet"][0].process.pid)
+        except (AttributeError, KeyError, IndexError, TypeError):
+            return None
 
     def run_study(
         self,
@@ -147,6 +202,33 @@ class RayBackend:
             except Exception:  # ended meanwhile
                 log.debug("could not cancel the task of run %s", run_id, exc_info=True)
             _finish(store, run_id, RunStatus.STOPPED, reason)
+
+
+def _children(pid: int | None) -> list[int]:
+    """The pids of ``pid``'s child processes (Linux /proc; elsewhere none)."""
+    if pid is None or not os.path.isdir("/proc"):
+        return []
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", encoding="ascii", errors="replace") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if len(fields) > 1 and fields[1] == str(pid):
+            out.append(int(entry))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie does not)."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
 
 
 def _failure(exc: BaseException) -> str:

@@ -3,6 +3,8 @@ record and its runs, cancel mid-study, shutdown mid-study then resume, delete.""
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -139,3 +141,33 @@ def test_delete_removes_the_study_and_its_runs(stack: Stack) -> None:
     stack.studies.delete(study_id)
     assert stack.store.get_study(study_id) is None
     assert all(stack.store.get_run(r) is None for r in run_ids)
+
+
+def test_a_killed_worker_fails_its_run_and_the_study_goes_on(stack: Stack) -> None:
+    raw = {
+        "name": "t",
+        "base": BASE,
+        "runs": [{"duration_s": 3600.0}, {"duration_s": 0.34}, {"duration_s": 0.68}],
+    }
+    study_id, _ = stack.studies.create(StudySpec.model_validate(raw))
+
+    def long_run() -> str | None:
+        runs = stack.store.study_runs(study_id)
+        return next((r.id for r in runs if (r.study_point or {}).get("index") == 0), None)
+
+    first = wait_for(long_run, what="the long run")
+    wait_for(lambda: stack.manager.snapshot(first) is not None, what="the long run to cycle")
+    pid = stack.manager._active[first].run.pid
+    assert pid is not None and pid != os.getpid()
+    os.kill(pid, signal.SIGKILL)
+    assert stack.wait_done(study_id) is StudyStatus.FINISHED
+    runs = {(r.study_point or {})["index"]: r for r in stack.store.study_runs(study_id)}
+    assert runs[0].status is RunStatus.FAILED
+    assert runs[0].reason == "worker process died: signal 9 (SIGKILL)"
+    assert runs[1].status is runs[2].status is RunStatus.FINISHED
+    assert stack.studies.get(study_id).reason == "1 of 3 runs failed"
+    # resume does not repeat a failed run unless asked to
+    assert stack.studies.resume(study_id) == 0
+    assert stack.studies.resume(study_id, retry_failed=True) == 1
+    wait_for(lambda: stack.studies.progress(study_id)["running"] == 1, what="the retried run")
+    stack.studies.cancel(study_id)

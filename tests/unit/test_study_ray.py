@@ -1,0 +1,73 @@
+"""The ray backend on a local Ray instance (2 CPUs, no dashboard): the same study gives the
+same numbers as on the local backend, and each run is an ordinary stored run."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from server.manager import RunManager
+from server.sim.types import RunStatus
+from server.store import RunStore, StudyStatus
+from server.studies.service import StudyService
+from server.studies.spec import StudySpec
+
+pytest.importorskip("ray")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
+
+TIMING = {"wall_time_s", "cycles_per_wall_s", "reason"}
+SPEC = {
+    "name": "ray-vs-local",
+    "base": {
+        "preset": "case3",
+        "overrides": {"feature_source": "projection", "duration_s": 1.0, "noise_px": 0.5},
+    },
+    "grid": {"gain": [0.05, 0.1]},
+    "repeats": 2,
+}
+
+
+def run(service: StudyService, backend: str) -> tuple[str, StudyStatus]:
+    study_id, n = service.create(StudySpec.model_validate(SPEC), backend)  # type: ignore[arg-type]
+    assert n == 4
+    deadline = time.monotonic() + 600.0  # a local Ray instance takes a while to start
+    while service.is_active(study_id):
+        assert time.monotonic() < deadline, f"the {backend} study did not end"
+        time.sleep(0.1)
+    return study_id, service.get(study_id).status
+
+
+def test_local_and_ray_give_the_same_numbers(tmp_path: Path) -> None:
+    store = RunStore(tmp_path / "runs.sqlite3")
+    manager = RunManager(store, max_parallel=2)
+    manager.start()
+    service = StudyService(store, manager, ray_cpus=2)
+    service.start()
+    try:
+        local_id, local_status = run(service, "local")
+        ray_id, ray_status = run(service, "ray")
+        assert local_status is ray_status is StudyStatus.FINISHED
+        assert service.get(ray_id).backend == "ray"
+        runs = store.study_runs(ray_id)
+        assert len(runs) == 4 and all(r.status is RunStatus.FINISHED for r in runs)
+        assert all(r.n_samples == 29 and r.columns for r in runs)  # rows stored, as any run
+        local, ray = service.table(local_id), service.table(ray_id)
+        assert local.metrics == ray.metrics
+        compare = [c.name for c in local.columns if c.name not in TIMING | {"run_id"}]
+        for a, b in zip(local.rows, ray.rows, strict=True):
+            row_a = dict(zip([c.name for c in local.columns], a, strict=True))
+            row_b = dict(zip([c.name for c in ray.columns], b, strict=True))
+            assert {k: row_a[k] for k in compare} == {k: row_b[k] for k in compare}
+        # the Ray instance outlives the study thread that started it: a second study runs
+        again_id, again_status = run(service, "ray")
+        assert again_status is StudyStatus.FINISHED
+        assert service.table(again_id).column("final_error_px") == ray.column("final_error_px")
+        seeds = local.column("seed")
+        assert seeds == [0, 1, 0, 1]  # repeats differ in their noise
+        assert local.column("final_error_px")[0] != local.column("final_error_px")[1]
+    finally:
+        service.shutdown()
+        manager.shutdown()
+        store.close()
