@@ -64,6 +64,22 @@ def view() -> Iterator[LiveView]:
         manager.shutdown()
 
 
+def still_canvas(page: Any) -> np.ndarray:
+    """The canvas once two screenshots in a row agree (viser's fade-in is over, however
+    slowly this machine draws); the timeout only catches a canvas that never settles."""
+    last = grey_canvas(page)
+
+    def settled() -> tuple[np.ndarray] | None:
+        nonlocal last
+        now = grey_canvas(page)
+        same = now.shape == last.shape and float(np.abs(now - last).max()) <= 2.0
+        last = now
+        return (now,) if same else None
+
+    (still,) = wait_for(settled, 90, "the canvas to settle")
+    return np.asarray(still)
+
+
 def grey_canvas(page: Any) -> np.ndarray:
     """The 3-D canvas of a screenshot, as grey levels (H, W) float."""
     import cv2
@@ -87,10 +103,9 @@ def test_the_arm_is_large_and_contrasted_in_the_default_view(view: LiveView) -> 
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(view.url)
-            page.get_by_text("Hand camera").first.wait_for(timeout=30_000)
-            wait_for(lambda: grey_canvas(page).std() > 25.0, 30, "a drawn canvas")
-            time.sleep(1.0)  # viser fades new nodes in
-            with_arm = grey_canvas(page)
+            page.get_by_text("Hand camera").first.wait_for(timeout=90_000)
+            wait_for(lambda: grey_canvas(page).std() > 25.0, 90, "a drawn canvas")
+            with_arm = still_canvas(page)  # viser fades new nodes in
             for b in arm:
                 scene.frames.handles[b].visible = False
 
@@ -99,9 +114,8 @@ def test_the_arm_is_large_and_contrasted_in_the_default_view(view: LiveView) -> 
                 mask = np.abs(with_arm - without) > 25.0
                 return (mask, without) if mask.mean() > 0.01 else None
 
-            mask, without = wait_for(arm_mask, 30, "the arm to disappear")
-            time.sleep(1.0)
-            without = grey_canvas(page)
+            mask, without = wait_for(arm_mask, 90, "the arm to disappear")
+            without = still_canvas(page)
             mask = np.abs(with_arm - without) > 25.0
         finally:
             browser.close()
