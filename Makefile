@@ -67,10 +67,14 @@ bench: setup
 
 # Resolve every dependency (runtime, test, cluster) of pyproject.toml into constraints.txt, for
 # every platform and Python >= 3.11, keeping the current pins that still fit (`make lock
-# UPGRADE=1`: the newest releases); commit the result. `make setup` installs from it.
+# UPGRADE=1`: the newest releases), and the server's own share of it into requirements.txt
+# (what the container image installs). Commit both; `make setup` installs from them.
+UV_COMPILE = $(BIN)/uv pip compile pyproject.toml --universal --quiet \
+	--custom-compile-command 'make lock' $(if $(UPGRADE),--upgrade)
+
 lock: $(TEST_STAMP)
-	$(BIN)/uv pip compile pyproject.toml --all-extras --universal $(if $(UPGRADE),--upgrade) --quiet \
-		--custom-compile-command 'make lock' --output-file $(CONSTRAINTS)
+	$(UV_COMPILE) --all-extras --output-file $(CONSTRAINTS)
+	$(UV_COMPILE) --constraint $(CONSTRAINTS) --output-file requirements.txt
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis

@@ -1,9 +1,9 @@
 """``software_versions()``: the versions that produced a result, for run documents and reports.
 
 The paper-reproduction numbers depend on MuJoCo (contacts, servos), numpy (linear algebra)
-and OpenCV (template matching); a run's exported JSON and the reproduction report record
-them so that a changed number can be traced to a changed release (``constraints.txt``
-pins the versions the project is tested with).
+and OpenCV (template matching); every exported run document and the reproduction report
+record their versions, so that a changed number can be traced to a changed release
+(``constraints.txt`` pins the versions the project is tested with).
 """
 
 from __future__ import annotations
@@ -11,37 +11,39 @@ from __future__ import annotations
 import platform
 from importlib import metadata
 
-__all__ = ["DISTRIBUTIONS", "software_versions"]
+__all__ = ["SOFTWARE", "software_versions"]
 
-DISTRIBUTIONS: tuple[str, ...] = ("pa10-servo", "mujoco", "numpy", "opencv-python-headless")
-"""The distributions whose versions :func:`software_versions` reports, in this order."""
+SOFTWARE: dict[str, tuple[str, ...]] = {
+    "pa10-servo": ("pa10-servo",),
+    "mujoco": ("mujoco-core", "mujoco"),
+    "numpy": ("numpy",),
+    "opencv": (
+        "opencv-python-headless",
+        "opencv-python",
+        "opencv-contrib-python-headless",
+        "opencv-contrib-python",
+    ),
+}
+"""Name reported → the distributions that provide it, the first one installed wins."""
 
-_OPENCV_VARIANTS = ("opencv-python-headless", "opencv-python", "opencv-contrib-python")
+NOT_INSTALLED = "not installed"
 
 
-def _version(name: str) -> str:
-    """The installed version of distribution ``name``, or ``"not installed"``."""
-    try:
-        return metadata.version(name)
-    except metadata.PackageNotFoundError:
-        return "not installed"
+def _version(candidates: tuple[str, ...]) -> str:
+    for name in candidates:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return NOT_INSTALLED
 
 
 def software_versions() -> dict[str, str]:
-    """Versions of Python, pa10-servo, mujoco, numpy and OpenCV, e.g. ``{"numpy": "2.4.0"}``.
+    """``{"python", "pa10-servo", "mujoco", "numpy", "opencv"}`` → version strings.
 
-    Read from the installed distributions' metadata (no import of mujoco or cv2). OpenCV
-    is reported under ``opencv-python-headless``; when only another OpenCV wheel is
-    installed, that one's name and version are reported instead.
+    Read from the installed distributions' metadata, without importing mujoco or cv2;
+    ``"not installed"`` for a missing one.
     """
-    versions = {"python": platform.python_version()}
-    for name in DISTRIBUTIONS:
-        versions[name] = _version(name)
-    if versions["opencv-python-headless"] == "not installed":
-        for variant in _OPENCV_VARIANTS[1:]:
-            found = _version(variant)
-            if found != "not installed":
-                del versions["opencv-python-headless"]
-                versions[variant] = found
-                break
-    return versions
+    return {"python": platform.python_version()} | {
+        name: _version(dists) for name, dists in SOFTWARE.items()
+    }

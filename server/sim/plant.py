@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -15,8 +16,11 @@ from server.sim.config import JOINT_NAMES
 __all__ = ["DEFAULT_SCENE", "JOINT_NAMES", "MODELS_DIR", "Plant", "PlantError", "load_model"]
 
 
-MODELS_DIR: Path = Path(__file__).resolve().parents[2] / "models"
-"""The repository's `models/` folder."""
+MODELS_DIR: Path = Path(
+    os.environ.get("PA10_SERVO_MODELS_DIR") or Path(__file__).resolve().parents[2] / "models"
+)
+"""The repository's `models/` folder; ``PA10_SERVO_MODELS_DIR`` names a copy of it for an
+installed (non-editable) package, such as the container image's."""
 
 DEFAULT_SCENE: Path = MODELS_DIR / "pa10" / "scene.xml"
 """The PA10 with its hand camera, facing the target board."""

@@ -1,26 +1,33 @@
-"""The Dockerfile passes hadolint and installs exactly what the README's setup (`make setup`) does.
+"""The image and the installs: the Dockerfile, compose.yaml, the Makefile's setup, the lock files.
 
-No Docker engine runs on the development machines, so the image is checked by reading the
-Dockerfile against the Makefile, the settings and the CLI instead of by building it.
+No Docker engine runs on the development machines, so these tests read the Dockerfile
+against the Makefile, pyproject.toml, the lock files, the settings and the CLI;
+`scripts/container-smoke.sh` builds and runs the image where an engine exists.
 """
 
 from __future__ import annotations
 
 import fnmatch
+import json
+import os
 import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
+import yaml
+from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "Dockerfile"
 MAKEFILE = ROOT / "Makefile"
-SETUP_TARGET = "setup"
-BOOTSTRAP = "apt-get install -y --no-install-recommends make"
-"""The one install step not in the Makefile: installing make itself (the README's prerequisite)."""
+COMPOSE = ROOT / "compose.yaml"
+CONSTRAINTS = ROOT / "constraints.txt"
+REQUIREMENTS = ROOT / "requirements.txt"
 _INSTALLERS = {"apt-get", "apt", "dpkg", "pip", "pip3", "uv", "conda", "make", "curl", "wget"}
 """Programs whose runs count as install steps (plus ``python -m pip|venv`` and the deps script)."""
 
@@ -33,7 +40,7 @@ def is_install_step(step: str) -> bool:
     program = Path(words[0]).name
     return (
         program in _INSTALLERS
-        or "install-system-deps.sh" in step
+        or "install-system-deps.sh" in {Path(w).name for w in words[:2]}
         or bool(re.match(r"python[\d.]* -m (pip|venv)\b", " ".join(words)))
     )
 
@@ -110,6 +117,9 @@ def make_recipe(text: str, target: str) -> list[str]:
     return steps
 
 
+Stage = list[tuple[str, str]]
+
+
 @pytest.fixture(scope="module")
 def instructions() -> list[tuple[str, str]]:
     """The Dockerfile's instructions."""
@@ -117,18 +127,56 @@ def instructions() -> list[tuple[str, str]]:
 
 
 @pytest.fixture(scope="module")
-def setup_recipe() -> list[str]:
-    """What `make setup` runs, expanded."""
-    return make_recipe(MAKEFILE.read_text(), SETUP_TARGET)
+def stages(instructions: list[tuple[str, str]]) -> dict[str, Stage]:
+    """The build stages by name (``FROM image AS name``), each with its instructions."""
+    out: dict[str, Stage] = {}
+    current: Stage | None = None
+    for word, args in instructions:
+        if word == "FROM":
+            m = re.fullmatch(r"(\S+)\s+AS\s+(\S+)", args, re.I)
+            assert m, f"name every stage (FROM image AS name): {args}"
+            current = out.setdefault(m.group(2), [])
+        elif current is not None:
+            current.append((word, args))
+    return out
 
 
-def _runs(instructions: list[tuple[str, str]]) -> list[str]:
-    return [step for word, args in instructions if word == "RUN" for step in shell_steps(args)]
+@pytest.fixture(scope="module")
+def pyproject() -> dict[str, object]:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def run_steps(stage: Stage) -> list[tuple[list[str], list[str]]]:
+    """Per RUN: (its --flags, its simple shell commands)."""
+    out = []
+    for word, args in stage:
+        if word == "RUN":
+            words = args.split()
+            flags = [w for w in words if w.startswith("--mount=") or w.startswith("--network=")]
+            command = " ".join(w for w in words if w not in flags)
+            out.append((flags, shell_steps(command)))
+    return out
+
+
+def pins(path: Path) -> dict[str, set[str]]:
+    """name → the ``==`` versions a lock file pins (one per environment marker branch)."""
+    found: dict[str, set[str]] = {}
+    for line in path.read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line or line.startswith("-"):
+            continue
+        req = Requirement(line)
+        (spec,) = req.specifier
+        assert spec.operator == "==", f"{path.name}: not a pin: {line}"
+        found.setdefault(canonicalize_name(req.name), set()).add(spec.version)
+    return found
+
+
+def names(requirements: list[str]) -> set[str]:
+    return {canonicalize_name(Requirement(r).name) for r in requirements}
 
 
 def _exec_form(args: str) -> list[str]:
-    import json
-
     value = json.loads(args)
     assert isinstance(value, list), f"use the exec (JSON) form: {args}"
     return [str(v) for v in value]
@@ -144,57 +192,148 @@ def test_hadolint_passes() -> None:
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-def test_makefile_setup_is_what_the_readme_runs(setup_recipe: list[str]) -> None:
-    """The README starts with `make serve` / `make test`; both run `setup` first."""
+def test_make_serve_installs_the_runtime_and_make_test_adds_the_test_tools() -> None:
+    """`make serve` (setup) gets no test tools; `make test`'s targets get them; both are pinned."""
     readme = (ROOT / "README.md").read_text()
-    assert "make serve" in readme
+    assert "make serve" in readme and "make test" in readme
     makefile = MAKEFILE.read_text()
-    assert re.search(r"^serve:.*\bsetup\b", makefile, re.M)
-    assert re.search(r"^pytest:.*\bsetup", makefile, re.M)
-    assert "bash scripts/install-system-deps.sh runtime" in setup_recipe
-    assert any(re.search(r"pip install .*-c constraints.txt -e \.$", s) for s in setup_recipe)
-    assert not any("[test]" in s for s in setup_recipe), "the test tools are setup-test's"
+    setup = make_recipe(makefile, "setup")
+    assert "bash scripts/install-system-deps.sh runtime" in setup
+    assert any(re.search(r"pip install .*-c constraints.txt -e \.$", s) for s in setup), setup
+    assert not any("[test]" in s for s in setup), "the test tools are setup-test's"
+    assert make_recipe(makefile, "serve")[: len(setup)] == setup
+    for target in ("lint", "typecheck", "pytest"):
+        recipe = make_recipe(makefile, target)
+        assert any(
+            re.search(r"pip install .*-c constraints.txt -e '\.\[test\]'", s) for s in recipe
+        )
+    assert "bash scripts/install-system-deps.sh test" in make_recipe(makefile, "pytest")
+    lock = make_recipe(makefile, "lock")
+    assert any("uv pip compile pyproject.toml" in s and "--all-extras" in s for s in lock)
+    assert any("--constraint constraints.txt --output-file requirements.txt" in s for s in lock)
 
 
-def test_every_install_step_is_the_setup_one(
-    instructions: list[tuple[str, str]], setup_recipe: list[str]
+def test_the_lock_files_pin_every_dependency_the_same_way(pyproject: dict[str, object]) -> None:
+    """constraints.txt pins runtime + every extra; requirements.txt the runtime, same versions.
+
+    Fails when a dependency was added to pyproject.toml without `make lock`.
+    """
+    project = pyproject["project"]
+    assert isinstance(project, dict)
+    everything, runtime = pins(CONSTRAINTS), pins(REQUIREMENTS)
+    extras = [r for group in project["optional-dependencies"].values() for r in group]
+    missing = (names(project["dependencies"]) | names(extras)) - set(everything)
+    assert not missing, f"run `make lock`: constraints.txt lacks {sorted(missing)}"
+    missing = names(project["dependencies"]) - set(runtime)
+    assert not missing, f"run `make lock`: requirements.txt lacks {sorted(missing)}"
+    differ = {n: (v, everything.get(n)) for n, v in runtime.items() if v != everything.get(n)}
+    assert not differ, f"requirements.txt and constraints.txt differ (run `make lock`): {differ}"
+    for name in ("mujoco-core", "numpy", "opencv-python-headless"):
+        assert name in runtime  # the libraries behind the reproduction's numbers
+    assert not {"pytest", "ruff", "mypy", "playwright", "ray"} & set(runtime)
+
+
+def test_the_cluster_extra_and_the_build_argument_that_adds_it(
+    pyproject: dict[str, object], stages: dict[str, Stage]
 ) -> None:
-    """Each install step of the image is `make setup`, a line of its recipe, or installs make."""
-    allowed = {"make setup", BOOTSTRAP, *setup_recipe}
-    installs = [s for s in _runs(instructions) if is_install_step(s) and s != "apt-get update"]
-    strays = [s for s in installs if s not in allowed]
-    assert not strays, f"install steps not in `make setup` ({setup_recipe}): {strays}"
-    assert "make setup" in installs
-    assert "bash scripts/install-system-deps.sh runtime" in installs  # GL libraries, cached layer
-    copies = [args.split() for word, args in instructions if word == "COPY"]
-    for src, *_ in copies:
-        assert src == "." or (ROOT / src).exists(), f"COPY of a missing file {src}"
+    project = pyproject["project"]
+    assert isinstance(project, dict)
+    (ray,) = [Requirement(r) for r in project["optional-dependencies"]["cluster"]]
+    assert ray.name == "ray" and "default" in ray.extras and ray.specifier
+    assert ("ARG", 'EXTRAS=""') in stages["builder"]
+    steps = [s for _, cmds in run_steps(stages["builder"]) for s in cmds]
+    assert any('".${EXTRAS:+[$EXTRAS]}"' in s for s in steps), steps
+    assert "EXTRAS=cluster" in DOCKERFILE.read_text()  # documented at the top
 
 
-def test_base_image_user_ports_volume(instructions: list[tuple[str, str]]) -> None:
-    words = [w for w, _ in instructions]
-    assert instructions[0] == ("FROM", "python:3.11-slim-bookworm")
-    exposed = {p for w, a in instructions if w == "EXPOSE" for p in a.split()}
+def test_the_builder_installs_wheels_pinned_by_the_lock_files(stages: dict[str, Stage]) -> None:
+    """Every pip install is pinned (-r requirements.txt or -c constraints.txt), from wheels only,
+    never editable; the only other install steps are binutils (to strip), the venv and pip's
+    own removal."""
+    builder = stages["builder"]
+    env = " ".join(a for w, a in builder if w == "ENV")
+    assert "PIP_ONLY_BINARY=:all:" in env and "PIP_NO_CACHE_DIR=1" in env
+    copied = {src for w, a in builder if w == "COPY" for src in a.split()[:-1]}
+    assert {"requirements.txt", "constraints.txt", "pyproject.toml", "core", "server"} <= copied
+    installs = [
+        (flags, s) for flags, cmds in run_steps(builder) for s in cmds if is_install_step(s)
+    ]
+    pip_installs = [s for _, s in installs if " install " in s and "pip" in s]
+    assert len(pip_installs) == 2
+    assert "--requirement requirements.txt" in pip_installs[0]
+    assert "--constraint constraints.txt" in pip_installs[1]
+    for flags, step in installs:
+        ok = (
+            step in ("apt-get update", "apt-get install -y --no-install-recommends binutils")
+            or step == "python3 -m venv /opt/venv"
+            or step in pip_installs
+            or step.startswith("/opt/venv/bin/pip uninstall")
+        )
+        assert ok, f"unexpected install step in the builder: {step}"
+        assert " -e " not in f" {step} " and "--editable" not in step
+        if step in pip_installs:  # a CA bundle can be handed to every download
+            assert "--mount=type=secret,id=ca,target=/run/secrets/ca" in flags, step
+    ca = [s for _, cmds in run_steps(builder) for s in cmds if "PIP_CERT" in s]
+    assert all("/run/secrets/ca" in s for s in ca) and len(ca) == 2
+
+
+def test_the_runtime_stage_copies_the_venv_and_installs_only_the_gl_libraries(
+    stages: dict[str, Stage],
+) -> None:
+    """No pip, make, compiler or source tree in the final image: the venv comes from the builder;
+    the system packages are `make setup`'s own (`install-system-deps.sh runtime`)."""
+    assert list(stages)[-1] == "runtime"
+    runtime = stages["runtime"]
+    steps = [s for _, cmds in run_steps(runtime) for s in cmds]
+    installs = [s for s in steps if is_install_step(s) and s != "apt-get clean"]
+    assert installs == ["bash /tmp/install-system-deps.sh runtime"], installs
+    text = " ".join(a for _, a in runtime)
+    for word in ("gcc", "build-essential", "make ", "pip install", "--editable"):
+        assert word not in text, word
+    copies = [a.split() for w, a in runtime if w == "COPY"]
+    assert ["--from=builder", "/opt/venv", "/opt/venv"] in copies
+    sources = {c[-2] for c in copies}
+    assert not {".", "core", "server"} & sources, "the code lives in the venv only"
+    for src, *_ in (c[-2:] for c in copies if not c[0].startswith("--from")):
+        assert (ROOT / src).exists(), f"COPY of a missing file {src}"
+
+
+def test_base_image_user_ports_volume(
+    instructions: list[tuple[str, str]], stages: dict[str, Stage]
+) -> None:
+    text = DOCKERFILE.read_text()
+    assert re.search(r"^ARG PYTHON_IMAGE=python:3\.11-slim-bookworm$", text, re.M)
+    froms = [a for w, a in instructions if w == "FROM"]
+    assert all(f.startswith("${PYTHON_IMAGE} AS ") for f in froms), froms
+    runtime = stages["runtime"]
+    words = [w for w, _ in runtime]
+    exposed = {p for w, a in runtime if w == "EXPOSE" for p in a.split()}
     assert {"8000", "8080"} <= exposed
-    volumes = [a for w, a in instructions if w == "VOLUME"]
+    volumes = [a for w, a in runtime if w == "VOLUME"]
     assert volumes and "/data" in volumes[-1]
-    users = [a for w, a in instructions if w == "USER"]
+    users = [a for w, a in runtime if w == "USER"]
     assert users and users[-1].split(":")[0] not in {"0", "root"}
     assert words.index("USER") < words.index("CMD")
-    (health,) = [a for w, a in instructions if w == "HEALTHCHECK"]
+    (health,) = [a for w, a in runtime if w == "HEALTHCHECK"]
     assert "/api/health" in health and "urllib" in health and "curl" not in health
+    assert "--format docker" in text  # podman/buildah drop HEALTHCHECK without it
+
+
+def _image_env(stage: Stage) -> dict[str, str]:
+    env: dict[str, str] = {}
+    for word, args in stage:
+        if word == "ENV":
+            env.update(dict(re.findall(r"(\w+)=(\S+)", args)))
+    return env
 
 
 def test_binds_all_interfaces_only_inside_the_container(
-    instructions: list[tuple[str, str]], monkeypatch: pytest.MonkeyPatch
+    stages: dict[str, Stage], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The image's PA10_SERVO_* variables are real settings; outside it the default is loopback."""
     from server.settings import Settings
 
-    env: dict[str, str] = {}
-    for word, args in instructions:
-        if word == "ENV":
-            env.update(dict(re.findall(r"(\w+)=(\S+)", args)))
+    env = _image_env(stages["runtime"])
     for name in [n for n in env if n.startswith("PA10_SERVO_")]:
         monkeypatch.setenv(name, env[name])
     inside = Settings()
@@ -207,44 +346,102 @@ def test_binds_all_interfaces_only_inside_the_container(
     assert outside.host == "127.0.0.1" and outside.view_host == "127.0.0.1"
 
 
-def test_command_is_a_valid_serve_invocation(instructions: list[tuple[str, str]]) -> None:
+def test_the_installed_package_is_pointed_at_the_models_and_the_web_page(
+    stages: dict[str, Stage], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """A non-editable install has no repository around it: the image copies models/ and web/
+    and names them; the variables are the ones the code reads."""
+    runtime = stages["runtime"]
+    env = _image_env(runtime)
+    copies = {a.split()[-2]: a.split()[-1] for w, a in runtime if w == "COPY"}
+    assert env["PA10_SERVO_MODELS_DIR"] == copies["models"]
+    assert env["PA10_SERVO_WEB_DIR"] == copies["web"]
+    assert env["PATH"].startswith("/opt/venv/bin:")
+    from server.settings import Settings
+
+    monkeypatch.setenv("PA10_SERVO_WEB_DIR", str(tmp_path))
+    assert Settings().web_dir == tmp_path
+    code = "from server.sim.plant import DEFAULT_SCENE; print(DEFAULT_SCENE)"
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PA10_SERVO_MODELS_DIR": str(tmp_path)},
+    )
+    assert out.stdout.strip() == str(tmp_path / "pa10" / "scene.xml"), out.stderr
+
+
+def test_command_is_a_valid_serve_invocation(stages: dict[str, Stage]) -> None:
     from server.cli import make_parser
 
-    (cmd,) = [a for w, a in instructions if w == "CMD"]
+    (cmd,) = [a for w, a in stages["runtime"] if w == "CMD"]
     argv = _exec_form(cmd)
     assert argv[:2] == ["pa10-servo", "serve"]
     args = make_parser().parse_args(argv[1:])  # exits (SystemExit) on an unknown flag
     assert args.command == "serve"
 
 
-def test_dockerignore_keeps_what_setup_needs() -> None:
+def test_dockerignore_keeps_what_the_build_needs(stages: dict[str, Stage]) -> None:
     patterns = [
         line.strip()
         for line in (ROOT / ".dockerignore").read_text().splitlines()
         if line.strip() and not line.startswith("#")
     ]
-    needed = [
-        "pyproject.toml",
-        "README.md",
-        "Makefile",
-        "scripts",
-        "core",
-        "server",
-        "models",
-        "web",
-    ]
-    for name in needed:
+    needed = {
+        src
+        for stage in stages.values()
+        for w, a in stage
+        if w == "COPY" and not a.startswith("--from")
+        for src in a.split()[:-1]
+    }
+    assert {"requirements.txt", "models", "web", "core", "server"} <= needed
+    for name in [*sorted(needed), "scripts/install-system-deps.sh"]:
         hits = [p for p in patterns if fnmatch.fnmatch(name, p.lstrip("/"))]
         assert not hits, f".dockerignore drops {name} (pattern {hits})"
     for name in [".venv", ".git"]:
         assert any(fnmatch.fnmatch(name, p) for p in patterns), f"{name} not ignored"
 
 
-def test_parsers_on_small_inputs() -> None:
+def test_compose_publishes_on_loopback_keeps_data_in_a_volume_and_checks_health(
+    stages: dict[str, Stage],
+) -> None:
+    compose = yaml.safe_load(COMPOSE.read_text())
+    (service,) = compose["services"].values()
+    assert service["build"]["context"] == "."
+    assert set(service["build"]["args"]) <= {
+        a.split("=")[0] for w, a in stages["builder"] if w == "ARG"
+    }
+    for port in service["ports"]:
+        host, published, inner = port.split(":")
+        assert host == "127.0.0.1" and published == inner, port
+    assert {p.split(":")[-1] for p in service["ports"]} == {"8000", "8080"}
+    (volume,) = service["volumes"]
+    name, target = volume.split(":")
+    assert target == "/data" and name in compose["volumes"], "a named volume on /data"
+    # The token comes from the caller's environment, and only when it is set there.
+    assert "PA10_SERVO_TOKEN" in service["environment"]
+    test = service["healthcheck"]["test"]
+    assert test[0] == "CMD" and "/api/health" in " ".join(test)
+
+
+def test_parsers_on_small_inputs(tmp_path: Path) -> None:
     assert shell_steps("a  b && c; d || e") == ["a b", "c", "d", "e"]
     assert is_install_step(".venv/bin/pip install -e .") and is_install_step("python3 -m venv v")
     assert not is_install_step("rm -rf /var/lib/apt/lists/*")
+    assert is_install_step("bash /tmp/install-system-deps.sh runtime")
+    assert not is_install_step("rm -f /tmp/install-system-deps.sh")
     makefile = "V ?= .venv\nS := $(V)/.stamp\nsetup: $(S)\n$(S): x\n\tpython3 -m venv $(V)\n"
     assert make_recipe(makefile, "setup") == ["python3 -m venv .venv"]
     docker = 'FROM a\n# note\nRUN x \\\n    && y\nCMD ["z"]\n'
     assert dockerfile_instructions(docker) == [("FROM", "a"), ("RUN", "x && y"), ("CMD", '["z"]')]
+    stage = [("RUN", "--mount=type=secret,id=ca if [ -s f ]; then export A=1; fi && pip x")]
+    assert run_steps(stage) == [
+        (["--mount=type=secret,id=ca"], ["if [ -s f ]", "then export A=1", "fi", "pip x"])
+    ]
+    path = tmp_path / "lock.txt"
+    path.write_text(
+        "# c\nnumpy==2.4.6 ; python_full_version < '3.12'\n"
+        "numpy==2.5.5 ; python_full_version >= '3.12'\n    # via x\n"
+    )
+    assert pins(path) == {"numpy": {"2.4.6", "2.5.5"}}

@@ -16,37 +16,26 @@ from server.versions import software_versions
 
 def test_reports_the_installed_versions_of_the_libraries_behind_the_numbers() -> None:
     found = software_versions()
+    assert list(found) == ["python", "pa10-servo", "mujoco", "numpy", "opencv"]
     assert found["python"] == platform.python_version()
     assert found["numpy"] == np.__version__
     assert found["mujoco"] == mujoco.__version__
     assert found["pa10-servo"] == metadata.version("pa10-servo")
-    assert cv2.__version__.split(".")[:2] == found["opencv-python-headless"].split(".")[:2]
-    assert all(isinstance(v, str) and v for v in found.values())
+    assert cv2.__version__.split(".")[:3] == found["opencv"].split(".")[:3]
 
 
-def test_a_missing_distribution_is_named_not_installed(monkeypatch: pytest.MonkeyPatch) -> None:
-    real = metadata.version
-
-    def fake(name: str) -> str:
-        if name == "mujoco":
-            raise metadata.PackageNotFoundError(name)
-        return real(name)
-
-    monkeypatch.setattr(versions.metadata, "version", fake)
-    assert software_versions()["mujoco"] == "not installed"
-
-
-def test_another_opencv_wheel_is_reported_under_its_own_name(
+def test_the_first_installed_distribution_counts_and_a_missing_one_is_named(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    installed = {"mujoco": "3.9.0", "opencv-contrib-python": "5.0.0"}
+
     def fake(name: str) -> str:
-        if name == "opencv-python":
-            return "5.0.0"
-        if name.startswith("opencv"):
+        if name not in installed:
             raise metadata.PackageNotFoundError(name)
-        return "1.0"
+        return installed[name]
 
     monkeypatch.setattr(versions.metadata, "version", fake)
     found = software_versions()
-    assert found["opencv-python"] == "5.0.0"
-    assert "opencv-python-headless" not in found
+    assert found["mujoco"] == "3.9.0"  # the meta package, when mujoco-core is not there
+    assert found["opencv"] == "5.0.0"
+    assert found["numpy"] == "not installed"
