@@ -1,8 +1,8 @@
 """Pure functions turning a run's samples and metadata into CSV, JSON and NPZ downloads.
 
 :func:`run_meta` is the one builder of a run's exported metadata (identity, config,
-status, reason, summary, events), used by the CLI, the reproduction and the API; the
-writers add ``format``, the ``columns`` and their ``units``.
+status, reason, summary, events, software versions), used by the CLI, the reproduction
+and the API; the writers add ``format``, the ``columns`` and their ``units``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from pydantic import BaseModel
 
 from server.sim.columns import column_unit, column_units
 from server.sim.types import RunStatus
+from server.versions import software_versions
 
 __all__ = [
     "COLUMN_CHUNK_VALUES",
@@ -115,10 +116,12 @@ def run_meta(
 ) -> dict[str, Any]:
     """The metadata of an exported run, as JSON-ready values (NaN → None).
 
-    Layout: ``{**identity, "config", "status", "reason", "summary", "events"}``, each
-    event ``{"seq", "t_s" [s], "wall_time" (ISO-8601 UTC, None if never stored),
-    "kind", "payload"}``. ``identity`` holds what names the run: ``id``, ``preset``,
-    ``created_at`` … (the API), ``run``, ``label`` (the reproduction).
+    Layout: ``{**identity, "config", "status", "reason", "summary", "events",
+    "software"}``, each event ``{"seq", "t_s" [s], "wall_time" (ISO-8601 UTC, None if
+    never stored), "kind", "payload"}``; ``software`` holds the versions of Python,
+    pa10-servo, mujoco, numpy and OpenCV of the process that writes the document
+    (:func:`server.versions.software_versions`). ``identity`` holds what names the run:
+    ``id``, ``preset``, ``created_at`` … (the API), ``run``, ``label`` (the reproduction).
 
     Args:
         config: the RunConfig (or its stored JSON form).
@@ -137,6 +140,7 @@ def run_meta(
         "reason": reason,
         "summary": plain(summary),
         "events": [_event(i, e) for i, e in enumerate(events)],
+        "software": software_versions(),
     }
     jsonable: dict[str, Any] = to_jsonable(meta)
     return jsonable

@@ -15,6 +15,7 @@ from server.reproduce.figures import FIGURES
 from server.reproduce.methods import methods_markdown
 from server.reproduce.metrics import MIDDLE_HALF_WIDTH, NEAR_LIMIT_DEG
 from server.sim.config import StepsTarget
+from server.versions import software_versions
 
 FORMAT = "pa10-servo.reproduce.v1"
 """Value of the "format" key of ``report.json``."""
@@ -196,6 +197,7 @@ def build_report(
             "command": cmd + (" --quick" if quick else ""),
             "feature_source": feature_source,
             "quick": quick,
+            "software": software_versions(),
             "all_passed": all(c.passed for c in claims),
             "settings": _settings(specs),
             "schedule": schedule,
@@ -307,6 +309,8 @@ def render_markdown(report: Mapping[str, Any]) -> str:
         f"Produced by `{report['command']}` (feature source: **{report['feature_source']}**"
         + (", **quick** schedule" if report["quick"] else ", full schedule")
         + f"). **{n_pass} of {len(report['claims'])} claims hold.**",
+        "",
+        "Software: " + ", ".join(f"{k} {v}" for k, v in report["software"].items()) + ".",
         "",
         "Setup (the paper's): joints 2 (S2) and 6 (W1) move, the others are held; one image "
         f"feature, the marker's row v [px]; Ĵ(0) = [−10, −1] px/deg, ρ = {s['rho_deg2']:g} deg², "

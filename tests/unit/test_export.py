@@ -31,6 +31,7 @@ from server.sim.columns import sample_columns
 from server.sim.config import preset
 from server.sim.summary import RunSummary, summarize
 from server.sim.types import Event, RunStatus
+from server.versions import software_versions
 
 COLS = ["k", "t_s", "e_u_px", "q1_deg", "tau1_Nm", "Jhat_0_0", "Phi_3", "track_score"]
 META: dict[str, Any] = {
@@ -255,7 +256,8 @@ def test_run_meta_is_the_one_run_document() -> None:
         summary=json.loads(json.dumps(summary.model_dump(mode="json"))),
         events=stored_events,
     )
-    assert list(typed) == ["run", "config", "status", "reason", "summary", "events"]
+    assert list(typed) == ["run", "config", "status", "reason", "summary", "events", "software"]
+    assert typed["software"] == software_versions()  # mujoco, numpy, opencv … behind the numbers
     assert typed["status"] == "stopped" and typed["config"] == cfg.model_dump(mode="json")
     assert typed["summary"]["final_error_px"] is None  # NaN: strict JSON
     assert typed["summary"]["motion_share"] == {"s2": None}

@@ -17,6 +17,7 @@ from server.reproduce.figures import FIGURES
 from server.reproduce.metrics import run_metrics
 from server.sim.columns import SampleTable, sample_columns
 from server.sim.summary import summarize
+from server.versions import software_versions
 
 RUN_KEYS = {
     "case1",
@@ -104,10 +105,14 @@ def test_files_exist_with_the_right_columns(quick_out: tuple[Path, int, str]) ->
         assert side["columns"] == header and side["n_samples"] == n_rows
         assert side["csv"] == f"{key}.csv" and side["status"] == "finished"
         assert side["units"]["theta_6_deg"] == "deg"
+        assert side["software"] == software_versions()
     for name in FIGURES:
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, name
     md = (out / "report.md").read_text()
+    versions = _report(out)["software"]
+    assert versions == software_versions() and "mujoco" in versions and "opencv" in versions
+    assert f"numpy {versions['numpy']}" in md and f"mujoco {versions['mujoco']}" in md
     assert "| claim |" in md and "PASS" in md and "What differs from the paper" in md
     for name in FIGURES:
         assert f"]({name})" in md
