@@ -70,6 +70,7 @@ def shell_steps(command: str) -> list[str]:
 
 def make_variables(text: str) -> dict[str, str]:
     """``NAME ?= value`` / ``NAME := value`` / ``NAME = value`` assignments of a Makefile."""
+    text = re.sub(r"\\\n\s*", " ", text)  # join continuation lines
     found = re.findall(r"^([A-Za-z_][A-Za-z0-9_]*)\s*(?:\?=|:=|=)\s*(.*?)\s*$", text, re.M)
     return dict(found)
 
@@ -204,9 +205,8 @@ def test_make_serve_installs_the_runtime_and_make_test_adds_the_test_tools() -> 
     assert make_recipe(makefile, "serve")[: len(setup)] == setup
     for target in ("lint", "typecheck", "pytest"):
         recipe = make_recipe(makefile, target)
-        assert any(
-            re.search(r"pip install .*-c constraints.txt -e '\.\[test\]'", s) for s in recipe
-        )
+        test_extra = r"pip install .*-c constraints.txt -e '\.\[test[\w,]*\]'"
+        assert any(re.search(test_extra, s) for s in recipe), (target, recipe)
     assert "bash scripts/install-system-deps.sh test" in make_recipe(makefile, "pytest")
     lock = make_recipe(makefile, "lock")
     assert any("uv pip compile pyproject.toml" in s and "--all-extras" in s for s in lock)
