@@ -207,3 +207,18 @@ def test_the_methods_section_in_quick_mode(quick_out: tuple[Path, int, str]) -> 
     assert "`calibrated_ibvs` (oracle)" in md and "feed-forward" in md
     sine = {m["feedforward"]: m["rms_error_px"] for m in runs.values() if m["section"] == "sine"}
     assert sine[True] < 0.5 * sine[False]
+
+
+def test_runs_in_worker_processes_write_the_files_of_runs_in_this_thread(
+    tmp_path: Path,
+) -> None:
+    from server.reproduce.experiment import run_all
+
+    specs = plan("projection", quick=True)[:2]
+    here = run_all(specs, tmp_path / "here", workers=1)
+    there = run_all(specs, tmp_path / "there", workers=2)
+    for a, b in zip(here, there, strict=True):
+        assert a.result.status == b.result.status == "finished"
+        assert (tmp_path / "here" / a.csv_name).read_bytes() == (
+            tmp_path / "there" / b.csv_name
+        ).read_bytes()
