@@ -27,6 +27,7 @@ __all__ = [
     "frame_view",
     "joint_marks",
     "limit_state",
+    "pixel_of",
     "pixel_ray",
     "ray_to_plane",
 ]
@@ -142,6 +143,24 @@ def pixel_ray(
     """
     f = 0.5 * height_px / math.tan(0.5 * fovy_rad)
     return np.array([(u_px - 0.5 * (width_px - 1)) / f, (v_px - 0.5 * (height_px - 1)) / f, 1.0])
+
+
+def pixel_of(
+    point: np.ndarray,
+    origin: np.ndarray,
+    rot_cv: np.ndarray,
+    width_px: int,
+    height_px: int,
+    fovy_rad: float,
+) -> np.ndarray:
+    """The pixel (u, v) [px] a world point projects to (NaN behind the camera); the inverse
+    of `pixel_ray`. ``rot_cv``: the camera's OpenCV frame in the world (columns: image
+    right, image down, forward)."""
+    x, y, z = np.asarray(rot_cv).T @ (np.asarray(point, dtype=float) - np.asarray(origin))
+    if z <= 1e-9:
+        return np.full(2, np.nan)
+    f = 0.5 * height_px / math.tan(0.5 * fovy_rad)
+    return np.array([0.5 * (width_px - 1) + f * x / z, 0.5 * (height_px - 1) + f * y / z])
 
 
 def ray_to_plane(

@@ -229,13 +229,7 @@ class ArmMarks:
                 wxyz=h.wxyz,
                 visible=False,
             )
-            self.labels[h.joint] = scene.add_label(
-                f"{node}/label{h.joint}",
-                h.name.upper(),
-                position=h.pos_m + np.array([0.0, -(max(h.radius_m, h.half_length_m) + 0.02), 0]),
-                anchor="center-left",
-                font_screen_scale=0.85,
-            )
+            self.labels[h.joint] = self._add_label(scene, h, active=False)
         self.rays: dict[str, tuple[Any, Any]] = {}
         if layout.camera is not None:
             cam = layout.camera_node()
@@ -255,6 +249,19 @@ class ArmMarks:
                 )
                 self.rays[key] = (line, end)
 
+    def _add_label(self, scene: viser.SceneApi, h: JointHousing, *, active: bool) -> Any:
+        """A joint's label beside its housing: an active joint's to the right (its angle and
+        state), a held joint's (its name only) to the left, so that neighbours do not overlap.
+        """
+        side = -(max(h.radius_m, h.half_length_m) + 0.02)
+        return scene.add_label(
+            f"{self.layout.body_node(h.body_id)}/label{h.joint}",
+            h.name.upper(),
+            position=h.pos_m + np.array([0.0, side, 0.0]),
+            anchor="center-left" if active else "center-right",
+            font_screen_scale=0.9 if active else 0.75,
+        )
+
     def show(self, poses: BodyPoses, state: MarkInput) -> None:
         """Mark the joints and draw the rays for one posture (send what changed)."""
         self.marks = joint_marks(
@@ -264,13 +271,17 @@ class ArmMarks:
             self.layout.mechanical_ranges_deg,
         )
         by_joint = {m.joint: m for m in self.marks}
-        for joint, band in self.bands.items():
+        for h in self.layout.housings:
+            joint, band = h.joint, self.bands[h.joint]
             mark = by_joint[joint]
             active = mark.state != "inactive"
             if active:
                 _set(band, "color", STATE_RGB[mark.state])
             _set(band, "visible", active)
-            _set(self.labels[joint], "text", mark.text if active else mark.name)
+            label = self.labels[joint]
+            _set(label, "anchor", "center-left" if active else "center-right")
+            _set(label, "font_screen_scale", 0.9 if active else 0.75)
+            _set(label, "text", mark.text if active else mark.name)
         for key, uv in (("tracked", state.tracked_uv_px), ("desired", state.desired_uv_px)):
             if key in self.rays:
                 self._show_ray(key, poses, uv, state.image_wh_px)

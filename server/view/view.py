@@ -30,9 +30,11 @@ from server.view.images import annotate, desired_point_px, placeholder_image
 from server.view.lock import ControlLock
 from server.view.plots import History, LivePlots, PlotLayout
 from server.view.protocol import RunManagerLike
+from server.view.replay import ReplayDesk
 from server.view.runs import ENDED, PAUSED, RunCatalog, RunState
 from server.view.scene import ArmScene, MarkInput
 from server.view.server import ViewError, start_viser
+from server.view.stored import ReplayStore
 
 __all__ = ["LiveView", "RateMeter", "ViewSettings", "create_live_view"]
 
@@ -40,6 +42,12 @@ log = logging.getLogger(__name__)
 
 RATE_WINDOW_S = 5.0
 """Window of the measured stream rates [s]."""
+REPLAY_NOTE = (
+    "_Replay a stored run in this browser: pick it, press **Replay this run**, then play, "
+    "change the speed or drag the timeline (simulated time; marks: the run's events). "
+    "Only this browser's arm, marks and image follow the replay; the live run and the "
+    "other browsers go on. **Back to live** ends it._"
+)
 PLOTS_WIDTH_PX = 400
 """Width of the plots panel docked left [px]."""
 CONTROLS_WIDTH_PX = 380
@@ -215,11 +223,22 @@ class LiveView:
             gui.add_markdown(
                 f"_x axis: simulated time [s], the last {self.settings.window_s:g} s._"
             )
+        with panel.add_tab("Replay") as replay_tab:
+            gui.add_markdown(REPLAY_NOTE)
         panel.dock_left()
         panel.set_width(PLOTS_WIDTH_PX)
         gui.main_panel.dock_right()  # the 3-D canvas is what the two docked panels leave
         gui.main_panel.set_width(CONTROLS_WIDTH_PX)
         self.plots = LivePlots(gui, tab)
+        self.replay = ReplayDesk(
+            server,
+            replay_tab,
+            self.model,
+            self.data,
+            self.scene.layout,
+            store=self._replay_store,
+            home_qpos=self._home_qpos,
+        )
         self.history = History(self.settings.window_s)
         self._followed: str | None = None
         self._dismissed: set[str] = set()
@@ -307,6 +326,7 @@ class LiveView:
             self.panel.sync(state)
         if self._due("plot", now, self.settings.plot_hz) and len(self.history):
             self.plots.update(self.history)
+        self.replay.tick(now)
         if self._due("stats", now, 1.0):
             self._show_stats(now)
         self.frame_rate.tick(now)
@@ -417,6 +437,8 @@ class LiveView:
             "loop_hz": self.frame_rate.rate_hz(now),
             "view_cpu_pct": self.cpu_pct,
             "clients": float(len(self.server.get_clients())),
+            "replays": float(len(replays := self.replay.stats(now))),
+            "replay_fps_min": min(replays.values(), default=0.0),
         }
 
     @property
@@ -425,11 +447,18 @@ class LiveView:
         return self._state
 
     def close(self, timeout_s: float = 5.0) -> None:
-        """Stop the view thread and the viser server (idempotent)."""
+        """Stop the view thread, the replay renderer and the viser server (idempotent)."""
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout_s)
+        self.replay.close(timeout_s)
         self.server.stop()
+
+    def _replay_store(self) -> ReplayStore | None:
+        """The run store replays read (the manager's), or None."""
+        store = getattr(self._manager, "store", None)
+        needed = ("get_run", "list_runs", "samples", "events")
+        return store if all(callable(getattr(store, n, None)) for n in needed) else None
 
 
 def create_live_view(manager: RunManagerLike, settings: Any = None) -> LiveView:

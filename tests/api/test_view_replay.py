@@ -1,0 +1,119 @@
+"""Replay in a real viser live view, driven per browser (raw websocket clients, no Chromium).
+
+Two browsers replay two different stored runs at once, each posed from its own run's
+stored angles at its own time, with its plot cursor there; the live arm and the run
+manager are never touched; Back to live gives the browser the live arm again.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import pytest
+
+from server.store import RunStore
+from server.view import LiveView, ViewSettings, create_live_view
+from server.view.geoms import body_poses
+from server.view.replay import ReplaySession
+from tests.support.stored_runs import store_run, swing_deg
+from tests.support.view_fakes import FakeManager
+from tests.support.viser_client import RawViserClient
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float = 20.0, what: str = "") -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what or cond}")
+
+
+@pytest.fixture
+def setup(tmp_path: Path) -> Iterator[tuple[LiveView, FakeManager, RunStore]]:
+    store = RunStore(tmp_path / "runs.sqlite3")
+    manager = FakeManager()
+    manager.store = store  # type: ignore[assignment]  # replays read a real store
+    view = create_live_view(manager, ViewSettings(port=0))
+    try:
+        yield view, manager, store
+    finally:
+        view.close()
+        manager.shutdown()
+        store.close()
+
+
+def browser(view: LiveView) -> tuple[RawViserClient, ReplaySession]:
+    before = set(view.replay.sessions)
+    client = RawViserClient(view.port)
+    client.hello()
+    new = wait_for(lambda: set(view.replay.sessions) - before, what="a replay session")
+    return client, view.replay.sessions[next(iter(new))]
+
+
+def end_position(view: LiveView, frames: Any) -> np.ndarray:
+    return np.asarray(frames.handles[view.scene.body_names.index("w2_link")].position)
+
+
+def expected_end(view: LiveView, theta_deg: np.ndarray) -> np.ndarray:
+    poses = body_poses(view.model, mujoco.MjData(view.model), np.radians(theta_deg))
+    return poses.pos_m[view.scene.body_names.index("w2_link")]
+
+
+def test_two_browsers_replay_two_runs_posed_from_their_stored_angles(
+    setup: tuple[LiveView, FakeManager, RunStore],
+) -> None:
+    view, manager, store = setup
+    run_a = store_run(store, scale=1.0)
+    run_b = store_run(store, scale=-1.5, status="stopped")
+    live_end = end_position(view, view.scene.frames)
+    client_1, one = browser(view)
+    client_2, two = browser(view)
+    try:
+        assert any(run_a[:8] in choice for choice in one.picker.options)
+        one.start(run_a)
+        two.start(run_b)
+        t_s = one.run.t_s if one.run is not None else np.zeros(1)
+        for who, scale, t in ((one, 1.0, 1.0), (two, -1.5, 1.0), (one, 1.0, 3.0)):
+            who.seek(t)
+            i = who.run.index_at(t)
+            want = expected_end(view, swing_deg(t_s[[i]], scale)[0])
+            wait_for(
+                lambda who=who, want=want: np.allclose(
+                    end_position(view, who.overlay.frames), want, atol=1e-6
+                ),
+                what=f"the replayed pose at t = {t} s",
+            )
+            wait_for(
+                lambda who=who, i=i: who.plots.cursor_of() == pytest.approx(who.run.t_s[i]),
+                what="the plot cursor",
+            )
+        # the two replays differ from each other as their stored angles do
+        a = end_position(view, one.overlay.frames)
+        b = end_position(view, two.overlay.frames)
+        assert np.linalg.norm(a - b) > 0.05
+        assert one.slider.value == pytest.approx(3.0, abs=0.05)
+        # replays never touch the live arm or the run manager
+        np.testing.assert_allclose(end_position(view, view.scene.frames), live_end)
+        assert manager.calls == []
+
+        one.set_speed(8.0)
+        one.toggle()
+        wait_for(lambda: not one.playing, what="the replay to reach its end")
+        assert one.t_s == pytest.approx(one.run.duration_s)
+        assert one.frames_total > 10
+        wait_for(lambda: view.replay.renderer.rendered > 0, what="a rendered hand image")
+
+        one.stop()
+        assert one.overlay is None and one.run is None
+        assert two.run is not None  # the other browser replays on
+    finally:
+        client_1.close()
+        client_2.close()
+    wait_for(lambda: not view.replay.sessions, what="the sessions to end with their browsers")
