@@ -103,11 +103,19 @@ def test_two_browsers_replay_two_runs_posed_from_their_stored_angles(
         np.testing.assert_allclose(end_position(view, view.scene.frames), live_end)
         assert manager.calls == []
 
+        frames = one.frames_total
         one.set_speed(8.0)
+        assert one.speed_box.value == "8×"
         one.toggle()
         wait_for(lambda: not one.playing, what="the replay to reach its end")
         assert one.t_s == pytest.approx(one.run.duration_s)
-        assert one.frames_total > 10
+        last = expected_end(view, swing_deg(one.run.t_s[[-1]], 1.0)[0])
+        wait_for(
+            lambda: np.allclose(end_position(view, one.overlay.frames), last, atol=1e-6),
+            what="the last stored pose",
+        )
+        assert one.frames_total > frames  # frames are drawn while it plays (how many: the
+        # view loop's rate; bench/replay_fps.py measures it)
         wait_for(lambda: view.replay.renderer.rendered > 0, what="a rendered hand image")
 
         one.stop()
