@@ -20,7 +20,10 @@ import mujoco
 from server.sim.plant import DEFAULT_SCENE, Plant, load_model
 from server.sim.render import HandCameraRenderer
 
-__all__ = ["SimResources"]
+__all__ = ["MAX_RENDERERS", "SimResources"]
+
+MAX_RENDERERS = 2
+"""Renderers (camera and image sizes) kept at once; the least recently used one goes."""
 
 
 class SimResources:
@@ -51,13 +54,17 @@ class SimResources:
     def renderer(self, camera: str, width: int, height: int) -> HandCameraRenderer:
         """The renderer of ``camera`` at ``width`` × ``height`` [px] (made on first use).
 
-        The caller must not close it: :meth:`close` does.
+        At most :data:`MAX_RENDERERS` are kept (runs of many image sizes cannot pile up
+        GL contexts); the caller must not close it, and must not keep it past its run.
         """
         key = (camera, width, height)
-        renderer = self._renderers.get(key)
+        renderer = self._renderers.pop(key, None)
         if renderer is None:
+            while len(self._renderers) >= MAX_RENDERERS:
+                oldest = next(iter(self._renderers))
+                self._renderers.pop(oldest).close()
             renderer = HandCameraRenderer(self.model, camera, width, height)
-            self._renderers[key] = renderer
+        self._renderers[key] = renderer  # now the most recently used
         return renderer
 
     def warm_up(self, camera: str, width: int = 320, height: int = 240) -> None:

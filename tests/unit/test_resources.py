@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from server.sim.plant import Plant
 from server.sim.render import HandCameraRenderer
@@ -33,4 +34,17 @@ def test_the_kept_renderer_draws_the_same_image_as_a_new_one() -> None:
     plant.advance(0.2)
     with HandCameraRenderer(plant.model, "hand_camera", 320, 240) as new:
         np.testing.assert_array_equal(kept.render(plant.data), new.render(plant.data))
+    res.close()
+
+
+def test_at_most_a_few_renderers_are_kept() -> None:
+    from server.sim.resources import MAX_RENDERERS
+
+    res = SimResources()
+    sizes = [(320, 240), (160, 120), (640, 480)]
+    made = [res.renderer("hand_camera", w, h) for w, h in sizes]
+    assert len(res._renderers) == MAX_RENDERERS
+    with pytest.raises(RuntimeError):  # the least recently used one was closed
+        made[0].render(res.plant(timestep_s=0.001, active_joints=(2, 6)).data)
+    assert res.renderer("hand_camera", 640, 480) is made[2]
     res.close()
