@@ -32,24 +32,36 @@ def format_bytes(n: float) -> str:
 
 
 class SpaceReserve:
-    """A file of ``size_bytes`` allocated bytes at ``path``, made and released on demand.
+    """``size_bytes`` of allocated bytes in ``parts`` files beside ``path``, made on demand
+    and released one part at a time (a start-up may need space twice: to open the
+    database after a crash and to mark its runs interrupted).
 
     Args:
-        path: the reserve file (on the database's file system).
-        size_bytes: how much to hold [bytes] (0: no reserve).
+        path: the reserve's base name (on the database's file system); the parts are
+            ``<path>.0`` … ``<path>.<parts - 1>``.
+        size_bytes: how much to hold in all [bytes] (0: no reserve).
+        parts: how many files the reserve is split into.
     """
 
-    def __init__(self, path: Path, size_bytes: int) -> None:
+    def __init__(self, path: Path, size_bytes: int, parts: int = 4) -> None:
         self.path = Path(path)
         self.size_bytes = max(0, int(size_bytes))
+        self.parts = max(1, int(parts))
+        self.part_bytes = -(-self.size_bytes // self.parts)
+
+    def _part(self, i: int) -> Path:
+        return self.path.with_name(f"{self.path.name}.{i}")
+
+    def _held(self, i: int) -> bool:
+        try:
+            return self._part(i).stat().st_size >= self.part_bytes
+        except OSError:
+            return False
 
     @property
     def held(self) -> bool:
         """Whether the whole reserve is on disk."""
-        try:
-            return self.size_bytes == 0 or self.path.stat().st_size >= self.size_bytes
-        except OSError:
-            return False
+        return self.size_bytes == 0 or all(self._held(i) for i in range(self.parts))
 
     def free_bytes(self) -> int:
         """Free space of the file system the reserve is on [bytes]."""
@@ -60,25 +72,29 @@ class SpaceReserve:
 
     def make(self) -> bool:
         """Allocate the reserve (no-op when held); False if the disk has no room for it."""
-        if self.held:
-            return True
-        tmp = self.path.with_name(self.path.name + ".tmp")
+        return self.size_bytes == 0 or all(
+            self._held(i) or self._make_part(i) for i in range(self.parts)
+        )
+
+    def _make_part(self, i: int) -> bool:
+        part = self._part(i)
+        tmp = part.with_name(part.name + ".tmp")
         try:
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
             try:
                 try:
-                    os.posix_fallocate(fd, 0, self.size_bytes)
+                    os.posix_fallocate(fd, 0, self.part_bytes)
                 except OSError as exc:  # no fallocate here (or no room): write zeros
                     if exc.errno == errno.ENOSPC:
                         raise
                     block = b"\0" * (1 << 20)
-                    left = self.size_bytes
+                    left = self.part_bytes
                     while left > 0:
                         left -= os.write(fd, block[: min(left, len(block))])
                 os.fsync(fd)
             finally:
                 os.close(fd)
-            os.replace(tmp, self.path)
+            os.replace(tmp, part)
         except OSError as exc:
             with contextlib.suppress(OSError):
                 tmp.unlink()
@@ -87,18 +103,28 @@ class SpaceReserve:
             return False
         return True
 
-    def release(self) -> bool:
-        """Delete the reserve; True if that freed space (it existed)."""
-        try:
-            self.path.unlink()
-        except FileNotFoundError:
+    def held_parts(self) -> int:
+        """How many parts are on disk."""
+        return sum(self._held(i) for i in range(self.parts))
+
+    def release(self, keep: int = 0) -> bool:
+        """Delete one part of the reserve unless only ``keep`` parts are left; True if that
+        freed space."""
+        if self.held_parts() <= keep:
             return False
-        except OSError as exc:
-            log.error("could not release the disk reserve %s: %s", self.path, exc)
-            return False
-        log.warning(
-            "the disk is full: released the %s reserve (%s) to finish a delete/start-up write",
-            format_bytes(self.size_bytes),
-            self.path.name,
-        )
-        return True
+        for i in reversed(range(self.parts)):
+            try:
+                self._part(i).unlink()
+            except FileNotFoundError:
+                continue
+            except OSError as exc:
+                log.error("could not release the disk reserve %s: %s", self._part(i), exc)
+                continue
+            log.warning(
+                "the disk is full: released %s of the disk reserve (%s) to finish a "
+                "delete, a run's end or a start-up write",
+                format_bytes(self.part_bytes),
+                self._part(i).name,
+            )
+            return True
+        return False

@@ -29,6 +29,12 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 SCHEMA_VERSION = 3
+DELETE_CHUNK_BYTES = 4_000_000
+"""Most sample bytes one transaction of a delete frees (its WAL: a fraction of the reserve)."""
+RECLAIM_STEPS = 32
+"""Most incremental-vacuum steps after one write on a full disk."""
+RESERVE_FOR_DELETES = 2
+"""Parts of the disk reserve (of 4) that only deletes and start-up may use."""
 RESERVE_DISK_SHARE = 0.1
 """Largest share of the data disk's size the reserve takes (a small disk gets less) [-]."""
 INTERRUPTED_REASON = "server stopped before the run ended"
@@ -314,6 +320,7 @@ class RunStore:
             disk = reserve_bytes
         size = min(int(reserve_bytes), int(disk * RESERVE_DISK_SHARE))
         self.reserve = SpaceReserve(self.path.with_name(self.path.name + ".reserve"), size)
+        self._wal_pages = max(16, min(1000, size // 4096 // 4)) if size else 1000
         self._degraded = False  # the reserve is released: only privileged writes run
         self._privileged(self._migrate)
         if not self.reserve.make():  # a full disk (e.g. its reserve was used before a restart)
@@ -354,32 +361,56 @@ class RunStore:
             log.warning("the data disk has room again: the store takes new data")
         return not self._degraded
 
-    def _privileged(self, write: Callable[[], T]) -> T:
+    def _privileged(self, write: Callable[[], T], keep_parts: int = 0) -> T:
         """Run ``write`` (a delete, a run's end, a start-up write); on a full disk release
-        the reserve and run it once more. Then give freed pages back to the disk."""
+        a part of the reserve (leaving ``keep_parts``) and run it once more. Then give freed
+        pages back to the disk."""
         try:
             result = write()
         except StoreFullError:
             with self._write_lock:
-                released = self.reserve.release()
+                released = self.reserve.release(keep_parts)
                 if released:
                     self._degraded = True
             if not released:
                 raise
             result = write()
+            self._checkpoint()  # the WAL's new pages into the file while there is room
         if self._degraded:
             self._reclaim()
         return result
 
     def _reclaim(self) -> None:
-        """Return free pages and the WAL to the file system; take the reserve back if it fits."""
+        """Give freed pages back to the file system in small steps; take the reserve back
+        once it fits.
+
+        Each step (an incremental vacuum of a fraction of the reserve, then a passive
+        checkpoint) writes into the WAL the previous step left, so the WAL file does not
+        grow; it is truncated only when that makes room for the reserve. Truncating it
+        otherwise would make the next delete grow it again, on a full disk.
+        """
         conn = self._conn()
+        page = int(conn.execute("PRAGMA page_size").fetchone()[0])
+        step = max(8, self.reserve.size_bytes // page // 4)
         with self._write_lock:
-            for pragma in ("incremental_vacuum", "wal_checkpoint(TRUNCATE)"):
+            for _ in range(RECLAIM_STEPS):
                 try:
-                    conn.execute(f"PRAGMA {pragma}").fetchall()
-                except sqlite3.Error as exc:  # best effort: a reader may hold the WAL
-                    log.info("reclaiming space (%s) failed: %s", pragma, exc)
+                    if not conn.execute("PRAGMA freelist_count").fetchone()[0]:
+                        break
+                    # executescript steps the pragma to its end (execute frees one page)
+                    conn.executescript(f"PRAGMA incremental_vacuum({step});")
+                    conn.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
+                except sqlite3.Error as exc:  # best effort: e.g. no room to move pages
+                    log.info("giving space back failed: %s", exc)
+                    break
+            wal = self.path.with_name(self.path.name + "-wal")
+            try:
+                wal_bytes = wal.stat().st_size
+            except OSError:
+                wal_bytes = 0
+            if self.reserve.free_bytes() + wal_bytes >= self.needed_bytes():
+                with contextlib.suppress(sqlite3.Error):
+                    conn.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchall()
             self._recover_locked()
 
     def _conn(self) -> sqlite3.Connection:
@@ -398,8 +429,13 @@ class RunStore:
             # auto_vacuum first: it takes effect only in a new file (a no-op in others)
             pragmas = ("auto_vacuum=INCREMENTAL", "journal_mode=WAL", "synchronous=NORMAL")
             try:
-                for pragma in (*pragmas, "foreign_keys=ON"):
+                # secure_delete (on in some SQLite builds) would zero every freed page in
+                # the WAL: a delete would need as much free disk as the run it frees
+                for pragma in (*pragmas, "foreign_keys=ON", "secure_delete=FAST"):
                     conn.execute(f"PRAGMA {pragma}")
+                # new pages wait in the WAL until a checkpoint copies them into the file,
+                # which then grows: keep that under a quarter of the reserve
+                conn.execute(f"PRAGMA wal_autocheckpoint = {self._wal_pages}")
             except sqlite3.OperationalError as exc:  # e.g. a WAL recovery on a full disk
                 conn.close()
                 if _is_full(exc):
@@ -566,7 +602,10 @@ class RunStore:
         summary_json = None if summary is None else _dumps(summary)
         sets = "status = ?, reason = ?, summary_json = ?, ended_at = ?"
         args = (st.value, reason, summary_json, utc_now())
-        self._privileged(lambda: self._update_active(run_id, "finish", sets, args, True))
+        # a run's end may use the reserve too, but never its last RESERVE_FOR_DELETES parts
+        self._privileged(
+            lambda: self._update_active(run_id, "finish", sets, args, True), RESERVE_FOR_DELETES
+        )
 
     def get_run(self, run_id: str) -> RunRecord | None:
         """Return the run, or None if the id is unknown."""
@@ -605,18 +644,38 @@ class RunStore:
     def delete_run(self, run_id: str) -> bool:
         """Delete a run with its samples and events; False if it did not exist.
 
-        Works on a full disk (see the class docs); the freed pages go back to the disk.
+        Works on a full disk (see the class docs). Deleting a row writes its page to the
+        WAL, so the samples go in chunks from the last cycle backwards, each its own
+        transaction followed by a checkpoint: the WAL never grows past one chunk (a
+        fraction of the reserve), however long the run. A crash midway leaves the run
+        with its first cycles; deleting it again finishes the job.
         """
+        width = len(self._columns_of(self._conn(), run_id) or ()) if self.get_run(run_id) else 0
+        budget = min(self.reserve.size_bytes or DELETE_CHUNK_BYTES, DELETE_CHUNK_BYTES)
+        chunk_rows = max(16, budget // 8 // (8 * width + 64))
+
+        def chunk() -> bool:
+            with self._write(f"deleting samples of run {run_id}", privileged=True) as conn:
+                row = conn.execute(
+                    "SELECT k FROM samples WHERE run_id = ? ORDER BY k DESC LIMIT 1 OFFSET ?",
+                    (run_id, chunk_rows - 1),
+                ).fetchone()
+                first = 0 if row is None else int(row[0])
+                conn.execute("DELETE FROM samples WHERE run_id = ? AND k >= ?", (run_id, first))
+            return row is not None and first > 0
 
         def delete() -> bool:
             with self._write(f"deleting run {run_id}", privileged=True) as conn:
                 return bool(conn.execute("DELETE FROM runs WHERE id = ?", (run_id,)).rowcount)
 
-        deleted = self._privileged(delete)
-        if deleted and not self._degraded:
-            with self._write_lock, contextlib.suppress(sqlite3.Error):
-                self._conn().execute("PRAGMA incremental_vacuum").fetchall()
-        return deleted
+        while width and self._privileged(chunk):
+            self._checkpoint()
+        return self._privileged(delete)
+
+    def _checkpoint(self) -> None:
+        """Copy the WAL into the database so that the next writes reuse it (best effort)."""
+        with self._write_lock, contextlib.suppress(sqlite3.Error):
+            self._conn().execute("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
 
     def mark_interrupted(self) -> list[str]:
         """Mark runs left 'queued'/'running' (by a crash) 'interrupted', keeping their data.

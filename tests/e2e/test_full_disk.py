@@ -1,5 +1,6 @@
-"""A full data disk (a real 4 MB tmpfs): deleting runs and restarting still work, a 507 says
-how much space the server needs, and the server takes runs again once there is room.
+"""A full data disk (a real 8 MB tmpfs, a 0.8 MB reserve): deleting runs and restarting
+still work, a 507 says how much space the server needs, and the server takes runs again
+once there is room.
 
 Needs root to mount the tmpfs (CI runs as root); elsewhere it is skipped.
 """
@@ -19,12 +20,14 @@ from tests.support.disk import fill, integrity, mount_tmpfs, unmount
 from tests.support.live_server import Server, wait_ended, wait_for
 
 FAST = {"feature_source": "projection", "pace": "fast"}
+BIG_ROWS = 4000
+ENV = {"PA10_SERVO_STORE_RESERVE_MB": "0.8"}
 
 
 @pytest.fixture
 def disk(tmp_path: Path) -> Iterator[Path]:
     mount = tmp_path / "disk"
-    if not mount_tmpfs(mount, "4m"):
+    if not mount_tmpfs(mount, "8m"):
         pytest.skip("needs root to mount a tmpfs (CI runs as root)")
     try:
         yield mount
@@ -41,38 +44,59 @@ def start(client: httpx.Client, duration_s: float) -> str:
 
 def test_delete_and_restart_work_on_a_full_disk(disk: Path, tmp_path: Path) -> None:
     data, log = disk / "data", tmp_path / "server.log"
-    first = Server(data, log)
+    first = Server(data, log, env=ENV)
     try:
         with httpx.Client(base_url=first.url, timeout=30) as c:
             done = start(c, 1.0)
             assert wait_ended(c, done)["status"] == "finished"
             live = start(c, 600.0)
-            wait_for(lambda: c.get(f"/api/runs/{live}").json()["n_samples"] >= 50, 30, "samples")
+            # ~1.3 MB of samples: more than the 0.8 MB reserve, so its delete must go
+            # in chunks (one transaction would need the run's size in the WAL)
+            big = lambda: c.get(f"/api/runs/{live}").json()["n_samples"] >= BIG_ROWS  # noqa: E731
+            wait_for(big, 120, "rows")
         first.kill()  # a crash: the long run is left 'running' in the store
     finally:
         first.kill()
-    assert (data / f"{DB_FILE}.reserve").exists()
+    assert (data / f"{DB_FILE}.reserve.0").exists()
     filler = fill(disk)  # and the disk fills up while the server is down
 
-    second = Server(data, log)  # start-up writes (mark_interrupted) on the full disk
+    second = Server(data, log, env=ENV)  # start-up writes (mark_interrupted) on the full disk
     try:
         with httpx.Client(base_url=second.url, timeout=30) as c:
             crashed = c.get(f"/api/runs/{live}").json()
             assert crashed["status"] == "interrupted", crashed
-            assert crashed["n_samples"] >= 50
+            assert crashed["n_samples"] >= BIG_ROWS
 
+            # SQLite may still find room in its own files (the old WAL): a run started
+            # now writes until it stops at the full disk, its end stored
+            fill(disk, "filler2")
+            stuck = start(c, 600.0)
+            ended = wait_ended(c, stuck, 120)
+            assert ended["status"] == "failed" and "is full" in ended["reason"], ended
+            fill(disk, "filler3")  # whatever the failed run's end gave back
+
+            # a new run is refused with 507 saying what is needed, or (SQLite found room
+            # in its WAL) accepted and failed at once the same clear way
             refused = c.post("/api/runs", json={"preset": "case1", "overrides": FAST})
-            assert refused.status_code == 507, refused.text
-            body: dict[str, Any] = refused.json()
-            assert body["needed_bytes"] > body["free_bytes"]
-            assert "needs" in body["detail"] and "delete runs" in body["detail"]
+            if refused.status_code == 201:
+                other = wait_ended(c, refused.json()["id"], 120)
+                assert other["status"] == "failed" and "is full" in other["reason"], other
+                assert c.delete(f"/api/runs/{other['id']}").status_code == 204
+            else:
+                assert refused.status_code == 507, refused.text
+                body: dict[str, Any] = refused.json()
+                assert body["needed_bytes"] > body["free_bytes"]
+                assert "needs" in body["detail"] and "delete runs" in body["detail"]
 
-            assert c.delete(f"/api/runs/{live}").status_code == 204
-            assert c.delete(f"/api/runs/{done}").status_code == 204
+            for run_id in (live, done, stuck):  # the big one first
+                gone = c.delete(f"/api/runs/{run_id}")
+                assert gone.status_code == 204, gone.text
             assert c.get(f"/api/runs/{live}").status_code == 404
             assert c.get("/api/runs").json()["runs"] == []
 
             filler.unlink()  # room again: the same server takes runs without a restart
+            (disk / "filler2").unlink()
+            (disk / "filler3").unlink()
             again = start(c, 1.0)
             assert wait_ended(c, again)["status"] == "finished"
             assert c.get("/api/health").status_code == 200
@@ -85,7 +109,7 @@ def test_delete_and_restart_work_on_a_full_disk(disk: Path, tmp_path: Path) -> N
 def test_a_run_that_fills_the_disk_ends_stored_and_its_delete_works(
     disk: Path, tmp_path: Path
 ) -> None:
-    server = Server(disk / "data", tmp_path / "server.log")
+    server = Server(disk / "data", tmp_path / "server.log", env=ENV)
     try:
         with httpx.Client(base_url=server.url, timeout=30) as c:
             run_id = start(c, 600.0)
