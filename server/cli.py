@@ -175,7 +175,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     from server.store import RunStore
     from server.studies.files import safe_name, write_study_files
     from server.studies.service import StudyService, ray_available
-    from server.studies.spec import StudyInvalid, StudyLimits, StudySpec
+    from server.studies.spec import StudyInvalid, StudyLimits, StudySpec, expand
 
     try:
         raw = json.loads(Path(args.spec).read_text(encoding="utf-8"))
@@ -201,6 +201,15 @@ def cmd_study(args: argparse.Namespace) -> int:
     if workers < 1:
         print("error: --workers must be at least 1", file=sys.stderr)
         return 2
+    limits = StudyLimits(max_duration_s=3600.0)
+    try:
+        expand(spec, limits)  # every run validated before anything is written or started
+    except StudyInvalid as exc:
+        print("invalid study:", file=sys.stderr)
+        for issue in exc.issues:
+            loc = ".".join(str(p) for p in issue["loc"]) or "spec"
+            print(f"  {loc}: {issue['msg']}", file=sys.stderr)
+        return 2
     out = Path(args.out or f"study-{safe_name(spec.name)}")
     out.mkdir(parents=True, exist_ok=True)
     store = RunStore(out / "study.sqlite3")
@@ -210,21 +219,14 @@ def cmd_study(args: argparse.Namespace) -> int:
     service = StudyService(
         store,
         manager,
-        limits=StudyLimits(max_duration_s=manager.max_duration_s),
+        limits=limits,
         ray_address=args.ray_address,
         ray_cpus=workers,
     )
     try:
         manager.start()
         service.start()
-        try:
-            study_id, n_runs = service.create(spec, "ray" if backend == "ray" else "local")
-        except StudyInvalid as exc:
-            print("invalid study:", file=sys.stderr)
-            for issue in exc.issues:
-                loc = ".".join(str(p) for p in issue["loc"]) or "spec"
-                print(f"  {loc}: {issue['msg']}", file=sys.stderr)
-            return 2
+        study_id, n_runs = service.create(spec, "ray" if backend == "ray" else "local")
         where = f"Ray ({args.ray_address or 'RAY_ADDRESS or a local instance'})"
         print(
             f"study {spec.name} ({study_id}): {n_runs} runs on "

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -128,8 +129,8 @@ def render_plot(table: StudyTable, req: PlotRequest) -> bytes:
             for j, x in enumerate(x_cats):
                 grid[i, j] = _combine(cells.get((_key(x), _key(y)), []), req.agg)
         masked = np.ma.masked_invalid(grid)
-        image = ax.imshow(masked, origin="lower", aspect="auto", cmap="viridis")
-        image.cmap.set_bad("#dddddd")
+        cmap = colormaps["viridis"].with_extremes(bad="#dddddd")
+        image = ax.imshow(masked, origin="lower", aspect="auto", cmap=cmap)
         fig.colorbar(image, ax=ax, label=f"{metric_header} ({req.agg})")
         finite = grid[np.isfinite(grid)]
         mid = float(np.mean([finite.min(), finite.max()])) if finite.size else 0.0
