@@ -142,7 +142,8 @@ class Settings(BaseSettings):
         """Why the bind addresses are refused, else None.
 
         A non-loopback REST ``host`` needs a token (or the force flag). The live view has
-        no authentication at all, so a non-loopback ``view_host`` always needs the force
+        no transport security and shows every run to anyone (its controls are only locked
+        when a token is set), so a non-loopback ``view_host`` always needs the force
         flag, token or not.
         """
         if self.allow_remote_without_token:
@@ -154,8 +155,9 @@ class Settings(BaseSettings):
             )
         if self.view_enabled and not is_loopback(self.view_host):
             return (
-                f"refusing to serve the live view on {self.view_host!r}: it has no "
-                "authentication (anyone reaching it controls runs); bind it to 127.0.0.1, "
+                f"refusing to serve the live view on {self.view_host!r}: it speaks plain "
+                "HTTP and shows every run to anyone reaching it; bind it to 127.0.0.1 "
+                "(behind a TLS proxy, docs/SECURITY.md), "
                 "use --no-view, or pass --allow-remote-without-token"
             )
         return None

@@ -162,8 +162,9 @@ class LiveView:
         cfg = ViewSettings.from_settings(settings) if settings is not None else ViewSettings()
         if not is_loopback(cfg.host) and not cfg.allow_remote:
             raise ViewError(
-                f"refusing to serve the live view on {cfg.host!r}: its controls have no "
-                "authentication; bind to 127.0.0.1 or allow remote access explicitly"
+                f"refusing to serve the live view on {cfg.host!r}: it has no transport "
+                "security and no authentication of its own (only the token lock); bind to "
+                "127.0.0.1 or allow remote access explicitly"
             )
         self.settings = cfg
         self._manager = manager
