@@ -147,3 +147,26 @@ def test_a_change_from_a_page_of_another_origin_is_refused(client: TestClient) -
     assert client.get("/api/runs", headers={"Origin": "http://evil.example"}).status_code == 200
     own = client.post("/api/runs", json=body, headers={"Origin": "http://testserver"})
     assert own.status_code == 201, own.text
+
+
+def test_the_first_read_after_the_disk_recovers_shows_the_stored_end(tmp_path: Path) -> None:
+    """A run whose end could not be stored (full disk) reads as ended once the retry that
+    the read itself makes succeeds, not as the stale 'running' read before it."""
+    from types import SimpleNamespace
+
+    from server.api.routes.runs import _status
+    from server.sim.types import RunStatus
+    from server.store import RunStore
+
+    store = RunStore(tmp_path / "runs.sqlite3")
+    run_id = store.create_run({"a": 1}, status="running")
+    stale = store.get_run(run_id)
+    assert stale is not None
+
+    def retry(rid: str) -> None:  # the manager's retry: the end is stored now
+        store.finish_run(rid, "failed", "storing the run failed: disk full")
+
+    manager = SimpleNamespace(is_active=lambda rid: False, ended_unstored=retry, store=store)
+    status, reason = _status(stale, manager)  # type: ignore[arg-type]
+    assert status == RunStatus.FAILED and reason is not None and "disk full" in reason
+    store.close()
