@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from core.exceptions import InvalidParameterError, ShapeError
+from core.exceptions import InvalidParameterError, NumericalError, ShapeError
 from core.validation import FloatArray, as_array, positive_scalar
 
 DEFAULT_SIGMA_MIN = 1e-6
@@ -60,6 +60,8 @@ def weighted_pseudo_inverse(
         ShapeError: wrong or inconsistent shapes.
         NonFiniteError: NaN/inf in ``J`` or ``Phi``.
         InvalidParameterError: ``Phi`` not symmetric or not positive definite.
+        NumericalError: ``Ĵ Φ^{-1/2}`` overflows (e.g. an absurdly large ``Ĵ``); without
+            this the NaN singular values would all be cut and ``J#`` silently be zero.
     """
     Ja = as_array(J, "J", (None, None))
     m, n = Ja.shape
@@ -79,8 +81,13 @@ def weighted_pseudo_inverse(
             "(add a regulariser εI)"
         )
     S = (V / np.sqrt(lam)) @ V.T
-    A = Ja @ S
+    with np.errstate(over="ignore", invalid="ignore"):
+        A = Ja @ S
+    if not np.all(np.isfinite(A)):  # overflow: the SVD would be NaN and the cut drop it all
+        raise NumericalError(f"J: Ĵ·Φ^(-1/2) overflows to {A.tolist()} (J = {Ja.tolist()})")
     U, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    if not np.all(np.isfinite(sv)):
+        raise NumericalError(f"J: the singular values of Ĵ·Φ^(-1/2) are {sv.tolist()}")
     kept = sv > cut * sv.max() if sv.size else sv.astype(bool)
     if not kept.all():  # rank deficient: drop the null directions, damp the rest
         U, sv, Vt = U[:, kept], sv[kept], Vt[kept]

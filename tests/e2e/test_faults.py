@@ -2,10 +2,10 @@
 
 - clients that drop the connection in the middle of a large CSV download (raw
   sockets): the server keeps serving, leaks no descriptor, the run is intact;
-- runs whose numbers blow up (a runaway command, NaN from an overflowing Ĵ,
-  a singular Ĵ whose estimate runs away) end ``failed`` with the reason and
-  their data while the server keeps answering; another singular Ĵ is damped:
-  small finite commands, the run ends normally;
+- runs whose numbers blow up (a runaway command, an overflowing Ĵ) end
+  ``failed`` with the reason and their data while the server keeps answering;
+  a singular Ĵ (a blind joint, parallel rows) is damped or rank-cut: small
+  finite commands, the run ends normally;
 - a really full data disk (a 4 MB tmpfs mounted on the data directory, which
   needs root as in CI, filled by a file while a run writes): the run ends
   ``failed`` with a clear reason, a new run gets 507 (or fails the same way),
@@ -185,12 +185,10 @@ def test_clients_dropping_a_large_csv_download_leave_the_server_serving(
     [
         # Ĵ(0) 100× too small: the first command after the target step is 300 deg
         ({"J0": [[0.1, 0.0]], "gain": 1.0, "target": STEP}, ["t=0.510 s", "u_deg", "max_step"]),
-        # Ĵ(0) = 1e308: its products overflow, the command is NaN at the first update
-        ({"J0": [[1e308, 1e308]], "target": STEP}, ["t=0.034 s", "nan"]),
-        # a singular Ĵ(0) (rank 1 for two features): the estimate runs away after the step
-        ({"features": ["u", "v"], "J0": [[1.0, 2.0], [2.0, 4.0]], "target": STEP2}, ["u_deg"]),
+        # Ĵ(0) = 1e308: Ĵ·Φ^(-1/2) overflows at the first update (never a silent u = 0)
+        ({"J0": [[1e308, 1e308]], "target": STEP}, ["t=0.034 s", "overflow", "inf"]),
     ],
-    ids=["runaway-command", "nan-from-overflow", "singular-estimate"],
+    ids=["runaway-command", "overflowing-estimate"],
 )
 def test_a_run_whose_numbers_blow_up_ends_failed_while_the_server_answers(
     seeded: tuple[Server, str, bytes], overrides: dict[str, Any], words: list[str]
@@ -213,13 +211,23 @@ def test_a_run_whose_numbers_blow_up_ends_failed_while_the_server_answers(
         assert wait_ended(client, normal.json()["id"])["status"] == "finished"
 
 
+@pytest.mark.parametrize(
+    "J0",
+    [
+        # rank 1: neither feature sees joint 2 (an all-zero row is refused: test_config)
+        [[0.0, -10.0], [0.0, -1.0]],
+        # rank 1, parallel rows: the pseudo-inverse's rank cut drops the null direction
+        # instead of damping it into a spurious gain that made the estimate run away
+        [[1.0, 2.0], [2.0, 4.0]],
+    ],
+    ids=["blind-joint", "parallel-rows"],
+)
 def test_a_singular_jacobian_estimate_is_damped_and_the_run_ends_normally(
-    seeded: tuple[Server, str, bytes],
+    seeded: tuple[Server, str, bytes], J0: list[list[float]]
 ) -> None:
     server, _, _ = seeded
     with httpx.Client(base_url=server.url, timeout=30.0) as client:
-        # rank 1: neither feature sees joint 2 (an all-zero row is refused: test_config)
-        singular = {"features": ["u", "v"], "J0": [[0.0, -10.0], [0.0, -1.0]], "target": STEP2}
+        singular = {"features": ["u", "v"], "J0": J0, "target": STEP2}
         body = {"preset": "case3", "overrides": FAST | {"duration_s": 6.0} | singular}
         run = wait_ended(client, client.post("/api/runs", json=body).json()["id"])
         assert (run["status"], run["reason"]) == ("finished", None)

@@ -124,3 +124,12 @@ def test_rank_deficient_gives_the_minimum_phi_norm_least_squares_inverse(
     Pinv = np.linalg.inv(Phi)
     ref = Pinv @ J.T @ np.linalg.pinv(J @ Pinv @ J.T, rcond=1e-10, hermitian=True)
     np.testing.assert_allclose(wpinv(J, Phi), ref, rtol=1e-6, atol=1e-9 * np.abs(ref).max())
+
+
+def test_an_overflowing_estimate_raises_instead_of_giving_a_zero_inverse() -> None:
+    # Ĵ·Φ^(-1/2) overflows to inf: its SVD is NaN, and the rank cut would drop every
+    # singular value and return J# = 0 (a silent u = 0) without this check
+    from core.exceptions import NumericalError
+
+    with pytest.raises(NumericalError, match="overflow"):
+        wpinv(np.array([[1e308, 1e308]]), 1e-9 * np.eye(2))
