@@ -281,6 +281,10 @@ class Limits(BaseModel):
     max_duration_s: float = Field(description="Longest duration_s [s]")
     max_samples: int = Field(description="Most control cycles per run [-]")
     max_request_bytes: int = Field(description="Largest request body [bytes]")
+    max_study_runs: int = Field(default=10_000, description="Most runs of one study [-]")
+    max_study_samples: int | None = Field(
+        default=None, description="Most control cycles of all of one study's runs [-]"
+    )
 
 
 class StatusSets(BaseModel):

@@ -27,6 +27,8 @@ def test_health_reports_load_and_limits(tmp_path: Path) -> None:
         "max_duration_s": 60.0,
         "max_samples": 200_000,
         "max_request_bytes": 1_000_000,
+        "max_study_runs": 10_000,
+        "max_study_samples": 10_000_000,
     }
 
 

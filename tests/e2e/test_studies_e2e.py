@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import csv
 import io
+import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 
-from tests.support.live_server import Server, wait_for
+from tests.support.live_server import ROOT, Server, wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("studies-e2e")]
 
@@ -63,6 +66,33 @@ def test_the_rest_flow_on_a_real_server(tmp_path: Path) -> None:
             assert refused.json()["detail"][0]["loc"] == ["body", "grid", "gain"]
             assert c.delete(f"/api/studies/{study_id}").status_code == 204
             assert c.get("/api/runs", params={"study": study_id}).json()["runs"] == []
+        # the shipped script drives a study over REST and fetches its table and figures
+        spec = tmp_path / "spec.json"
+        figures = [{"name": "heatmap", "metric": "motion_share.s2", "x": "gain", "y": "rho"}]
+        spec.write_text(
+            json.dumps(
+                {
+                    "name": "driven",
+                    "base": BASE,
+                    "grid": {"gain": [0.05, 0.1], "rho": [0.5, 1.0]},
+                    "figures": figures,
+                }
+            ),
+            encoding="utf-8",
+        )
+        out = tmp_path / "driven"
+        script = ROOT / "examples" / "studies" / "drive_study.py"
+        argv = [sys.executable, str(script), str(spec), "--url", srv.url, "--out", str(out)]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=600, check=False)
+        assert done.returncode == 0, done.stderr
+        line = json.loads(done.stdout.strip().splitlines()[-1])
+        assert line["status"] == "finished" and line["n_runs"] == 4
+        assert sorted(p.name for p in out.iterdir()) == [
+            "00-heatmap-motion_share.s2.png",
+            "table.csv",
+            "table.json",
+        ]
+        assert len((out / "table.csv").read_text(encoding="utf-8").splitlines()) == 5
     finally:
         srv.kill()
 

@@ -43,5 +43,7 @@ async def health(request: Request, manager: ManagerDep, settings: SettingsDep) -
             max_duration_s=settings.max_duration_s,
             max_samples=settings.max_samples,
             max_request_bytes=settings.max_request_bytes,
+            max_study_runs=settings.max_study_runs,
+            max_study_samples=settings.max_study_samples,
         ),
     )
