@@ -679,25 +679,73 @@ async function deleteRun(id) {
 
 // ---------------------------------------------------------------- detail
 
-/** Swap an <img> to a new URL only once the new image has loaded (no flicker). */
-function loadImage(img, url, onDone) {
-  const next = new Image();
-  next.onload = () => {
-    img.src = next.src;
-    img.classList.remove("failed");
-    if (onDone) onDone(true);
-  };
-  next.onerror = () => { img.classList.add("failed"); if (onDone) onDone(false); };
-  next.src = url;
+// The server renders at most `max_figure_renders` figures at once and answers 429 (with
+// Retry-After) beyond that, so figures are fetched through a small queue and retried.
+const FIGURE_CONCURRENCY = 1; // figure requests in flight at once [-]
+const FIGURE_RETRIES = 8;     // attempts after a 429 or 503 before a figure counts as failed [-]
+let figuresInFlight = 0;
+const figureQueue = [];
+
+/** Run `task` once fewer than FIGURE_CONCURRENCY figure requests are in flight. */
+function figureSlot(task) {
+  return new Promise((resolve, reject) => {
+    figureQueue.push(() => task().then(resolve, reject).finally(() => {
+      figuresInFlight -= 1;
+      nextFigure();
+    }));
+    nextFigure();
+  });
 }
 
-/** Load `url` off-screen; resolves to true once it is in the image cache, false on an error. */
-function preload(url) {
-  return new Promise((resolve) => {
-    const next = new Image();
-    next.onload = () => resolve(true);
-    next.onerror = () => resolve(false);
-    next.src = url;
+function nextFigure() {
+  while (figuresInFlight < FIGURE_CONCURRENCY && figureQueue.length) {
+    figuresInFlight += 1;
+    figureQueue.shift()();
+  }
+}
+
+/** Seconds a 429/503 asks to wait (Retry-After in seconds), bounded to 1 … 10 s. */
+function retryAfterMs(response) {
+  const s = Number(response.headers.get("Retry-After"));
+  return 1000 * Math.min(10, Math.max(1, Number.isFinite(s) ? s : 1));
+}
+
+/**
+ * Fetch a figure (with the token, if any) through the queue; on 429/503 wait Retry-After
+ * and try again. Resolves to an object URL of the PNG, or null when it cannot be had.
+ */
+async function fetchFigure(url) {
+  for (let attempt = 0; attempt <= FIGURE_RETRIES; attempt += 1) {
+    const response = await figureSlot(async () => {
+      const headers = {};
+      const token = localStorage.getItem(TOKEN_KEY);
+      if (token) headers.Authorization = `Bearer ${token}`;
+      try { return await fetch(url, { headers }); } catch { return null; }
+    });
+    if (response === null) return null;
+    if (response.status === 429 || response.status === 503) {
+      await new Promise((resolve) => setTimeout(resolve, retryAfterMs(response)));
+      continue;
+    }
+    if (!response.ok) return null;
+    return URL.createObjectURL(await response.blob());
+  }
+  return null;
+}
+
+/** Point `img` at an object URL, freeing the one it showed before. */
+function showBlob(img, blobUrl) {
+  const old = img.src;
+  img.src = blobUrl;
+  img.classList.remove("failed");
+  if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+}
+
+/** Swap an <img> to a new figure only once the new one is in (no flicker). */
+function loadImage(img, url, onDone) {
+  fetchFigure(url).then((blobUrl) => {
+    if (blobUrl) showBlob(img, blobUrl); else img.classList.add("failed");
+    if (onDone) onDone(blobUrl !== null);
   });
 }
 
@@ -723,11 +771,14 @@ async function loadFigures(run) {
   const active = ACTIVE.has(run.status);
   try {
     const urls = KINDS.map((kind) => figureUrl(id, kind, stamp));
-    const ok = await Promise.all(urls.map(preload));
-    if (state.detailId !== id) return;
+    const blobs = await Promise.all(urls.map(fetchFigure));
+    if (state.detailId !== id) {
+      blobs.forEach((b) => { if (b) URL.revokeObjectURL(b); });
+      return;
+    }
     KINDS.forEach((kind, i) => {
       const img = $(`d-fig-${kind}`);
-      if (ok[i]) { img.src = urls[i]; img.classList.remove("failed"); } else img.classList.add("failed");
+      if (blobs[i]) showBlob(img, blobs[i]); else img.classList.add("failed");
     });
     const reach = n > 0 ? `t = ${((n - 1) * period).toFixed(1)} s` : "no samples yet";
     $("d-fig-time").textContent = active
