@@ -354,7 +354,8 @@ def make_parser() -> argparse.ArgumentParser:
     )
     serve.add_argument(
         "--viser-host",
-        help="address of the live view (default 127.0.0.1; env PA10_SERVO_VIEW_HOST)",
+        help="address of the live view (default 127.0.0.1; env PA10_SERVO_VIEW_HOST); a "
+        "non-loopback one needs PA10_SERVO_TOKEN (its controls are then locked per browser)",
     )
     serve.add_argument(
         "--viser-port",

@@ -141,10 +141,11 @@ class Settings(BaseSettings):
     def bind_problem(self) -> str | None:
         """Why the bind addresses are refused, else None.
 
-        A non-loopback REST ``host`` needs a token (or the force flag). The live view has
-        no transport security and shows every run to anyone (its controls are only locked
-        when a token is set), so a non-loopback ``view_host`` always needs the force
-        flag, token or not.
+        A non-loopback REST ``host`` needs a token (or the force flag), and so does a
+        non-loopback ``view_host``: with a token the live view's controls are read-only in
+        every browser until it is unlocked there with the token; without one anyone reaching
+        the view would control runs. Neither server has transport security and the view
+        shows the live run to anyone (docs/SECURITY.md: put a TLS proxy in front).
         """
         if self.allow_remote_without_token:
             return None
@@ -153,11 +154,11 @@ class Settings(BaseSettings):
                 f"refusing to listen on {self.host!r} without an API token: set "
                 "PA10_SERVO_TOKEN, bind to 127.0.0.1, or pass --allow-remote-without-token"
             )
-        if self.view_enabled and not is_loopback(self.view_host):
+        if self.view_enabled and not is_loopback(self.view_host) and self.token is None:
             return (
-                f"refusing to serve the live view on {self.view_host!r}: it speaks plain "
-                "HTTP and shows every run to anyone reaching it; bind it to 127.0.0.1 "
-                "(behind a TLS proxy, docs/SECURITY.md), "
-                "use --no-view, or pass --allow-remote-without-token"
+                f"refusing to serve the live view on {self.view_host!r} without an API token "
+                "(anyone reaching it would control runs): set PA10_SERVO_TOKEN (its controls "
+                "are then locked in each browser until unlocked with it), bind it to "
+                "127.0.0.1, use --no-view, or pass --allow-remote-without-token"
             )
         return None

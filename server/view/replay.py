@@ -74,6 +74,10 @@ RATE_WINDOW_S = 5.0
 ORDER_BASE = 1.0e6
 """GUI order of the replay controls (after anything the Replay tab holds for everyone)."""
 PLOTS_ORDER = ORDER_BASE + 100.0
+READ_LOCKED = (
+    "🔒 This server wants its token for reading stored runs: unlock this browser under "
+    "*Control lock*, then press *Refresh list*."
+)
 
 
 def speed_of(choice: str) -> float:
@@ -439,6 +443,9 @@ class ReplaySession:
     def list_runs(self) -> None:
         """Fill the run picker with the stored ended runs."""
         store = self.desk.store()
+        if not self.desk.may_read(self.client_id):
+            store = None
+            self._say(READ_LOCKED)
         records = replayable_runs(store) if store is not None else []
         self._choices = {_choice(r): r.id for r in records}
         options = (NO_RUN, *self._choices)
@@ -456,6 +463,9 @@ class ReplaySession:
     def start(self, run_id: str) -> None:
         """Replay a stored run in this browser, from t = 0, paused."""
         store = self.desk.store()
+        if not self.desk.may_read(self.client_id):
+            self._say(READ_LOCKED)
+            return
         if store is None:
             self._say("⚠ no run store: nothing to replay")
             return
@@ -667,6 +677,7 @@ class ReplayDesk:
         layout: the arm scene's layout (node names the replays shadow).
         store: returns the run store (None when the view has none).
         home_qpos: the model's home posture (joints the runs do not store).
+        may_read: whether a browser (client id) may read stored runs now.
     """
 
     def __init__(
@@ -678,6 +689,7 @@ class ReplayDesk:
         layout: SceneLayout,
         store: Callable[[], ReplayStore | None],
         home_qpos: np.ndarray,
+        may_read: Callable[[int], bool] = lambda client_id: True,
     ) -> None:
         self.server = server
         self.tab = tab
@@ -686,6 +698,7 @@ class ReplayDesk:
         self.layout = layout
         self.store = store
         self.home_qpos = np.asarray(home_qpos, dtype=float)
+        self.may_read = may_read
         self.renderer = ReplayRenderer()
         self._tab_lock = threading.Lock()
         self._lock = threading.Lock()

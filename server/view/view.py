@@ -76,11 +76,14 @@ class ViewSettings:
         plot_hz: plot refreshes per second [Hz].
         gui_hz: control-panel refreshes per second [Hz].
         window_s: plotted history [s of simulated time].
-        allow_remote: allow a non-loopback host (the view has no authentication).
+        allow_remote: allow a non-loopback host without a token (then anyone reaching the
+            view controls runs); with a token a non-loopback host is allowed.
         allowed_hosts: extra ``Host`` names answered besides loopback and ``host``.
         origins: extra websocket ``Origin`` values allowed besides the page's own.
         token: the API token; when set the controls are read-only in each browser until it
             is unlocked there with this token.
+        read_token: the server wants the token for reads too: a locked browser then
+            cannot replay stored runs either (the live run stays visible to all).
     """
 
     host: str = "127.0.0.1"
@@ -94,6 +97,7 @@ class ViewSettings:
     allowed_hosts: tuple[str, ...] = ()
     origins: tuple[str, ...] = ()
     token: str | None = field(default=None, repr=False)
+    read_token: bool = False
 
     @classmethod
     def from_settings(cls, settings: Any) -> ViewSettings:
@@ -114,6 +118,7 @@ class ViewSettings:
             allowed_hosts=tuple(getattr(settings, "allowed_hosts", ()) or ()),
             origins=tuple(getattr(settings, "view_origins", ()) or ()),
             token=str(token) if token else None,
+            read_token=bool(getattr(settings, "read_token", False)),
         )
 
 
@@ -155,16 +160,17 @@ class LiveView:
 
     Raises:
         ViewPortInUse: the port is taken.
-        ViewError: a non-loopback host without ``allow_remote``.
+        ViewError: a non-loopback host with neither a token nor ``allow_remote``.
     """
 
     def __init__(self, manager: RunManagerLike, settings: Any = None) -> None:
         cfg = ViewSettings.from_settings(settings) if settings is not None else ViewSettings()
-        if not is_loopback(cfg.host) and not cfg.allow_remote:
+        if not is_loopback(cfg.host) and not cfg.allow_remote and cfg.token is None:
             raise ViewError(
-                f"refusing to serve the live view on {cfg.host!r}: it has no transport "
-                "security and no authentication of its own (only the token lock); bind to "
-                "127.0.0.1 or allow remote access explicitly"
+                f"refusing to serve the live view on {cfg.host!r} without a token: anyone "
+                "reaching it would control runs (it has no authentication but the token lock, "
+                "and no transport security); set a token, bind to 127.0.0.1, or allow remote "
+                "access explicitly"
             )
         self.settings = cfg
         self._manager = manager
@@ -239,6 +245,7 @@ class LiveView:
             self.scene.layout,
             store=self._replay_store,
             home_qpos=self._home_qpos,
+            may_read=self._may_read_store,
         )
         self.history = History(self.settings.window_s)
         self._followed: str | None = None
@@ -454,6 +461,10 @@ class LiveView:
             self._thread.join(timeout_s)
         self.replay.close(timeout_s)
         self.server.stop()
+
+    def _may_read_store(self, client_id: int) -> bool:
+        """Whether a browser may replay stored runs (with ``read_token``: once unlocked)."""
+        return not (self.settings.read_token and self.access.locked(client_id))
 
     def _replay_store(self) -> ReplayStore | None:
         """The run store replays read (the manager's), or None."""

@@ -102,7 +102,7 @@ def test_the_view_listens_on_exactly_the_requested_port(manager: FakeManager) ->
 
 
 def test_a_non_loopback_host_is_refused_without_explicit_permission(manager: FakeManager) -> None:
-    with pytest.raises(ViewError, match="no authentication"):
+    with pytest.raises(ViewError, match="without a token"):
         LiveView(manager, ViewSettings(host="0.0.0.0", port=0))
 
 

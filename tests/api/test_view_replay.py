@@ -125,3 +125,30 @@ def test_two_browsers_replay_two_runs_posed_from_their_stored_angles(
         client_1.close()
         client_2.close()
     wait_for(lambda: not view.replay.sessions, what="the sessions to end with their browsers")
+
+
+def test_with_a_read_token_a_locked_browser_cannot_replay_until_unlocked(
+    tmp_path: Path,
+) -> None:
+    store = RunStore(tmp_path / "runs.sqlite3")
+    manager = FakeManager()
+    manager.store = store  # type: ignore[assignment]
+    run_id = store_run(store)
+    token = "read-me-s3cret"
+    view = create_live_view(manager, ViewSettings(port=0, token=token, read_token=True))
+    client, session = browser(view)
+    try:
+        assert session.picker.options == ("— pick a stored run —",)
+        assert "Control lock" in session.status.content
+        session.start(run_id)
+        assert session.run is None
+        assert view.access.try_unlock(session.client_id, token) == "unlocked"
+        session.list_runs()
+        assert any(run_id[:8] in o for o in session.picker.options)
+        session.start(run_id)
+        assert session.run is not None and session.run.run_id == run_id
+    finally:
+        client.close()
+        view.close()
+        manager.shutdown()
+        store.close()

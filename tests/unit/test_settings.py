@@ -70,10 +70,13 @@ def test_serve_parses_its_options() -> None:
     assert args.func is cli.cmd_serve
 
 
-def test_a_public_live_view_is_refused_even_with_a_token() -> None:
-    s = Settings(host="127.0.0.1", view_host="0.0.0.0", token="secret")
+def test_a_public_live_view_needs_a_token() -> None:
+    s = Settings(host="127.0.0.1", view_host="0.0.0.0")
     problem = s.bind_problem()
     assert problem is not None and "live view" in problem and "0.0.0.0" in problem
+    assert "PA10_SERVO_TOKEN" in problem
+    # with a token the view's controls are locked per browser: it may listen beyond loopback
+    assert Settings(view_host="0.0.0.0", token="secret").bind_problem() is None
     assert Settings(view_host="0.0.0.0", view_enabled=False).bind_problem() is None
     forced = Settings(view_host="0.0.0.0", allow_remote_without_token=True)
     assert forced.bind_problem() is None
