@@ -192,7 +192,7 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
             alpha3 = number_box(page, "α3 torque Φ3 [-]")
             alpha3.fill("-1e9", force=True)
             message = "α3 [-]: -1e9 is out of range (allowed α3 ≥ 0); not applied"
-            wait_for(lambda: message in page.evaluate("document.body.innerText"), 10, message)
+            wait_for(lambda: message in page.evaluate("document.body.innerText"), message)
             alpha3.scroll_into_view_if_needed()
             page.screenshot(path=str(PANEL_SCREENSHOT))
             alpha3.fill("1", force=True)
