@@ -297,10 +297,9 @@ class StudyService:
         """``{"total", "done", "finished", "failed", "stopped", "interrupted", "running",
         "queued", "pending", "elapsed_s", "eta_s"}`` [runs; s] of the study's points."""
         record = self.get(study_id)
-        latest = latest_by_index(self._store.study_runs(study_id))
         counts = {s.value: 0 for s in RunStatus}
-        for run in latest.values():
-            counts[run.status.value] += 1
+        # one run per point: resume deletes the runs it replaces (SQL counts, no summaries)
+        counts.update(self._store.study_counts(study_id))
         ended = sum(counts[s.value] for s in RunStatus if s.terminal)
         total = record.n_runs
         elapsed = _elapsed_s(record)
@@ -311,7 +310,7 @@ class StudyService:
             "total": total,
             "done": ended,
             **counts,
-            "pending": total - len(latest),
+            "pending": max(0, total - sum(counts.values())),
             "elapsed_s": elapsed,
             "eta_s": eta,
         }
