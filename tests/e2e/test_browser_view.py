@@ -146,8 +146,9 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
     view, manager, store = live
     from server.sim.config import preset
 
-    # long enough to be still live at the end, however slowly the steps go
-    run_id = manager.submit(preset("case3", {"pace": "realtime", "duration_s": 900.0}), "case3")
+    # a realtime run simulates no faster than the wall clock, so it ends only once the test
+    # has taken its whole length: RunConfig's longest (1 h) outlasts any test's timeouts
+    run_id = manager.submit(preset("case3", {"pace": "realtime", "duration_s": 3600.0}), "case3")
     wait_for(lambda: view.state.status == "running", "the run to be live")
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
