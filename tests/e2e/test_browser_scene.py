@@ -102,6 +102,7 @@ def test_the_arm_is_large_and_contrasted_in_the_default_view(view: LiveView) -> 
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.set_default_timeout(90_000)  # screenshots too: a safety net, not a speed test
             page.goto(view.url)
             page.get_by_text("Hand camera").first.wait_for(timeout=90_000)
             wait_for(lambda: grey_canvas(page).std() > 25.0, 90, "a drawn canvas")
