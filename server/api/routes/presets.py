@@ -120,6 +120,7 @@ def get_preset(name: PresetName, store: StoreDep) -> PresetOut:
     response_model=PresetOut,
     dependencies=Mutating,
     responses={
+        400: {"model": ErrorOut, "description": "The body cannot be read (not UTF-8 / JSON)"},
         401: _E401,
         409: {"model": ErrorOut, "description": "A preset of that name exists"},
         422: {"model": FieldErrors, "description": "Invalid input; 'loc' names the field"},
