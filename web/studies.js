@@ -57,8 +57,7 @@ async function loadStudyPresets() {
   const select = $("s-preset");
   try {
     const presets = await api("GET", "/api/presets");
-    const names = (Array.isArray(presets) ? presets : presets.presets || [])
-      .filter((p) => p.builtin !== false).map((p) => p.name);
+    const names = (Array.isArray(presets) ? presets : presets.presets || []).map((p) => p.name);
     select.replaceChildren(...names.map((n) => el("option", { value: n, selected: n === "case3" }, n)));
   } catch (err) {
     studyMessage("bad", `presets unavailable: ${err.message}`);

@@ -184,7 +184,7 @@ class StudyService:
             ManagerClosed: the server is shutting down.
         """
         self._check_backend(backend)
-        points = expand(spec, self.limits)
+        points = expand(spec, self.limits, self._saved_preset)
         with self._lock:
             if self._closing or not self._started:
                 raise ManagerClosed("the server is not accepting studies (shutting down?)")
@@ -237,7 +237,7 @@ class StudyService:
         spec = StudySpec.model_validate(record.spec)
         backend: Backend = "ray" if record.backend == "ray" else "local"
         self._check_backend(backend)
-        points = expand(spec, self.limits)
+        points = expand(spec, self.limits, self._saved_preset)
         latest = latest_by_index(self._store.study_runs(study_id))
         again = set(RERUN_STATUSES) | ({RunStatus.FAILED} if retry_failed else set())
         todo: list[StudyPoint] = []
@@ -321,6 +321,10 @@ class StudyService:
         spec = StudySpec.model_validate(record.spec)
         points = self._store.study_points(study_id)
         return study_table(spec, points, self._store.study_runs(study_id))
+
+    def _saved_preset(self, name: str) -> dict[str, Any] | None:
+        record = self._store.get_preset(name)
+        return dict(record.config) if record is not None else None
 
     # --- execution --------------------------------------------------------------------
     def _check_backend(self, backend: str) -> None:

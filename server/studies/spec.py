@@ -27,7 +27,7 @@ import math
 import re
 import types
 import typing
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
@@ -91,19 +91,17 @@ def _check_path(path: str) -> str:
 class StudyBase(_In):
     """The run every point starts from: a preset and overrides, as for one run."""
 
-    preset: str = Field(description=f"Preset to start from: {' | '.join(PRESETS)}")
+    preset: str = Field(
+        min_length=1,
+        max_length=64,
+        description=f"Preset to start from: {' | '.join(PRESETS)}, or a saved one "
+        "(GET /api/presets)",
+    )
     overrides: dict[str, Any] = Field(
         default_factory=dict,
         description="RunConfig fields replacing the preset's (dotted paths allowed), with "
         "RunConfig's units (e.g. duration_s [s], gain [-])",
     )
-
-    @field_validator("preset")
-    @classmethod
-    def _known(cls, name: str) -> str:
-        if name not in PRESETS:
-            raise ValueError(f"unknown preset {name!r}: use one of {', '.join(PRESETS)}")
-        return name
 
     @field_validator("overrides")
     @classmethod
@@ -415,8 +413,26 @@ def apply_path(data: dict[str, Any], path: str, value: Any) -> None:
         node = child
 
 
-def _base_dict(base: StudyBase) -> dict[str, Any]:
-    data = PRESETS[base.preset][1].model_dump(mode="json")
+SavedPresets = Callable[[str], Mapping[str, Any] | None]
+"""``lookup(name)``: a saved preset's config (JSON), or None when there is none."""
+
+
+def _base_dict(base: StudyBase, saved: SavedPresets | None) -> dict[str, Any]:
+    if base.preset in PRESETS:
+        data = PRESETS[base.preset][1].model_dump(mode="json")
+    else:
+        found = saved(base.preset) if saved is not None else None
+        if found is None:
+            raise StudyInvalid(
+                [
+                    _issue(
+                        ["base", "preset"],
+                        f"unknown preset {base.preset!r}: use one of {', '.join(PRESETS)} "
+                        "or a saved one (GET /api/presets)",
+                    )
+                ]
+            )
+        data = copy.deepcopy(dict(found))
     for path, value in base.overrides.items():
         apply_path(data, path, value)
     return data
@@ -481,8 +497,12 @@ def _config_issues(
     return out
 
 
-def expand(spec: StudySpec, limits: StudyLimits | None = None) -> list[StudyPoint]:
+def expand(
+    spec: StudySpec, limits: StudyLimits | None = None, saved: SavedPresets | None = None
+) -> list[StudyPoint]:
     """Every run of the study with its validated config, in run order.
+
+    ``saved`` looks up a preset that is not built in (the server's saved presets).
 
     Raises:
         StudyInvalid: too many runs, a config that does not validate (the field and the
@@ -509,7 +529,9 @@ def expand(spec: StudySpec, limits: StudyLimits | None = None) -> list[StudyPoin
             ]
         )
     try:
-        base = _base_dict(spec.base)
+        base = _base_dict(spec.base, saved)
+    except StudyInvalid:
+        raise
     except ValueError as exc:
         raise StudyInvalid([_issue(["base", "overrides"], str(exc))]) from exc
     overridden = list(spec.base.overrides)

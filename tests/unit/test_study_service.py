@@ -171,3 +171,19 @@ def test_a_killed_worker_fails_its_run_and_the_study_goes_on(stack: Stack) -> No
     assert stack.studies.resume(study_id, retry_failed=True) == 1
     wait_for(lambda: stack.studies.progress(study_id)["running"] == 1, what="the retried run")
     stack.studies.cancel(study_id)
+
+
+def test_a_study_starts_from_a_saved_preset(stack: Stack) -> None:
+    from server.sim.config import PRESETS
+
+    config = PRESETS["case2"][1].model_dump(mode="json") | {"rho": 1.5, "duration_s": 0.34}
+    stack.store.save_preset("slow-rho", "case2 with ρ = 1.5", config)
+    raw = {"name": "t", "base": {"preset": "slow-rho"}, "grid": {"gain": [0.05]}}
+    study_id, _ = stack.studies.create(
+        StudySpec.model_validate(
+            {**raw, "base": {**raw["base"], "overrides": {"feature_source": "projection"}}}
+        )
+    )
+    assert stack.wait_done(study_id) is StudyStatus.FINISHED
+    (run,) = stack.store.study_runs(study_id)
+    assert run.preset == "slow-rho" and run.config["rho"] == 1.5

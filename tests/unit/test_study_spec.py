@@ -274,6 +274,10 @@ def test_malformed_specs_are_refused_by_the_schema(raw: dict[str, Any], needle: 
     assert needle in str(info.value)
 
 
-def test_an_unknown_preset() -> None:
-    with pytest.raises(ValidationError, match="unknown preset"):
-        StudySpec.model_validate({"name": "t", "base": {"preset": "case9"}})
+def test_an_unknown_preset_and_a_saved_one() -> None:
+    s = StudySpec.model_validate({"name": "t", "base": {"preset": "mine"}, "grid": {"gain": [0.1]}})
+    issues = refusal(s)
+    assert issues[0]["loc"] == ["base", "preset"] and "unknown preset 'mine'" in issues[0]["msg"]
+    saved = PRESETS["case1"][1].model_dump(mode="json") | {"rho": 2.0}
+    points = expand(s, saved=lambda name: saved if name == "mine" else None)
+    assert points[0].config.rho == 2.0 and points[0].config.gain == 0.1
