@@ -6,10 +6,7 @@
 # `Authorization: Bearer <token>` for every change through the REST API.
 services:
   pa10-servo:
-    build:
-      context: .
-      args:
-        EXTRAS: ${PA10_SERVO_EXTRAS:-}
+    build: .  # `docker compose build --build-arg EXTRAS=cluster` adds Ray
     image: pa10-servo
     ports:
       - "127.0.0.1:8000:8000"
@@ -19,11 +16,9 @@ services:
     volumes:
       - pa10-data:/data
     healthcheck:
-      test:
-        - CMD
-        - python
-        - -c
-        - "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=4)"
+      test: >-
+        python -c "import urllib.request;
+        urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=4)"
       interval: 30s
       timeout: 5s
       start_period: 30s

@@ -116,8 +116,8 @@ for _ in $(seq 1 300); do
   sleep 1
 done
 [ "$status" = finished ] || { api GET "/api/runs/$id" >&2; echo "container-smoke: run $status" >&2; exit 1; }
-final=$(api GET "/api/runs/$id" | field "['summary']" | cut -c1-160)
-say "run $status: $final..."
+final=$(api GET "/api/runs/$id" | field "['summary']['final_error_px']")
+say "run $status, final image error $final px"
 api GET "/api/runs/$id/export?format=csv" >"$WORK/run.csv"
 rows=$(( $(wc -l <"$WORK/run.csv") - 1 ))
 header=$(head -c 120 "$WORK/run.csv")

@@ -408,10 +408,7 @@ def test_compose_publishes_on_loopback_keeps_data_in_a_volume_and_checks_health(
 ) -> None:
     compose = yaml.safe_load(COMPOSE.read_text())
     (service,) = compose["services"].values()
-    assert service["build"]["context"] == "."
-    assert set(service["build"]["args"]) <= {
-        a.split("=")[0] for w, a in stages["builder"] if w == "ARG"
-    }
+    assert service["build"] == "."
     for port in service["ports"]:
         host, published, inner = port.split(":")
         assert host == "127.0.0.1" and published == inner, port
@@ -419,10 +416,12 @@ def test_compose_publishes_on_loopback_keeps_data_in_a_volume_and_checks_health(
     (volume,) = service["volumes"]
     name, target = volume.split(":")
     assert target == "/data" and name in compose["volumes"], "a named volume on /data"
+    assert target in [a for w, a in stages["runtime"] if w == "VOLUME"][-1]
     # The token comes from the caller's environment, and only when it is set there.
     assert "PA10_SERVO_TOKEN" in service["environment"]
+    # A string (run by a shell): podman-compose passes that form on intact.
     test = service["healthcheck"]["test"]
-    assert test[0] == "CMD" and "/api/health" in " ".join(test)
+    assert isinstance(test, str) and "/api/health" in test and "curl" not in test
 
 
 def test_parsers_on_small_inputs(tmp_path: Path) -> None:
