@@ -302,6 +302,7 @@ def test_start_submits_a_realtime_run_of_the_preset_with_the_gui_values(
     run_id = manager.live_run_id()
     assert run_id is not None and manager.presets[run_id] == "case2"
     wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: panel.start.disabled, what="the panel to show the run live")
     user_clicks(panel.start)  # a second start while live: refused, said why
     assert "stop it first" in panel.message_text
     user_clicks(panel.pause)

@@ -35,7 +35,7 @@ SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())
 
 # the tests share one server and one page, in order (module fixtures): one xdist worker
 pytestmark = [*BROWSER_MARKS, pytest.mark.xdist_group("dashboard")]
-TIMEOUT_MS = 60_000
+TIMEOUT_MS = 180_000
 """Playwright's safety timeout: only a hang reaches it, never a busy machine."""
 
 

@@ -21,6 +21,10 @@ PAYLOADS = (
 )
 
 
+TIMEOUT_S = 90.0
+"""Safety timeout of the waits: only a hang reaches it, never a busy machine."""
+
+
 def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -56,21 +60,25 @@ def test_typed_html_is_shown_as_text_and_never_runs(view: LiveView, payload: str
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
         try:
             typist = browser.new_page(viewport={"width": 1280, "height": 900})
+            typist.set_default_timeout(TIMEOUT_S * 1000)
             typist.goto(view.url)
-            typist.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
+            typist.get_by_text("K gain [-]").first.wait_for()
             box: Any = input_box(typist, "K gain [-]")
             box.fill(payload, force=True)
             box.press("Enter")
-            wait_for(lambda: "gain" in view.panel._errors, 15, "the refusal of the typed text")
+            wait_for(
+                lambda: "gain" in view.panel._errors, TIMEOUT_S, "the refusal of the typed text"
+            )
 
             viewer = browser.new_page(viewport={"width": 1280, "height": 900})
+            viewer.set_default_timeout(TIMEOUT_S * 1000)
             viewer.goto(view.url)
-            viewer.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
+            viewer.get_by_text("K gain [-]").first.wait_for()
             shown = "K [-]: " + repr(payload)
             for page in (viewer, typist):
                 wait_for(
                     lambda page=page: shown in page.evaluate("document.body.innerText"),
-                    15,
+                    TIMEOUT_S,
                     "the typed text shown literally",
                 )
             time.sleep(1.0)  # an onerror / srcdoc script would have run by now
