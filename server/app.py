@@ -90,7 +90,9 @@ def create_app(
         app.state.manager = manager
         app.state.studies = study_service
         app.state.figures = FigureService(
-            settings.max_figure_renders, int(settings.figure_cache_mb * 1e6)
+            settings.max_figure_renders,
+            int(settings.figure_cache_mb * 1e6),
+            max_waiting=settings.max_figure_waiting,
         )
         app.state.view = None
         # --- live view hook: server/view/ plugs in through `view_factory` ---------------

@@ -107,6 +107,12 @@ class Settings(BaseSettings):
     max_figure_renders: int = Field(
         default=1, ge=1, le=16, description="Figures rendered at the same time (more: 429) [-]"
     )
+    max_figure_waiting: int = Field(
+        default=8,
+        ge=0,
+        le=256,
+        description="Figure requests that wait for a render slot (a page's figures); more: 429",
+    )
     figure_cache_mb: float = Field(
         default=32.0, ge=0.0, le=1024.0, description="Cache of finished runs' figures [MB]"
     )

@@ -4,8 +4,9 @@ A figure is the most expensive read (loading a run's rows and drawing up to 2400
 px). Its rows are loaded in a small thread pool of its own and it is drawn in worker
 processes (matplotlib holds the GIL for most of a render: drawn in a thread it would slow
 every other request of the server), so health and run control never queue behind a
-figure; at most ``max_renders`` are loaded or drawn at once and a further request gets
-429 at once (no queue to pile up). Figures of ended runs never change: they are cached
+figure; at most ``max_renders`` are loaded or drawn at once, at most ``max_waiting`` more
+wait for their turn (on the event loop: no thread each), and a further request gets 429
+at once (no queue to pile up). Figures of ended runs never change: they are cached
 (LRU within a byte budget) under the run ids, kind and size, and dropped when one of their
 runs is deleted.
 """
@@ -83,17 +84,29 @@ class FigureService:
     """Renders figures in ``max_renders`` threads of its own; 429 beyond that.
 
     Args:
-        max_renders: figures rendered (or waiting for the drawing lock) at once [-].
+        max_renders: figures rendered at once [-].
         cache_bytes: budget of the cache of ended runs' figures [bytes].
+        max_waiting: requests that wait for a render slot (e.g. a page's three figures)
+            before further ones get 429 [-].
+        processes: draw in worker processes (False: in the figure threads).
     """
 
-    def __init__(self, max_renders: int, cache_bytes: int, *, processes: bool = True) -> None:
+    def __init__(
+        self,
+        max_renders: int,
+        cache_bytes: int,
+        *,
+        max_waiting: int = 8,
+        processes: bool = True,
+    ) -> None:
         self.max_renders = max_renders
+        self.max_waiting = max_waiting
+        self._admitted = 0  # rendering or waiting; touched on the event loop only
+        self._turns: asyncio.Semaphore | None = None
         self._pool = ThreadPoolExecutor(max_renders, thread_name_prefix="figure")
         self._processes = processes
         self._draw_pool: ProcessPoolExecutor | None = None
         self._draw_lock = threading.Lock()
-        self._slots = threading.BoundedSemaphore(max_renders)
         self.cache = FigureCache(cache_bytes)
 
     def _drawer(self) -> Executor:
@@ -105,32 +118,47 @@ class FigureService:
                 self._draw_pool = ProcessPoolExecutor(self.max_renders, mp_context=context)
             return self._draw_pool
 
-    def _slot(self) -> None:
-        if not self._slots.acquire(blocking=False):
+    async def _enter(self) -> None:
+        """Wait for a render slot, or HTTP 429 when the slots and the waiting room are full."""
+        if self._admitted >= self.max_renders + self.max_waiting:
             raise HTTPException(
                 status.HTTP_429_TOO_MANY_REQUESTS,
-                detail=f"{self.max_renders} figures are being rendered; retry in a moment",
+                detail=f"{self.max_renders} figures are being rendered and "
+                f"{self.max_waiting} wait; retry in a moment",
                 headers={"Retry-After": "2"},
             )
+        if self._turns is None:
+            self._turns = asyncio.Semaphore(self.max_renders)
+        self._admitted += 1
+        try:
+            await self._turns.acquire()
+        except BaseException:
+            self._admitted -= 1
+            raise
+
+    def _leave(self) -> None:
+        assert self._turns is not None
+        self._turns.release()
+        self._admitted -= 1
 
     async def run(self, build: Callable[[], T]) -> T:
-        """``build()`` in the figure threads, or HTTP 429 when ``max_renders`` are busy."""
-        self._slot()
+        """``build()`` in the figure threads once a slot is free (429 when too many wait)."""
+        await self._enter()
         try:
             return await asyncio.get_running_loop().run_in_executor(self._pool, build)
         finally:
-            self._slots.release()
+            self._leave()
 
     async def render(self, load: Callable[[], L], draw: Callable[[L], bytes]) -> bytes:
         """``draw(load())``: ``load`` in a figure thread, ``draw`` (picklable, like its
-        argument) in a figure process; HTTP 429 when ``max_renders`` are busy."""
-        self._slot()
+        argument) in a figure process, once a slot is free (429 when too many wait)."""
+        await self._enter()
         loop = asyncio.get_running_loop()
         try:
             data = await loop.run_in_executor(self._pool, load)
             return await loop.run_in_executor(self._drawer(), draw, data)
         finally:
-            self._slots.release()
+            self._leave()
 
     def close(self) -> None:
         """Stop the figure threads and processes (waits for renders under way)."""

@@ -170,3 +170,21 @@ def test_the_first_read_after_the_disk_recovers_shows_the_stored_end(tmp_path: P
     status, reason = _status(stale, manager)  # type: ignore[arg-type]
     assert status == RunStatus.FAILED and reason is not None and "disk full" in reason
     store.close()
+
+
+def test_unexpected_errors_are_json_and_say_nothing_of_the_server(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from server.store import RunStore
+
+    def broken(*args: Any, **kwargs: Any) -> Any:
+        raise OSError(5, "Input/output error", "/secret/path/runs.sqlite3")
+
+    with TestClient(create_app(settings(tmp_path)), raise_server_exceptions=False) as c:
+        monkeypatch.setattr(RunStore, "list_runs", broken)
+        r = c.get("/api/runs")
+        assert r.status_code == 503 and r.headers["content-type"] == "application/json"
+        assert "storage error" in r.json()["detail"] and "/secret" not in r.text
+        monkeypatch.setattr(RunStore, "list_runs", lambda *a, **k: 1 / 0)
+        r = c.get("/api/runs")
+        assert r.status_code == 500 and r.json()["detail"].startswith("internal error")

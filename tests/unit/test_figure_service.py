@@ -11,8 +11,8 @@ from fastapi import HTTPException
 from server.api.figure_service import FigureCache, FigureService
 
 
-def test_renders_beyond_the_limit_are_refused_at_once() -> None:
-    service = FigureService(max_renders=2, cache_bytes=0)
+def test_renders_beyond_the_limit_and_its_waiting_room_are_refused_at_once() -> None:
+    service = FigureService(max_renders=2, cache_bytes=0, max_waiting=1)
     gate = threading.Event()
     started = threading.Semaphore(0)
 
@@ -25,10 +25,13 @@ def test_renders_beyond_the_limit_are_refused_at_once() -> None:
         running = [asyncio.ensure_future(service.run(slow)) for _ in range(2)]
         for _ in range(2):  # both hold a slot
             await asyncio.get_running_loop().run_in_executor(None, started.acquire)
+        waiting = asyncio.ensure_future(service.run(lambda: b"waited"))  # the waiting room
+        await asyncio.sleep(0)
         with pytest.raises(HTTPException) as info:
             await service.run(lambda: b"never")
         gate.set()
-        return list(await asyncio.gather(*running)), info.value.status_code
+        done = [*await asyncio.gather(*running), await waiting]
+        return done, info.value.status_code
 
     try:
         done, code = asyncio.run(scenario())
@@ -36,7 +39,7 @@ def test_renders_beyond_the_limit_are_refused_at_once() -> None:
         gate.set()
         service.close()
     assert code == 429
-    assert done == [b"png", b"png"]
+    assert done == [b"png", b"png", b"waited"]
 
 
 def test_the_cache_keeps_its_budget_and_drops_a_deleted_run() -> None:

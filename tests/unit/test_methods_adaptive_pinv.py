@@ -1,7 +1,7 @@
 """adaptive_pinv: u = Ĵ⁺(−K e), the paper's estimator with Φ = I."""
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 
 from core import JacobianEstimator
 from tests.support.method_cases import (
@@ -45,4 +45,10 @@ def test_second_step_uses_the_estimate_of_eq3(case: StepCase) -> None:
     est = JacobianEstimator(case.J, rho=0.5)
     J1 = est.update(np.ones(case.m), r0.u_deg)
     close(r1.jhat, J1)
+    # One update can leave Ĵ arbitrarily ill-conditioned; where a singular value lies between
+    # the method's rank cut (1e-12 of the largest) and the reference's (1e-5), the two least-norm
+    # answers legitimately differ, so compare only where the rank is unambiguous.
+    s = np.linalg.svd(J1, compute_uv=False)
+    rel = s / s[0] if s.size and s[0] > 0 else np.zeros_like(s)
+    assume(bool(np.all((rel > 1e-4) | (rel < 1e-13))))
     close(r1.u_deg, weighted_least_norm(J1, np.ones(case.n), moved.v))
