@@ -293,26 +293,37 @@ class LivePlots:
         self._labels = [series_labels(spec, {}, None) for spec in self._specs]
         cols = layout.columns()
         empty = np.zeros(0)
-        with self._container:
-            for spec in self._specs:
-                scales: dict[str, uplot.Scale] = {"x": uplot.Scale(time=False, auto=True)}
-                if spec.log_y:
-                    scales["y"] = uplot.Scale(distr=3, log=10)
-                handle = self._gui.add_uplot(
-                    tuple(empty for _ in range(len(spec.series) + 1)),
-                    _series(spec),
-                    title=spec.title,
-                    scales=scales,
-                    axes=(
-                        uplot.Axis(label="t [s]"),
-                        uplot.Axis(label=spec.y_label, space=self._tick_space_px),
-                    ),
-                    legend=uplot.Legend(show=True),
-                    height=self._height_px,
-                )
-                self._handles.append((handle, [cols[c] for c, _, _, _ in spec.series]))
+        for k, spec in enumerate(self._specs):
+            data = tuple(empty for _ in range(len(spec.series) + 1))
+            handle = self._make(spec, data, self._labels[k], None)
+            self._handles.append((handle, [cols[c] for c, _, _, _ in spec.series]))
         self.layout = layout
         return True
+
+    def _make(
+        self,
+        spec: PlotSpec,
+        data: tuple[np.ndarray, ...],
+        labels: Sequence[str],
+        order: float | None,
+    ) -> viser.GuiUplotHandle:
+        scales: dict[str, uplot.Scale] = {"x": uplot.Scale(time=False, auto=True)}
+        if spec.log_y:
+            scales["y"] = uplot.Scale(distr=3, log=10)
+        with self._container:
+            return self._gui.add_uplot(
+                data,
+                _series(spec, labels),
+                title=spec.title,
+                scales=scales,
+                axes=(
+                    uplot.Axis(label="t [s]"),
+                    uplot.Axis(label=spec.y_label, space=self._tick_space_px),
+                ),
+                legend=uplot.Legend(show=True),
+                height=self._height_px,
+                order=order,
+            )
 
     def update(self, history: History) -> None:
         """Send the history's data to every plot."""
@@ -322,8 +333,14 @@ class LivePlots:
         cols = self.layout.columns()
         last = rows[-1] if len(rows) else None
         for k, (handle, idx) in enumerate(self._handles):
+            data = (t, *(np.ascontiguousarray(rows[:, i]) for i in idx))
             labels = series_labels(self._specs[k], cols, last)
             if labels != self._labels[k]:  # a range line's value (changed live, or first seen)
+                # made anew in its place: a browser that sees a plot's series change stops
+                # drawing every plot (viser 1.1), so `series` is never assigned
                 self._labels[k] = labels
-                handle.series = _series(self._specs[k], labels)
-            handle.data = (t, *(np.ascontiguousarray(rows[:, i]) for i in idx))
+                order = handle.order
+                handle.remove()
+                self._handles[k] = (self._make(self._specs[k], data, labels, order), idx)
+                continue
+            handle.data = data

@@ -73,6 +73,10 @@ NO_RUN = "— pick a stored run —"
 RATE_WINDOW_S = 5.0
 ORDER_BASE = 1.0e6
 """GUI order of the replay controls (after anything the Replay tab holds for everyone)."""
+JOINT_PLOTS_ORDER = ORDER_BASE + 20.0
+"""The joint-angle plots come right below the status line (the replay's point: S2 and W1)."""
+IMAGE_ORDER = ORDER_BASE + 50.0
+"""Then the hand image and the events, then the other plots."""
 PLOTS_ORDER = ORDER_BASE + 100.0
 READ_LOCKED = (
     "🔒 This server wants its token for reading stored runs: unlock this browser under "
@@ -118,38 +122,36 @@ def complete_points(
 
 
 def cursor_data(
-    t: np.ndarray, columns: list[np.ndarray], cursor_s: float, log_y: bool = False
+    t: np.ndarray, columns: list[np.ndarray], cursor_s: float
 ) -> tuple[np.ndarray, ...]:
     """A plot's data with a vertical cursor line at ``cursor_s``.
 
-    Two points are inserted at ``cursor_s`` (uPlot's x must ascend; equal x is allowed):
-    every series takes its interpolated value there (so its curve runs on unbroken), the
-    cursor series (last) goes from the plot's lowest to its highest value, NaN elsewhere.
+    Three points are inserted at ``cursor_s`` (uPlot's x must ascend; equal x is allowed):
+    every series takes its interpolated value there, so its curve runs on unbroken; the
+    cursor series (last, on its own 0 … 1 scale: `CURSOR_SCALE`) is 0 everywhere (the
+    plot's bottom edge) but 1 at the middle one, a line up to the top edge and back. No
+    value is NaN (uPlot would draw nothing): a NaN of a series is bridged linearly.
 
     Returns:
-        (x, *series, cursor), each of length len(t) + 2.
+        (x, *series, cursor), each of length len(t) + 3.
     """
     k = int(np.searchsorted(t, cursor_s, side="right"))
-    x = np.concatenate([t[:k], [cursor_s, cursor_s], t[k:]])
+    x = np.concatenate([t[:k], [cursor_s] * 3, t[k:]])
     out: list[np.ndarray] = [x]
-    lo, hi = math.inf, -math.inf
     for col in columns:
         finite = np.isfinite(col)
-        at = float(np.interp(cursor_s, t[finite], col[finite])) if finite.any() else math.nan
-        out.append(np.concatenate([col[:k], [at, at], col[k:]]))
-        use = col[finite & (col > 0)] if log_y else col[finite]
-        if use.size:
-            lo, hi = min(lo, float(use.min())), max(hi, float(use.max()))
-    if not math.isfinite(lo):
-        lo, hi = (1e-3, 1.0) if log_y else (-1.0, 1.0)
-    if hi <= lo:
-        lo, hi = (lo / 2, hi * 2) if log_y else (lo - 1.0, hi + 1.0)
-    cursor = np.full(x.shape, np.nan)
-    cursor[k], cursor[k + 1] = lo, hi
+        if not finite.all():  # uPlot draws no plot with a NaN in it: bridge the gaps
+            col = np.interp(t, t[finite], col[finite]) if finite.any() else np.zeros_like(t)
+        at = float(np.interp(cursor_s, t, col))
+        out.append(np.concatenate([col[:k], [at] * 3, col[k:]]))
+    cursor = np.zeros(x.shape)
+    cursor[k + 1] = 1.0
     out.append(cursor)
     return tuple(out)
 
 
+CURSOR_SCALE = "cursor"
+"""The cursor series' own y scale, fixed to 0 … 1 (no axis): bottom to top of the plot."""
 CURSOR_RGB = "#111111"
 
 
@@ -189,8 +191,13 @@ class ReplayPlots:
                 if dashed:
                     s["dash"] = (6.0, 4.0)
                 series.append(s)
-            series.append(uplot.Series(label="now", stroke=CURSOR_RGB, width=2.0))
-            scales: dict[str, uplot.Scale] = {"x": uplot.Scale(time=False, auto=True)}
+            series.append(
+                uplot.Series(label="now", stroke=CURSOR_RGB, width=2.0, scale=CURSOR_SCALE)
+            )
+            scales: dict[str, uplot.Scale] = {
+                "x": uplot.Scale(time=False, auto=True),
+                CURSOR_SCALE: uplot.Scale(auto=False, range=(0.0, 1.0)),
+            }
             if spec.log_y:
                 scales["y"] = uplot.Scale(distr=3, log=10)
             handle = gui.add_uplot(
@@ -201,13 +208,13 @@ class ReplayPlots:
                 axes=(uplot.Axis(label="t [s]"), uplot.Axis(label=spec.y_label, space=18.0)),
                 legend=uplot.Legend(show=True),
                 height=height_px,
-                order=PLOTS_ORDER + k,
+                order=(JOINT_PLOTS_ORDER if k < layout.n else PLOTS_ORDER) + k,
             )
             self.handles.append((handle, idx, spec))
 
     def _data(self, idx: list[int], spec: PlotSpec, cursor_s: float) -> tuple[np.ndarray, ...]:
         columns = [np.ascontiguousarray(self.rows[:, i]) for i in idx]
-        return cursor_data(self.t, columns, cursor_s, spec.log_y)
+        return cursor_data(self.t, columns, cursor_s)
 
     def set_cursor(self, t_s: float) -> None:
         """Move every plot's cursor to ``t_s`` [s] (re-sends the plots' data)."""
@@ -218,8 +225,7 @@ class ReplayPlots:
     def cursor_of(self, k: int = 0) -> float:
         """Where plot ``k``'s cursor is drawn [s] (from the data it was last sent)."""
         data = self.handles[k][0].data
-        cursor = np.asarray(data[-1])
-        where = np.flatnonzero(np.isfinite(cursor))
+        where = np.flatnonzero(np.asarray(data[-1]) > 0.5)
         return float(np.asarray(data[0])[where[0]]) if where.size else math.nan
 
     def remove(self) -> None:
@@ -411,9 +417,9 @@ class ReplaySession:
                 label="Hand camera at that instant (rendered from the stored posture)",
                 format="jpeg",
                 jpeg_quality=80,
-                order=next(order),
+                order=IMAGE_ORDER,
             )
-            self.events_md = gui.add_markdown("", order=next(order))
+            self.events_md = gui.add_markdown("", order=IMAGE_ORDER + 1)
         self.refresh.on_click(lambda e: self.list_runs())
         self.load.on_click(lambda e: self._load_choice())
         self.back.on_click(lambda e: self.stop())

@@ -143,9 +143,15 @@ def test_live_plots_label_the_range_and_have_dense_y_ticks() -> None:
         plots.update(h)
         handle, _ = plots._handles[1]
         assert [s["label"] for s in handle.series[1:]] == ["θ W1", "W1 min 47°", "W1 max 53°"]
+        order = handle.order
         h.append(0.1, layout.row(snap(0.1, joint_ranges_deg={"w1": (45.0, 55.0)})))  # live
         plots.update(h)
-        assert [s["label"] for s in handle.series[2:]] == ["W1 min 45°", "W1 max 55°"]
-        assert handle.axes is not None and handle.axes[1]["space"] < 30  # uPlot's default: 30
+        # a new label makes the plot anew in its place (a browser that sees a plot's series
+        # change stops drawing every plot), with the data so far
+        new, _ = plots._handles[1]
+        assert new is not handle and new.order == order
+        assert [s["label"] for s in new.series[2:]] == ["W1 min 45°", "W1 max 55°"]
+        assert len(new.data[0]) == 2
+        assert new.axes is not None and new.axes[1]["space"] < 30  # uPlot's default: 30
     finally:
         server.stop()

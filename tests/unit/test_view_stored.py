@@ -104,10 +104,9 @@ def test_the_cursor_is_a_vertical_line_and_the_curves_run_on() -> None:
     t = np.array([0.0, 1.0, 2.0, 3.0])
     y = np.array([0.0, 10.0, 20.0, 30.0])
     x, curve, cursor = cursor_data(t, [y], 1.5)
-    np.testing.assert_array_equal(x, [0.0, 1.0, 1.5, 1.5, 2.0, 3.0])
-    np.testing.assert_array_equal(curve, [0.0, 10.0, 15.0, 15.0, 20.0, 30.0])
-    assert cursor[2] == 0.0 and cursor[3] == 30.0
-    assert np.isnan(cursor[[0, 1, 4, 5]]).all()
-    # a log plot's cursor spans the positive values only
-    _, _, log_cursor = cursor_data(t, [y], 0.0, log_y=True)
-    assert log_cursor[1] == 10.0 and log_cursor[2] == 30.0
+    np.testing.assert_array_equal(x, [0.0, 1.0, 1.5, 1.5, 1.5, 2.0, 3.0])
+    np.testing.assert_array_equal(curve, [0.0, 10.0, 15.0, 15.0, 15.0, 20.0, 30.0])
+    np.testing.assert_array_equal(cursor, [0, 0, 0, 1, 0, 0, 0])  # up at t = 1.5 and down
+    # nothing is NaN (uPlot would draw nothing), a NaN column included
+    _, gaps, _ = cursor_data(t, [np.array([1.0, np.nan, 3.0, 4.0])], 0.5)
+    assert np.isfinite(gaps[[0, 2, 3, 4]]).all()

@@ -1,0 +1,99 @@
+"""The live plots are drawn in a browser that was already open when the run started.
+
+Regression: a plot whose series changed (its range lines' legend gets their values with
+the first data) made viser 1.1's page stop drawing every plot; a browser that connected
+later never saw it. The S2 and W1 curves must show in a screenshot, in their colours.
+Needs Debian's Chromium.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from server.sim.config import preset
+from server.view import LiveView, ViewSettings, create_live_view
+from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.view_fakes import FakeManager
+
+pytestmark = BROWSER_MARKS
+
+S2_RGB = (31, 119, 180)  # the plots' first colour (server/view/plots.py PALETTE)
+W1_RGB = (214, 39, 40)
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.2)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def view() -> Iterator[tuple[LiveView, FakeManager]]:
+    manager = FakeManager()
+    v = create_live_view(manager, ViewSettings(port=0))
+    try:
+        yield v, manager
+    finally:
+        v.close()
+        manager.shutdown()
+
+
+PLOT_CANVAS_JS = """(k) => {
+  const c = [...document.querySelectorAll('.u-wrap canvas')]
+    .map(e => e.getBoundingClientRect()).filter(r => r.width > 0 && r.x < 400);
+  if (c.length <= k) return null;
+  return {x: c[k].x, y: c[k].y, width: c[k].width, height: c[k].height};
+}"""
+"""The drawing area (canvas, without the HTML legend) of the k-th plot of the left panel."""
+
+
+def colour_pixels(page: Any, rgb: tuple[int, int, int], k: int) -> int:
+    """Pixels within 40 of ``rgb`` drawn in the k-th plot's canvas (0 if it is not there)."""
+    import cv2
+
+    box = page.evaluate(PLOT_CANVAS_JS, k)
+    if box is None:
+        return 0
+    img = cv2.imdecode(np.frombuffer(page.screenshot(), np.uint8), cv2.IMREAD_COLOR)
+    x, y, w, h = (int(box[n]) for n in ("x", "y", "width", "height"))
+    area = img[y : y + h, x : x + w, ::-1].astype(int)  # BGR → RGB
+    return int((np.abs(area - np.array(rgb)).max(axis=2) < 40).sum())
+
+
+def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeManager]) -> None:
+    from playwright.sync_api import sync_playwright
+
+    live, manager = view
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(live.url)
+            page.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
+            wait_for(lambda: live.stats()["clients"] >= 1, 20, "the browser")
+            manager.submit(
+                preset(
+                    "case3",
+                    {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"},
+                ),
+                "case3",
+            )
+            wait_for(lambda: len(live.history) > 60, 60, "two seconds of plotted cycles")
+            wait_for(
+                lambda: (
+                    colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100
+                ),
+                30,
+                "the S2 and W1 curves drawn in the page",
+            )
+        finally:
+            browser.close()
