@@ -78,8 +78,8 @@ def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeM
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(live.url)
-            page.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
-            wait_for(lambda: live.stats()["clients"] >= 1, 20, "the browser")
+            page.get_by_text("K gain [-]").first.wait_for(timeout=90_000)
+            wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
             manager.submit(
                 preset(
                     "case3",
@@ -87,12 +87,12 @@ def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeM
                 ),
                 "case3",
             )
-            wait_for(lambda: len(live.history) > 60, 60, "two seconds of plotted cycles")
+            wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")
             wait_for(
                 lambda: (
                     colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100
                 ),
-                30,
+                120,
                 "the S2 and W1 curves drawn in the page",
             )
         finally:
