@@ -24,6 +24,7 @@ import pytest
 
 from server.view import LiveView, ViewSettings, create_live_view
 from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.viser_page import field, number_box
 
 OUT_DIR = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir()))
 SCREENSHOT = OUT_DIR / "pa10-servo-live-view.png"
@@ -89,35 +90,6 @@ def live(tmp_path: Path) -> Iterator[tuple[LiveView, Any, Any]]:
         view.close()
         manager.shutdown()
         store.close()
-
-
-FIELD_JS = """(label) => {
-  const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
-  if (!l) return null;
-  let el = document.getElementById(l.htmlFor);
-  if (!el || el.tagName !== 'INPUT') {
-    // a text input has no id; a slider's box sits beside it: the row's visible input
-    const row = l.parentElement.parentElement.parentElement;
-    el = row.querySelector('input:not([type=hidden])');
-  }
-  if (!el) return null;
-  el.setAttribute('data-field', label);
-  return {id: l.htmlFor, value: el.value, disabled: el.disabled};
-}"""
-"""The box of a viser input by its label (for a slider: the number box beside it)."""
-
-
-def field(page: Any, label: str) -> dict[str, Any]:
-    """``{id, value, disabled}`` of the input labelled ``label`` (one round trip)."""
-    found = page.evaluate(FIELD_JS, label)
-    assert found is not None, f"no input labelled {label!r}"
-    return dict(found)
-
-
-def number_box(page: Any, label: str) -> Any:
-    """A locator of the box of the text, number or slider input labelled ``label``."""
-    field(page, label)
-    return page.locator(f'input[data-field="{label}"]').first
 
 
 BIGGEST_CANVAS_JS = """() => {
