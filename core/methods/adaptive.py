@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from typing import TYPE_CHECKING, Self, Unpack
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from core.estimator import JacobianEstimator
-from core.methods.least_norm import LeastNormMethod
-from core.potentials.joint_range import JointRange
+from core.methods.least_norm import LeastNormMethod, LeastNormOptions
 from core.validation import FloatArray
+
+if TYPE_CHECKING:
+    from core.methods.settings import MethodSettings
 
 
 class AdaptiveMethod(LeastNormMethod):
@@ -22,28 +23,19 @@ class AdaptiveMethod(LeastNormMethod):
 
     Args:
         estimator: the Jacobian estimator (holds Ĵ(0), ρ, W, mode).
-        gain, joint_ranges_deg, feedforward, max_step_deg: see :class:`LeastNormMethod`.
+        options: gain, joint_ranges_deg, feedforward, max_step_deg: see
+            :class:`LeastNormMethod`.
     """
 
-    def __init__(
-        self,
-        estimator: JacobianEstimator,
-        *,
-        gain: float | ArrayLike = 0.05,
-        joint_ranges_deg: Sequence[JointRange] | None = None,
-        feedforward: bool = False,
-        max_step_deg: float = 90.0,
-    ) -> None:
+    def __init__(self, estimator: JacobianEstimator, **options: Unpack[LeastNormOptions]) -> None:
         m, n = estimator.shape
-        super().__init__(
-            m,
-            n,
-            gain=gain,
-            joint_ranges_deg=joint_ranges_deg,
-            feedforward=feedforward,
-            max_step_deg=max_step_deg,
-        )
+        super().__init__(m, n, **options)
         self.estimator = estimator
+
+    @classmethod
+    def from_settings(cls, settings: MethodSettings) -> Self:
+        """The method over a fresh estimator of ``settings``, with its options."""
+        return cls(settings.estimator(), **settings.options(cls.settings))
 
     def _jacobian(self, x: FloatArray, true_jacobian: FloatArray | None) -> FloatArray:
         if self._prev_x is None:

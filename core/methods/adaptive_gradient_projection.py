@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import ClassVar
-
-from numpy.typing import ArrayLike
+from typing import ClassVar, Unpack
 
 from core.estimator import JacobianEstimator
 from core.methods.adaptive import AdaptiveMethod
 from core.methods.base import null_space_projector
+from core.methods.least_norm import LeastNormOptions
 from core.potentials.joint_range import JointRange
 from core.potentials.liegeois import LiegeoisCriterion
 from core.records import CheckedObservation
@@ -35,7 +34,7 @@ class AdaptiveGradientProjection(AdaptiveMethod):
     Args:
         estimator: the Jacobian estimator.
         k_H_deg2: gain k_H ≥ 0 of the null-space descent [deg² per period].
-        gain, joint_ranges_deg, feedforward, max_step_deg: see
+        options: gain, joint_ranges_deg, feedforward, max_step_deg: see
             :class:`~core.methods.least_norm.LeastNormMethod`.
     """
 
@@ -49,18 +48,9 @@ class AdaptiveGradientProjection(AdaptiveMethod):
         estimator: JacobianEstimator,
         *,
         k_H_deg2: float = 5.0,
-        gain: float | ArrayLike = 0.05,
-        joint_ranges_deg: Sequence[JointRange] | None = None,
-        feedforward: bool = False,
-        max_step_deg: float = 90.0,
+        **options: Unpack[LeastNormOptions],
     ) -> None:
-        super().__init__(
-            estimator,
-            gain=gain,
-            joint_ranges_deg=joint_ranges_deg,
-            feedforward=feedforward,
-            max_step_deg=max_step_deg,
-        )
+        super().__init__(estimator, **options)
         self.k_H_deg2 = positive_scalar(k_H_deg2, "k_H_deg2", allow_zero=True)
         self.criterion = LiegeoisCriterion(self.joint_ranges_deg)
 

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import ClassVar
-
-from numpy.typing import ArrayLike
+from typing import ClassVar, Unpack
 
 from core.estimator import JacobianEstimator
 from core.methods.adaptive import AdaptiveMethod
+from core.methods.least_norm import LeastNormOptions
 from core.potentials.chan_dubey import ChanDubeyCriterion
 from core.potentials.joint_range import JointRange
 from core.records import CheckedObservation
@@ -20,7 +19,7 @@ class AdaptiveWeightedLeastNorm(AdaptiveMethod):
 
     W = diag(w_i) with ``w_i = 1 + |∂H/∂θ_i|`` while joint i moves toward a limit and
     1 while it moves away (:class:`~core.potentials.chan_dubey.ChanDubeyCriterion`,
-    capped at ``cap``). "Moving" compares the measured angles θ(k) and θ(k−1).
+    capped at ``wln_cap``). "Moving" compares the measured angles θ(k) and θ(k−1).
     It is the closest relative of the paper's Φ2: the same weighted pseudo-inverse,
     a weight that grows toward a limit only when the joint approaches it, but added to
     1 (the least norm) rather than to the other potentials, and unbounded at a limit.
@@ -32,8 +31,8 @@ class AdaptiveWeightedLeastNorm(AdaptiveMethod):
 
     Args:
         estimator: the Jacobian estimator.
-        cap: largest weight, > 1 [-] (the paper's weight is infinite at a limit).
-        gain, joint_ranges_deg, feedforward, max_step_deg: see
+        wln_cap: largest weight, > 1 [-] (the paper's weight is infinite at a limit).
+        options: gain, joint_ranges_deg, feedforward, max_step_deg: see
             :class:`~core.methods.least_norm.LeastNormMethod`.
     """
 
@@ -46,20 +45,11 @@ class AdaptiveWeightedLeastNorm(AdaptiveMethod):
         self,
         estimator: JacobianEstimator,
         *,
-        cap: float = 1e6,
-        gain: float | ArrayLike = 0.05,
-        joint_ranges_deg: Sequence[JointRange] | None = None,
-        feedforward: bool = False,
-        max_step_deg: float = 90.0,
+        wln_cap: float = 1e6,
+        **options: Unpack[LeastNormOptions],
     ) -> None:
-        super().__init__(
-            estimator,
-            gain=gain,
-            joint_ranges_deg=joint_ranges_deg,
-            feedforward=feedforward,
-            max_step_deg=max_step_deg,
-        )
-        self.criterion = ChanDubeyCriterion(self.joint_ranges_deg, cap=cap)
+        super().__init__(estimator, **options)
+        self.criterion = ChanDubeyCriterion(self.joint_ranges_deg, cap=wln_cap)
         self._prev_theta: FloatArray | None = None
 
     def set_joint_ranges(self, ranges_deg: Sequence[JointRange]) -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -13,6 +13,9 @@ from core.methods.base import Method
 from core.potentials.joint_range import JointRange
 from core.records import Observation, StepRecord
 from core.validation import FloatArray
+
+if TYPE_CHECKING:
+    from core.methods.settings import MethodSettings
 
 
 class AdaptiveWeightedPseudoInverse(Method):
@@ -47,6 +50,12 @@ class AdaptiveWeightedPseudoInverse(Method):
     def __init__(self, controller: ServoController) -> None:
         self.controller = controller
         self.m, self.n = controller.m, controller.n
+
+    @classmethod
+    def from_settings(cls, settings: MethodSettings) -> Self:
+        """The method over a :class:`ServoController` of ``settings`` (its own fields
+        under the controller's names)."""
+        return cls(ServoController(settings.estimator(), **settings.options(cls.settings)))
 
     @property
     def feedforward(self) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Sequence
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -13,6 +13,9 @@ from core.exceptions import InvalidParameterError, MissingInputError, ShapeError
 from core.potentials.joint_range import JointRange, validate_ranges
 from core.records import Observation, StepRecord
 from core.validation import FloatArray, as_array
+
+if TYPE_CHECKING:
+    from core.methods.settings import MethodSettings
 
 
 class Method(abc.ABC):
@@ -49,6 +52,16 @@ class Method(abc.ABC):
     m: int
     n: int
     _feedforward: bool = False
+
+    @classmethod
+    @abc.abstractmethod
+    def from_settings(cls, settings: MethodSettings) -> Self:
+        """The method built from ``settings``: the common fields and those it names in
+        :attr:`settings` (what :func:`~core.methods.registry.make_method` calls).
+
+        Raises:
+            CoreError: an invalid setting (the message names the field).
+        """
 
     @property
     def feedforward(self) -> bool:

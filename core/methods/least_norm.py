@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Self, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -15,6 +16,22 @@ from core.potentials.joint_range import JointRange
 from core.pseudo_inverse import weighted_pseudo_inverse
 from core.records import CheckedObservation, Observation, StepRecord, check_observation
 from core.validation import FloatArray, as_array, frozen, positive_scalar
+
+if TYPE_CHECKING:
+    from core.methods.settings import MethodSettings
+
+
+class LeastNormOptions(TypedDict, total=False):
+    """The options every method takes besides its Jacobian (see :class:`LeastNormMethod`).
+
+    The paper's :class:`~core.controller.ServoController` takes them under the same names,
+    and so do the :class:`~core.methods.MethodSettings` fields they are built from.
+    """
+
+    gain: float | ArrayLike
+    joint_ranges_deg: Sequence[JointRange] | None
+    feedforward: bool
+    max_step_deg: float
 
 
 class LeastNormMethod(Method):
@@ -56,6 +73,12 @@ class LeastNormMethod(Method):
         self._k = 0
         self._prev_x: FloatArray | None = None
         self._prev_u = np.zeros(self.n)
+
+    @classmethod
+    def from_settings(cls, settings: MethodSettings) -> Self:
+        """The method with (m, n) of ``settings.J0`` and the options of ``settings``."""
+        m, n = as_array(settings.J0, "J0", (None, None)).shape
+        return cls(m, n, **settings.options(cls.settings))
 
     # --- what subclasses define ------------------------------------------------------
     @abc.abstractmethod

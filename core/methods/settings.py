@@ -4,11 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from numpy.typing import ArrayLike
 
 from core.estimator import EstimatorMode, JacobianEstimator
+from core.methods.least_norm import LeastNormOptions
 from core.potentials.joint_range import JointRange
+
+COMMON_OPTIONS: tuple[str, ...] = tuple(LeastNormOptions.__annotations__)
+"""The fields every method takes, under the same names as its keyword arguments."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,3 +72,7 @@ class MethodSettings:
             mode=self.estimator_mode,
             forgetting=self.forgetting,
         )
+
+    def options(self, names: Sequence[str] = ()) -> dict[str, Any]:
+        """The :data:`COMMON_OPTIONS` and the fields ``names``, as keyword arguments."""
+        return {name: getattr(self, name) for name in (*COMMON_OPTIONS, *names)}
