@@ -26,11 +26,9 @@ import contextlib
 import csv
 import io
 import os
-import shutil
 import socket
 import sqlite3
 import struct
-import subprocess
 import time
 import warnings
 from collections.abc import Iterator
@@ -46,6 +44,7 @@ from server.settings import DB_FILE
 from server.sim.columns import sample_columns
 from server.sim.config import preset
 from server.store import RunStore
+from tests.support.disk import fill, integrity, mount_tmpfs, unmount
 from tests.support.live_server import ENDED, Server, wait_ended, wait_for
 
 FAST = {"feature_source": "projection", "pace": "fast"}
@@ -61,12 +60,6 @@ pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("faults")]
 def open_fds(pid: int) -> int:
     """Open file descriptors of a process."""
     return len(os.listdir(f"/proc/{pid}/fd"))
-
-
-def integrity(db: Path) -> str:
-    """``PRAGMA integrity_check`` of a database file (connection closed afterwards)."""
-    with contextlib.closing(sqlite3.connect(db)) as conn:
-        return str(conn.execute("PRAGMA integrity_check").fetchone()[0])
 
 
 def csv_k(text: str) -> list[int]:
@@ -241,27 +234,6 @@ def test_a_singular_jacobian_estimate_is_damped_and_the_run_ends_normally(
 
 
 # --- a full data disk ---------------------------------------------------------------------
-def mount_tmpfs(path: Path, size: str) -> bool:
-    """Mount a tmpfs of ``size`` on ``path``; False when this machine does not allow it."""
-    if os.environ.get(SIMULATE_ENV) or os.geteuid() != 0 or shutil.which("mount") is None:
-        return False
-    path.mkdir(parents=True, exist_ok=True)
-    argv = ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)]
-    done = subprocess.run(argv, capture_output=True, check=False)
-    return done.returncode == 0 and os.path.ismount(path)
-
-
-def unmount(path: Path) -> None:
-    """Unmount ``path``; lazily if it stays busy, so that no mount is ever left behind."""
-    for _ in range(20):
-        if not os.path.ismount(path):
-            return
-        subprocess.run(["umount", str(path)], capture_output=True, check=False)
-        time.sleep(0.1)
-    subprocess.run(["umount", "-l", str(path)], capture_output=True, check=False)
-    assert not os.path.ismount(path), f"could not unmount {path}"
-
-
 def wait_stored_end(client: httpx.Client, run_id: str, timeout_s: float = 180.0) -> dict[str, Any]:
     """The run's record once it has ended; fails at once if the server let go of it unended."""
     deadline = time.monotonic() + timeout_s
@@ -279,20 +251,6 @@ def wait_stored_end(client: httpx.Client, run_id: str, timeout_s: float = 180.0)
             return run
         time.sleep(0.05)
     raise AssertionError(f"run {run_id} did not end")
-
-
-def fill(disk: Path) -> Path:
-    """Write a file that takes every free byte of ``disk``; the file."""
-    filler = disk / "filler"
-    block = b"\0" * 65536
-    with filler.open("wb", buffering=0) as out:
-        with contextlib.suppress(OSError):  # ENOSPC: full
-            while True:
-                out.write(block)
-        with contextlib.suppress(OSError):
-            while True:
-                out.write(b"\0" * 512)
-    return filler
 
 
 def _start_long_run(client: httpx.Client, min_samples: int) -> str:
@@ -323,7 +281,7 @@ def test_a_full_data_disk_fails_the_run_clearly_and_corrupts_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     disk = tmp_path / "disk"
-    if not mount_tmpfs(disk, "4m"):
+    if os.environ.get(SIMULATE_ENV) or not mount_tmpfs(disk, "4m"):
         warnings.warn(
             "no tmpfs mount here (needs root): full disk simulated with SQLite max_page_count",
             stacklevel=1,
