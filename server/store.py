@@ -28,7 +28,7 @@ from server.sim.types import ACTIVE_STATUSES, TERMINAL_STATUSES, RunStatus
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 DELETE_CHUNK_BYTES = 4_000_000
 """Most sample bytes one transaction of a delete frees (its WAL: a fraction of the reserve)."""
 RECLAIM_STEPS = 32
@@ -42,6 +42,8 @@ _F8 = np.dtype("<f8")
 _RUN_ID = re.compile(r"[0-9a-f]{32}")
 _RUN_FIELDS = "id, preset, status, config_json, columns_json, created_at, started_at, ended_at, "
 _RUN_FIELDS += "reason, summary_json, n_samples, study_id, study_point_json"
+_VISIBLE = "deleting_at IS NULL"
+"""SQL: the run is not being deleted (a run being deleted is never shown, nor written)."""
 _STATUS_SQL = ", ".join(f"'{s.value}'" for s in RunStatus)
 _ACTIVE_SQL = ", ".join(sorted(f"'{s.value}'" for s in ACTIVE_STATUSES))
 
@@ -104,6 +106,13 @@ MIGRATIONS: dict[int, tuple[str, ...]] = {
             created_at TEXT NOT NULL, started_at TEXT, ended_at TEXT, reason TEXT,
             points_json TEXT NOT NULL)""",
         "CREATE INDEX studies_created ON studies (created_at)",
+    ),
+    # a delete first marks the run (one transaction), then frees its samples in chunks: a
+    # crash in between leaves a marked run, hidden from every read, whose delete the next
+    # opening of the store finishes
+    4: (
+        "ALTER TABLE runs ADD COLUMN deleting_at TEXT",
+        "CREATE INDEX runs_deleting ON runs (deleting_at) WHERE deleting_at IS NOT NULL",
     ),
 }
 
@@ -323,6 +332,7 @@ class RunStore:
         self._wal_pages = max(16, min(1000, size // 4096 // 4)) if size else 1000
         self._degraded = False  # the reserve is released: only privileged writes run
         self._privileged(self._migrate)
+        self.finish_deletes()
         if not self.reserve.make():  # a full disk (e.g. its reserve was used before a restart)
             self._degraded = True
             log.warning(
@@ -511,7 +521,9 @@ class RunStore:
         self.close()
 
     def _fetch_run(self, conn: sqlite3.Connection, run_id: str) -> RunRecord:
-        row = conn.execute(f"SELECT {_RUN_FIELDS} FROM runs WHERE id = ?", (run_id,)).fetchone()
+        row = conn.execute(
+            f"SELECT {_RUN_FIELDS} FROM runs WHERE id = ? AND {_VISIBLE}", (run_id,)
+        ).fetchone()
         if row is None:
             raise RunNotFound(f"unknown run id {run_id!r}")
         return _row_to_run(row)
@@ -623,7 +635,7 @@ class RunStore:
         study_id: str | None = None,
     ) -> list[RunRecord]:
         """Return runs newest first, optionally only those with the given status / study."""
-        conds: list[str] = []
+        conds = [_VISIBLE]
         args_t: tuple[str, ...] = ()
         if status is not None:
             conds.append("status = ?")
@@ -631,7 +643,7 @@ class RunStore:
         if study_id is not None:
             conds.append("study_id = ?")
             args_t += (study_id,)
-        where = f"WHERE {' AND '.join(conds)}" if conds else ""
+        where = f"WHERE {' AND '.join(conds)}"
         if limit < 0 or offset < 0:
             raise ValueError("limit and offset must be >= 0")
         rows = self._conn().execute(
@@ -644,33 +656,73 @@ class RunStore:
     def delete_run(self, run_id: str) -> bool:
         """Delete a run with its samples and events; False if it did not exist.
 
-        Works on a full disk (see the class docs). Deleting a row writes its page to the
-        WAL, so the samples go in chunks from the last cycle backwards, each its own
-        transaction followed by a checkpoint: the WAL never grows past one chunk (a
-        fraction of the reserve), however long the run. A crash midway leaves the run
-        with its first cycles; deleting it again finishes the job.
+        Crash-safe and works on a full disk (see the class docs). One transaction marks
+        the run deleting: from then on no read shows it and no write reaches it. Then
+        :meth:`_purge` frees its samples in chunks and deletes its row (and events). A
+        crash (kill -9, power loss) in between leaves the run marked: the next opening of
+        the store finishes the delete, and nothing half-deleted is ever shown.
         """
-        width = len(self._columns_of(self._conn(), run_id) or ()) if self.get_run(run_id) else 0
+
+        def mark() -> bool:
+            with self._write(f"deleting run {run_id}", privileged=True) as conn:
+                cur = conn.execute(
+                    f"UPDATE runs SET deleting_at = ? WHERE id = ? AND {_VISIBLE}",
+                    (utc_now(), run_id),
+                )
+                return bool(cur.rowcount)
+
+        if not self._privileged(mark):
+            return False
+        self._purge(run_id)
+        return True
+
+    def _purge(self, run_id: str) -> None:
+        """Delete a run marked deleting: its samples, then its row (with its events).
+
+        Deleting a row writes its page to the WAL, so the samples go in chunks from the
+        last cycle backwards, each its own transaction followed by a checkpoint: the WAL
+        never grows past one chunk (a fraction of the reserve), however long the run.
+        """
+        row = (
+            self._conn().execute("SELECT columns_json FROM runs WHERE id = ?", (run_id,)).fetchone()
+        )
+        width = len(_loads(row[0]) or ()) if row is not None else 0
         budget = min(self.reserve.size_bytes or DELETE_CHUNK_BYTES, DELETE_CHUNK_BYTES)
         chunk_rows = max(16, budget // 8 // (8 * width + 64))
-
-        def chunk() -> bool:
-            with self._write(f"deleting samples of run {run_id}", privileged=True) as conn:
-                row = conn.execute(
-                    "SELECT k FROM samples WHERE run_id = ? ORDER BY k DESC LIMIT 1 OFFSET ?",
-                    (run_id, chunk_rows - 1),
-                ).fetchone()
-                first = 0 if row is None else int(row[0])
-                conn.execute("DELETE FROM samples WHERE run_id = ? AND k >= ?", (run_id, first))
-            return row is not None and first > 0
-
-        def delete() -> bool:
-            with self._write(f"deleting run {run_id}", privileged=True) as conn:
-                return bool(conn.execute("DELETE FROM runs WHERE id = ?", (run_id,)).rowcount)
-
-        while width and self._privileged(chunk):
+        while width and self._privileged(lambda: self._delete_chunk(run_id, chunk_rows)):
             self._checkpoint()
-        return self._privileged(delete)
+
+        def delete() -> None:
+            with self._write(f"deleting run {run_id}", privileged=True) as conn:
+                conn.execute("DELETE FROM runs WHERE id = ?", (run_id,))
+
+        self._privileged(delete)
+
+    def _delete_chunk(self, run_id: str, chunk_rows: int) -> bool:
+        """Delete the run's last ``chunk_rows`` samples (one transaction); True while more
+        are left."""
+        with self._write(f"deleting samples of run {run_id}", privileged=True) as conn:
+            row = conn.execute(
+                "SELECT k FROM samples WHERE run_id = ? ORDER BY k DESC LIMIT 1 OFFSET ?",
+                (run_id, chunk_rows - 1),
+            ).fetchone()
+            first = 0 if row is None else int(row[0])
+            conn.execute("DELETE FROM samples WHERE run_id = ? AND k >= ?", (run_id, first))
+        return row is not None and first > 0
+
+    def finish_deletes(self) -> list[str]:
+        """Finish the deletes a crash interrupted (runs left marked deleting); their ids.
+
+        Called when the store opens. Works on a full disk.
+        """
+        rows = self._conn().execute(
+            "SELECT id FROM runs WHERE deleting_at IS NOT NULL ORDER BY deleting_at, rowid"
+        )
+        ids = [r[0] for r in rows]
+        for run_id in ids:
+            log.warning("finishing the delete of run %s (interrupted by a crash)", run_id)
+            self._purge(run_id)
+        return ids
 
     def _checkpoint(self) -> None:
         """Copy the WAL into the database so that the next writes reuse it (best effort)."""
@@ -685,7 +737,7 @@ class RunStore:
         Returns:
             The ids of the runs changed, oldest first.
         """
-        active = f"status IN ({_ACTIVE_SQL})"
+        active = f"status IN ({_ACTIVE_SQL}) AND {_VISIBLE}"
 
         def mark() -> list[str]:
             with self._write("marking interrupted runs", privileged=True) as conn:
@@ -744,7 +796,9 @@ class RunStore:
 
     def _columns_of(self, conn: sqlite3.Connection, run_id: str) -> list[str] | None:
         """Return the run's columns (None if unset) without decoding its config."""
-        row = conn.execute("SELECT columns_json FROM runs WHERE id = ?", (run_id,)).fetchone()
+        row = conn.execute(
+            f"SELECT columns_json FROM runs WHERE id = ? AND {_VISIBLE}", (run_id,)
+        ).fetchone()
         if row is None:
             raise RunNotFound(f"unknown run id {run_id!r}")
         return _loads(row[0])
@@ -797,7 +851,8 @@ class RunStore:
         while rows := self._conn().execute(query, (run_id, last_k, batch)).fetchall():
             last_k = rows[-1][0]
             yield _decode_rows([r[1] for r in rows], width)
-        if self._conn().execute("SELECT 1 FROM runs WHERE id = ?", (run_id,)).fetchone() is None:
+        visible = f"SELECT 1 FROM runs WHERE id = ? AND {_VISIBLE}"
+        if self._conn().execute(visible, (run_id,)).fetchone() is None:
             raise RunNotFound(f"run {run_id} was deleted while its samples were read")
 
     def append_event(
@@ -967,7 +1022,7 @@ class RunStore:
     def study_runs(self, study_id: str) -> list[RunRecord]:
         """The study's runs in point order (oldest first within a point)."""
         rows = self._conn().execute(
-            f"SELECT {_RUN_FIELDS} FROM runs WHERE study_id = ?"
+            f"SELECT {_RUN_FIELDS} FROM runs WHERE study_id = ? AND {_VISIBLE}"
             " ORDER BY json_extract(study_point_json, '$.index'), created_at, rowid",
             (study_id,),
         )
@@ -976,26 +1031,42 @@ class RunStore:
     def study_counts(self, study_id: str) -> dict[str, int]:
         """``{run status: count}`` of the study's runs (statuses with none left out)."""
         rows = self._conn().execute(
-            "SELECT status, COUNT(*) FROM runs WHERE study_id = ? GROUP BY status", (study_id,)
+            f"SELECT status, COUNT(*) FROM runs WHERE study_id = ? AND {_VISIBLE} GROUP BY status",
+            (study_id,),
         )
         return {r[0]: int(r[1]) for r in rows}
 
     def delete_study(self, study_id: str) -> bool:
         """Delete a study and all its runs (with their samples and events); False if unknown.
 
-        The caller makes sure none of its runs is active. Works on a full disk.
+        The caller makes sure none of its runs is active. Works on a full disk and is
+        crash-safe like :meth:`delete_run`: one transaction deletes the study and marks its
+        runs deleting, then each run is purged in chunks.
         """
 
-        def delete() -> bool:
+        def mark() -> list[str] | None:
             with self._write(f"deleting study {study_id}", privileged=True) as conn:
-                conn.execute("DELETE FROM runs WHERE study_id = ?", (study_id,))
-                return bool(conn.execute("DELETE FROM studies WHERE id = ?", (study_id,)).rowcount)
+                if not conn.execute("DELETE FROM studies WHERE id = ?", (study_id,)).rowcount:
+                    return None
+                conn.execute(
+                    f"UPDATE runs SET deleting_at = ? WHERE study_id = ? AND {_VISIBLE}",
+                    (utc_now(), study_id),
+                )
+                rows = conn.execute(
+                    "SELECT id FROM runs WHERE study_id = ? ORDER BY created_at, rowid",
+                    (study_id,),
+                )
+                return [r[0] for r in rows]
 
-        deleted = self._privileged(delete)
-        if deleted and not self._degraded:
+        run_ids = self._privileged(mark)
+        if run_ids is None:
+            return False
+        for run_id in run_ids:
+            self._purge(run_id)
+        if not self._degraded:
             with self._write_lock, contextlib.suppress(sqlite3.Error):
                 self._conn().execute("PRAGMA incremental_vacuum").fetchall()
-        return deleted
+        return True
 
     def mark_studies_interrupted(self) -> list[str]:
         """Mark studies left queued/running (by a crash or a restart) ``interrupted``.

@@ -6,6 +6,9 @@
   ``failed`` with the reason and their data while the server keeps answering;
   a singular Ĵ (a blind joint, parallel rows) is damped or rank-cut: small
   finite commands, the run ends normally;
+- a server killed (kill -9) in the middle of a run's delete (a hook blocks it between
+  two chunks): the run is never shown half deleted, the restarted server finishes the
+  delete, and every other run, event, preset and study is intact;
 - a really full data disk (a 4 MB tmpfs mounted on the data directory, which
   needs root as in CI, filled by a file while a run writes): the run ends
   ``failed`` with a clear reason, a new run gets 507 (or fails the same way),
@@ -67,26 +70,38 @@ def csv_k(text: str) -> list[int]:
     return [int(row[0]) for row in list(csv.reader(io.StringIO(text)))[1:]]
 
 
+def seed_run(store: RunStore, n_rows: int, seed: int) -> tuple[str, bytes]:
+    """Store a finished CASE 3 run of ``n_rows`` random rows; its id and its CSV export."""
+    config = preset("case3", FAST | {"duration_s": 1000.0})
+    columns = sample_columns(config)
+    rows = np.random.default_rng(seed).standard_normal((n_rows, len(columns)))
+    rows[:, 0] = np.arange(n_rows)
+    rows[:, 1] = np.arange(n_rows) * config.control_period_s
+    run_id = store.create_run(config.model_dump(mode="json"), "case3", status="running")
+    store.set_columns(run_id, columns)
+    for k in range(0, n_rows, 5000):
+        store.append_samples(run_id, k, rows[k : k + 5000])
+    store.finish_run(run_id, "finished", "seeded by the test")
+    return run_id, to_csv_bytes(columns, rows)
+
+
+def raw(db: Path, sql: str) -> list[tuple[Any, ...]]:
+    """Rows of ``sql`` read straight from the database file (no RunStore)."""
+    with contextlib.closing(sqlite3.connect(db)) as conn:
+        return conn.execute(sql).fetchall()
+
+
 # --- a shared server with one large run, written straight into its store -------------
 @pytest.fixture(scope="module")
 def seeded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, str, bytes]]:
     """A server whose store holds one finished run of SEEDED_ROWS random rows."""
     root = tmp_path_factory.mktemp("faults")
     data = root / "data"
-    config = preset("case3", FAST | {"duration_s": 1000.0})
-    columns = sample_columns(config)
-    rows = np.random.default_rng(8).standard_normal((SEEDED_ROWS, len(columns)))
-    rows[:, 0] = np.arange(SEEDED_ROWS)
-    rows[:, 1] = np.arange(SEEDED_ROWS) * config.control_period_s
     with RunStore(data / DB_FILE) as store:
-        run_id = store.create_run(config.model_dump(mode="json"), "case3", status="running")
-        store.set_columns(run_id, columns)
-        for k in range(0, SEEDED_ROWS, 5000):
-            store.append_samples(run_id, k, rows[k : k + 5000])
-        store.finish_run(run_id, "finished", "seeded by the test")
+        run_id, csv_bytes = seed_run(store, SEEDED_ROWS, 8)
     server = Server(data, root / "server.log")
     try:
-        yield server, run_id, to_csv_bytes(columns, rows)
+        yield server, run_id, csv_bytes
     finally:
         if server.proc.poll() is None:
             assert server.terminate() == 0
@@ -231,6 +246,87 @@ def test_a_singular_jacobian_estimate_is_damped_and_the_run_ends_normally(
         assert np.isfinite(commands).all()  # null (NaN) would fail here
         assert np.abs(commands).max() < 1.0  # damped: small steps, no runaway
         assert client.get("/api/health").json()["status"] == "ok"
+
+
+# --- kill -9 in the middle of a delete ---------------------------------------------------
+DELETED_ROWS = 20_000  #: ~13 chunks of a delete (each ~1,560 rows of the CASE 3 columns)
+PAUSED_AFTER = 3  #: chunks the hooked server commits before it blocks, waiting for its kill
+DELETE_HOOK = """
+import pathlib, threading
+from server.store import RunStore
+marker, chunk = pathlib.Path(MARKER), RunStore._delete_chunk
+
+def paused(self, run_id, rows):
+    more = chunk(self, run_id, rows)
+    with marker.open("a") as out:
+        out.write(run_id + "\\n")
+    if len(marker.read_text().split()) >= PAUSED_AFTER:
+        threading.Event().wait()  # the server is killed here, between two chunks
+    return more
+
+RunStore._delete_chunk = paused
+from server.cli import console
+console()
+"""
+
+
+def test_a_server_killed_in_the_middle_of_a_delete_finishes_it_at_restart(
+    tmp_path: Path,
+) -> None:
+    data, marker = tmp_path / "data", tmp_path / "chunks"
+    db = data / DB_FILE
+    with RunStore(db) as store:
+        gone, _ = seed_run(store, DELETED_ROWS, 1)
+        kept, kept_csv = seed_run(store, 3000, 2)
+        store.append_event(kept, 0.5, "target_changed", {"offset_px": [1.0]})
+        store.save_preset("kept", "not deleted", preset("case1").model_dump(mode="json"))
+        study = "5" * 32
+        store.create_study(study, "kept", {"name": "kept"}, backend="local", points=[{}])
+        store.create_run({}, status="finished", study_id=study, study_point={"index": 0})
+    code = DELETE_HOOK.replace("MARKER", repr(str(marker)))
+    code = code.replace("PAUSED_AFTER", str(PAUSED_AFTER))
+    server = Server(data, tmp_path / "hooked.log", code=code)
+    try:
+        # the DELETE is sent and never answered: its request thread blocks in the hook
+        sock = socket.create_connection(("127.0.0.1", server.port), timeout=30.0)
+        sock.sendall(
+            f"DELETE /api/runs/{gone} HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n\r\n".encode()
+        )
+        chunks = lambda: marker.exists() and len(marker.read_text().split()) >= PAUSED_AFTER  # noqa: E731
+        wait_for(chunks, 120.0, f"{PAUSED_AFTER} chunks of the delete")
+        left = raw(db, f"SELECT COUNT(*) FROM samples WHERE run_id = '{gone}'")[0][0]
+        assert 0 < left < DELETED_ROWS  # half deleted on disk ...
+        with httpx.Client(base_url=server.url, timeout=30.0) as client:  # ... and never shown
+            assert client.get(f"/api/runs/{gone}").status_code == 404
+            assert client.get(f"/api/runs/{gone}/export").status_code == 404
+            assert client.get(f"/api/runs/{gone}/samples").status_code == 404
+            listed = [r["id"] for r in client.get("/api/runs").json()["runs"]]
+            assert gone not in listed and kept in listed
+        server.kill()  # kill -9 mid-delete
+        sock.close()
+    finally:
+        server.kill()
+    assert raw(db, f"SELECT COUNT(*) FROM samples WHERE run_id = '{gone}'") == [(left,)]
+    assert raw(db, f"SELECT deleting_at IS NOT NULL FROM runs WHERE id = '{gone}'") == [(1,)]
+
+    again = Server(data, tmp_path / "restarted.log")  # opening the store finishes the delete
+    try:
+        with httpx.Client(base_url=again.url, timeout=60.0) as client:
+            assert client.get(f"/api/runs/{gone}").status_code == 404
+            run = client.get(f"/api/runs/{kept}").json()
+            assert (run["status"], run["n_samples"]) == ("finished", 3000)
+            assert [e["kind"] for e in run["events"]] == ["target_changed"]
+            assert client.get(f"/api/runs/{kept}/export").content == kept_csv
+            assert client.get("/api/presets/kept").json()["description"] == "not deleted"
+        assert again.terminate() == 0
+    finally:
+        again.kill()
+    for table in ("runs", "samples", "events"):
+        key = "id" if table == "runs" else "run_id"
+        assert raw(db, f"SELECT COUNT(*) FROM {table} WHERE {key} = '{gone}'") == [(0,)]
+    assert raw(db, "SELECT COUNT(*) FROM runs") == [(2,)]  # the kept run and the study's
+    assert raw(db, f"SELECT COUNT(*) FROM studies WHERE id = '{study}'") == [(1,)]
+    assert integrity(db) == "ok"
 
 
 # --- a full data disk ---------------------------------------------------------------------

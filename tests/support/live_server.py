@@ -53,7 +53,8 @@ class Server:
     """One ``python -m server.cli serve`` subprocess (no token, no live view unless ``view``).
 
     ``env`` adds environment variables (e.g. ``PA10_SERVO_TOKEN``); ``view`` starts the
-    live view on a free port (``view_port``).
+    live view on a free port (``view_port``). ``code``: Python source run instead of
+    ``-m server.cli`` (e.g. a test's hook), which ends by calling ``server.cli.console()``.
 
     Its output goes to ``log`` (a file, never a pipe that could fill up).
     """
@@ -65,8 +66,10 @@ class Server:
         *extra: str,
         env: dict[str, str] | None = None,
         view: bool = False,
+        code: str | None = None,
     ) -> None:
         self.data = data
+        self._python = ("-m", "server.cli") if code is None else ("-c", code)
         self._log_given = log
         environ = os.environ | {"PA10_SERVO_FLUSH_EVERY_S": "0.1"}
         environ.pop("PA10_SERVO_TOKEN", None)
@@ -83,7 +86,7 @@ class Server:
         log = self._log_given
         self.log = log if log is not None else self.data.parent / f"server-{self.port}.log"
         self.log.parent.mkdir(parents=True, exist_ok=True)
-        argv = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
+        argv = [sys.executable, *self._python, "serve", "--port", str(self.port)]
         argv += ["--data", str(self.data), "--log-level", "warning", *extra]
         self.view_port = free_port() if view else None
         argv += ["--viser-port", str(self.view_port)] if view else ["--no-view"]

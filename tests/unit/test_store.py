@@ -11,8 +11,9 @@ import sys
 import textwrap
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -267,6 +268,107 @@ def test_delete_cascades(store: RunStore) -> None:
     assert len(store.events(keep)) == 1
 
 
+class _Crash(BaseException):
+    """What a kill -9 would do in the middle of a delete (nothing after it runs)."""
+
+
+def _two_runs_and_a_study(store: RunStore, rows: int = 2000) -> tuple[str, str, str]:
+    """A big run to delete, one to keep (samples and events each) and a study with a run."""
+    big, keep = _new_run(store), _new_run(store)
+    for run_id in (big, keep):
+        store.append_samples(run_id, 0, _rows(rows))
+        store.append_event(run_id, 0.0, "started")
+    study = "ab" * 16
+    store.create_study(study, "s", {"name": "s"}, backend="local", points=[{"index": 0}])
+    store.create_run({}, study_id=study, study_point={"index": 0})
+    return big, keep, study
+
+
+def _crash_in(
+    store: RunStore, monkeypatch: pytest.MonkeyPatch, hook: Any, delete: Callable[[], object]
+) -> None:
+    """Run ``delete`` with ``hook`` for each of its chunks until the hook raises _Crash (a
+    kill -9 at that point); then close the store."""
+    monkeypatch.setattr(RunStore, "_delete_chunk", hook)
+    with pytest.raises(_Crash):
+        delete()
+    store.close()
+    monkeypatch.undo()
+
+
+def _count(path: Path, table: str, run_id: str) -> int:
+    """Rows of ``table`` (samples or events) of the run, read straight from the file."""
+    return int(_raw(path, f"SELECT COUNT(*) FROM {table} WHERE run_id = '{run_id}'")[0][0])
+
+
+def _kept_intact(store: RunStore, keep: str, study: str, rows: int = 2000) -> None:
+    np.testing.assert_array_equal(store.samples(keep)[1], _rows(rows))
+    assert [e.kind for e in store.events(keep)] == ["started"]
+    assert store.get_study(study) is not None and len(store.study_runs(study)) == 1
+
+
+def test_a_run_being_deleted_is_never_shown_and_a_reopened_store_finishes_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "runs.db"
+    store = RunStore(path)
+    big, keep, study = _two_runs_and_a_study(store)
+    chunk = RunStore._delete_chunk
+    seen: list[int] = []
+
+    def crash_after_two(self: RunStore, run_id: str, rows: int) -> bool:
+        more = chunk(self, run_id, min(rows, 300))
+        seen.append(_count(path, "samples", big))
+        # half deleted on disk, and no read shows any of it
+        assert store.get_run(big) is None and big not in [r.id for r in store.list_runs()]
+        with pytest.raises(RunNotFound):
+            store.samples(big)
+        with pytest.raises(RunNotFound):
+            store.events(big)
+        with pytest.raises(RunNotFound):  # nor does a write reach it
+            store.append_samples(big, 5000, _rows(1, k0=5000))
+        if len(seen) == 2:
+            raise _Crash
+        return more
+
+    _crash_in(store, monkeypatch, crash_after_two, lambda: store.delete_run(big))
+    assert seen == [1700, 1400]
+    assert _count(path, "samples", big) == 1400  # half deleted on disk
+    assert _raw(path, "SELECT COUNT(*) FROM runs") == [(3,)]
+    with RunStore(path) as again:  # the next start: the delete is finished
+        assert again.get_run(big) is None
+        assert _count(path, "samples", big) == _count(path, "events", big) == 0
+        assert [r.id for r in again.list_runs(limit=10)][1:] == [keep]
+        _kept_intact(again, keep, study)
+        assert again.delete_run(big) is False
+
+
+def test_a_study_being_deleted_hides_its_runs_and_a_reopened_store_finishes_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "runs.db"
+    store = RunStore(path)
+    big, keep, other = _two_runs_and_a_study(store)
+    study = "cd" * 16
+    store.create_study(study, "t", {"name": "t"}, backend="local", points=[{"index": 0}])
+    run = store.create_run({}, study_id=study, study_point={"index": 0})
+    store.set_columns(run, COLS)
+    store.append_samples(run, 0, _rows(1000))
+
+    def crash(self: RunStore, run_id: str, rows: int) -> bool:
+        assert store.get_study(study) is None and store.get_run(run) is None
+        assert store.study_runs(study) == [] and store.study_counts(study) == {}
+        raise _Crash
+
+    _crash_in(store, monkeypatch, crash, lambda: store.delete_study(study))
+    assert _count(path, "samples", run) == 1000
+    with RunStore(path) as again:
+        assert _raw(path, f"SELECT COUNT(*) FROM runs WHERE study_id = '{study}'") == [(0,)]
+        assert _count(path, "samples", run) == 0
+        _kept_intact(again, keep, other)
+        np.testing.assert_array_equal(again.samples(big)[1], _rows(2000))
+
+
 def test_mark_interrupted_keeps_data(store: RunStore) -> None:
     queued, running, done = store.create_run({}), _new_run(store), store.create_run({})
     store.mark_running(running)
@@ -418,6 +520,80 @@ def test_sigkill_mid_write_leaves_consistent_db(tmp_path: Path) -> None:
     assert n >= (committed + 1) * 500 and n % 500 == 0 and run.n_samples == n
     np.testing.assert_array_equal(rows[:, 0], np.arange(n))
     np.testing.assert_array_equal(rows[:, 1], np.repeat(np.arange(n // 500), 500))
+
+
+DELETING_CHILD = textwrap.dedent(
+    """
+    import sys, threading
+    from pathlib import Path
+    sys.path.insert(0, sys.argv[1])
+    from server.store import RunStore
+    chunk, done = RunStore._delete_chunk, []
+
+    def paused(self, run_id, rows):
+        more = chunk(self, run_id, min(rows, 300))
+        done.append(run_id)
+        print(len(done), flush=True)
+        if len(done) == 3:
+            threading.Event().wait()  # killed here, between two chunks
+        return more
+
+    RunStore._delete_chunk = paused
+    RunStore(Path(sys.argv[2])).delete_run(sys.argv[3])
+    """
+)
+
+
+def test_sigkill_mid_delete_hides_the_run_and_the_next_open_finishes_it(tmp_path: Path) -> None:
+    path = tmp_path / "runs.db"
+    with RunStore(path) as store:
+        big, keep, study = _two_runs_and_a_study(store)
+    child = subprocess.Popen(
+        [sys.executable, "-c", DELETING_CHILD, str(REPO), str(path), big],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert child.stdout is not None
+        for expected in ("1", "2", "3"):  # three chunks committed, the fourth never starts
+            assert child.stdout.readline().strip() == expected
+    finally:
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(timeout=30)
+    assert child.returncode == -signal.SIGKILL
+    assert _raw(path, "PRAGMA integrity_check") == [("ok",)]
+    left = _raw(path, f"SELECT MAX(k) FROM samples WHERE run_id = '{big}'")
+    assert _count(path, "samples", big) == 1100 and left == [(1099,)]  # the first cycles ...
+    assert _raw(path, f"SELECT deleting_at IS NOT NULL FROM runs WHERE id = '{big}'") == [(1,)]
+    with RunStore(path) as store:  # ... and the run marked deleting: this finishes it
+        assert store.get_run(big) is None
+        assert _count(path, "samples", big) == 0
+        _kept_intact(store, keep, study)
+
+
+def test_a_version_3_database_gains_the_delete_mark_and_keeps_everything(tmp_path: Path) -> None:
+    from server.store import MIGRATIONS
+
+    path = tmp_path / "v3.db"
+    with sqlite3.connect(path) as conn:  # a database written before deletes were marked
+        for version in (1, 2, 3):
+            for statement in MIGRATIONS[version]:
+                conn.execute(statement)
+        conn.execute(
+            "INSERT INTO runs (id, status, config_json, columns_json, created_at, n_samples)"
+            " VALUES (?, ?, ?, ?, ?, ?)",
+            ("0" * 32, "finished", "{}", '["k"]', "2025-01-01T00:00:00.000000Z", 1),
+        )
+        conn.execute(
+            'INSERT INTO samples (run_id, k, "values") VALUES (?, ?, ?)',
+            ("0" * 32, 0, np.zeros(1).tobytes()),
+        )
+        conn.execute("PRAGMA user_version = 3")
+    with RunStore(path) as s:
+        assert [(r.id, r.n_samples) for r in s.list_runs()] == [("0" * 32, 1)]
+        assert s.samples("0" * 32)[1].shape == (1, 1)
+        assert s._conn().execute("PRAGMA user_version").fetchone() == (SCHEMA_VERSION,)
+        assert s.delete_run("0" * 32) and s.list_runs() == []
 
 
 def test_full_disk_raises_store_full_and_rolls_back(store: RunStore) -> None:
