@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,13 +32,16 @@ def build_config(preset_name: str, sets: list[str]) -> Any:
     return preset(preset_name, overrides)
 
 
+def _refused(problem: str | None) -> bool:
+    """Print ``problem`` (a folder a command cannot write) as an error; True if there is one."""
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+    return problem is not None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """Run one configuration headless, with a progress bar; write CSV + JSON."""
-    from tqdm import tqdm
-
-    from server.export import run_meta, write_run_files
-    from server.sim.run import ServoRun
-    from server.sim.types import RunStatus
+    from server.datadir import output_dir_problem
 
     try:
         config = build_config(args.preset, args.set or [])
@@ -47,6 +51,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     except (KeyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.out and _refused(output_dir_problem(Path(args.out).parent, "write the run into")):
+        return 2  # before the run, not after it
+
+    from tqdm import tqdm
+
+    from server.export import run_meta, write_run_files
+    from server.sim.run import ServoRun
+    from server.sim.types import RunStatus
+
     bar = tqdm(total=config.n_cycles, unit="cycle", disable=args.quiet, file=sys.stderr)
 
     def progress(k: int, n: int) -> None:
@@ -140,9 +153,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Run the paper's experiment; write runs, figures and the report; print the claims."""
-    from server.reproduce import reproduce
+    from server.datadir import output_dir_problem
 
     out = Path(args.out)
+    if _refused(output_dir_problem(out, "write the reproduction into")):
+        return 2
+    from server.reproduce import reproduce
+
     result = reproduce(
         out,
         feature_source=args.feature_source,
@@ -165,17 +182,29 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
+STUDY_DB = "study.sqlite3"
+"""The store a study's runs are kept in, in its --out folder (the CLI's own)."""
+
+
+class _StudyRefusedError(Exception):
+    """A study that cannot start or resume (exit code 2); the message says why."""
+
+
 def cmd_study(args: argparse.Namespace) -> int:
-    """Run a study (a sweep of run parameters) with a progress bar; write its files."""
-    import time
+    """Run a study (a sweep of run parameters) with a progress bar; write its files.
 
-    from tqdm import tqdm
-
-    from server.manager import RunManager
-    from server.store import RunStore
-    from server.studies.files import safe_name, write_study_files
-    from server.studies.service import StudyService, ray_available
-    from server.studies.spec import StudyInvalid, StudyLimits, StudySpec, expand
+    ``study resume [ID] --out DIR`` runs what an interrupted (or cancelled) study left.
+    """
+    if args.spec == "resume":
+        return _resume_study(args)
+    if args.study_id is not None or args.retry_failed:
+        extra = repr(args.study_id) if args.study_id is not None else "--retry-failed"
+        print(f"error: {extra} goes with study resume only", file=sys.stderr)
+        return 2
+    from server.datadir import output_dir_problem
+    from server.studies.files import safe_name
+    from server.studies.service import ray_available
+    from server.studies.spec import StudySpec
 
     try:
         raw = json.loads(Path(args.spec).read_text(encoding="utf-8"))
@@ -197,43 +226,140 @@ def cmd_study(args: argparse.Namespace) -> int:
     if backend == "ray" and not ray_available():
         print("error: --backend ray needs Ray: pip install 'pa10-servo[cluster]'", file=sys.stderr)
         return 2
-    workers = args.workers or _cores()
+    workers = _study_workers(args)
+    if workers is None or not _study_is_valid(spec):
+        return 2
+    out = Path(args.out or f"study-{safe_name(spec.name)}")
+    if _refused(output_dir_problem(out, "write the study's files into", STUDY_DB)):
+        return 2
+    return _execute_study(args, out, workers, lambda service: service.create(spec, backend))
+
+
+def _resume_study(args: argparse.Namespace) -> int:
+    """``study resume [ID] --out DIR``: the runs an ended study has not finished."""
+    from server.datadir import output_dir_problem
+    from server.studies.service import StudyNotFound, StudyService
+    from server.studies.spec import StudyInvalid
+
+    if not args.out:
+        print("error: study resume needs --out DIR, the study's folder", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    if not (out / STUDY_DB).is_file():
+        print(
+            f"error: no study to resume in {out}: {out / STUDY_DB} does not exist (it is "
+            "written by pa10-servo study SPEC.json --out DIR)",
+            file=sys.stderr,
+        )
+        return 2
+    workers = _study_workers(args)
+    if workers is None or _refused(output_dir_problem(out, "resume the study in", STUDY_DB)):
+        return 2
+
+    def resume(service: StudyService) -> tuple[str, int]:
+        study_id = args.study_id or _only_study(service, out)
+        try:
+            record = service.get(study_id)
+            if args.backend and args.backend != record.backend:
+                raise _StudyRefusedError(
+                    f"study {study_id} runs on its own backend ({record.backend}), "
+                    f"not --backend {args.backend}"
+                )
+            n = service.resume(study_id, retry_failed=args.retry_failed)
+        except StudyNotFound:
+            raise _StudyRefusedError(f"no study {study_id} in {out / STUDY_DB}") from None
+        except StudyInvalid as exc:
+            issues = "; ".join(str(i["msg"]) for i in exc.issues)
+            raise _StudyRefusedError(f"study {study_id} cannot resume: {issues}") from None
+        return study_id, n
+
+    return _execute_study(args, out, workers, resume)
+
+
+def _only_study(service: Any, out: Path) -> str:
+    """The id of the one study in the folder's store (resume without an ID)."""
+    studies = service.store.list_studies(limit=2)
+    if len(studies) != 1:
+        found = "none" if not studies else "several: give its ID"
+        raise _StudyRefusedError(f"{out / STUDY_DB} holds {found}")
+    study_id: str = studies[0].id
+    return study_id
+
+
+def _study_workers(args: argparse.Namespace) -> int | None:
+    """The runs at the same time (--workers, default the cores); None (said why) if < 1."""
+    workers: int = args.workers or _cores()
     if workers < 1:
         print("error: --workers must be at least 1", file=sys.stderr)
-        return 2
-    limits = StudyLimits(max_duration_s=3600.0)
+        return None
+    return workers
+
+
+def _study_is_valid(spec: Any) -> bool:
+    """Validate every run of the spec before anything is written; print what is wrong."""
+    from server.studies.spec import StudyInvalid, StudyLimits, expand
+
     try:
-        expand(spec, limits)  # every run validated before anything is written or started
+        expand(spec, StudyLimits(max_duration_s=3600.0))
     except StudyInvalid as exc:
         print("invalid study:", file=sys.stderr)
         for issue in exc.issues:
             loc = ".".join(str(p) for p in issue["loc"]) or "spec"
             print(f"  {loc}: {issue['msg']}", file=sys.stderr)
-        return 2
-    out = Path(args.out or f"study-{safe_name(spec.name)}")
-    out.mkdir(parents=True, exist_ok=True)
-    store = RunStore(out / "study.sqlite3")
+        return False
+    return True
+
+
+def _execute_study(
+    args: argparse.Namespace,
+    out: Path,
+    workers: int,
+    begin: Callable[[Any], tuple[str, int]],
+) -> int:
+    """Start the study (``begin(service)`` creates or resumes it: its id and the runs it
+    starts), show its progress until it ends (Ctrl-C cancels it), write its files, print
+    its line."""
+    import time
+
+    from tqdm import tqdm
+
+    from server.manager import RunManager
+    from server.store import RunStore
+    from server.studies.files import write_study_files
+    from server.studies.service import StudyService
+    from server.studies.spec import StudyLimits
+
+    store = RunStore(out / STUDY_DB)
     manager = RunManager(
         store, max_parallel=workers, max_queue=2 * workers, image_every=0, flush_every_s=1.0
     )
     service = StudyService(
         store,
         manager,
-        limits=limits,
+        limits=StudyLimits(max_duration_s=3600.0),
         ray_address=args.ray_address,
         ray_cpus=workers,
     )
     try:
         manager.start()
         service.start()
-        study_id, n_runs = service.create(spec, "ray" if backend == "ray" else "local")
+        try:
+            study_id, n_runs = begin(service)
+        except _StudyRefusedError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        record = service.get(study_id)
+        p = service.progress(study_id)
+        runs = f"{n_runs} runs" if n_runs == record.n_runs else f"{n_runs} of {record.n_runs} runs"
         where = f"Ray ({args.ray_address or 'RAY_ADDRESS or a local instance'})"
         print(
-            f"study {spec.name} ({study_id}): {n_runs} runs on "
-            f"{where if backend == 'ray' else f'{workers} worker(s)'}; files in {out}",
+            f"study {record.name} ({study_id}): {runs} on "
+            f"{where if record.backend == 'ray' else f'{workers} worker(s)'}; files in {out}",
             file=sys.stderr,
         )
-        bar = tqdm(total=n_runs, unit="run", disable=args.quiet, file=sys.stderr)
+        bar = tqdm(
+            total=record.n_runs, initial=p["done"], unit="run", disable=args.quiet, file=sys.stderr
+        )
         try:
             while service.is_active(study_id):
                 p = service.progress(study_id)
@@ -241,7 +367,11 @@ def cmd_study(args: argparse.Namespace) -> int:
                 bar.set_postfix(failed=p["failed"], running=p["running"], refresh=False)
                 time.sleep(0.5)
         except KeyboardInterrupt:
-            print("cancelling the study …", file=sys.stderr)
+            print(
+                f"cancelling the study … (resume it: pa10-servo study resume {study_id} "
+                f"--out {out})",
+                file=sys.stderr,
+            )
             service.cancel(study_id)
         p = service.progress(study_id)
         bar.update(p["done"] - bar.n)
@@ -275,9 +405,21 @@ def _add_study_parser(sub: Any) -> None:
         help="run a study: a sweep of run parameters (examples/studies/)",
         description="Expand SPEC.json into runs (grid, runs, random, repeats), validate them "
         "all, run them on all cores (--backend local) or as Ray tasks (--backend ray), and "
-        "write table.csv/.json, the figures and each run's CSV + JSON into --out.",
+        "write table.csv/.json, the figures and each run's CSV + JSON into --out. "
+        "'study resume [ID] --out DIR' runs what an interrupted or cancelled study in DIR "
+        "left (the points without a finished or failed run) and writes its files again.",
     )
-    st.add_argument("spec", metavar="SPEC.json", help="the study spec (README.md, Studies)")
+    st.add_argument(
+        "spec",
+        metavar="SPEC.json | resume",
+        help="the study spec (README.md, Studies), or resume",
+    )
+    st.add_argument(
+        "study_id",
+        nargs="?",
+        metavar="ID",
+        help="with resume: the study's id (default: the only study in --out)",
+    )
     st.add_argument(
         "--backend",
         choices=["local", "ray"],
@@ -295,7 +437,15 @@ def _add_study_parser(sub: Any) -> None:
         help="Ray cluster to use (default: RAY_ADDRESS, else a local Ray instance)",
     )
     st.add_argument(
-        "--out", metavar="DIR", help="output folder (default: study-<name> in this folder)"
+        "--out",
+        metavar="DIR",
+        help="output folder (default: study-<name> in this folder); with resume: the "
+        "study's folder (required)",
+    )
+    st.add_argument(
+        "--retry-failed",
+        action="store_true",
+        help="with resume: run the points whose run failed again too",
     )
     st.add_argument("--quiet", action="store_true", help="no progress bar")
     st.set_defaults(func=cmd_study)

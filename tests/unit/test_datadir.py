@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import shutil
 import tempfile
@@ -15,17 +16,23 @@ import pytest
 import uvicorn
 
 import server.app
+import server.manager
 import server.ports
+import server.reproduce
+import server.studies.files
+import server.studies.service
 import server.view
 from server.cli import main
-from server.datadir import data_dir_problem
+from server.datadir import data_dir_problem, output_dir_problem
 from server.settings import DB_FILE
 
 NOBODY = 65534
 """An unprivileged uid: the tests run as root in CI, where file permissions do not apply."""
 
-assert uvicorn and server.app and server.ports and server.view  # `serve` imports them: a child
-# that cannot read the interpreter's files finds them already loaded
+# what `serve`, `study` and `reproduce` import: a child that cannot read the interpreter's
+# files finds them already loaded
+assert uvicorn and server.app and server.ports and server.view and server.manager
+assert server.reproduce and server.studies.files and server.studies.service
 
 
 def unprivileged(fn: Callable[[], str]) -> str:
@@ -125,3 +132,53 @@ def test_serve_stops_before_starting_and_says_how_to_fix_it(shared_tmp: Path) ->
     assert stderr.startswith("error: cannot store runs in the data directory"), stderr
     assert "Traceback" not in stderr and "startup failed" not in stderr
     assert not (locked / DB_FILE).exists()
+
+
+def test_an_output_folder_it_cannot_write_names_the_folder_and_the_fix(shared_tmp: Path) -> None:
+    locked = locked_dir(shared_tmp)
+    problem = unprivileged(lambda: str(output_dir_problem(locked / "out", "write the run into")))
+    assert problem.startswith(f"cannot write the run into the folder {locked / 'out'}: ")
+    assert "Permission denied" in problem and "chown -R" in problem, problem
+    assert problem.endswith("or choose another with --out.")
+    assert output_dir_problem(shared_tmp / "new", "write the run into") is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("argv", "what"),
+    [
+        (["run", "--preset", "case1", "--quiet", "--out", "{dir}/run.csv"], "write the run into"),
+        (["study", "{spec}", "--quiet", "--out", "{dir}/study"], "write the study's files into"),
+        (["study", "resume", "--quiet", "--out", "{dir}"], "resume the study in"),
+        (["reproduce", "--quick", "--quiet", "--out", "{dir}/results"], "write the reproduction"),
+    ],
+    ids=["run", "study", "study-resume", "reproduce"],
+)
+def test_every_command_that_writes_refuses_an_unwritable_folder_before_it_starts(
+    shared_tmp: Path, argv: list[str], what: str
+) -> None:
+    locked = locked_dir(shared_tmp)
+    spec = shared_tmp / "spec.json"
+    base = {"preset": "case1", "overrides": {"feature_source": "projection", "duration_s": 1.0}}
+    spec.write_text(json.dumps({"name": "s", "base": base, "grid": {"gain": [0.1]}}))
+    spec.chmod(0o644)
+    if "resume" in argv:  # an existing study store in a folder the user may not write
+        mode = locked.stat().st_mode
+        locked.chmod(0o755)
+        (locked / "study.sqlite3").write_bytes(b"")
+        locked.chmod(mode)
+    args = [a.format(dir=locked, spec=spec) for a in argv]
+
+    def command() -> str:
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            code = main(args)
+        return f"{code}\n{err.getvalue()}"
+
+    code, stderr = unprivileged(command).split("\n", 1)
+    assert code == "2", stderr
+    assert stderr.startswith(f"error: cannot {what}"), stderr
+    assert "Permission denied" in stderr and "--out" in stderr and "Traceback" not in stderr
+    assert sorted(p.name for p in locked.iterdir()) == (
+        ["study.sqlite3"] if "resume" in argv else []
+    )
