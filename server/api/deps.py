@@ -1,4 +1,9 @@
-"""FastAPI dependencies: the manager, store and settings from ``app.state``; token; run ids."""
+"""FastAPI dependencies: the manager, store and settings from ``app.state``; token; run ids.
+
+They are ``async def``: each only reads ``app.state`` or compares a token, and FastAPI runs
+a plain ``def`` dependency in its thread pool (one thread hand-off per dependency and
+request, a large part of a small request's cost).
+"""
 
 from __future__ import annotations
 
@@ -20,19 +25,19 @@ _bearer = HTTPBearer(
 )
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     """The app's settings."""
     settings: Settings = request.app.state.settings
     return settings
 
 
-def get_manager(request: Request) -> RunManager:
+async def get_manager(request: Request) -> RunManager:
     """The app's run manager (started by the lifespan)."""
     manager: RunManager = request.app.state.manager
     return manager
 
 
-def get_store(request: Request) -> RunStore:
+async def get_store(request: Request) -> RunStore:
     """The app's run store (opened by the lifespan)."""
     store: RunStore = request.app.state.store
     return store
@@ -50,7 +55,7 @@ RunId = Annotated[
 ]
 
 
-def require_token(
+async def require_token(
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
@@ -67,13 +72,13 @@ def require_token(
         )
 
 
-def require_read_token(
+async def require_read_token(
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
     """With ``settings.read_token``, refuse reads without the token too (401)."""
     if settings.read_token:
-        require_token(settings, credentials)
+        await require_token(settings, credentials)
 
 
 Mutating = [Depends(require_token)]

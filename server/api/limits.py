@@ -33,8 +33,10 @@ class BodySizeLimit:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        framed = False  # Content-Length or Transfer-Encoding: the request may have a body
         for name, value in scope.get("headers", []):
             if name == b"content-length":
+                framed = True
                 try:
                     declared = int(value)
                 except ValueError:
@@ -42,6 +44,11 @@ class BodySizeLimit:
                 if declared > self.max_bytes:
                     await self._refuse(send)
                     return
+            elif name == b"transfer-encoding":
+                framed = True
+        if not framed:  # HTTP/1.1: no body (a GET): nothing to count, no wrappers
+            await self.app(scope, receive, send)
+            return
         seen = 0
         started = False
 

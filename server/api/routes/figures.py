@@ -58,7 +58,7 @@ def _series(store: RunStore, run_id: str) -> RunSeries:
     return RunSeries(columns=columns, rows=rows, config=run.config, label=_label(run))
 
 
-def get_figures(request: Request) -> FigureService:
+async def get_figures(request: Request) -> FigureService:
     """The app's figure service (its threads, limit and cache); a default one for an app
     whose lifespan made none (e.g. a bare app with only this router)."""
     service: FigureService | None = getattr(request.app.state, "figures", None)

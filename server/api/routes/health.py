@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from importlib.metadata import PackageNotFoundError, version
 
 from fastapi import APIRouter, Request
@@ -12,7 +13,10 @@ from server.api.schemas import Health, Limits
 router = APIRouter(prefix="/health", tags=["health"])
 
 
+@functools.cache
 def _version() -> str:
+    """The installed version, read once (``importlib.metadata`` parses the METADATA file on
+    every call: a third of a health request's CPU)."""
     try:
         return version("pa10-servo")
     except PackageNotFoundError:  # running from a source tree that is not installed

@@ -49,10 +49,15 @@ _PNG: dict[int | str, dict[str, Any]] = {
 }
 
 
-def get_studies(request: Request) -> StudyService:
+def studies_of(request: Request) -> StudyService:
     """The app's study service (started by the lifespan)."""
     service: StudyService = request.app.state.studies
     return service
+
+
+async def get_studies(request: Request) -> StudyService:
+    """:func:`studies_of` as a dependency (``async``: no thread hand-off for it)."""
+    return studies_of(request)
 
 
 StudiesDep = Annotated[StudyService, Depends(get_studies)]
@@ -290,7 +295,7 @@ async def study_figure(
     """Defaults: metric ``final_error_px``, x the first swept field, y the second (lines:
     none). Runs sharing a cell (repeats, other swept fields) are combined by ``agg``.
     Figures of ended studies are cached."""
-    studies = get_studies(request)
+    studies = studies_of(request)
     record = studies.get(study_id)
     spec = StudySpec.model_validate(record.spec)
     swept = spec.swept()
@@ -330,4 +335,4 @@ async def study_figure(
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-cache"})
 
 
-__all__ = ["get_studies", "router"]
+__all__ = ["get_studies", "router", "studies_of"]
