@@ -879,6 +879,27 @@ class RunStore:
         """Return the run's events in sequence order."""
         conn = self._conn()
         self._fetch_run(conn, run_id)
+        return self._events_of(conn, run_id)
+
+    def run_with_events(self, run_id: str) -> tuple[RunRecord, list[EventRecord]] | None:
+        """The run and its events from one read snapshot (None: unknown id).
+
+        Two queries in one transaction instead of three (``get_run`` then ``events``, which
+        looks the run up again): what GET /api/runs/{id} reads.
+        """
+        conn = self._conn()
+        conn.execute("BEGIN")
+        try:
+            try:
+                record = self._fetch_run(conn, run_id)
+            except RunNotFound:
+                return None
+            return record, self._events_of(conn, run_id)
+        finally:
+            conn.execute("COMMIT")
+
+    @staticmethod
+    def _events_of(conn: sqlite3.Connection, run_id: str) -> list[EventRecord]:
         rows = conn.execute(
             "SELECT run_id, seq, t_s, wall_time, kind, payload_json FROM events"
             " WHERE run_id = ? ORDER BY seq",

@@ -13,7 +13,9 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from pydantic import TypeAdapter
 
+from server.api.schemas import RunDetail, RunList
 from server.app import create_app
 from server.cli import main as cli_main
 from server.export import to_csv_bytes
@@ -354,3 +356,39 @@ def test_a_run_stored_under_an_older_schema_still_lists(client: TestClient) -> N
     assert entry["config"]["gain"] == 5.0
     detail = client.get(f"/api/runs/{run_id}")
     assert detail.status_code == 200 and detail.json()["config"]["gain"] == 5.0
+
+
+def _canonical(model: Any, body: bytes) -> bytes:
+    """The body FastAPI's ``response_model`` path makes from the same content."""
+    adapter = TypeAdapter(model)
+    return adapter.dump_json(adapter.validate_json(body), by_alias=True)
+
+
+def test_run_bodies_are_the_response_models_bodies(client: TestClient) -> None:
+    # GET /api/runs and /api/runs/{id} assemble their bodies from models validated once
+    # (not per request): byte for byte what the declared response_model gives, while the
+    # run is live (events, live config), once it ended (summary) and for an old schema
+    run_id = start(client, 300.0)
+    assert client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.1}).status_code == 200
+    store = client.app.state.store  # type: ignore[attr-defined]
+    old = preset("case2").model_dump(mode="json") | {"gain": 5.0}  # no longer validates
+    store.finish_run(store.create_run(old, preset="case2", status="running"), "finished")
+    deadline = time.monotonic() + 120.0  # the 'set' event is stored once the run applied it
+    while not (live := client.get(f"/api/runs/{run_id}")).json()["events"]:
+        assert time.monotonic() < deadline, "the change was never recorded"
+        time.sleep(0.02)
+    assert live.json()["live"]["config"]["gain"] == 0.1
+    assert live.content == _canonical(RunDetail, live.content)
+    assert client.post(f"/api/runs/{run_id}/stop").status_code == 202
+    ended = wait_ended(client, run_id)
+    assert ended["summary"] is not None and ended["live"] is None
+    for path, model in (
+        (f"/api/runs/{run_id}", RunDetail),
+        ("/api/runs", RunList),
+        ("/api/runs?status=finished", RunList),
+    ):
+        r = client.get(path)
+        assert r.status_code == 200 and r.headers["content-type"] == "application/json"
+        assert r.content == _canonical(model, r.content)
+    listed = client.get("/api/runs").json()["runs"]
+    assert {r["id"] for r in listed} >= {run_id} and len(listed) == 2

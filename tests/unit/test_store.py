@@ -201,6 +201,9 @@ def test_events_round_trip(store: RunStore) -> None:
     assert store.append_event(other, 0.0, "started") == 0  # seq is per run
     with pytest.raises(ValueError):
         store.append_event(run_id, 0.0, "")
+    found = store.run_with_events(run_id)  # the run and its events in one read
+    assert found is not None and found[0] == store.get_run(run_id) and found[1] == evs
+    assert store.run_with_events("0" * 32) is None
 
 
 def test_unknown_run_ids(store: RunStore) -> None:

@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import logging
 import threading
+from collections import OrderedDict
 from collections.abc import Generator, Iterator
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.responses import StreamingResponse
-from pydantic import ValidationError
+from pydantic import BaseModel, TypeAdapter, ValidationError
 from starlette.background import BackgroundTask
 
 from server.api.deps import ManagerDep, Mutating, RunId, StoreDep
@@ -47,7 +48,7 @@ from server.sim.config import RunConfig
 from server.sim.live import LIVE_FIELDS
 from server.sim.summary import RunSummary
 from server.sim.types import RunStatus
-from server.store import RunNotFound, RunRecord, RunStore
+from server.store import EventRecord, RunNotFound, RunRecord, RunStore
 
 log = logging.getLogger(__name__)
 
@@ -142,6 +143,49 @@ def _stored_summary(rec: RunRecord) -> RunSummary | None:
         return None
 
 
+class _StoredModels:
+    """Each run's stored config and summary, validated once per process (bounded LRU).
+
+    A run's stored config never changes and its summary is written once, with its
+    ``ended_at``: keyed by (id, ended_at), an entry is valid for as long as the run exists.
+    The models are shared between requests and never modified.
+    """
+
+    def __init__(self, size: int = 4096) -> None:
+        self._size = size
+        self._lock = threading.Lock()
+        self._items: OrderedDict[
+            tuple[str, str | None], tuple[RunConfig | dict[str, Any], RunSummary | None]
+        ] = OrderedDict()
+
+    def get(self, rec: RunRecord) -> tuple[RunConfig | dict[str, Any], RunSummary | None]:
+        key = (rec.id, rec.ended_at)
+        with self._lock:
+            hit = self._items.get(key)
+            if hit is not None:
+                self._items.move_to_end(key)
+                return hit
+        models = (_stored_config(rec), _stored_summary(rec))  # outside the lock
+        with self._lock:
+            self._items[key] = models
+            while len(self._items) > self._size:
+                self._items.popitem(last=False)
+        return models
+
+
+_MODELS = _StoredModels()
+
+
+def _json(adapter: TypeAdapter[Any], value: BaseModel) -> Response:
+    """``value`` as the JSON body FastAPI makes for its ``response_model`` (the same bytes).
+
+    The models are built with ``model_construct`` from parts validated already (the
+    stored config and summary once per run, the live config when it was accepted), so
+    neither the handler nor FastAPI's response check validates a RunConfig again.
+    """
+    return Response(adapter.dump_json(value, by_alias=True), media_type="application/json")
+
+
 def _status(rec: RunRecord, manager: RunManager) -> tuple[RunStatus, str | None]:
     """The run's status and reason, including an end the store could not take (full disk)."""
     if rec.status.active and not manager.is_active(rec.id):
@@ -154,35 +198,48 @@ def _status(rec: RunRecord, manager: RunManager) -> tuple[RunStatus, str | None]
     return rec.status, rec.reason
 
 
-def _info(rec: RunRecord, manager: RunManager) -> RunInfo:
+def _info_fields(rec: RunRecord, manager: RunManager) -> dict[str, Any]:
+    """RunInfo's fields of a stored run (validated parts only)."""
     status, reason = _status(rec, manager)
-    return RunInfo(
-        id=rec.id,
-        preset=rec.preset,
-        status=status,
-        created_at=rec.created_at,
-        started_at=rec.started_at,
-        ended_at=rec.ended_at,
-        reason=reason,
-        n_samples=rec.n_samples,
-        config=_stored_config(rec),
-        summary=_stored_summary(rec),
-        study_id=rec.study_id,
-        study_point=rec.study_point,
-    )
+    config, summary = _MODELS.get(rec)
+    return {
+        "id": rec.id,
+        "preset": rec.preset,
+        "status": status,
+        "created_at": rec.created_at,
+        "started_at": rec.started_at,
+        "ended_at": rec.ended_at,
+        "reason": reason,
+        "n_samples": rec.n_samples,
+        "config": config,
+        "summary": summary,
+        "study_id": rec.study_id,
+        "study_point": rec.study_point,
+    }
 
 
 def _live(manager: RunManager, run_id: str) -> LiveState | None:
-    config = manager.current_config(run_id)
+    config = manager.current_config(run_id)  # validated when it was accepted
     if config is None:
         return None
     snap = manager.snapshot(run_id)
-    return LiveState(
+    return LiveState.model_construct(
         paused=manager.is_paused(run_id),
         k=snap.k if snap is not None else None,
         t_s=snap.t_s if snap is not None else None,
         config=config,
     )
+
+
+def _event(e: EventRecord) -> EventOut:
+    payload = to_jsonable(e.payload)
+    return EventOut.model_construct(
+        seq=e.seq, t_s=e.t_s, wall_time=e.wall_time, kind=e.kind, payload=payload
+    )
+
+
+_RUN_LIST = TypeAdapter(RunList)
+_RUN_DETAIL = TypeAdapter(RunDetail)
 
 
 @router.post(
@@ -229,8 +286,8 @@ def list_runs(
 ) -> Any:
     """Runs, newest first, optionally filtered by status and by study."""
     records = store.list_runs(status_, limit=limit, offset=offset, study_id=study)
-    runs = [_info(r, manager) for r in records]
-    return RunList(runs=runs, offset=offset, limit=limit)
+    runs = [RunInfo.model_construct(**_info_fields(r, manager)) for r in records]
+    return _json(_RUN_LIST, RunList.model_construct(runs=runs, offset=offset, limit=limit))
 
 
 @router.get(
@@ -238,21 +295,19 @@ def list_runs(
 )
 def get_run(run_id: RunId, store: StoreDep, manager: ManagerDep) -> Any:
     """Config, status, times, reason, summary, events, and the live state while running."""
-    rec = _record(store, run_id)
-    events = [
-        EventOut(
-            seq=e.seq, t_s=e.t_s, wall_time=e.wall_time, kind=e.kind, payload=to_jsonable(e.payload)
-        )
-        for e in store.events(run_id)
-    ]
+    found = store.run_with_events(run_id)
+    if found is None:
+        raise RunNotFound(f"unknown run id {run_id!r}")
+    rec, events = found
     columns = list(rec.columns) if rec.columns is not None else None
-    return RunDetail(
-        **dict(_info(rec, manager)),
+    detail = RunDetail.model_construct(
+        **_info_fields(rec, manager),
         columns=columns,
         units=column_units(columns or []),
-        events=events,
+        events=[_event(e) for e in events],
         live=_live(manager, run_id),
     )
+    return _json(_RUN_DETAIL, detail)
 
 
 @router.patch(
