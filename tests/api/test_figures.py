@@ -21,6 +21,8 @@ from server.figures import (
     FigureError,
     RunSeries,
     compare_figure,
+    figure,
+    figure_size_px,
     render,
     run_figure,
 )
@@ -88,8 +90,10 @@ def test_compare_figure_overlays_runs(
 def test_run_without_samples_still_draws(case2: tuple[RunConfig, RunResult]) -> None:
     config, result = case2
     empty = np.empty((0, len(result.columns)))
-    _assert_drawn(run_figure("joints", result.columns, empty, config), 960, 540)
-    _assert_drawn(run_figure("error", [], np.empty((0, 0)), config), 960, 540)
+    for kind in FIGURE_KINDS:
+        png = run_figure(kind, result.columns, empty, config)
+        _assert_drawn(png, *figure_size_px(kind, 1, 2))
+    _assert_drawn(run_figure("error", [], np.empty((0, 0)), config), *figure_size_px("error", 1, 2))
 
 
 def test_range_is_shaded_on_the_ranged_joint(case2: tuple[RunConfig, RunResult]) -> None:
@@ -163,7 +167,10 @@ def test_route_compare(client: tuple[TestClient, list[str]]) -> None:
     c, ids = client
     r = c.get("/api/compare.png", params={"ids": ",".join(ids), "kind": "joints"})
     assert r.status_code == 200
-    _assert_drawn(r.content, 960, 540)
+    _assert_drawn(r.content, *figure_size_px("joints", 1, 2, n_runs=2))
+    r = c.get("/api/compare.png", params={"ids": ",".join(ids), "kind": "effort"})
+    assert r.status_code == 200
+    _assert_drawn(r.content, *figure_size_px("effort", 1, 2, n_runs=2))
 
 
 def test_route_errors(client: tuple[TestClient, list[str]]) -> None:
@@ -204,4 +211,88 @@ def test_route_decimates_long_runs_in_the_store(
     r = c.get(f"/api/runs/{ids[0]}/figures/joints.png")
     assert r.status_code == 200
     assert loaded and max(loaded) <= 10
-    _assert_drawn(r.content, 960, 540)
+    _assert_drawn(r.content, *figure_size_px("joints", 1, 2))
+
+
+@pytest.fixture(scope="module")
+def pose() -> tuple[RunConfig, RunResult]:
+    """A short arm7_pose run (6 features × 7 joints, projection source)."""
+    config = preset("arm7_pose", {"feature_source": "projection", "duration_s": 1.5})
+    return config, ServoRun(config, image_every=0).execute()
+
+
+def _assert_units(fig: Figure) -> None:
+    """Every axis that shows numbers names its unit ([…]); a bar chart's x axis its joints."""
+    for ax in fig.axes:
+        assert "[" in ax.get_ylabel(), f"y axis without a unit: {ax.get_ylabel()!r}"
+        shown = any(t.get_visible() and t.get_text() for t in ax.get_xticklabels())
+        label = ax.get_xlabel()
+        if label == "active joint":
+            continue
+        if shown or label:
+            assert "[" in label, f"x axis without a unit: {label!r} ({ax.get_title()!r})"
+
+
+@pytest.mark.parametrize("kind", FIGURE_KINDS)
+def test_every_axis_has_its_unit(
+    kind: str, case2: tuple[RunConfig, RunResult], pose: tuple[RunConfig, RunResult]
+) -> None:
+    for config, result in (case2, pose):
+        fig = figure(kind, [RunSeries(result.columns, result.rows, config)])
+        fig.canvas.draw()  # tick labels exist once drawn
+        _assert_units(fig)
+
+
+def test_figures_grow_with_features_and_joints() -> None:
+    for kind in FIGURE_KINDS:
+        small, big = figure_size_px(kind, 1, 2), figure_size_px(kind, 6, 7)
+        assert big[0] >= small[0] and big[1] >= small[1], kind
+        assert big != small or kind == "effort", kind
+    w, h = figure_size_px("jacobian", 6, 7)
+    assert w / 7 >= 180 and h / 6 >= 150  # each of the 42 panels gets room enough to read
+
+
+def test_a_six_by_seven_run_has_a_panel_for_every_joint_feature_and_entry(
+    pose: tuple[RunConfig, RunResult],
+) -> None:
+    config, result = pose
+    series = [RunSeries(result.columns, result.rows, config, summary=result.summary.model_dump())]
+    features, joints = config.features, ["S1", "S2", "S3", "E1", "E2", "W1", "W2"]
+    jac = figure("jacobian", series)
+    titles = [ax.get_title() for ax in jac.axes]
+    assert len(titles) == 42
+    assert titles == [f"∂{f}/∂θ {j}" for f in features for j in joints]
+    joint_axes = figure("joints", series).axes
+    assert [ax.get_ylabel().split(" ")[0] for ax in joint_axes] == joints
+    error_axes = figure("error", series).axes
+    assert len(error_axes) == 12
+    assert [ax.get_ylabel() for ax in error_axes[::2]] == [f"{f} [px]" for f in features]
+    effort = figure("effort", series).axes
+    assert [t.get_text() for t in effort[0].get_xticklabels()] == joints
+    png = run_figure("jacobian", result.columns, result.rows, config)
+    _assert_drawn(png, *figure_size_px("jacobian", 6, 7))
+
+
+def test_a_far_limit_is_named_not_drawn(pose: tuple[RunConfig, RunResult]) -> None:
+    """arm7's ranges are the PA10's less 5°: a joint that moves 1° is not squashed flat
+    by a limit 100° away; the panel names the limit and how far it is."""
+    config, result = pose
+    axes = figure("joints", [RunSeries(result.columns, result.rows, config)]).axes
+    s1 = axes[0]
+    lo, hi = s1.get_ylim()
+    assert hi - lo < 50.0
+    notes = s1.get_title(loc="left")
+    assert notes.startswith("Φ2 range -172–172° (shaded)")
+    assert "lower limit -172°" in notes and "upper limit 172°" in notes
+
+
+def test_effort_takes_the_shares_from_the_summary(case2: tuple[RunConfig, RunResult]) -> None:
+    config, result = case2
+    summary = result.summary.model_dump()
+    from_rows = RunSeries(result.columns, result.rows, config).motion_share()
+    stored = RunSeries(result.columns, result.rows, config, summary=summary).motion_share()
+    assert stored == {2: summary["motion_share"]["s2"], 6: summary["motion_share"]["w1"]}
+    assert from_rows[6] == pytest.approx(stored[6], abs=1e-9)
+    summary["motion_share"] = {"s2": 0.25, "w1": 0.75}
+    fake = RunSeries(result.columns, result.rows, config, summary=summary)
+    assert fake.motion_share() == {2: 0.25, 6: 0.75}

@@ -13,7 +13,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Res
 from server.api.deps import RunId, StoreDep
 from server.api.figure_service import FigureService
 from server.api.schemas import RUN_ID_PATTERN
-from server.figures import MAX_COMPARE, FigureKind, RunSeries, render
+from server.figures import MAX_COMPARE, MAX_SIZE_PX, FigureKind, RunSeries, render
 from server.store import RunRecord, RunStore
 
 router = APIRouter(prefix="/api", tags=["figures"])
@@ -29,12 +29,27 @@ _ID = re.compile(RUN_ID_PATTERN.strip("^$"))
 KindPath = Annotated[
     FigureKind,
     Path(
-        description="'joints': θ [deg] with ranges; 'error': x, x_d, e [px]; "
-        "'jacobian': Ĵ vs J [px/deg]"
+        description="'joints': θ [deg] of every active joint with its range; 'error': x, "
+        "x_d, e [px] per feature; 'jacobian': Ĵ vs J [px/deg], an m × n grid; 'effort': "
+        "motion share [%] and torque [N·m] per joint"
     ),
 ]
-WidthQuery = Annotated[int, Query(ge=320, le=2400, description="Image width [px]")]
-HeightQuery = Annotated[int, Query(ge=200, le=2400, description="Image height [px]")]
+WidthQuery = Annotated[
+    int | None,
+    Query(
+        ge=320,
+        le=MAX_SIZE_PX,
+        description="Image width [px]; default: grows with the features m and joints n",
+    ),
+]
+HeightQuery = Annotated[
+    int | None,
+    Query(
+        ge=200,
+        le=MAX_SIZE_PX,
+        description="Image height [px]; default: grows with the features m and joints n",
+    ),
+]
 
 
 MAX_FIGURE_ROWS = 4000
@@ -55,7 +70,10 @@ def _series(store: RunStore, run_id: str) -> RunSeries:
         raise HTTPException(status_code=404, detail=f"unknown run id {run_id!r}")
     stride = max(1, math.ceil(run.n_samples / MAX_FIGURE_ROWS))
     columns, rows = store.samples(run_id, stride=stride)
-    return RunSeries(columns=columns, rows=rows, config=run.config, label=_label(run))
+    summary = run.summary if not run.status.active else None
+    return RunSeries(
+        columns=columns, rows=rows, config=run.config, label=_label(run), summary=summary
+    )
 
 
 async def get_figures(request: Request) -> FigureService:
@@ -71,7 +89,11 @@ FiguresDep = Annotated[FigureService, Depends(get_figures)]
 
 
 def _draw(
-    kind: FigureKind, title: str | None, width_px: int, height_px: int, series: list[RunSeries]
+    kind: FigureKind,
+    title: str | None,
+    width_px: int | None,
+    height_px: int | None,
+    series: list[RunSeries],
 ) -> bytes:
     """The PNG (runs in a figure process: a top-level function, picklable)."""
     if title is not None:
@@ -116,20 +138,24 @@ async def run_figure_png(
     kind: KindPath,
     store: StoreDep,
     figures: FiguresDep,
-    width_px: WidthQuery = 960,
-    height_px: HeightQuery = 540,
+    width_px: WidthQuery = None,
+    height_px: HeightQuery = None,
 ) -> Response:
     """PNG figure ``kind`` of one run from its stored samples (so far, if it still runs).
 
-    ``joints``: angles of the active joints [deg] vs t [s] with their Φ2 ranges shaded;
-    ``error``: feature x, target x_d and error e [px]; ``jacobian``: Ĵ vs true J [px/deg].
-    At most ``max_figure_renders`` figures are rendered at once (429 beyond); figures of
+    ``joints``: the angle of every active joint [deg] vs t [s] with its Φ2 range;
+    ``error``: feature x, target x_d and error e [px], a row per feature; ``jacobian``:
+    Ĵ vs true J [px/deg], one panel per entry (m × n); ``effort``: each joint's share of
+    the commanded motion [%], its RMS and peak torque [N·m] and both over time. Without
+    ``width_px``/``height_px`` the size grows with the run's m features and n joints. At
+    most ``max_figure_renders`` figures are rendered at once (429 beyond); figures of
     ended runs are cached.
     """
     title = {
         "joints": "Joint angles θ [deg]",
         "error": "Image feature x, target x_d, error e = x − x_d [px]",
         "jacobian": "Ĵ (estimate) vs J (true) [px/deg]",
+        "effort": "Motion share [%] and servo torque [N·m] per joint",
     }[kind]
 
     key = ("run", kind, run_id, width_px, height_px)
@@ -153,9 +179,9 @@ async def compare_png(
             description=f"Comma-separated run ids, 2 … {MAX_COMPARE} distinct ones",
         ),
     ],
-    kind: Annotated[FigureKind, Query(description="joints | error | jacobian")] = "error",
-    width_px: WidthQuery = 960,
-    height_px: HeightQuery = 540,
+    kind: Annotated[FigureKind, Query(description="joints | error | jacobian | effort")] = "error",
+    width_px: WidthQuery = None,
+    height_px: HeightQuery = None,
 ) -> Response:
     """PNG figure ``kind`` with the given runs overlaid, one colour per run (limits as for
     one run's figure)."""
