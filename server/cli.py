@@ -167,6 +167,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         workers=args.workers,
         quiet=args.quiet,
         methods=not args.no_methods,
+        arm7=not args.no_arm7,
     )
     for c in result.claims:
         print(f"{c.verdict}  {c.id}: {c.measured}  [{c.threshold}]")
@@ -469,6 +470,12 @@ def _add_reproduce_parser(sub: Any) -> None:
         action="store_true",
         help="skip the methods section (every control method on CASE 3's schedule, a sine "
         "target with and without feed-forward; docs/METHOD.md §Baselines)",
+    )
+    rep.add_argument(
+        "--no-arm7",
+        action="store_true",
+        help="skip the seven-joint section (arm7_point, arm7_pose, arm7_limits and a "
+        "Φ3-only control)",
     )
     rep.set_defaults(func=cmd_reproduce)
 

@@ -43,26 +43,29 @@ class RunSpec:
 
     Attributes:
         key: file stem and report key, e.g. ``case1_J0_-1_-10``.
-        case: preset name (``case1`` … ``case3``).
-        J0: Ĵ(0) (S2, W1) [px/deg].
+        case: preset name (``case1`` … ``case3``, ``arm7_*``).
+        J0: Ĵ(0) (S2, W1) [px/deg]; empty when Ĵ(0) is measured by exploration.
         config: the validated run configuration.
         section: ``paper`` (the paper's cases), ``methods`` (CASE 3's schedule with each
-            control method) or ``sine`` (a moving target, with and without feed-forward).
+            control method), ``sine`` (a moving target, with and without feed-forward) or
+            ``arm7`` (the seven-joint presets, :mod:`server.reproduce.arm7`).
         title: the label's head instead of the case's (the methods sections).
     """
 
     key: str
     case: str
-    J0: tuple[float, float]
+    J0: tuple[float, ...]
     config: RunConfig
-    section: Literal["paper", "methods", "sine"] = "paper"
+    section: Literal["paper", "methods", "sine", "arm7"] = "paper"
     title: str | None = None
 
     @property
     def label(self) -> str:
         """Human label, e.g. ``CASE 1: Φ = Φ1, Ĵ(0) = [-1, -10]``."""
         head = CASES[self.case] if self.title is None else self.title
-        return f"{head}, Ĵ(0) = [{self.J0[0]:g}, {self.J0[1]:g}] px/deg"
+        if not self.J0:
+            return f"{head}, Ĵ(0) measured by exploration"
+        return f"{head}, Ĵ(0) = [" + ", ".join(f"{v:g}" for v in self.J0) + "] px/deg"
 
 
 def _key(case: str, J0: tuple[float, float]) -> str:

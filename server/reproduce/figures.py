@@ -34,7 +34,7 @@ class Series:
 
     key: str
     case: str
-    J0: tuple[float, float]
+    J0: tuple[float, ...]
     t_s: np.ndarray
     target_px: np.ndarray
     theta2_deg: np.ndarray

@@ -389,7 +389,7 @@ METHOD_COLORS = {
 
 
 def overlay_figure(
-    series: Sequence[tuple[str, tuple[float, float], np.ndarray, np.ndarray]],
+    series: Sequence[tuple[str, tuple[float, ...], np.ndarray, np.ndarray]],
     range_deg: tuple[float, float],
     path: Path,
 ) -> Path:

@@ -8,6 +8,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from server.reproduce.arm7 import (
+    arm7_claims,
+    arm7_metrics,
+    arm7_plan,
+    arm7_section,
+    write_arm7_figures,
+)
 from server.reproduce.claims import Claim, evaluate
 from server.reproduce.experiment import (
     FeatureSource,
@@ -112,6 +119,7 @@ def reproduce(
     workers: int = 1,
     quiet: bool = False,
     methods: bool = True,
+    arm7: bool = True,
 ) -> ReproduceResult:
     """Run the paper's experiment and write runs, figures and the report into ``out_dir``.
 
@@ -124,19 +132,25 @@ def reproduce(
         quiet: no progress bars.
         methods: also run the methods section (every control method on CASE 3's schedule,
             a sine target with and without feed-forward; docs/METHOD.md §Baselines).
+        arm7: also run the seven-joint section (the presets arm7_point, arm7_pose,
+            arm7_limits and a Φ3-only control; :mod:`server.reproduce.arm7`).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = plan(feature_source, quick)
     extra_specs = methods_plan(feature_source, quick) if methods else []
+    arm7_specs = arm7_plan(feature_source) if arm7 else []
     factory, bars = _tqdm_progress(quiet)
     try:
-        outcomes = run_all(specs + extra_specs, out_dir, workers=workers, progress=factory)
+        outcomes = run_all(
+            specs + extra_specs + arm7_specs, out_dir, workers=workers, progress=factory
+        )
     finally:
         for bar in bars:
             bar.close()
     paper = [o for o in outcomes if o.spec.section == "paper"]
-    extra = [o for o in outcomes if o.spec.section != "paper"]
+    extra = [o for o in outcomes if o.spec.section in ("methods", "sine")]
+    seven = [o for o in outcomes if o.spec.section == "arm7"]
     runs = {o.spec.key: outcome_metrics(o) for o in paper}
     claims = evaluate(runs)
     shares = {k: (m.get("share") or {}).get("s2") for k, m in runs.items()}
@@ -147,8 +161,21 @@ def reproduce(
         claims += methods_claims(mruns)
         figures.append(write_overlay(extra, out_dir))
         section = methods_section(extra_specs, mruns, quick)
+    section7 = None
+    if arm7:
+        aruns = {o.spec.key: arm7_metrics(o) for o in seven}
+        claims += arm7_claims(aruns)
+        arm7_figures = write_arm7_figures(seven, out_dir)
+        figures += arm7_figures
+        section7 = arm7_section(aruns, arm7_figures)
     report = build_report(
-        specs, runs, claims, feature_source=feature_source, quick=quick, methods=section
+        specs,
+        runs,
+        claims,
+        feature_source=feature_source,
+        quick=quick,
+        methods=section,
+        arm7=section7,
     )
     md, js = write_report(report, out_dir)
     files = [o.csv_name for o in outcomes] + [o.json_name for o in outcomes]

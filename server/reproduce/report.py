@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from server.export import to_jsonable
+from server.reproduce.arm7 import arm7_markdown
 from server.reproduce.claims import Claim
 from server.reproduce.experiment import CASES, RunSpec
 from server.reproduce.figures import FIGURES
@@ -176,6 +177,7 @@ def build_report(
     feature_source: str,
     quick: bool,
     methods: Mapping[str, Any] | None = None,
+    arm7: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The report as JSON-able data.
 
@@ -187,6 +189,7 @@ def build_report(
         quick: whether the short schedule was used.
         methods: the methods section (:func:`server.reproduce.methods.methods_section`),
             or None when it was not run.
+        arm7: the seven-joint section (:func:`server.reproduce.arm7.arm7_section`), or None.
     """
     paper = next(s for s in specs if s.key == "case1")
     schedule = _schedule(paper)
@@ -220,6 +223,7 @@ def build_report(
             "figures": FIGURES,
             "differences": DIFFERENCES,
             "methods": dict(methods) if methods is not None else None,
+            "arm7": dict(arm7) if arm7 is not None else None,
         }
     )
 
@@ -351,6 +355,8 @@ def render_markdown(report: Mapping[str, Any]) -> str:
     ]
     if report.get("methods"):
         out += methods_markdown(report["methods"])
+    if report.get("arm7"):
+        out += arm7_markdown(report["arm7"])
     out += ["## Figures", ""]
     for name, caption in report["figures"].items():
         out += [f"![{caption}]({name})", "", f"*{caption}.*", ""]

@@ -139,7 +139,7 @@ def _no_range(self: core.JointRangePotential, theta: object, u: object) -> np.nd
     [
         (core.JacobianEstimator, "update", _broken_estimator, {"jacobian_explains"}),
         (core.TorquePotential, "matrix", _no_torque, {"case2_w1", "case2_spread"}),
-        (core.JointRangePotential, "weights", _no_range, {"case3_range", "case3_limit"}),
+        (core.JointRangePotential, "weights", _no_range, {"case3_range", "case3_limit", "A2"}),
     ],
 )
 def test_claims_fail_when_the_method_is_broken(
@@ -222,3 +222,34 @@ def test_runs_in_worker_processes_write_the_files_of_runs_in_this_thread(
         assert (tmp_path / "here" / a.csv_name).read_bytes() == (
             tmp_path / "there" / b.csv_name
         ).read_bytes()
+
+
+def test_the_seven_joint_section_in_quick_mode(quick_out: tuple[Path, int, str]) -> None:
+    from server.reproduce.arm7 import CONTROL_KEY, FIGURES, PRESET_NAMES, arm7_plan
+
+    out = quick_out[0]
+    report = _report(out)
+    section = report["arm7"]
+    runs = section["runs"]
+    assert list(runs) == [s.key for s in arm7_plan("projection")]
+    assert list(runs) == [*PRESET_NAMES, CONTROL_KEY]
+    claims = {c["id"]: c for c in report["claims"]}
+    assert {claims[i]["verdict"] for i in ("A1", "A2", "A3")} == {"PASS"}
+    for key, m in runs.items():
+        assert m["status"] == "finished"
+        assert set(m["final_abs_error_px"]) == set(m["features"])
+        assert max(m["final_abs_error_px"].values()) <= 1.0  # A1, from the run's own numbers
+        assert len(m["joints"]) == 7 and set(m["motion_share"]) == set(m["joints"])
+        assert m["cycles_per_wall_s"] > 0 and m["explore_cycles"] >= 14
+        side = json.loads((out / f"{key}.json").read_text())
+        assert side["summary"]["final_abs_error_px"] == m["final_abs_error_px"]
+        if not m["control"]:  # A2: no joint left its range with Φ2
+            assert m["worst_excursion_deg"] == 0.0 and not any(m["samples_outside"].values())
+    assert runs[CONTROL_KEY]["worst_excursion_deg"] >= 1.0  # A3
+    assert runs[CONTROL_KEY]["alpha"] == [0.0, 0.0, 1.0]
+    assert claims["A3"]["value"] == runs[CONTROL_KEY]["worst_excursion_deg"]
+    assert len(runs["arm7_pose"]["features"]) == 6
+    md = (out / "report.md").read_text()
+    assert "## Seven joints" in md
+    for name in FIGURES:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"]({name})" in md
