@@ -11,7 +11,7 @@ const STATUSES = { all: [], active: new Set() };
 const ACTIVE = STATUSES.active;
 const RUN_ID_RE = /^[0-9a-f]{32}$/; // run ids: a uuid4 as 32 lowercase hex digits
 const JOINTS = ["s1", "s2", "s3", "e1", "e2", "w1", "w2"];
-const KINDS = ["joints", "error", "jacobian"];
+const KINDS = ["joints", "error", "jacobian", "effort"]; // the server's figure kinds
 const TOKEN_KEY = "pa10-servo-token";
 
 const state = {
@@ -103,9 +103,7 @@ function errorText(status, body) {
 }
 
 async function api(method, path, body) {
-  const headers = { Accept: "application/json" };
-  const token = localStorage.getItem(TOKEN_KEY);
-  if (token) headers.Authorization = `Bearer ${token}`;
+  const headers = { Accept: "application/json", ...authHeaders() };
   if (body !== undefined) headers["Content-Type"] = "application/json";
   const resp = await fetch(path, {
     method, headers, body: body === undefined ? undefined : JSON.stringify(body),
@@ -118,6 +116,40 @@ async function api(method, path, body) {
     throw new ApiError(resp.status, errorText(resp.status, data), data && data.detail !== undefined ? data.detail : null);
   }
   return data;
+}
+
+/** The Authorization header of the stored token ({} without one). */
+function authHeaders() {
+  const token = localStorage.getItem(TOKEN_KEY);
+  return token ? { Authorization: `Bearer ${token}` } : {};
+}
+
+/**
+ * Downloads (<a download href="/api/...">) with a token: a link cannot send the header
+ * (a server with READ_TOKEN refuses it), so the file is fetched with it and saved from a
+ * blob URL under the server's file name. Without a token the link works as it is.
+ */
+async function authDownload(event) {
+  const a = event.target instanceof Element ? event.target.closest("a[download]") : null;
+  if (!a || !localStorage.getItem(TOKEN_KEY)) return;
+  const url = new URL(a.href, location.href);
+  if (url.origin !== location.origin || !url.pathname.startsWith("/api/")) return;
+  event.preventDefault();
+  let resp;
+  try { resp = await fetch(url, { headers: authHeaders() }); } catch (err) { alert(`download failed: ${err.message}`); return; }
+  if (!resp.ok) {
+    if (resp.status === 401 || resp.status === 403) askToken();
+    alert(`download failed: HTTP ${resp.status}`);
+    return;
+  }
+  const match = /filename\*?=(?:UTF-8'')?"?([^";]+)"?/i.exec(resp.headers.get("Content-Disposition") || "");
+  const name = match ? decodeURIComponent(match[1]) : (a.getAttribute("download") || url.pathname.split("/").pop());
+  const blobUrl = URL.createObjectURL(await resp.blob());
+  const save = el("a", { href: blobUrl, download: name, class: "hidden" });
+  document.body.append(save);
+  save.click();
+  save.remove();
+  setTimeout(() => URL.revokeObjectURL(blobUrl), 60_000);
 }
 
 function askToken() {
@@ -238,7 +270,7 @@ function fmtMethod(cfg) {
 
 function fmtJ0(cfg) {
   const j0 = cfg && cfg.J0;
-  if (!Array.isArray(j0)) return "—";
+  if (!Array.isArray(j0)) return cfg && cfg.J0_init && cfg.J0_init.kind === "explore" ? "measured at t = 0" : "—";
   return j0.map((row) => `[${row.map((v) => num(v)).join(", ")}]`).join(" ");
 }
 
@@ -250,15 +282,41 @@ function fmtShare(summary) {
     .join(" · ");
 }
 
-function w1Interval(run) {
-  const s = run.summary && run.summary.joint_ranges && run.summary.joint_ranges.w1;
-  if (s) {
-    const text = `${num(s.min_reached_deg, 4)}–${num(s.max_reached_deg, 4)}`;
-    const range = s.range_deg ? ` [${num(s.range_deg[0])}–${num(s.range_deg[1])}]` : "";
-    return { text: text + range, bad: s.samples_outside > 0, title: `${s.samples_outside} samples outside the range, largest excursion ${num(s.max_excursion_deg)} deg` };
+/**
+ * The runs table's range cell: with W1 the only ranged joint (the paper's cases) the
+ * interval it reached and its range; with several ranged joints the largest excursion
+ * beyond a range and whose it is ("all inside" when none left its range).
+ */
+function rangeCell(run) {
+  const uses = (run.summary && run.summary.joint_ranges) || {};
+  const names = Object.keys(uses);
+  const configured = Object.keys((run.config && run.config.joint_ranges_deg) || {});
+  const onlyW1 = (list) => list.length === 1 && list[0] === "w1";
+  if (onlyW1(names) || (!names.length && onlyW1(configured))) {
+    const s = uses.w1;
+    if (s) {
+      const text = `W1 ${num(s.min_reached_deg, 4)}–${num(s.max_reached_deg, 4)}`;
+      const range = s.range_deg ? ` [${num(s.range_deg[0])}–${num(s.range_deg[1])}]` : "";
+      return { text: text + range, bad: s.samples_outside > 0, title: `${s.samples_outside} samples outside the range, largest excursion ${num(s.max_excursion_deg)} deg` };
+    }
+    const range = run.config.joint_ranges_deg.w1;
+    return { text: `W1 — [${num(range[0])}–${num(range[1])}]`, bad: false, title: "" };
   }
-  const range = run.config && run.config.joint_ranges_deg && run.config.joint_ranges_deg.w1;
-  return { text: range ? `— [${num(range[0])}–${num(range[1])}]` : "—", bad: false, title: "" };
+  if (!names.length) return { text: configured.length ? "…" : "no ranges", bad: false, title: "" };
+  const worst = worstExcursion(uses);
+  const title = names.map((n) => `${n.toUpperCase()}: reached ${num(uses[n].min_reached_deg, 4)}–${num(uses[n].max_reached_deg, 4)} of ${num(uses[n].range_deg[0])}–${num(uses[n].range_deg[1])}, ${uses[n].samples_outside} samples outside`).join("\n");
+  if (!worst || worst.excursion <= 0) return { text: `all ${names.length} inside`, bad: false, title };
+  return { text: `${worst.joint.toUpperCase()} ${num(worst.excursion)} beyond`, bad: true, title };
+}
+
+/** The joint that went furthest beyond its range: {joint, excursion [deg], use}, or null. */
+function worstExcursion(uses) {
+  let worst = null;
+  for (const [joint, use] of Object.entries(uses || {})) {
+    const x = Number(use.max_excursion_deg);
+    if (Number.isFinite(x) && (!worst || x > worst.excursion)) worst = { joint, excursion: x, use };
+  }
+  return worst;
 }
 
 function fmtTime(iso) {
@@ -608,7 +666,7 @@ function fillRow(tr, run) {
   const s = run.summary || {};
   const active = ACTIVE.has(run.status);
   const prog = progressOf(run);
-  const w1 = w1Interval(run);
+  const w1 = rangeCell(run);
   const now = currentParams(run);
   const alphaChanges = now.changes.filter((c) => c.name !== "K");
   const gainChanges = now.changes.filter((c) => c.name === "K");
@@ -717,20 +775,28 @@ function retryAfterMs(response) {
 async function fetchFigure(url) {
   for (let attempt = 0; attempt <= FIGURE_RETRIES; attempt += 1) {
     const response = await figureSlot(async () => {
-      const headers = {};
-      const token = localStorage.getItem(TOKEN_KEY);
-      if (token) headers.Authorization = `Bearer ${token}`;
-      try { return await fetch(url, { headers }); } catch { return null; }
+      try { return await fetch(url, { headers: authHeaders() }); } catch { return null; }
     });
     if (response === null) return null;
     if (response.status === 429 || response.status === 503) {
       await new Promise((resolve) => setTimeout(resolve, retryAfterMs(response)));
       continue;
     }
-    if (!response.ok) return null;
+    if (!response.ok) {
+      if (response.status === 401 || response.status === 403) askTokenOnce();
+      return null;
+    }
     return URL.createObjectURL(await response.blob());
   }
   return null;
+}
+
+/** Ask for the token once for a burst of refused figures (not once per figure). */
+let tokenAsked = 0;
+function askTokenOnce() {
+  if (Date.now() - tokenAsked < 30_000) return;
+  tokenAsked = Date.now();
+  askToken();
 }
 
 /** Point `img` at an object URL, freeing the one it showed before. */
@@ -749,8 +815,9 @@ function loadImage(img, url, onDone) {
   });
 }
 
+/** A detail figure: the server sizes it for the run's features × joints (no size given). */
 function figureUrl(id, kind, stamp) {
-  return `/api/runs/${encodeURIComponent(id)}/figures/${kind}.png?width_px=800&height_px=440&t=${stamp}`;
+  return `/api/runs/${encodeURIComponent(id)}/figures/${kind}.png?t=${stamp}`;
 }
 
 /**
@@ -851,6 +918,53 @@ function kv(dl, pairs) {
   dl.replaceChildren(...pairs.flatMap(([k, v]) => [el("dt", {}, k), el("dd", {}, v)]));
 }
 
+/** A cell of a number with its unit in the header; "…" while the run runs, "—" without a value. */
+function numCell(value, active, fmt = num) {
+  const text = value === null || value === undefined ? (active ? "…" : "—") : fmt(value);
+  return el("td", { class: "num" }, text);
+}
+
+/**
+ * One row per active joint: its Φ2 range and what it reached, the largest excursion
+ * beyond it, its share of the motion and its torque (the run's summary, once it ended).
+ */
+function renderJointTable(cfg, s, active) {
+  const joints = (s.joints && s.joints.length ? s.joints : (cfg.active_joints || []).map((j) => JOINTS[j - 1])) || [];
+  const pct = (v) => num(100 * v, 3);
+  const rows = joints.map((name) => {
+    const use = (s.joint_ranges || {})[name];
+    const range = use ? use.range_deg : (cfg.joint_ranges_deg || {})[name];
+    const outside = use && use.samples_outside > 0;
+    return el("tr", { dataset: { joint: name }, class: outside ? "outside" : null },
+      el("th", { scope: "row" }, name.toUpperCase(), " ", el("span", { class: "hint" }, `(joint ${JOINTS.indexOf(name) + 1})`)),
+      el("td", { class: "nowrap" }, range ? `${num(range[0])} … ${num(range[1])}` : "none"),
+      el("td", { class: "nowrap" }, use ? `${num(use.min_reached_deg, 4)} … ${num(use.max_reached_deg, 4)}` : (active ? "…" : "—")),
+      numCell(use ? use.max_excursion_deg : null, active),
+      numCell(use ? use.samples_outside : null, active, String),
+      numCell((s.motion_share || {})[name], active, pct),
+      numCell((s.measured_motion_share || {})[name], active, pct),
+      numCell((s.total_motion_deg || {})[name], active),
+      numCell((s.rms_tau_Nm || {})[name], active, sig3),
+      numCell((s.peak_abs_tau_Nm || {})[name], active, sig3));
+  });
+  $("d-joints-body").replaceChildren(...(rows.length ? rows : [el("tr", {}, el("td", { colspan: 10, class: "hint" }, "no active joints"))]));
+}
+
+/** One row per feature: its final |e| [px] (the run's summary, once it ended). */
+function renderFeatureTable(cfg, s, active) {
+  const features = (s.features && s.features.length ? s.features : cfg.features) || [];
+  const tol = Number(cfg.settle_tolerance_px);
+  const rows = features.map((name, i) => {
+    const e = (s.final_abs_error_px || {})[name];
+    return el("tr", { dataset: { feature: name } },
+      el("th", { scope: "row" }, el("code", {}, name)),
+      el("td", { class: "num" }, String(i + 1)),
+      numCell(e, active, sig3),
+      el("td", {}, e === null || e === undefined ? (active ? "…" : "—") : (Number.isFinite(tol) && e < tol ? `below ${num(tol)} px` : `not below ${num(tol)} px`)));
+  });
+  $("d-features-body").replaceChildren(...(rows.length ? rows : [el("tr", {}, el("td", { colspan: 4, class: "hint" }, "no features"))]));
+}
+
 async function refreshDetail() {
   const id = state.detailId;
   if (!id || state.detailMissing) return;
@@ -916,19 +1030,23 @@ async function refreshDetail() {
     ["duration [s]", num(cfg.duration_s)],
     ["period T [s]", num(cfg.control_period_s)],
   ]);
-  const w1 = w1Interval(run);
   const prog = progressOf(run);
+  const worst = worstExcursion(s.joint_ranges);
+  const counts = ["dropped", "occluded", "lost"].map((k) => `${k} ${s[`${k}_cycles`] ?? "—"}`).join(" · ");
   kv($("d-summary"), [
     ["simulated [s]", prog.done === null ? "—" : `${prog.done.toFixed(2)} of ${num(prog.duration)}`],
-    ["final |e| [px]", sig3(s.final_error_px)],
+    ["final |e| [px] (largest)", sig3(s.final_error_px)],
     ["settle time [s]", s.settle_time_s === null ? "not settled" : num(s.settle_time_s)],
-    ["motion share [%]", fmtShare(s)],
-    ["total motion [deg]", s.total_motion_deg ? Object.entries(s.total_motion_deg).map(([k, v]) => `${k.toUpperCase()} ${num(v)}`).join(" · ") : "—"],
-    ["W1 interval [deg]", w1.text],
-    ["samples outside W1 range", s.joint_ranges && s.joint_ranges.w1 ? String(s.joint_ranges.w1.samples_outside) : "—"],
+    ["largest range excursion [deg]", !worst ? "—" : (worst.excursion > 0 ? `${worst.joint.toUpperCase()} ${num(worst.excursion)} beyond ${num(worst.use.range_deg[0])}–${num(worst.use.range_deg[1])}` : "0 (every ranged joint stayed inside)")],
+    ["Ĵ(0) measured [px/deg]", Array.isArray(s.J0_measured) ? fmtJ0({ J0: s.J0_measured }) : (cfg.J0_init && cfg.J0_init.kind === "explore" ? "…" : "given (see the settings)")],
+    ["exploration [cycles]", s.explore_cycles ?? "—"],
+    ["cycles without a measurement [-]", counts],
     ["RMS tracking error [px]", sig3(s.rms_track_err_px)],
+    ["cycles per wall second [1/s]", sig3(s.cycles_per_wall_s)],
     ["real-time factor [-]", sig3(s.realtime_factor)],
   ]);
+  renderJointTable(cfg, s, active);
+  renderFeatureTable(cfg, s, active);
   const events = run.events || [];
   $("d-events").replaceChildren(...(events.length ? events.map((e) => el("tr", {},
     el("td", { class: "num" }, e.t_s === null || e.t_s === undefined ? "—" : num(e.t_s, 4)),
@@ -937,6 +1055,8 @@ async function refreshDetail() {
   const now = Date.now();
   const ended = state.wasActive && !active;  // reload once more with the final samples
   const elapsed = now - state.lastFigureAt >= FIGURE_ACTIVE_MS;
+  const wide = (cfg.features || []).length * (cfg.active_joints || []).length > 4;
+  $("d-figures").classList.toggle("wide", wide);
   if (state.figureId !== run.id || ended || (active && elapsed)) loadFigures(run);
   state.wasActive = active;
   // the hand image exists while a 'vision' run runs ('projection' renders none)
@@ -978,7 +1098,7 @@ function openCompare(ids) {
   const q = encodeURIComponent(ids.join(","));
   const stamp = Date.now();
   for (const kind of KINDS) {
-    loadImage($(`c-fig-${kind}`), `/api/compare.png?ids=${q}&kind=${kind}&width_px=800&height_px=440&t=${stamp}`, (ok) => {
+    loadImage($(`c-fig-${kind}`), `/api/compare.png?ids=${q}&kind=${kind}&t=${stamp}`, (ok) => {
       if (!ok && state.compareIds === ids) {
         $("c-runs").textContent = `no figure: one of these ids names no run (${ids.map(shortId).join(", ")})`;
         $("c-runs").className = "msg bad";
@@ -1015,6 +1135,7 @@ function init() {
   $("d-close").addEventListener("click", closeDetail);
   $("c-close").addEventListener("click", closeCompare);
   $("token-button").addEventListener("click", askToken);
+  document.addEventListener("click", authDownload);
   window.addEventListener("hashchange", route);
   setInterval(loadHealth, 15000);
   buildForm()

@@ -1,5 +1,5 @@
 // PA10 servo lab dashboard: the Studies section (parameter sweeps) against /api/studies.
-// Loaded after app.js, whose helpers it uses: $, el, api, num, fmtTime, errorText.
+// Loaded after app.js, whose helpers it uses: $, el, api, num, fmtTime, errorText, fetchFigure, showBlob.
 "use strict";
 
 const STUDY_POLL_ACTIVE_MS = 1500; // refresh period while a study is queued or running [ms]
@@ -301,10 +301,24 @@ function drawStudyFigure(force = false) {
   if (!force && key === studies.figureKey) return;
   studies.figureKey = key;
   q.set("t", String(studies.lastDone)); // a new image when more runs are done
-  const img = $("sd-figure");
-  img.onerror = () => { $("sd-fig-caption").textContent = "the figure could not be drawn (retrying at the next refresh)"; studies.lastDone = -1; };
-  img.onload = () => { $("sd-fig-caption").textContent = `${$("sd-metric").value} over ${q.get("x")}${y ? ` × ${y}` : ""} (${q.get("agg")} of the runs in a cell)`; };
-  img.src = `/api/studies/${id}/figures/${kind}.png?${q}`;
+  const caption = `${$("sd-metric").value} over ${q.get("x")}${y ? ` × ${y}` : ""} (${q.get("agg")} of the runs in a cell)`;
+  // fetched with the token (an <img src> cannot send it: READ_TOKEN would refuse it)
+  const url = `/api/studies/${id}/figures/${kind}.png?${q}`;
+  fetchFigure(url).then((blobUrl) => {
+    if (studies.openId !== id || studies.figureKey !== key) {
+      if (blobUrl) URL.revokeObjectURL(blobUrl);
+      return;
+    }
+    if (blobUrl) {
+      showBlob($("sd-figure"), blobUrl);
+      $("sd-figure").dataset.figure = url; // what the blob shows (its API address)
+      $("sd-fig-caption").textContent = caption;
+    } else {
+      $("sd-figure").classList.add("failed");
+      $("sd-fig-caption").textContent = "the figure could not be drawn (retrying at the next refresh)";
+      studies.lastDone = -1;
+    }
+  });
 }
 
 async function studyAction(verb) {

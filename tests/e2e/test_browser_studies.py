@@ -97,9 +97,10 @@ def test_start_watch_sort_and_open_a_study(page: Any) -> None:
     page.select_option("#sd-metric", "motion_share.s2")
     page.wait_for_function(
         "() => { const i = document.getElementById('sd-figure');"
-        " return i.src.includes('motion_share.s2') && i.complete && i.naturalWidth > 0; }"
+        " return (i.dataset.figure || '').includes('motion_share.s2')"
+        " && i.complete && i.naturalWidth > 0; }"
     )
-    assert "heatmap.png" in page.get_attribute("#sd-figure", "src")
+    assert "heatmap.png" in page.get_attribute("#sd-figure", "data-figure")
     page.screenshot(path=str(SCREENSHOT), full_page=True)
 
     # open one of its runs: the run's page, as for any run
