@@ -738,17 +738,22 @@ class RunStore:
             The ids of the runs changed, oldest first.
         """
         active = f"status IN ({_ACTIVE_SQL}) AND {_VISIBLE}"
+        return self._interrupt("runs", active, RunStatus.INTERRUPTED.value, INTERRUPTED_REASON)
+
+    def _interrupt(self, table: str, active: str, status: str, reason: str) -> list[str]:
+        """Set the rows of ``table`` (runs or studies) matching ``active`` to ``status``
+        with ``reason`` and an end time, in one start-up write; their ids, oldest first."""
 
         def mark() -> list[str]:
-            with self._write("marking interrupted runs", privileged=True) as conn:
+            with self._write(f"marking interrupted {table}", privileged=True) as conn:
                 rows = conn.execute(
-                    f"SELECT id FROM runs WHERE {active} ORDER BY created_at, rowid"
+                    f"SELECT id FROM {table} WHERE {active} ORDER BY created_at, rowid"
                 )
                 ids = [r[0] for r in rows]
                 if ids:
                     conn.execute(
-                        f"UPDATE runs SET status = ?, reason = ?, ended_at = ? WHERE {active}",
-                        (RunStatus.INTERRUPTED.value, INTERRUPTED_REASON, utc_now()),
+                        f"UPDATE {table} SET status = ?, reason = ?, ended_at = ? WHERE {active}",
+                        (status, reason, utc_now()),
                     )
             return ids
 
@@ -1095,18 +1100,5 @@ class RunStore:
         Call once at start-up, before any study starts. Returns their ids, oldest first.
         """
         active = f"status IN ('{StudyStatus.QUEUED.value}', '{StudyStatus.RUNNING.value}')"
-
-        def mark() -> list[str]:
-            with self._write("marking interrupted studies", privileged=True) as conn:
-                rows = conn.execute(
-                    f"SELECT id FROM studies WHERE {active} ORDER BY created_at, rowid"
-                )
-                ids = [r[0] for r in rows]
-                if ids:
-                    conn.execute(
-                        f"UPDATE studies SET status = ?, reason = ?, ended_at = ? WHERE {active}",
-                        (StudyStatus.INTERRUPTED.value, STUDY_INTERRUPTED_REASON, utc_now()),
-                    )
-            return ids
-
-        return self._privileged(mark)
+        status = StudyStatus.INTERRUPTED.value
+        return self._interrupt("studies", active, status, STUDY_INTERRUPTED_REASON)
