@@ -16,7 +16,11 @@ from core.potentials import (
     WeightedPotential,
 )
 from core.potentials.joint_range import JointRange
-from core.pseudo_inverse import weighted_pseudo_inverse
+from core.pseudo_inverse import (
+    _weighted_pseudo_inverse,
+    _weighted_pseudo_inverse_diag,
+    weighted_pseudo_inverse,
+)
 from core.records import Observation, StepRecord, check_observation
 from core.validation import FloatArray, as_array, frozen, positive_scalar
 
@@ -94,6 +98,8 @@ class ServoController:
         self.strict_limits = bool(strict_limits)
         self.max_step_deg = positive_scalar(max_step_deg, "max_step_deg")
         self.feedforward = bool(feedforward)
+        # J# of the checked inputs; m > n goes through the public checks (a ShapeError)
+        self._pinv = _weighted_pseudo_inverse if m <= n else weighted_pseudo_inverse
         self.reset()
 
     # --- live parameters ---------------------------------------------------------
@@ -152,19 +158,31 @@ class ServoController:
         x, xd, theta, tau, period, xd_next = check_observation(
             obs, self.m, self.n, need_next_target=self.feedforward
         )
+        # the inputs are checked once, above; the parts below take them as they are
         if self._prev_x is not None:
-            J = self.estimator.update(x - self._prev_x, self._prev_u)
+            J = self.estimator._update(x - self._prev_x, self._prev_u).copy()
         else:
             J = np.array(self.estimator.J)
-        if not np.all(np.isfinite(J)):
+        if not np.isfinite(J).all():
             raise NumericalError(f"jhat: the Jacobian estimate diverged ({J.tolist()})")
         if self._k > 0:
-            self.torque.accumulate(tau, period)
-        phi1 = self.manipulability.matrix(J)
-        phi2 = self.joint_range.matrix(theta, self._prev_u)
-        phi3 = self.torque.matrix()
-        phi = self.weighted.matrix(phi1, phi2, phi3)
-        j_pinv = weighted_pseudo_inverse(J, phi)
+            self.torque._accumulate(tau, period)
+        phi2_w = self.joint_range._weights(theta, self._prev_u)
+        phi3_w = self.torque.weights()
+        phi2, phi3 = np.diag(phi2_w), np.diag(phi3_w)
+        a1, a2, a3 = self.weighted.alpha
+        if a1 == 0.0 and self.m <= self.n:
+            # Φ = α2 Φ2 + α3 Φ3 + εI is diagonal: the same sums on the diagonal alone
+            # (α1 Φ1 adds exact zeros only) and J# without an eigen-decomposition;
+            # Φ1 is only reported
+            phi1 = self.manipulability._matrix_quick(J)
+            phi_w = a2 * phi2_w + a3 * phi3_w + self.weighted.epsilon
+            phi = np.diag(phi_w)
+            j_pinv = _weighted_pseudo_inverse_diag(J, phi_w)
+        else:
+            phi1 = self.manipulability._matrix(J)
+            phi = self.weighted._matrix(phi1, phi2, phi3)
+            j_pinv = self._pinv(J, phi)
         e = x - xd
         v = -(self._K @ e)
         u_ff: FloatArray | None = None
@@ -178,7 +196,7 @@ class ServoController:
             u, clamped = self._redistribute(J, phi, theta, v, u)
             scale = self.joint_range.limit_scale(theta, u)
             u = u * scale
-        if not np.all(np.isfinite(u)) or np.abs(u).max() > self.max_step_deg:
+        if not np.isfinite(u).all() or np.abs(u).max() > self.max_step_deg:
             raise NumericalError(
                 f"u_deg: command {u.tolist()} is non-finite or exceeds "
                 f"max_step_deg={self.max_step_deg}"

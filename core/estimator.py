@@ -75,6 +75,7 @@ class JacobianEstimator:
         self._lambda = lam
         self._p_max = positive_scalar(p_max, "p_max")
         self._W0 = self._weights(W)
+        self._plain = mode == "broyden" and bool(np.all(np.eye(n) == self._W0))
         self._J0 = J.copy()
         self.reset()
 
@@ -130,7 +131,20 @@ class JacobianEstimator:
         """
         dx_a = as_array(dx, "dx", (self._m,))
         u_a = as_array(u, "u", (self._n,))
-        residual = dx_a - self._J @ u_a
+        self._update(dx_a, u_a)
+        return self._J.copy()
+
+    def _update(self, dx: FloatArray, u: FloatArray) -> FloatArray:
+        """:meth:`update` of checked inputs (float64, shapes (m,) and (n,), finite).
+
+        Returns the estimate itself (not a copy): the caller must not modify it.
+        """
+        u_a = u
+        residual = dx - self._J @ u_a
+        if self._plain:  # Broyden with W_i = I: W_i u = u for every row, one update
+            uWu = float(u_a @ u_a)
+            self._J += (residual / (self._rho + uWu))[:, None] * u_a
+            return self._J
         for i in range(self._m):
             Wu = self._W[i] @ u_a
             uWu = float(u_a @ Wu)
@@ -145,4 +159,4 @@ class JacobianEstimator:
                 if trace > self._p_max:
                     P *= self._p_max / trace
                 self._W[i] = P
-        return self._J.copy()
+        return self._J

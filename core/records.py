@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from core.exceptions import MissingInputError
-from core.validation import FloatArray, as_array, positive_scalar
+from core.validation import FloatArray, as_vector, positive_scalar
 
 
 @dataclass(frozen=True)
@@ -113,10 +113,10 @@ def check_observation(
         InvalidParameterError: ``period_s`` is not > 0.
         MissingInputError: ``need_next_target`` and ``obs.next_target_px`` is ``None``.
     """
-    x = as_array(obs.features_px, "features_px", (m,))
-    xd = as_array(obs.target_px, "target_px", (m,))
-    theta = as_array(obs.theta_deg, "theta_deg", (n,))
-    tau = as_array(obs.tau_Nm, "tau_Nm", (n,))
+    x = as_vector(obs.features_px, "features_px", m)
+    xd = as_vector(obs.target_px, "target_px", m)
+    theta = as_vector(obs.theta_deg, "theta_deg", n)
+    tau = as_vector(obs.tau_Nm, "tau_Nm", n)
     period = positive_scalar(obs.period_s, "period_s")
     xd_next: FloatArray | None = None
     if need_next_target:
@@ -124,5 +124,5 @@ def check_observation(
             raise MissingInputError(
                 "next_target_px: feed-forward needs x_d(k+1), the target one period ahead"
             )
-        xd_next = as_array(obs.next_target_px, "next_target_px", (m,))
+        xd_next = as_vector(obs.next_target_px, "next_target_px", m)
     return CheckedObservation(x, xd, theta, tau, period, xd_next)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -29,15 +30,29 @@ def as_array(value: ArrayLike, field: str, shape: Sequence[int | None] | None = 
     except (TypeError, ValueError) as exc:
         raise ShapeError(f"{field}: not a numeric array ({exc})") from None
     if shape is not None:
-        ok = arr.ndim == len(shape) and all(
-            want is None or got == want for got, want in zip(arr.shape, shape, strict=True)
+        got = arr.shape
+        ok = len(got) == len(shape) and all(
+            want is None or g == want for g, want in zip(got, shape, strict=True)
         )
         if not ok:
             want_txt = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
             raise ShapeError(f"{field}: expected shape {want_txt}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise NonFiniteError(f"{field}: must be finite, got {arr.tolist()}")
     return arr
+
+
+def as_vector(value: ArrayLike, field: str, size: int) -> FloatArray:
+    """``as_array(value, field, (size,))``, quicker for a float64 array of that shape.
+
+    The per-period check of an observation: a copy, finite, of the expected length.
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
+        arr = value.copy()
+        if not np.isfinite(arr).all():
+            raise NonFiniteError(f"{field}: must be finite, got {arr.tolist()}")
+        return arr
+    return as_array(value, field, (size,))
 
 
 def positive_scalar(value: float, field: str, *, allow_zero: bool = False) -> float:
@@ -46,7 +61,7 @@ def positive_scalar(value: float, field: str, *, allow_zero: bool = False) -> fl
         x = float(value)
     except (TypeError, ValueError):
         raise InvalidParameterError(f"{field}: must be a number, got {value!r}") from None
-    if not np.isfinite(x):
+    if not math.isfinite(x):
         raise NonFiniteError(f"{field}: must be finite, got {x}")
     if x < 0 or (x == 0 and not allow_zero):
         sign = "≥ 0" if allow_zero else "> 0"

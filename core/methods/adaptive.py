@@ -40,7 +40,7 @@ class AdaptiveMethod(LeastNormMethod):
     def _jacobian(self, x: FloatArray, true_jacobian: FloatArray | None) -> FloatArray:
         if self._prev_x is None:
             return np.array(self.estimator.J)
-        return self.estimator.update(x - self._prev_x, self._prev_u)
+        return self.estimator._update(x - self._prev_x, self._prev_u).copy()
 
     @property
     def estimate(self) -> FloatArray:

@@ -13,7 +13,7 @@ from core.controller import validate_gain
 from core.exceptions import InvalidParameterError, NumericalError
 from core.methods.base import Method, checked_ranges
 from core.potentials.joint_range import JointRange
-from core.pseudo_inverse import weighted_pseudo_inverse
+from core.pseudo_inverse import _weighted_pseudo_inverse, weighted_pseudo_inverse
 from core.records import CheckedObservation, Observation, StepRecord, check_observation
 from core.validation import FloatArray, as_array, frozen, positive_scalar
 
@@ -73,6 +73,8 @@ class LeastNormMethod(Method):
         self._k = 0
         self._prev_x: FloatArray | None = None
         self._prev_u = np.zeros(self.n)
+        # J# of the checked inputs; m > n goes through the public checks (a ShapeError)
+        self._pinv = _weighted_pseudo_inverse if self.m <= self.n else weighted_pseudo_inverse
 
     @classmethod
     def from_settings(cls, settings: MethodSettings) -> Self:
@@ -133,10 +135,10 @@ class LeastNormMethod(Method):
         true_J = self._true_jacobian(true_jacobian)
         c = check_observation(obs, self.m, self.n, need_next_target=self.feedforward)
         J = self._jacobian(c.x, true_J)
-        if not np.all(np.isfinite(J)):
+        if not np.isfinite(J).all():
             raise NumericalError(f"jhat: the Jacobian diverged ({J.tolist()})")
         phi = self._weight(J, c)
-        j_pinv = weighted_pseudo_inverse(J, phi)
+        j_pinv = self._pinv(J, phi)
         e = c.x - c.xd
         u = j_pinv @ -(self._K @ e)
         u_ff: FloatArray | None = None
@@ -146,7 +148,7 @@ class LeastNormMethod(Method):
         u_null = self._null_motion(J, j_pinv, c)
         if u_null is not None:
             u = u + u_null
-        if not np.all(np.isfinite(u)) or np.abs(u).max() > self.max_step_deg:
+        if not np.isfinite(u).all() or np.abs(u).max() > self.max_step_deg:
             raise NumericalError(
                 f"u_deg: command {u.tolist()} is non-finite or exceeds "
                 f"max_step_deg={self.max_step_deg}"

@@ -61,6 +61,12 @@ class JointRangePotential:
         self.cap = positive_scalar(cap, "cap")
         if self.cap <= self.eps2:
             raise JointRangeError(f"cap: must be > eps2, got cap={self.cap} ≤ eps2={self.eps2}")
+        # (joint, min, max, middle) of each joint that has a range [deg]
+        self._ranged = [
+            (i, r[0], r[1], 0.5 * (r[0] + r[1]))
+            for i, r in enumerate(self.ranges_deg)
+            if r is not None
+        ]
 
     @property
     def n(self) -> int:
@@ -76,21 +82,30 @@ class JointRangePotential:
         """
         theta = as_array(theta_deg, "theta_deg", (self.n,))
         u = as_array(last_u_deg, "last_u_deg", (self.n,))
+        return self._weights(theta, u)
+
+    def _weights(self, theta: FloatArray, u: FloatArray) -> FloatArray:
+        """:meth:`weights` of checked inputs (float64, shape (n,), finite)."""
         phi = np.full(self.n, self.eps2)
-        for i, r in enumerate(self.ranges_deg):
-            if r is None:
+        if not self._ranged:
+            return phi
+        th, uu = theta.tolist(), u.tolist()
+        inv_cap = 1.0 / self.cap
+        for i, lo, hi, mid in self._ranged:
+            t = th[i]
+            if (t - mid) * uu[i] <= 0.0:
                 continue
-            lo, hi = r
-            mid = 0.5 * (lo + hi)
-            if (theta[i] - mid) * u[i] <= 0.0:
-                continue
-            product = (theta[i] - lo) * (hi - theta[i])
-            phi[i] = self.cap if product <= 1.0 / self.cap else 1.0 / product
+            product = (t - lo) * (hi - t)
+            phi[i] = self.cap if product <= inv_cap else 1.0 / product
         return phi
 
     def matrix(self, theta_deg: ArrayLike, last_u_deg: ArrayLike) -> FloatArray:
         """Return Φ2 = diag(φ), shape (n, n) [1/deg²]."""
         return np.diag(self.weights(theta_deg, last_u_deg))
+
+    def _matrix(self, theta: FloatArray, u: FloatArray) -> FloatArray:
+        """:meth:`matrix` of checked inputs (float64, shape (n,), finite)."""
+        return np.diag(self._weights(theta, u))
 
     def limit_scale(self, theta_deg: ArrayLike, u_deg: ArrayLike) -> float:
         """Largest s ∈ [0, 1] such that ``θ + s·u`` crosses no limit (strict mode).

@@ -24,6 +24,23 @@ class ManipulabilityPotential:
 
     def matrix(self, J: ArrayLike) -> FloatArray:
         """Return Φ1, shape (n, n) [-], for ``Ĵ`` of shape (m, n) [px/deg]."""
-        Ja = as_array(J, "J", (None, None))
-        P = np.linalg.pinv(Ja, rcond=self.rcond) @ Ja
+        return self._matrix(as_array(J, "J", (None, None)))
+
+    def _matrix(self, J: FloatArray) -> FloatArray:
+        """:meth:`matrix` of a checked ``Ĵ`` (float64, finite)."""
+        P = np.linalg.pinv(J, rcond=self.rcond) @ J
         return 0.5 * (P + P.T)
+
+    def _matrix_quick(self, J: FloatArray) -> FloatArray:
+        """:meth:`_matrix`, for one row ``j`` in the closed form ``jᵀj / |j|²``.
+
+        Equal to :meth:`_matrix` up to rounding (the last bits differ from the SVD's):
+        for a Φ1 that only reports, not one that weighs (α1 = 0).
+        """
+        if J.shape[0] == 1 and self.rcond < 1.0:
+            j = J[0]
+            ss = float(j @ j)
+            if 1e-290 < ss < 1e290:  # else the SVD (no under/overflow)
+                P = np.multiply.outer(j, j) / ss
+                return 0.5 * (P + P.T)
+        return self._matrix(J)

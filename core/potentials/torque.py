@@ -43,8 +43,10 @@ class TorquePotential:
             tau_Nm: joint torques over the period, shape (n,) [N·m].
             dt_s: period length (> 0) [s].
         """
-        tau = as_array(tau_Nm, "tau_Nm", (self.n,))
-        dt = positive_scalar(dt_s, "dt_s")
+        self._accumulate(as_array(tau_Nm, "tau_Nm", (self.n,)), positive_scalar(dt_s, "dt_s"))
+
+    def _accumulate(self, tau: FloatArray, dt: float) -> None:
+        """:meth:`accumulate` of checked inputs (shape (n,), finite; dt > 0)."""
         self._integral += tau**2 * dt
 
     def weights(self) -> FloatArray:

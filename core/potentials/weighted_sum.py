@@ -30,6 +30,7 @@ class WeightedPotential:
     def __init__(self, alpha: Sequence[float] | ArrayLike, *, epsilon: float = 1e-9) -> None:
         self.alpha = validate_alpha(alpha)
         self.epsilon = positive_scalar(epsilon, "epsilon")
+        self._eps_eye: FloatArray | None = None
 
     def matrix(self, phi1: ArrayLike, phi2: ArrayLike, phi3: ArrayLike) -> FloatArray:
         """Return Φ, shape (n, n), from Φ1, Φ2, Φ3 each of shape (n, n)."""
@@ -39,8 +40,19 @@ class WeightedPotential:
             raise ShapeError(f"phi1: must be square, got {p1.shape}")
         p2 = as_array(phi2, "phi2", (n, n))
         p3 = as_array(phi3, "phi3", (n, n))
+        return self._matrix(p1, p2, p3)
+
+    def _matrix(self, p1: FloatArray, p2: FloatArray, p3: FloatArray) -> FloatArray:
+        """:meth:`matrix` of checked Φ1, Φ2, Φ3 (float64, finite, each (n, n)).
+
+        The result is exactly symmetric.
+        """
+        n = p1.shape[0]
+        eps_eye = self._eps_eye
+        if eps_eye is None or eps_eye.shape[0] != n:
+            eps_eye = self._eps_eye = self.epsilon * np.eye(n)
         a1, a2, a3 = self.alpha
-        Phi = a1 * p1 + a2 * p2 + a3 * p3 + self.epsilon * np.eye(n)
+        Phi = a1 * p1 + a2 * p2 + a3 * p3 + eps_eye
         return 0.5 * (Phi + Phi.T)
 
     def with_alpha(self, alpha: Sequence[float] | ArrayLike) -> WeightedPotential:
