@@ -11,6 +11,7 @@ import numpy as np
 
 __all__ = [
     "CameraIntrinsics",
+    "CameraView",
     "camera_id",
     "image_jacobian_px_per_deg",
     "point_in_camera",
@@ -251,3 +252,103 @@ def image_jacobian_px_per_deg(
         ]
     )
     return np.asarray(dpi @ dpcam_dq[:, cols] * (math.pi / 180.0))
+
+
+class CameraView:
+    """One camera of a model at one image size, for per-cycle use: ids and intrinsics are
+    looked up once, so a projection or an image Jacobian costs only its arithmetic.
+
+    The numbers are those of :func:`project_point` and :func:`image_jacobian_px_per_deg`
+    (the same operations in the same order).
+
+    Args:
+        model: the MuJoCo model.
+        camera: camera name (or id).
+        width: image width [px].
+        height: image height [px].
+
+    Raises:
+        ValueError: see :meth:`CameraIntrinsics.from_model`.
+    """
+
+    def __init__(self, model: mujoco.MjModel, camera: str | int, width: int, height: int) -> None:
+        self.model = model
+        self.camera = camera
+        self.cam = camera_id(model, camera)
+        self.intrinsics = CameraIntrinsics.from_model(model, camera, width, height)
+        self._f = self.intrinsics.f_px
+        self._cx, self._cy = self.intrinsics.cx, self.intrinsics.cy
+        self._cam_body = int(model.cam_bodyid[self.cam])
+
+    def project(self, data: mujoco.MjData, point_world: np.ndarray) -> np.ndarray:
+        """:func:`project_point` of a world point, shape (3,) [m] → ``(u, v)`` (2,) [px].
+
+        Raises:
+            ValueError: the point is not in front of the camera.
+        """
+        cam = self.cam
+        rot = data.cam_xmat[cam].reshape(3, 3)
+        p_cam = rot.T @ (point_world - data.cam_xpos[cam])
+        depth = -p_cam[2]
+        if depth <= 0.0:
+            raise ValueError(f"point is behind the camera (depth {depth:.4g} m)")
+        f = self._f
+        return np.array([self._cx + f * p_cam[0] / depth, self._cy - f * p_cam[1] / depth])
+
+    def project_sites(self, data: mujoco.MjData, sites: Sequence[int]) -> np.ndarray:
+        """:meth:`project` of each site id's position, shape (p, 2) [px]; NaN for a site
+        not in front of the camera."""
+        cam = self.cam
+        rot = data.cam_xmat[cam].reshape(3, 3)
+        c = data.cam_xpos[cam]
+        f, cx, cy = self._f, self._cx, self._cy
+        out = np.full((len(sites), 2), np.nan)
+        for row, sid in enumerate(sites):
+            p_cam = rot.T @ (data.site_xpos[sid] - c)
+            depth = -p_cam[2]
+            if depth > 0.0:
+                out[row] = (cx + f * p_cam[0] / depth, cy - f * p_cam[1] / depth)
+        return out
+
+    def jacobians(
+        self, data: mujoco.MjData, sites: Sequence[int], cols: np.ndarray
+    ) -> list[np.ndarray | None]:
+        """:func:`image_jacobian_px_per_deg` of each site id, (2, n) [px/deg] each.
+
+        Args:
+            data: the MuJoCo data (``mj_forward`` current).
+            sites: site ids.
+            cols: dof indices (n), checked by the caller.
+
+        Returns:
+            One (2, n) array per site; None for a site not in front of the camera.
+        """
+        model, cam = self.model, self.cam
+        nv = model.nv
+        c = data.cam_xpos[cam].copy()
+        rot = data.cam_xmat[cam].reshape(3, 3)
+        jac_cam = np.zeros((3, nv))
+        jacr_cam = np.zeros((3, nv))
+        mujoco.mj_jac(model, data, jac_cam, jacr_cam, c, self._cam_body)
+        f = self._f
+        out: list[np.ndarray | None] = []
+        for sid in sites:
+            p = data.site_xpos[sid].copy()
+            r = p - c
+            p_cam = rot.T @ r
+            jac_site = np.zeros((3, nv))
+            mujoco.mj_jac(model, data, jac_site, None, p, int(model.site_bodyid[sid]))
+            skew_r = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+            dpcam_dq = rot.T @ (jac_site - jac_cam + skew_r @ jacr_cam)
+            depth = -p_cam[2]
+            if depth <= 0.0:
+                out.append(None)
+                continue
+            dpi = np.array(
+                [
+                    [f / depth, 0.0, f * p_cam[0] / depth**2],
+                    [0.0, -f / depth, -f * p_cam[1] / depth**2],
+                ]
+            )
+            out.append(np.asarray(dpi @ dpcam_dq[:, cols] * (math.pi / 180.0)))
+        return out

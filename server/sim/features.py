@@ -10,18 +10,17 @@ light and motion blur alter the rendered image the trackers see.
 
 from __future__ import annotations
 
-import contextlib
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Literal, Protocol
+from typing import Literal, Protocol, TypedDict, Unpack
 
 import cv2
 import mujoco
 import numpy as np
 
-from server.sim.camera import camera_id, project_point, site_id
+from server.sim.camera import CameraView, site_id
 from server.sim.config import CameraFaults
 from server.sim.fiducial import (
     MARKER_DICTIONARY,
@@ -39,6 +38,7 @@ __all__ = [
     "FeatureSource",
     "FeatureStatus",
     "ProjectionSource",
+    "SourceOptions",
     "VisionSource",
 ]
 
@@ -130,7 +130,10 @@ class _NoiseDelay:
             noisy = obs.points_px + self._rng.normal(0.0, self.noise_px, size=obs.points_px.shape)
             obs = replace(obs, points_px=noisy)
         self._queue.append(obs)
-        return replace(self._queue[0], truth_px=truth_now)
+        delayed = self._queue[0]
+        if delayed.truth_px is truth_now:  # no delay: it is this cycle's own observation
+            return delayed
+        return replace(delayed, truth_px=truth_now)
 
 
 class _Faults:
@@ -154,24 +157,32 @@ class _Faults:
     def occluded(self, t_s: float) -> bool:
         return self.faults.occluded(t_s)
 
-    def apply(self, image: np.ndarray, t_s: float, marker_px: np.ndarray) -> np.ndarray:
+    def apply(self, image: np.ndarray, t_s: float, marker: Callable[[], np.ndarray]) -> np.ndarray:
         """The image as the camera delivers it: blur, light, occluder (in that order).
 
         Args:
             image: (H, W, 3) uint8 render.
             t_s: simulated time [s].
-            marker_px: (5, 2) projection of the marker's centre and corners [px].
+            marker: gives the (5, 2) projection of the marker's centre and corners [px];
+                called only when blur or an occlusion needs it.
         """
         f = self.faults
-        centre = marker_px[0]
         out = image
+        occluded = self.occluded(t_s)
+        if f.motion_blur <= 0.0 and not occluded:  # nothing needs the marker's position
+            gain = f.light_gain(t_s)
+            if gain != 1.0:
+                out = np.clip(out.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+            return out
+        marker_px = marker()
+        centre = marker_px[0]
         if f.motion_blur > 0.0 and self._last_centre is not None and np.all(np.isfinite(centre)):
             out = _smear(out, f.motion_blur * (centre - self._last_centre))
         self._last_centre = centre.copy() if np.all(np.isfinite(centre)) else None
         gain = f.light_gain(t_s)
         if gain != 1.0:
             out = np.clip(out.astype(np.float32) * gain, 0, 255).astype(np.uint8)
-        if self.occluded(t_s) and np.all(np.isfinite(marker_px)):
+        if occluded and np.all(np.isfinite(marker_px)):
             corners = marker_px[1:]
             grown = centre + 1.3 * (corners - centre)  # a little larger than the marker
             out = out.copy()
@@ -202,27 +213,58 @@ def _check_size(width: int, height: int) -> None:
 
 
 def _in_image(xy: np.ndarray, width: int, height: int) -> bool:
-    """Whether every point, shape (p, 2) [px], lies on the image."""
-    xy = np.asarray(xy).reshape(-1, 2)
-    return bool(
-        np.all((xy[:, 0] >= -0.5) & (xy[:, 0] <= width - 0.5))
-        and np.all((xy[:, 1] >= -0.5) & (xy[:, 1] <= height - 0.5))
+    """Whether every point, shape (p, 2) [px], lies on the image (a NaN does not)."""
+    u_max, v_max = width - 0.5, height - 0.5
+    return all(
+        -0.5 <= u <= u_max and -0.5 <= v <= v_max for u, v in np.asarray(xy).reshape(-1, 2).tolist()
     )
 
 
+class _Options(TypedDict, total=False):
+    width: int
+    height: int
+    noise_px: float
+    latency_frames: int
+    seed: int | None
+    faults: CameraFaults | None
+    renderer: HandCameraRenderer | None
+
+
+class SourceOptions(_Options, total=False):
+    """The keyword arguments every feature source takes (see `_SiteSource`)."""
+
+    antialias: bool
+
+
 class _SiteSource:
-    """What all sources share: camera/site ids, image size, noise/delay, faults, a renderer."""
+    """What all sources share: camera/site ids, image size, noise/delay, faults, a renderer.
+
+    Args:
+        camera: camera name.
+        sites: the site, or sites, whose projection is the ground truth (one point each).
+        width: image width [px].
+        height: image height [px].
+        noise_px: standard deviation of Gaussian noise on each of u, v [px].
+        latency_frames: delay of the measurement [control cycles].
+        seed: noise and drop seed; the generators restart from it at every `reset`.
+        faults: camera faults (none by default).
+        marker_sites: the marker's centre and corner sites (where an occluder is drawn,
+            and what blur follows); without them, occlusions draw nothing.
+        antialias: render with multisampling (when rendering at all).
+        renderer: a renderer of this camera and size to use instead of making one (a
+            warm start, `server.sim.resources`); the source never closes it.
+    """
 
     def __init__(
         self,
         camera: str,
         sites: str | Sequence[str],
         *,
-        width: int,
-        height: int,
-        noise_px: float,
-        latency_frames: int,
-        seed: int | None,
+        width: int = 320,
+        height: int = 240,
+        noise_px: float = 0.0,
+        latency_frames: int = 0,
+        seed: int | None = None,
         faults: CameraFaults | None = None,
         marker_sites: Sequence[str] | None = None,
         antialias: bool = False,
@@ -239,7 +281,7 @@ class _SiteSource:
         self._pipe = _NoiseDelay(noise_px, latency_frames, seed)
         self._faults = _Faults(faults, seed)
         self._model: mujoco.MjModel | None = None
-        self._cam = -1
+        self._view: CameraView | None = None
         self._sids: list[int] = []
         self._marker_sids: list[int] | None = None
         self._renderer: HandCameraRenderer | None = None
@@ -255,7 +297,7 @@ class _SiteSource:
         Raises:
             ValueError: unknown camera or site.
         """
-        self._cam = camera_id(model, self.camera)
+        self._view = CameraView(model, self.camera, self.width, self.height)
         self._sids = [site_id(model, s) for s in self.sites]
         self._marker_sids = None
         if self._marker_sites is not None:
@@ -279,24 +321,19 @@ class _SiteSource:
         self._faults.reset()
         self._last = None
 
-    def _project(self, model: mujoco.MjModel, data: mujoco.MjData, sids: list[int]) -> np.ndarray:
-        out = np.full((len(sids), 2), np.nan)
-        for row, sid in enumerate(sids):
-            with contextlib.suppress(ValueError):  # behind the camera: stays NaN
-                out[row] = project_point(
-                    model, data, self._cam, data.site_xpos[sid], self.width, self.height
-                )
-        return out
+    def _project(self, data: mujoco.MjData, sids: list[int]) -> np.ndarray:
+        assert self._view is not None
+        return self._view.project_sites(data, sids)
 
     def _truth(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         """Projection of the source's sites, shape (p, 2) [px]; NaN behind the camera."""
-        return self._project(model, data, self._sids)
+        return self._project(data, self._sids)
 
     def _marker(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         """Projection of the marker's centre and corners (5, 2) [px], for the occluder."""
         if self._marker_sids is None:
             return np.full((5, 2), np.nan)
-        return self._project(model, data, self._marker_sids)
+        return self._project(data, self._marker_sids)
 
     def _missing(self, status: FeatureStatus, reason: str, truth: np.ndarray) -> FeatureObservation:
         held = self._last if self._last is not None else truth
@@ -306,16 +343,6 @@ class _SiteSource:
         if obs.status == "ok":
             self._last = obs.points_px.copy()
         return self._pipe.push(obs, truth)
-
-    def _frame(
-        self, model: mujoco.MjModel, data: mujoco.MjData, truth: np.ndarray
-    ) -> FeatureObservation | np.ndarray:
-        """Render the frame with its faults, or the observation of a dropped frame."""
-        if self._faults.dropped():
-            return self._missing("dropped", "frame dropped", truth)
-        assert self._renderer is not None
-        image = self._renderer.render(data)
-        return self._faults.apply(image, data.time, self._marker(model, data))
 
     def close(self) -> None:
         """Free the renderer, if any (a lent one stays open); a later `reset` makes a new one."""
@@ -338,17 +365,10 @@ class ProjectionSource(_SiteSource):
     Args:
         camera: camera name.
         sites: name of the site to observe, or several (one point each).
-        width: image width [px].
-        height: image height [px].
-        noise_px: standard deviation of Gaussian noise on each of u, v [px].
-        latency_frames: delay of the measurement [control cycles].
-        seed: noise and drop seed; the generators restart from it at every `reset`.
         render_image: also render the camera image into each observation
             (slower; off by default).
-        faults: camera faults (none by default).
-        antialias: render with multisampling (when rendering at all).
-        renderer: a renderer of this camera and size to use instead of making
-            one (a warm start, `server.sim.resources`); the source never closes it.
+        options: width, height [px], noise_px [px], latency_frames, seed, faults,
+            antialias, renderer: see `_SiteSource`.
     """
 
     def __init__(
@@ -356,28 +376,10 @@ class ProjectionSource(_SiteSource):
         camera: str,
         sites: str | Sequence[str],
         *,
-        width: int = 320,
-        height: int = 240,
-        noise_px: float = 0.0,
-        latency_frames: int = 0,
-        seed: int | None = None,
         render_image: bool = False,
-        faults: CameraFaults | None = None,
-        antialias: bool = False,
-        renderer: HandCameraRenderer | None = None,
+        **options: Unpack[SourceOptions],
     ) -> None:
-        super().__init__(
-            camera,
-            sites,
-            width=width,
-            height=height,
-            noise_px=noise_px,
-            latency_frames=latency_frames,
-            seed=seed,
-            faults=faults,
-            antialias=antialias,
-            renderer=renderer,
-        )
+        super().__init__(camera, sites, **options)
         self.render_image = render_image
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -412,7 +414,54 @@ class ProjectionSource(_SiteSource):
         return self._deliver(obs, truth)
 
 
-class VisionSource(_SiteSource):
+class _ImageSource(_SiteSource):
+    """A source that measures its points in the rendered hand image (template, ArUco).
+
+    `observe` renders the frame, applies the camera faults and hands the image to
+    :meth:`_measure`; a dropped frame is reported without rendering.
+    """
+
+    def _measure(
+        self, model: mujoco.MjModel, data: mujoco.MjData, frame: np.ndarray, truth: np.ndarray
+    ) -> FeatureObservation:
+        """The observation of one rendered ``frame`` (faults applied)."""
+        raise NotImplementedError
+
+    def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> FeatureObservation:
+        """Render the current frame (with its faults) and measure the points in it.
+
+        Raises:
+            RuntimeError: before `reset` or after `close`.
+        """
+        if self._renderer is None:
+            name = type(self).__name__
+            raise RuntimeError(f"{name}.observe called before reset() or after close()")
+        truth = self._truth(model, data)
+        if self._faults.dropped():
+            return self._deliver(self._missing("dropped", "frame dropped", truth), truth)
+        image = self._renderer.render(data)
+        frame = self._faults.apply(image, data.time, lambda: self._marker(model, data))
+        return self._deliver(self._measure(model, data, frame, truth), truth)
+
+    def _not_measured(
+        self,
+        points: np.ndarray,
+        truth: np.ndarray,
+        score: float,
+        frame: np.ndarray,
+        why: str,
+        t_s: float,
+    ) -> FeatureObservation:
+        """The observation of a frame in which the points were not found: ``occluded``
+        during an occlusion, else ``lost``; ``points`` are the held ones."""
+        if self._faults.occluded(t_s):
+            return FeatureObservation(
+                points, truth, score, "occluded", frame, f"marker occluded ({why})"
+            )
+        return FeatureObservation(points, truth, score, "lost", frame, why)
+
+
+class VisionSource(_ImageSource):
     """The marker centre measured by template tracking in the rendered hand image (the paper's).
 
     `reset` renders a frame and grabs the template centred on the site's
@@ -423,18 +472,13 @@ class VisionSource(_SiteSource):
     Args:
         camera: camera name.
         site: name of the site the template is centred on at reset.
-        width: image width [px].
-        height: image height [px].
         template_size_px: tracker template side [px].
         search_margin_px: tracker search margin [px].
         lost_threshold: tracker correlation threshold, unitless.
-        noise_px: standard deviation of Gaussian noise on each of u, v [px].
-        latency_frames: delay of the measurement [control cycles].
-        seed: noise and drop seed; the generators restart from it at every `reset`.
-        faults: camera faults (none by default).
         marker_sites: the marker's centre and corner sites (where an occluder
             is drawn); without them, occlusions draw nothing.
-        antialias: render with multisampling.
+        options: width, height [px], noise_px [px], latency_frames, seed, faults,
+            antialias, renderer: see `_SiteSource`.
     """
 
     def __init__(
@@ -442,32 +486,13 @@ class VisionSource(_SiteSource):
         camera: str,
         site: str,
         *,
-        width: int = 320,
-        height: int = 240,
         template_size_px: int = 32,
         search_margin_px: int = 24,
         lost_threshold: float = 0.6,
-        noise_px: float = 0.0,
-        latency_frames: int = 0,
-        seed: int | None = None,
-        faults: CameraFaults | None = None,
         marker_sites: Sequence[str] | None = None,
-        antialias: bool = False,
-        renderer: HandCameraRenderer | None = None,
+        **options: Unpack[SourceOptions],
     ) -> None:
-        super().__init__(
-            camera,
-            site,
-            width=width,
-            height=height,
-            noise_px=noise_px,
-            latency_frames=latency_frames,
-            seed=seed,
-            faults=faults,
-            marker_sites=marker_sites,
-            antialias=antialias,
-            renderer=renderer,
-        )
+        super().__init__(camera, site, marker_sites=marker_sites, **options)
         self.tracker = TemplateTracker(template_size_px, search_margin_px, lost_threshold)
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -484,37 +509,18 @@ class VisionSource(_SiteSource):
             raise ValueError(f"site {self.site!r} is behind camera {self.camera!r}")
         self.tracker.init(self._renderer.render(data), truth)
 
-    def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> FeatureObservation:
-        """Render the current frame (with its faults) and track the template in it.
-
-        Raises:
-            RuntimeError: before `reset` or after `close`.
-        """
-        if self._renderer is None:
-            raise RuntimeError("VisionSource.observe called before reset() or after close()")
-        truth = self._truth(model, data)
-        frame = self._frame(model, data, truth)
-        if isinstance(frame, FeatureObservation):
-            return self._deliver(frame, truth)
+    def _measure(
+        self, model: mujoco.MjModel, data: mujoco.MjData, frame: np.ndarray, truth: np.ndarray
+    ) -> FeatureObservation:
         res = self.tracker.update(frame)
         point = res.center_px.reshape(1, 2)
         if not res.lost:
-            obs = FeatureObservation(point, truth, res.score, "ok", frame)
-        else:
-            occluded = self._faults.occluded(data.time)
-            why = f"tracker score {res.score:.3f}, threshold {self.tracker.lost_threshold:g}"
-            obs = FeatureObservation(
-                point,
-                truth,
-                res.score,
-                "occluded" if occluded else "lost",
-                frame,
-                f"marker occluded ({why})" if occluded else why,
-            )
-        return self._deliver(obs, truth)
+            return FeatureObservation(point, truth, res.score, "ok", frame)
+        why = f"tracker score {res.score:.3f}, threshold {self.tracker.lost_threshold:g}"
+        return self._not_measured(point, truth, res.score, frame, why, data.time)
 
 
-class ArucoSource(_SiteSource):
+class ArucoSource(_ImageSource):
     """Marker points measured by ArUco detection in the rendered hand image.
 
     Every frame is searched for the marker (`server.sim.fiducial`): no template,
@@ -526,16 +532,12 @@ class ArucoSource(_SiteSource):
     Args:
         camera: camera name.
         points: marker points to report, names of `POINT_NAMES` (rows in order).
-        width: image width [px].
-        height: image height [px].
         lost_threshold: lowest acceptable cell score, unitless in [0, 1].
-        noise_px: standard deviation of Gaussian noise on each of u, v [px].
-        latency_frames: delay of the measurement [control cycles].
-        seed: noise and drop seed; the generators restart from it at every `reset`.
-        faults: camera faults (none by default).
         marker_id: the marker's id; dictionary: its ArUco dictionary.
         antialias: render with multisampling (on by default: the corners are
             located on edges, which aliasing quantises to half a pixel).
+        options: width, height [px], noise_px [px], latency_frames, seed, faults,
+            renderer: see `_SiteSource`.
     """
 
     def __init__(
@@ -543,17 +545,11 @@ class ArucoSource(_SiteSource):
         camera: str,
         points: Sequence[str] = POINT_NAMES,
         *,
-        width: int = 320,
-        height: int = 240,
         lost_threshold: float = 0.6,
-        noise_px: float = 0.0,
-        latency_frames: int = 0,
-        seed: int | None = None,
-        faults: CameraFaults | None = None,
         marker_id: int = MARKER_ID,
         dictionary: str = MARKER_DICTIONARY,
         antialias: bool = True,
-        renderer: HandCameraRenderer | None = None,
+        **options: Unpack[_Options],
     ) -> None:
         unknown = [p for p in points if p not in POINT_NAMES]
         if unknown or not points:
@@ -563,15 +559,9 @@ class ArucoSource(_SiteSource):
         super().__init__(
             camera,
             [MARKER_SITES[p] for p in points],
-            width=width,
-            height=height,
-            noise_px=noise_px,
-            latency_frames=latency_frames,
-            seed=seed,
-            faults=faults,
             marker_sites=[MARKER_SITES[p] for p in POINT_NAMES],
             antialias=antialias,
-            renderer=renderer,
+            **options,
         )
         self.points = list(points)
         self._rows = [POINT_NAMES.index(p) for p in points]
@@ -587,36 +577,17 @@ class ArucoSource(_SiteSource):
         self._start(model, renderer=True)
         self.detector.reset()
 
-    def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> FeatureObservation:
-        """Render the current frame (with its faults) and detect the marker in it.
-
-        Raises:
-            RuntimeError: before `reset` or after `close`.
-        """
-        if self._renderer is None:
-            raise RuntimeError("ArucoSource.observe called before reset() or after close()")
-        truth = self._truth(model, data)
-        frame = self._frame(model, data, truth)
-        if isinstance(frame, FeatureObservation):
-            return self._deliver(frame, truth)
+    def _measure(
+        self, model: mujoco.MjModel, data: mujoco.MjData, frame: np.ndarray, truth: np.ndarray
+    ) -> FeatureObservation:
         found = self.detector.detect(frame)
-        occluded = self._faults.occluded(data.time)
         if found.found and found.score >= self.lost_threshold:
-            obs = FeatureObservation(found.points_px[self._rows], truth, found.score, "ok", frame)
+            return FeatureObservation(found.points_px[self._rows], truth, found.score, "ok", frame)
+        if found.found:
+            why = f"marker score {found.score:.3f}, threshold {self.lost_threshold:g}"
+        elif not _in_image(self._marker(model, data)[1:], self.width, self.height):
+            why = "marker not detected: it is partly or wholly outside the image"
         else:
-            if found.found:
-                why = f"marker score {found.score:.3f}, threshold {self.lost_threshold:g}"
-            elif not _in_image(self._marker(model, data)[1:], self.width, self.height):
-                why = "marker not detected: it is partly or wholly outside the image"
-            else:
-                why = found.reason or "marker not detected"
-            held = self._last if self._last is not None else truth
-            obs = FeatureObservation(
-                held.copy(),
-                truth,
-                found.score,
-                "occluded" if occluded else "lost",
-                frame,
-                f"marker occluded ({why})" if occluded else why,
-            )
-        return self._deliver(obs, truth)
+            why = found.reason or "marker not detected"
+        held = self._last if self._last is not None else truth
+        return self._not_measured(held.copy(), truth, found.score, frame, why, data.time)
