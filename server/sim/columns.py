@@ -152,19 +152,79 @@ class RowLayout:
         """
         m, n = self.m, self.n
         x, xd = _vec(x_px, m, "x_px"), _vec(xd_px, m, "xd_px")
-        parts = [
-            np.array([k, t_s], dtype=np.float64),
-            np.column_stack([x, xd, x - xd]).ravel(),
-            np.column_stack(
-                [_vec(theta_deg, N_JOINTS, "theta_deg"), _vec(tau_Nm, N_JOINTS, "tau_Nm")]
-            ).ravel(),
-            _vec(u_deg, n, "u_deg"),
-            _vec(jhat, m * n, "jhat"),
-            _vec(jtrue, m * n, "jtrue"),
-            _vec(phi, n * n, "phi"),
-            np.array([track_score, track_err_px, feature_status], dtype=np.float64),
-        ]
-        return np.concatenate(parts)
+        row = np.empty(self.width)
+        self.encode_into(
+            row,
+            k=k,
+            t_s=t_s,
+            x_px=x,
+            xd_px=xd,
+            e_px=x - xd,
+            theta_deg=_vec(theta_deg, N_JOINTS, "theta_deg"),
+            tau_Nm=_vec(tau_Nm, N_JOINTS, "tau_Nm"),
+            u_deg=_vec(u_deg, n, "u_deg"),
+            jhat=_vec(jhat, m * n, "jhat"),
+            jtrue=_vec(jtrue, m * n, "jtrue"),
+            phi=_vec(phi, n * n, "phi"),
+            track_score=track_score,
+            track_err_px=track_err_px,
+            feature_status=feature_status,
+        )
+        return row
+
+    @property
+    def width(self) -> int:
+        """Number of columns C."""
+        m, n = self.m, self.n
+        return 2 + 3 * m + 2 * N_JOINTS + n + 2 * m * n + n * n + 3
+
+    def encode_into(
+        self,
+        row: np.ndarray,
+        *,
+        k: int,
+        t_s: float,
+        x_px: np.ndarray,
+        xd_px: np.ndarray,
+        e_px: np.ndarray,
+        theta_deg: np.ndarray,
+        tau_Nm: np.ndarray,
+        u_deg: np.ndarray | float,
+        jhat: np.ndarray | float,
+        jtrue: np.ndarray,
+        phi: np.ndarray | float,
+        track_score: float,
+        track_err_px: float,
+        feature_status: int,
+    ) -> None:
+        """:meth:`encode` into ``row`` (a float64 array of :attr:`width`), values unchecked.
+
+        The per-cycle form: the run fixed the shapes at its start (x_px, xd_px, e_px (m,);
+        theta_deg, tau_Nm (7,); u_deg (n,); jhat, jtrue (m, n); phi (n, n)); a float for
+        ``u_deg``, ``jhat`` or ``phi`` fills its columns (NaN: the controller did not step).
+        """
+        m, n = self.m, self.n
+        row[0] = k
+        row[1] = t_s
+        o = 2
+        row[o : o + 3 * m : 3] = x_px
+        row[o + 1 : o + 3 * m : 3] = xd_px
+        row[o + 2 : o + 3 * m : 3] = e_px
+        o += 3 * m
+        row[o : o + 2 * N_JOINTS : 2] = theta_deg
+        row[o + 1 : o + 2 * N_JOINTS : 2] = tau_Nm
+        o += 2 * N_JOINTS
+        row[o : o + n] = u_deg
+        o += n
+        row[o : o + m * n] = np.ravel(jhat) if isinstance(jhat, np.ndarray) else jhat
+        o += m * n
+        row[o : o + m * n] = np.ravel(jtrue)
+        o += m * n
+        row[o : o + n * n] = np.ravel(phi) if isinstance(phi, np.ndarray) else phi
+        o += n * n
+        row[o] = track_score
+        row[o + 1] = track_err_px
+        row[o + 2] = feature_status
 
     def table(self, rows: np.ndarray) -> SampleTable:
         """Rows of this layout, read by column name."""

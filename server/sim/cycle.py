@@ -8,16 +8,18 @@ oracle method is handed the true image Jacobian.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import bisect
+import math
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import mujoco
 import numpy as np
 
 from core import Method, MethodSettings, Observation, StepRecord, make_method, method_class
-from server.sim.camera import image_jacobian_px_per_deg
+from server.sim.camera import CameraView, site_id
 from server.sim.columns import FEATURE_STATUS_CODES, RowLayout
-from server.sim.config import RunConfig, parse_feature
+from server.sim.config import ConstantTarget, RunConfig, StepsTarget, Target, parse_feature
 from server.sim.features import (
     ArucoSource,
     FeatureObservation,
@@ -197,8 +199,43 @@ class _Exploration:
         return True
 
 
+def _read_only(arr: np.ndarray) -> np.ndarray:
+    arr.setflags(write=False)
+    return arr
+
+
+def target_path(target: Target, initial_px: list[float]) -> Callable[[float], np.ndarray]:
+    """x_d(t) [px] as an array, the values of ``Target.value_px(t, initial_px)``.
+
+    Constant and piecewise-constant schedules give one read-only array per level (made
+    once); a sine is evaluated at each t, with the same arithmetic as ``value_px``.
+    """
+    s = target.schedule
+
+    def level(rel: list[float]) -> np.ndarray:
+        if target.reference == "absolute":
+            return _read_only(np.array(rel, dtype=float))
+        values = [x0 + r for x0, r in zip(initial_px, rel, strict=True)]
+        return _read_only(np.array(values, dtype=float))
+
+    if isinstance(s, ConstantTarget):
+        const = level(list(s.offset_px))
+        return lambda t_s: const
+    if isinstance(s, StepsTarget):
+        times = [step.t_s for step in s.steps]
+        levels = [level([0.0] * len(s.steps[0].offset_px))]
+        levels += [level(list(step.offset_px)) for step in s.steps]
+        # the last step with t_s + 1e-9 >= step.t_s (times are non-decreasing)
+        return lambda t_s: levels[bisect.bisect_right(times, t_s + 1e-9)]
+    return lambda t_s: np.array(target.value_px(t_s, initial_px), dtype=float)
+
+
 class Cycle:
     """The per-cycle work, owned by the run's thread.
+
+    Everything whose shape or value the run fixes at its start (indices, ids, the camera's
+    intrinsics, the servo limits, the target's levels) is worked out once here, so
+    :meth:`step` does only the cycle's arithmetic.
 
     Args:
         config: the run configuration (replaced by :meth:`apply`).
@@ -215,7 +252,6 @@ class Cycle:
         controller: Method | None,
         source: FeatureSource,
     ) -> None:
-        self.config = config
         self.plant = plant
         self.controller = controller
         self.oracle = method_class(config.method).oracle
@@ -224,20 +260,53 @@ class Cycle:
         self.features = tuple(config.features)
         points = config.feature_points
         pairs = [parse_feature(f) for f in config.features]
-        self.rows = [points.index(p) for p, _ in pairs]  # row of each feature's point
-        self.axes = [0 if a == "u" else 1 for _, a in pairs]
+        self.rows = np.array([points.index(p) for p, _ in pairs], dtype=np.intp)
+        self.axes = np.array([0 if a == "u" else 1 for _, a in pairs], dtype=np.intp)
         self.sites = [MARKER_SITES[p] for p, _ in pairs]
-        self.active_idx = [j - 1 for j in config.active_joints]
+        self.active_idx = np.array([j - 1 for j in config.active_joints], dtype=np.intp)
         self.dofs = [plant.joint_dof(j) for j in config.active_joints]
+        m, n = len(self.features), len(self.active_idx)
+        self.m, self.n = m, n
         self.t_s = 0.0
         self.initial_px: list[float] | None = None
         self.explore: _Exploration | None = None
         if controller is None:
-            m, n = len(self.features), len(self.active_idx)
             self.explore = _Exploration(n, m, config.J0_init.step_deg)
         self.missing_since_s: float | None = None
         self.explore_cycles = 0
         self.J0_measured: np.ndarray | None = None
+        # fixed for the run: the camera, the Jacobian's sites and columns, the servo caps
+        model = plant.model
+        self._view = CameraView(model, CAMERA, config.image_width_px, config.image_height_px)
+        self._site_ids = sorted({site_id(model, s) for s in self.sites})
+        by_id = {sid: i for i, sid in enumerate(self._site_ids)}
+        self._feature_site = [by_id[site_id(model, s)] for s in self.sites]
+        self._cols = np.asarray(self.dofs, dtype=int)
+        if self._cols.size and (self._cols.min() < 0 or self._cols.max() >= model.nv):
+            raise ValueError(f"dofs must lie in [0, {model.nv}), got {self.dofs}")
+        self._steps = plant.steps(config.control_period_s)
+        self._zero_u = _read_only(np.zeros(n))
+        self._nan_phi = _read_only(np.full((n, n), np.nan))
+        self._nan_jhat = _read_only(np.full((m, n), np.nan))
+        self._set_config(config)
+
+    def _set_config(self, config: RunConfig) -> None:
+        """Take ``config`` and what the cycle derives from it."""
+        self.config = config
+        self._period = config.control_period_s
+        self._cap_deg = self.plant.velocity_limit_deg_s()[self.active_idx] * self._period
+        self._lost_timeout_s = config.camera_faults.lost_timeout_s
+        self._snap_fixed: dict[str, Any] = {
+            "features": self.features,
+            "active_joints": tuple(config.active_joints),
+            "points": tuple(config.feature_points),
+            "joint_ranges_deg": dict(config.joint_ranges_deg),
+            "alpha": config.alpha,
+            "gain": config.gain,
+            "method": config.method,
+            "oracle": self.oracle,
+        }
+        self._xd: Callable[[float], np.ndarray] | None = None  # made at the first cycle
 
     def apply(self, changes: Mapping[str, Any]) -> None:
         """Apply a live change (validated again against the current config).
@@ -248,7 +317,7 @@ class Cycle:
         """
         new = validate_live_change(self.config, changes)
         if self.controller is None:  # still exploring: the controller is made from `new`
-            self.config = new
+            self._set_config(new)
             return
         if "gain" in changes:
             self.controller.set_gain(new.gain)
@@ -258,29 +327,22 @@ class Cycle:
             self.controller.set_joint_ranges(active_ranges(new))
         if "strict_limits" in changes:
             self.controller.strict_limits = new.strict_limits
-        self.config = new
+        self._set_config(new)
 
-    def _features(self, fo: FeatureObservation) -> tuple[np.ndarray, np.ndarray]:
-        """The features (m,) [px], measured and projected, from the source's points."""
-        return fo.points_px[self.rows, self.axes], fo.truth_px[self.rows, self.axes]
-
-    def _jtrue(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
-        cfg = self.config
-        out = np.full((len(self.axes), len(self.dofs)), np.nan)
-        by_site: dict[str, np.ndarray] = {}
-        for i, (site, axis) in enumerate(zip(self.sites, self.axes, strict=True)):
-            try:
-                if site not in by_site:
-                    by_site[site] = image_jacobian_px_per_deg(
-                        m, d, CAMERA, site, self.dofs, cfg.image_width_px, cfg.image_height_px
-                    )
-                out[i] = by_site[site][axis]
-            except ValueError:  # the marker is behind the camera: no ground truth
-                pass
+    def _jtrue(self, d: mujoco.MjData) -> np.ndarray:
+        """The true image Jacobian of the features (m, n) [px/deg]; NaN rows for a marker
+        point behind the camera (no ground truth)."""
+        per_site = self._view.jacobians(d, self._site_ids, self._cols)
+        out = np.full((self.m, self.n), np.nan)
+        for i, (s, axis) in enumerate(zip(self._feature_site, self.axes.tolist(), strict=True)):
+            J = per_site[s]
+            if J is not None:
+                out[i] = J[axis]
         return out
 
-    def step(self, k: int, *, want_image: bool) -> tuple[np.ndarray, Snapshot, str | None]:
-        """Run cycle ``k``: returns its row, its snapshot, and why the target was lost (or None).
+    def step(self, k: int, row: np.ndarray, *, want_image: bool) -> tuple[Snapshot, str | None]:
+        """Run cycle ``k``: writes its sample into ``row`` (float64, the layout's width) and
+        returns its snapshot and why the target was lost (or None).
 
         While the features are missing (a dropped frame, an occlusion, the tracker lost) the
         arm holds still and Ĵ is not updated; the target counts as lost only once they have
@@ -289,105 +351,105 @@ class Cycle:
         Raises:
             ValueError: the Ĵ(0) exploration failed.
         """
-        cfg, plant = self.config, self.plant
+        plant, period = self.plant, self._period
         m, d = plant.model, plant.data
-        self.t_s = k * cfg.control_period_s
+        t_s = self.t_s = k * period
         mujoco.mj_forward(m, d)
         fo: FeatureObservation = self.source.observe(m, d)
-        x, x_truth = self._features(fo)
+        x = fo.points_px[self.rows, self.axes]
         if self.initial_px is None:
+            x_truth = fo.truth_px[self.rows, self.axes]
             self.initial_px = [float(v) for v in x_truth]
-        xd = np.array(cfg.target.value_px(self.t_s, self.initial_px))
-        xd_next = np.array(cfg.target.value_px(self.t_s + cfg.control_period_s, self.initial_px))
+        xd_at = self._xd
+        if xd_at is None:
+            xd_at = self._xd = target_path(self.config.target, self.initial_px)
+        xd = xd_at(t_s)
+        xd_next = xd_at(t_s + period)
         theta = plant.theta_deg()
         tau = plant.tau_Nm()
-        jtrue = self._jtrue(m, d)
+        jtrue = self._jtrue(d)
         err = fo.points_px - fo.truth_px
-        track_err = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
-        measured = fo.status == "ok" and bool(np.all(np.isfinite(x)))
+        track_err = math.sqrt(float((err**2).sum(axis=1).sum()) / err.shape[0])
+        measured = fo.status == "ok" and bool(np.isfinite(x).all())
         status = fo.status if fo.status != "ok" or measured else "lost"
         lost: str | None = None
         rec: StepRecord | None = None
         u_sent: np.ndarray | None = None
-        n = len(self.active_idx)
         if not measured:
             if self.missing_since_s is None:
-                self.missing_since_s = self.t_s
-            gap_s = self.t_s - self.missing_since_s + cfg.control_period_s
-            if gap_s > cfg.camera_faults.lost_timeout_s + 1e-9:
+                self.missing_since_s = t_s
+            gap_s = t_s - self.missing_since_s + period
+            if gap_s > self._lost_timeout_s + 1e-9:
                 why = fo.reason or f"tracker score {fo.score:.3f}"
                 lost = (
-                    f"target lost at t={self.t_s:.3f} s: features missing for "
-                    f"{gap_s:.3f} s ({why}; timeout {cfg.camera_faults.lost_timeout_s:g} s)"
+                    f"target lost at t={t_s:.3f} s: features missing for "
+                    f"{gap_s:.3f} s ({why}; timeout {self._lost_timeout_s:g} s)"
                 )
         else:
             self.missing_since_s = None
         if self.explore is not None:
             u_sent = self._explore_step(x if measured else None, theta)
         elif measured:
+            idx = self.active_idx
             obs = Observation(
                 features_px=x,
                 target_px=xd,
-                theta_deg=theta[self.active_idx],
-                tau_Nm=tau[self.active_idx],
-                period_s=cfg.control_period_s,
+                theta_deg=theta[idx],
+                tau_Nm=tau[idx],
+                period_s=period,
                 next_target_px=xd_next,
             )
-            assert self.controller is not None
-            if self.controller.oracle:  # ground truth goes to an oracle, and only to it
-                rec = self.controller.step(obs, true_jacobian=jtrue)
-            else:
-                rec = self.controller.step(obs)
+            controller = self.controller
+            assert controller is not None
+            # ground truth goes to an oracle, and only to it
+            rec = controller.step(obs, true_jacobian=jtrue) if self.oracle else controller.step(obs)
             u_sent = self._sent(rec)
         jhat = self._jhat() if rec is None else rec.jhat
-        row = self.layout.encode(
+        e = x - xd
+        self.layout.encode_into(
+            row,
             k=k,
-            t_s=self.t_s,
+            t_s=t_s,
             x_px=x,
             xd_px=xd,
+            e_px=e,
             theta_deg=theta,
             tau_Nm=tau,
-            u_deg=u_sent if u_sent is not None else np.zeros(n),
-            jhat=jhat,
+            u_deg=u_sent if u_sent is not None else 0.0,
+            jhat=jhat if jhat is not None else math.nan,
             jtrue=jtrue,
-            phi=rec.phi if rec is not None else None,
+            phi=rec.phi if rec is not None else math.nan,
             track_score=fo.score,
             track_err_px=track_err,
             feature_status=FEATURE_STATUS_CODES[status],
         )
+        sent = u_sent if u_sent is not None else self._zero_u
+        # the snapshot shares this cycle's arrays (none of them is written again)
         snap = Snapshot(
             k=k,
-            t_s=self.t_s,
-            features=self.features,
-            active_joints=tuple(cfg.active_joints),
+            t_s=t_s,
             theta_deg=theta,
             tau_Nm=tau,
             qpos=d.qpos.copy(),
             x_px=x,
             xd_px=xd,
-            e_px=x - xd,
-            tracked_xy_px=fo.points_px[0].copy(),
-            truth_xy_px=fo.truth_px[0].copy(),
-            tracked_points_px=fo.points_px.copy(),
-            truth_points_px=fo.truth_px.copy(),
-            points=tuple(cfg.feature_points),
-            jhat=jhat if jhat is not None else np.full((len(x), n), np.nan),
+            e_px=e,
+            tracked_xy_px=fo.points_px[0],
+            truth_xy_px=fo.truth_px[0],
+            tracked_points_px=fo.points_px,
+            truth_points_px=fo.truth_px,
+            jhat=jhat if jhat is not None else self._nan_jhat,
             jtrue=jtrue,
-            phi=rec.phi if rec is not None else np.full((n, n), np.nan),
-            u_deg=u_sent if u_sent is not None else np.zeros(n),
+            phi=rec.phi if rec is not None else self._nan_phi,
+            u_deg=sent,
             track_score=fo.score,
             image=fo.image if want_image else None,
-            joint_ranges_deg=dict(cfg.joint_ranges_deg),
-            alpha=cfg.alpha,
-            gain=cfg.gain,
-            method=cfg.method,
-            oracle=self.oracle,
+            **self._snap_fixed,
         )
         # hold still (zero velocity) while the features are missing
-        sent = u_sent if u_sent is not None else np.zeros(n)
-        plant.command_velocity(sent / cfg.control_period_s)
-        plant.advance(cfg.control_period_s)
-        return row, snap, lost
+        plant._command(sent / period)
+        mujoco.mj_step(m, d, nstep=self._steps)
+        return snap, lost
 
     def _jhat(self) -> np.ndarray | None:
         """The current Ĵ (m, n) [px/deg] when not stepping (None while exploring, or for an
@@ -414,10 +476,10 @@ class Cycle:
         When a limit clips the controller's u, the controller is told, so the next Ĵ
         update and Φ2's direction use the motion actually commanded.
         """
-        T = self.config.control_period_s
-        cap = self.plant.velocity_limit_deg_s()[self.active_idx] * T
-        sent = np.clip(rec.u_deg, -cap, cap)
-        if not np.array_equal(sent, rec.u_deg):
+        cap = self._cap_deg
+        u = rec.u_deg
+        sent = np.clip(u, -cap, cap)
+        if not (sent == u).all():
             assert self.controller is not None
             self.controller.replace_last_command(sent)
         return sent

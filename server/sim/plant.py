@@ -117,6 +117,7 @@ class Plant:
 
         self.active_joints = self._validate_joints(active_joints)
         self._active_idx = np.array([j - 1 for j in self.active_joints], dtype=int)
+        self._active_limit_rad_s = self._qdot_max_rad_s[self._active_idx]
 
         body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, TARGET_BODY)
         self._target_mocap = int(self.model.body_mocapid[body_id]) if body_id >= 0 else -1
@@ -240,7 +241,7 @@ class Plant:
         Returns:
             Shape (7,) [N·m].
         """
-        return self.data.actuator_force[self._actuator_ids].copy()
+        return self.data.actuator_force[self._actuator_ids]  # a copy (fancy indexing)
 
     def joint_range_deg(self) -> np.ndarray:
         """Mechanical joint ranges.
@@ -283,9 +284,14 @@ class Plant:
             raise PlantError(f"qdot_deg_s: expected shape {expected}, got {qdot.shape}")
         if not np.all(np.isfinite(qdot)):
             raise PlantError(f"qdot_deg_s: values must be finite, got {qdot.tolist()}")
-        limit = self._qdot_max_rad_s[self._active_idx]
+        self._command(qdot)
+
+    def _command(self, qdot_deg_s: np.ndarray) -> None:
+        """:meth:`command_velocity` of a checked command (float64, finite, one per active
+        joint): the per-cycle form."""
+        limit = self._active_limit_rad_s
         ctrl = np.zeros(len(JOINT_NAMES))
-        ctrl[self._active_idx] = np.clip(np.radians(qdot), -limit, limit)
+        ctrl[self._active_idx] = np.clip(np.radians(qdot_deg_s), -limit, limit)
         self.data.ctrl[self._actuator_ids] = ctrl
 
     def advance(self, duration_s: float) -> None:
@@ -299,8 +305,11 @@ class Plant:
         """
         if not (math.isfinite(duration_s) and duration_s >= 0.0):
             raise PlantError(f"duration_s: must be finite and >= 0, got {duration_s}")
-        steps = max(1, round(duration_s / self.model.opt.timestep))
-        mujoco.mj_step(self.model, self.data, nstep=steps)
+        mujoco.mj_step(self.model, self.data, nstep=self.steps(duration_s))
+
+    def steps(self, duration_s: float) -> int:
+        """Physics steps that :meth:`advance` takes for ``duration_s`` [s] (at least one)."""
+        return max(1, round(duration_s / self.model.opt.timestep))
 
     def set_target_position(self, xyz_m: ArrayLike) -> None:
         """Move the target board (a mocap body).

@@ -137,7 +137,7 @@ class ServoRun:
         """Run to the end (or a stop, or a failure) and return the result."""
         cfg = self.config
         events: list[Event] = []
-        rows: list[np.ndarray] = []
+        no_rows = np.zeros((0, len(self.columns)))
         flushed = 0
         status = RunStatus.FINISHED
         reason: str | None = None
@@ -149,14 +149,16 @@ class ServoRun:
             explore = cfg.J0_init.kind == "explore"
             controller = None if explore else make_controller(cfg)  # explore: made later
         except (ValueError, RuntimeError) as exc:
-            return self._result(RunStatus.FAILED, f"setup failed: {exc}", [], events, wall0)
+            return self._result(RunStatus.FAILED, f"setup failed: {exc}", no_rows, events, wall0)
         try:
             source.reset(plant.model, plant.data)
+            cycle = Cycle(config=cfg, plant=plant, controller=controller, source=source)
         except (ValueError, RuntimeError) as exc:
             source.close()
-            return self._result(RunStatus.FAILED, f"setup failed: {exc}", [], events, wall0)
-        cycle = Cycle(config=cfg, plant=plant, controller=controller, source=source)
+            return self._result(RunStatus.FAILED, f"setup failed: {exc}", no_rows, events, wall0)
         self._cycle = cycle
+        # one row per cycle, written in place (pages are touched only as the run fills them)
+        rows = np.empty((cfg.n_cycles, len(self.columns)))
         wall0 = time.perf_counter()  # the run's wall time excludes set-up (renderer, model)
         self.started.set()
         last_flush = time.perf_counter()
@@ -178,21 +180,20 @@ class ServoRun:
                 if last_start is not None:
                     self._period_s.append(start - last_start)
                 last_start = start
-                row, snap, lost = cycle.step(k, want_image=self._want_image(k))
-                rows.append(row)
+                snap, lost = cycle.step(k, rows[k], want_image=self._want_image(k))
                 self._snapshot = snap
                 if self._on_snapshot is not None:
                     self._on_snapshot(snap)
+                k += 1  # the row of cycle k - 1 is written
                 if lost is not None:
                     status, reason = RunStatus.FAILED, lost
                     break
-                k += 1
                 if self._progress is not None:
                     self._progress(k, cfg.n_cycles)
                 now = time.perf_counter()
                 if self._on_samples is not None and now - last_flush >= self._flush_every_s:
-                    self._on_samples(flushed, np.array(rows[flushed:]))
-                    flushed = len(rows)
+                    self._on_samples(flushed, rows[flushed:k].copy())
+                    flushed = k
                     last_flush = now
                 self._busy_s.append(time.perf_counter() - start)
                 if cfg.pace == "realtime":
@@ -200,7 +201,7 @@ class ServoRun:
                     delay = deadline - time.perf_counter()
                     if delay > 0:
                         time.sleep(delay)
-        except (CoreError, ValueError) as exc:
+        except (CoreError, ValueError) as exc:  # cycle k failed: its row is not kept
             t_fail = k * cfg.control_period_s
             status, reason = RunStatus.FAILED, f"numerical failure at t={t_fail:.3f} s: {exc}"
         except Exception as exc:  # a bug or a MuJoCo error: end cleanly, keep the data
@@ -210,9 +211,11 @@ class ServoRun:
             )
         finally:
             source.close()
-        if self._on_samples is not None and len(rows) > flushed:
-            self._on_samples(flushed, np.array(rows[flushed:]))
-        return self._result(status, reason, rows, events, wall0)
+        if self._on_samples is not None and k > flushed:
+            self._on_samples(flushed, rows[flushed:k].copy())
+        return self._result(
+            status, reason, rows[:k] if k == len(rows) else rows[:k].copy(), events, wall0
+        )
 
     def _plant_and_source(self, cfg: RunConfig) -> tuple[Plant, FeatureSource]:
         """A fresh plant and feature source; on the kept model and renderer if warm."""
@@ -233,13 +236,12 @@ class ServoRun:
         self,
         status: RunStatus,
         reason: str | None,
-        rows: list[np.ndarray],
+        data: np.ndarray,
         events: list[Event],
         wall0: float,
     ) -> RunResult:
         self.wall_time_s = time.perf_counter() - wall0
-        data = np.array(rows) if rows else np.zeros((0, len(self.columns)))
-        sim_s = len(rows) * self.config.control_period_s
+        sim_s = len(data) * self.config.control_period_s
         timing = wall_timing(self._period_s.values(), self._busy_s.values())
         cycle = getattr(self, "_cycle", None)
         faults: dict[str, object] = {}
@@ -255,7 +257,7 @@ class ServoRun:
                 **faults,
                 "wall_time_s": self.wall_time_s,
                 "realtime_factor": sim_s / self.wall_time_s if self.wall_time_s > 0 else None,
-                "cycles_per_wall_s": len(rows) / self.wall_time_s if self.wall_time_s > 0 else None,
+                "cycles_per_wall_s": len(data) / self.wall_time_s if self.wall_time_s > 0 else None,
                 **timing,
             }
         )

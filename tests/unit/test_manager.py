@@ -233,10 +233,10 @@ def test_a_crash_inside_a_cycle_fails_the_run_and_keeps_its_data(
     manager = inline_manager
     original = cycle_module.Cycle.step
 
-    def step(self: Any, k: int, *, want_image: bool) -> Any:
+    def step(self: Any, k: int, row: Any, *, want_image: bool) -> Any:
         if k == 7:
             raise RuntimeError("boom")
-        return original(self, k, want_image=want_image)
+        return original(self, k, row, want_image=want_image)
 
     monkeypatch.setattr(cycle_module.Cycle, "step", step)
     run_id = manager.submit(quick(1.0))

@@ -120,9 +120,9 @@ def test_realtime_pace_keeps_the_wall_clock(monkeypatch: pytest.MonkeyPatch, cos
     monkeypatch.setattr(run_module, "time", clock)
     original = cycle_module.Cycle.step
 
-    def costly_step(self: cycle_module.Cycle, k: int, *, want_image: bool):
+    def costly_step(self: cycle_module.Cycle, k: int, row, *, want_image: bool):
         clock.now += clock.cost_s
-        return original(self, k, want_image=want_image)
+        return original(self, k, row, want_image=want_image)
 
     monkeypatch.setattr(cycle_module.Cycle, "step", costly_step)
     cfg = quick("case2", pace="realtime", duration_s=5.0)
@@ -218,10 +218,10 @@ def test_a_lost_target_ends_the_run_with_that_reason() -> None:
 
     original = cycle_module.Cycle.step
 
-    def step_then_hide(self: cycle_module.Cycle, k: int, *, want_image: bool):
+    def step_then_hide(self: cycle_module.Cycle, k: int, row, *, want_image: bool):
         if k == 10:
             self.plant.set_target_position([0.0, 5.0, 0.2])  # out of view
-        return original(self, k, want_image=want_image)
+        return original(self, k, row, want_image=want_image)
 
     cycle_module.Cycle.step = step_then_hide  # type: ignore[method-assign]
     try:
