@@ -1056,7 +1056,7 @@ async function refreshDetail() {
   const ended = state.wasActive && !active;  // reload once more with the final samples
   const elapsed = now - state.lastFigureAt >= FIGURE_ACTIVE_MS;
   const wide = (cfg.features || []).length * (cfg.active_joints || []).length > 4;
-  $("d-figures").classList.toggle("wide", wide);
+  $("d-figures").classList.toggle("wide", wide); // a big m × n: one figure a row
   if (state.figureId !== run.id || ended || (active && elapsed)) loadFigures(run);
   state.wasActive = active;
   // the hand image exists while a 'vision' run runs ('projection' renders none)
@@ -1089,6 +1089,10 @@ function openCompare(ids) {
   const bad = ids.filter((id) => !RUN_ID_RE.test(id));
   for (const kind of KINDS) $(`c-fig-${kind}`).removeAttribute("src");
   $("c-figures").classList.toggle("hidden", bad.length > 0 || ids.length < 2);
+  $("c-figures").classList.toggle("wide", ids.some((id) => {  // a big m × n: one figure a row
+    const cfg = (state.runs.get(id) || {}).config || {};
+    return (cfg.features || []).length * (cfg.active_joints || []).length > 4;
+  }));
   if (bad.length || ids.length < 2) {
     $("c-runs").textContent = bad.length ? `no such run: ${bad.join(", ")} (a run id has 32 hex digits)` : "tick two or more runs to compare";
     $("c-runs").className = "msg bad";

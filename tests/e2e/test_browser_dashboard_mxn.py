@@ -223,3 +223,20 @@ def test_downloads_and_a_study_figure_carry_the_token(
     with page.expect_download() as info:
         page.click("#sd-csv")
     assert Path(info.value.path()).read_text().startswith("index")
+
+
+def test_a_comparison_of_seven_joint_runs_loads_every_figure(
+    page: Any, base_url: str, pose_run: str
+) -> None:
+    body = {"preset": "arm7_point", "overrides": {"feature_source": "projection", "pace": "fast"}}
+    r = httpx.post(f"{base_url}/api/runs", json=body, headers=AUTH, timeout=60)
+    assert r.status_code == 201, r.text
+    point = r.json()["id"]
+    _row(page, point).locator(".badge.finished").wait_for()
+    for run_id in (pose_run, point):
+        _row(page, run_id).locator("input.select").check()
+    page.click("#compare-button")
+    _wait_images(page, [f"#c-fig-{kind}" for kind in KINDS])
+    assert page.locator("#c-figures.wide").count() == 1
+    width = page.eval_on_selector("#c-fig-jacobian", "i => i.naturalWidth")
+    assert width == figure_size_px("jacobian", 6, 7, n_runs=2)[0]  # the larger run's m × n
