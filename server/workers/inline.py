@@ -14,7 +14,7 @@ from server.sim.config import RunConfig
 from server.sim.run import ServoRun
 from server.sim.types import Command, Snapshot
 from server.workers.execute import NO_HOOKS, RunHooks, build_run
-from server.workers.pool import RunHandle
+from server.workers.pool import PoolBase, RunHandle
 
 __all__ = ["InlinePool"]
 
@@ -37,7 +37,7 @@ class _InlineHandle(RunHandle):
             self._image = snap
 
 
-class InlinePool:
+class InlinePool(PoolBase):
     """Runs every submitted run at once, each in its own thread (no queue, no processes)."""
 
     def __init__(self) -> None:
@@ -90,12 +90,6 @@ class InlinePool:
                 handle._finish(result)
 
         threading.Thread(target=body, name=f"inline-{handle.run_id[:8]}", daemon=True).start()
-
-    def submit(self, run_id: str, config: RunConfig, **options: Any) -> RunHandle:
-        """:meth:`prepare` and :meth:`start` in one."""
-        handle = self.prepare(run_id, config, **options)
-        self.start(handle)
-        return handle
 
     def ensure(self, size: int) -> None:
         """Nothing to keep warm."""

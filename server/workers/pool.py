@@ -29,7 +29,7 @@ import time
 from collections import deque
 from collections.abc import Mapping
 from multiprocessing.context import BaseContext
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import numpy as np
 
@@ -44,7 +44,9 @@ from server.workers.slot import SlotPair
 __all__ = [
     "DEFAULT_SLOT_CAPACITY",
     "START_METHOD_ENV",
+    "PoolBase",
     "RunHandle",
+    "RunOptions",
     "WorkerPool",
     "default_start_method",
     "exit_reason",
@@ -356,7 +358,39 @@ class _Proc:
             self.pool._on_message(self, message)
 
 
-class WorkerPool:
+class RunOptions(TypedDict, total=False):
+    """The options of a run handed to a pool (see :meth:`WorkerPool.prepare`)."""
+
+    hooks: RunHooks
+    image_every: int
+    flush_every_s: float
+    return_rows: bool
+
+
+class PoolBase:
+    """What both pools (:class:`WorkerPool`, ``InlinePool``) share: :meth:`submit`."""
+
+    def prepare(self, run_id: str, config: RunConfig, **options: Unpack[RunOptions]) -> RunHandle:
+        """A handle for a run that :meth:`start` will start."""
+        raise NotImplementedError
+
+    def start(self, handle: RunHandle) -> None:
+        """Start a prepared run (or queue it until it can start)."""
+        raise NotImplementedError
+
+    def submit(self, run_id: str, config: RunConfig, **options: Unpack[RunOptions]) -> RunHandle:
+        """:meth:`prepare` with the same options, then :meth:`start`: the run starts now
+        if it can, else when it can (FIFO).
+
+        Raises:
+            RuntimeError: the pool is closed.
+        """
+        handle = self.prepare(run_id, config, **options)
+        self.start(handle)
+        return handle
+
+
+class WorkerPool(PoolBase):
     """A pool of warm worker processes; each submitted run executes in one of them.
 
     Args:
@@ -407,40 +441,6 @@ class WorkerPool:
                 self._spawn_locked()
 
     # --- public ----------------------------------------------------------------------------
-    def submit(
-        self,
-        run_id: str,
-        config: RunConfig,
-        *,
-        hooks: RunHooks = NO_HOOKS,
-        image_every: int = 0,
-        flush_every_s: float = 0.5,
-        return_rows: bool = True,
-    ) -> RunHandle:
-        """Run ``config`` in a worker (now if one is idle, else when one is).
-
-        Args:
-            run_id: the caller's name of the run (logs, :attr:`RunHandle.run_id`).
-            config: the run configuration.
-            hooks: callbacks, called in this process (see :class:`RunHooks`).
-            image_every: attach the hand image to every N-th snapshot (0: never).
-            flush_every_s: wall-clock interval of sample batches [s].
-            return_rows: the result carries every row (else only the batches do).
-
-        Raises:
-            RuntimeError: the pool is closed.
-        """
-        handle = self.prepare(
-            run_id,
-            config,
-            hooks=hooks,
-            image_every=image_every,
-            flush_every_s=flush_every_s,
-            return_rows=return_rows,
-        )
-        self.start(handle)
-        return handle
-
     def prepare(
         self,
         run_id: str,
@@ -451,10 +451,18 @@ class WorkerPool:
         flush_every_s: float = 0.5,
         return_rows: bool = True,
     ) -> RunHandle:
-        """A handle for a run that :meth:`start` will start (arguments as :meth:`submit`).
+        """A handle for a run that :meth:`start` will start.
 
         Commands sent to it before (``stop``, ``set``...) are kept and sent with the run.
         Touches no lock of the pool and does no I/O.
+
+        Args:
+            run_id: the caller's name of the run (logs, :attr:`RunHandle.run_id`).
+            config: the run configuration.
+            hooks: callbacks, called in this process (see :class:`RunHooks`).
+            image_every: attach the hand image to every N-th snapshot (0: never).
+            flush_every_s: wall-clock interval of sample batches [s].
+            return_rows: the result carries every row (else only the batches do).
         """
         job = next(self._jobs)
         handle = RunHandle(job, run_id, config, hooks)

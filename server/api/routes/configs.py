@@ -7,8 +7,9 @@ from typing import Any
 from fastapi import APIRouter
 
 from server.api.deps import StoreDep
+from server.api.responses import E400, E422
 from server.api.routes.presets import resolve_config
-from server.api.schemas import ConfigChecked, ErrorOut, FieldErrors, RunCreate
+from server.api.schemas import ConfigChecked, RunCreate
 
 router = APIRouter(prefix="/configs", tags=["runs"])
 
@@ -16,10 +17,7 @@ router = APIRouter(prefix="/configs", tags=["runs"])
 @router.post(
     "/validate",
     response_model=ConfigChecked,
-    responses={
-        400: {"model": ErrorOut, "description": "The body cannot be read (not UTF-8 / JSON)"},
-        422: {"model": FieldErrors, "description": "Invalid input; 'loc' names the field"},
-    },
+    responses={400: E400, 422: E422},
     summary="Check a run configuration",
 )
 def validate_config(body: RunCreate, store: StoreDep) -> Any:

@@ -15,10 +15,9 @@ from pydantic import ValidationError
 
 from server.api.deps import Mutating, StoreDep
 from server.api.errors import unprocessable
+from server.api.responses import E400, E401, E422, error
 from server.api.schemas import (
     PRESET_NAME_PATTERN,
-    ErrorOut,
-    FieldErrors,
     PresetCreate,
     PresetOut,
     RunCreate,
@@ -28,8 +27,7 @@ from server.store import PresetExists, PresetRecord, RunStore
 
 router = APIRouter(prefix="/presets", tags=["presets"])
 
-_E404 = {"model": ErrorOut, "description": "No preset of that name"}
-_E401 = {"model": ErrorOut, "description": "Missing or wrong API token (if the server has one)"}
+_E404 = error("No preset of that name")
 PresetName = Annotated[
     str, Path(max_length=64, description="A built-in preset (case1 | case2 | case3) or a saved one")
 ]
@@ -120,10 +118,10 @@ def get_preset(name: PresetName, store: StoreDep) -> PresetOut:
     response_model=PresetOut,
     dependencies=Mutating,
     responses={
-        400: {"model": ErrorOut, "description": "The body cannot be read (not UTF-8 / JSON)"},
-        401: _E401,
-        409: {"model": ErrorOut, "description": "A preset of that name exists"},
-        422: {"model": FieldErrors, "description": "Invalid input; 'loc' names the field"},
+        400: E400,
+        401: E401,
+        409: error("A preset of that name exists"),
+        422: E422,
     },
     summary="Save a preset",
 )
@@ -145,9 +143,9 @@ def save_preset(body: PresetCreate, store: StoreDep, response: Response) -> Pres
     status_code=status.HTTP_204_NO_CONTENT,
     dependencies=Mutating,
     responses={
-        401: _E401,
+        401: E401,
         404: _E404,
-        409: {"model": ErrorOut, "description": "A built-in preset (cannot be deleted)"},
+        409: error("A built-in preset (cannot be deleted)"),
     },
     summary="Delete a saved preset",
 )

@@ -17,12 +17,11 @@ from starlette.background import BackgroundTask
 
 from server.api.deps import ManagerDep, Mutating, RunId, StoreDep
 from server.api.errors import unprocessable
+from server.api.responses import BODY, E401, E422, E503, error
 from server.api.routes.figures import FiguresDep
 from server.api.routes.presets import resolve_config
 from server.api.schemas import (
-    ErrorOut,
     EventOut,
-    FieldErrors,
     LiveParams,
     LiveState,
     ParamsAccepted,
@@ -55,15 +54,8 @@ log = logging.getLogger(__name__)
 router = APIRouter(prefix="/runs", tags=["runs"])
 
 _MAX_OFFSET = 1_000_000_000
-_E404 = {"model": ErrorOut, "description": "Unknown run id"}
-_E409 = {"model": ErrorOut, "description": "The run is in the wrong state"}
-_E422 = {"model": FieldErrors, "description": "Invalid input; 'loc' names the field"}
-_E401 = {"model": ErrorOut, "description": "Missing or wrong API token (if the server has one)"}
-_BODY: dict[int | str, dict[str, Any]] = {
-    400: {"model": ErrorOut, "description": "The body cannot be read (not UTF-8 / JSON)"},
-    401: _E401,
-    413: {"model": ErrorOut, "description": "The body is larger than max_request_bytes"},
-}
+_E404 = error("Unknown run id")
+_E409 = error("The run is in the wrong state")
 
 
 MAX_BUILT_EXPORTS = 2
@@ -248,10 +240,10 @@ _RUN_DETAIL = TypeAdapter(RunDetail)
     response_model=RunCreated,
     dependencies=Mutating,
     responses={
-        **_BODY,
-        422: _E422,
-        429: {"model": ErrorOut, "description": "The queue is full"},
-        503: {"model": ErrorOut, "description": "The server is shutting down"},
+        **BODY,
+        422: E422,
+        429: error("The queue is full"),
+        503: E503,
     },
     summary="Start a run",
 )
@@ -270,7 +262,7 @@ def create_run(body: RunCreate, manager: ManagerDep, store: StoreDep, response: 
     return RunCreated(id=run_id, status=_record(store, run_id).status)
 
 
-@router.get("", response_model=RunList, responses={422: _E422}, summary="List runs")
+@router.get("", response_model=RunList, responses={422: E422}, summary="List runs")
 def list_runs(
     store: StoreDep,
     manager: ManagerDep,
@@ -314,7 +306,7 @@ def get_run(run_id: RunId, store: StoreDep, manager: ManagerDep) -> Any:
     "/{run_id}/params",
     response_model=ParamsAccepted,
     dependencies=Mutating,
-    responses={**_BODY, 404: _E404, 409: _E409, 422: _E422},
+    responses={**BODY, 404: _E404, 409: _E409, 422: E422},
     summary="Change a running run",
 )
 def patch_params(run_id: RunId, body: LiveParams, manager: ManagerDep) -> Any:
@@ -335,18 +327,20 @@ def patch_params(run_id: RunId, body: LiveParams, manager: ManagerDep) -> Any:
     return ParamsAccepted(id=run_id, changes=changes, config=config)
 
 
+_STATE_CHANGE: dict[str, Any] = {
+    "status_code": status.HTTP_202_ACCEPTED,
+    "response_model": RunState,
+    "dependencies": Mutating,
+    "responses": {401: E401, 404: _E404, 409: _E409},
+}
+"""What stop, pause and resume have in common (they answer the stored status at once)."""
+
+
 def _state(store: StoreDep, run_id: str, detail: str) -> RunState:
     return RunState(id=run_id, status=_record(store, run_id).status, detail=detail)
 
 
-@router.post(
-    "/{run_id}/stop",
-    status_code=status.HTTP_202_ACCEPTED,
-    response_model=RunState,
-    dependencies=Mutating,
-    responses={401: _E401, 404: _E404, 409: _E409},
-    summary="Stop a run",
-)
+@router.post("/{run_id}/stop", **_STATE_CHANGE, summary="Stop a run")
 def stop_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     """A queued run ends ``stopped`` at once; a running one at its next control cycle."""
     manager.stop(run_id)
@@ -356,14 +350,7 @@ def stop_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     return state
 
 
-@router.post(
-    "/{run_id}/pause",
-    status_code=status.HTTP_202_ACCEPTED,
-    response_model=RunState,
-    dependencies=Mutating,
-    responses={401: _E401, 404: _E404, 409: _E409},
-    summary="Pause a running run",
-)
+@router.post("/{run_id}/pause", **_STATE_CHANGE, summary="Pause a running run")
 def pause_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     """The run holds still from its next cycle on (simulated time stops too).
 
@@ -374,14 +361,7 @@ def pause_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     return _state(store, run_id, "pauses at the next control cycle")
 
 
-@router.post(
-    "/{run_id}/resume",
-    status_code=status.HTTP_202_ACCEPTED,
-    response_model=RunState,
-    dependencies=Mutating,
-    responses={401: _E401, 404: _E404, 409: _E409},
-    summary="Resume a paused run",
-)
+@router.post("/{run_id}/resume", **_STATE_CHANGE, summary="Resume a paused run")
 def resume_run(run_id: RunId, manager: ManagerDep, store: StoreDep) -> Any:
     """The run goes on from its next cycle; 409 ``run_not_paused`` when it is not paused."""
     manager.resume(run_id)
@@ -401,7 +381,7 @@ def _rows_json(rows: np.ndarray) -> list[list[float | None]]:
 @router.get(
     "/{run_id}/samples",
     response_model=SamplesPage,
-    responses={404: _E404, 422: _E422},
+    responses={404: _E404, 422: E422},
     summary="A page of samples",
 )
 def get_samples(
@@ -455,7 +435,7 @@ _EXPORT_TYPES = {
         },
         404: _E404,
         409: _E409,
-        422: _E422,
+        422: E422,
     },
     summary="Download a run",
 )
@@ -515,7 +495,7 @@ def export_run(
     "/{run_id}",
     status_code=status.HTTP_204_NO_CONTENT,
     dependencies=Mutating,
-    responses={401: _E401, 404: _E404, 409: _E409},
+    responses={401: E401, 404: _E404, 409: _E409},
     summary="Delete a run",
 )
 def delete_run(run_id: RunId, manager: ManagerDep, figures: FiguresDep) -> Response:
@@ -532,7 +512,7 @@ def delete_run(run_id: RunId, manager: ManagerDep, figures: FiguresDep) -> Respo
     responses={
         200: {"description": "PNG of the hand image", "content": {"image/png": {}}},
         404: _E404,
-        409: {"model": ErrorOut, "description": "The run is not live or renders no image"},
+        409: error("The run is not live or renders no image"),
     },
     summary="The live hand image",
 )

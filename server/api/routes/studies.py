@@ -9,8 +9,8 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Body, Depends, HTTPException, Path, Query, Request, Response, status
 
 from server.api.deps import Mutating
+from server.api.responses import BODY, E401, E422, E503, error
 from server.api.routes.figures import FiguresDep
-from server.api.schemas import ErrorOut, FieldErrors
 from server.api.study_schemas import (
     STUDY_ID_PATTERN,
     ResumeBody,
@@ -32,19 +32,12 @@ from server.studies.table import StudyTable, latest_by_index, metric_names
 
 router = APIRouter(prefix="/studies", tags=["studies"])
 
-_E404 = {"model": ErrorOut, "description": "Unknown study id"}
-_E409 = {"model": ErrorOut, "description": "The study is in the wrong state"}
-_E422 = {"model": FieldErrors, "description": "Invalid input; 'loc' names the field"}
-_E401 = {"model": ErrorOut, "description": "Missing or wrong API token (if the server has one)"}
-_BODY: dict[int | str, dict[str, Any]] = {
-    400: {"model": ErrorOut, "description": "The body cannot be read (not UTF-8 / JSON)"},
-    401: _E401,
-    413: {"model": ErrorOut, "description": "The body is larger than max_request_bytes"},
-}
+_E404 = error("Unknown study id")
+_E409 = error("The study is in the wrong state")
 _PNG: dict[int | str, dict[str, Any]] = {
     200: {"content": {"image/png": {}}, "description": "The figure as a PNG image"},
     404: _E404,
-    422: _E422,
+    422: E422,
     429: {"description": "Too many figures are being rendered: retry (Retry-After)"},
 }
 
@@ -96,9 +89,9 @@ def _info(service: StudyService, record: StudyRecord) -> dict[str, Any]:
     response_model=StudyCreated,
     dependencies=Mutating,
     responses={
-        **_BODY,
-        422: _E422,
-        503: {"model": ErrorOut, "description": "The server is shutting down"},
+        **BODY,
+        422: E422,
+        503: E503,
     },
     summary="Start a study",
 )
@@ -114,7 +107,7 @@ def create_study(body: StudyCreate, studies: StudiesDep, response: Response) -> 
     return StudyCreated(id=study_id, n_runs=n_runs, status=studies.get(study_id).status)
 
 
-@router.get("", response_model=StudyList, responses={422: _E422}, summary="List studies")
+@router.get("", response_model=StudyList, responses={422: E422}, summary="List studies")
 def list_studies(
     studies: StudiesDep,
     limit: Annotated[int, Query(ge=1, le=1000, description="Page size [-]")] = 100,
@@ -130,7 +123,7 @@ def list_studies(
 @router.get(
     "/{study_id}",
     response_model=StudyDetail,
-    responses={404: _E404, 422: _E422},
+    responses={404: _E404, 422: E422},
     summary="One study: status, progress, its runs",
 )
 def get_study(
@@ -179,7 +172,7 @@ def get_study(
     status_code=status.HTTP_202_ACCEPTED,
     response_model=StudyInfo,
     dependencies=Mutating,
-    responses={401: _E401, 404: _E404, 409: _E409},
+    responses={401: E401, 404: _E404, 409: _E409},
     summary="Cancel a study",
 )
 def cancel_study(study_id: StudyId, studies: StudiesDep) -> Any:
@@ -194,7 +187,7 @@ def cancel_study(study_id: StudyId, studies: StudiesDep) -> Any:
     status_code=status.HTTP_202_ACCEPTED,
     response_model=ResumeOut,
     dependencies=Mutating,
-    responses={**_BODY, 404: _E404, 409: _E409, 422: _E422},
+    responses={**BODY, 404: _E404, 409: _E409, 422: E422},
     summary="Resume a study",
 )
 def resume_study(
@@ -217,7 +210,7 @@ def resume_study(
     "/{study_id}",
     status_code=status.HTTP_204_NO_CONTENT,
     dependencies=Mutating,
-    responses={401: _E401, 404: _E404, 409: _E409},
+    responses={401: E401, 404: _E404, 409: _E409},
     summary="Delete a study with its runs",
 )
 def delete_study(study_id: StudyId, studies: StudiesDep, figures: FiguresDep) -> Response:
@@ -239,7 +232,7 @@ def delete_study(study_id: StudyId, studies: StudiesDep, figures: FiguresDep) ->
             "content": {"text/csv": {}, "application/json": {}},
         },
         404: _E404,
-        422: _E422,
+        422: E422,
     },
     summary="The study's table",
 )
