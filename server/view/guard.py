@@ -18,6 +18,11 @@ through two hooks, both checked against the installed viser before the view star
   With a token set, a browser changes the shared controls only after it unlocked them with
   the token (`ViewAccess`); until then they are read-only for it and a refused change is
   put back in that browser.
+* outgoing messages: every browser reads the shared (server-scoped) GUI from one broadcast
+  buffer through ``AsyncMessageBuffer.window_generator``; `install_stream_filter` lets each
+  window be rewritten for one browser before it is sent (`server.view.lock` shows a locked
+  browser its shared controls disabled). Nothing in the buffer is changed: a rewritten
+  message is a copy.
 
 Controls still act only through the run manager (``server.view.gui``), the path of the
 REST API, so every change is validated there as well. See docs/SECURITY.md.
@@ -53,6 +58,7 @@ __all__ = [
     "check_viser",
     "guarded_serve",
     "install_message_filter",
+    "install_stream_filter",
 ]
 
 log = logging.getLogger(__name__)
@@ -108,6 +114,8 @@ def check_server(server: viser.ViserServer) -> None:
         for obj, name in (
             (server, "_websock_server"),
             (ws, "_client_connect_cb"),
+            (ws, "_broadcast_buffer"),
+            (getattr(ws, "_broadcast_buffer", None), "window_generator"),
             (server.gui, "_gui_input_handle_from_uuid"),
         )
         if obj is None or not hasattr(obj, name)
@@ -424,3 +432,39 @@ def install_message_filter(server: viser.ViserServer, message_filter: MessageFil
 
     # first of the connect callbacks: before any message of the new client is read
     ws._client_connect_cb.insert(0, wrap_connection)
+
+
+StreamFilter = Callable[[int, Sequence[Any]], Sequence[Any]]
+"""``rewrite(client_id, window) -> window``: what one browser is sent of a broadcast window."""
+
+
+def install_stream_filter(server: viser.ViserServer, rewrite: StreamFilter) -> None:
+    """Pass every window of the shared broadcast buffer through ``rewrite`` per browser.
+
+    Each browser's sender takes its windows from ``window_generator(client_id)`` of the
+    broadcast buffer (its backlog on connecting, then every new window); the generator
+    is wrapped so that ``rewrite`` sees each window, in order, just before it is sent.
+    ``rewrite`` must not change the messages it is given (they are every browser's): it
+    returns copies of those it changes.
+    """
+    buffer = server._websock_server._broadcast_buffer
+    original = buffer.window_generator
+
+    def window_generator(client_id: int, *args: Any, **kwargs: Any) -> Any:
+        inner = original(client_id, *args, **kwargs)
+
+        async def rewritten() -> Any:
+            try:
+                async for window in inner:
+                    try:
+                        out = rewrite(int(client_id), window)
+                    except Exception:  # never lose a window over a rewrite
+                        log.exception("live view: rewriting a window failed")
+                        out = window
+                    yield out
+            finally:
+                await inner.aclose()
+
+        return rewritten()
+
+    buffer.window_generator = window_generator  # type: ignore[method-assign]

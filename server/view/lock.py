@@ -5,20 +5,29 @@ changes to the shared controls are refused (and put back in that browser) until 
 the token in its own "Control lock" box; the box is per browser (viser's client-scoped
 GUI), its text is checked with ``hmac.compare_digest`` (`server.view.guard.ViewAccess`),
 cleared at once and never shown to anyone, logged or stored.
+
+A locked browser also *sees* the shared controls disabled (greyed, not focusable): the
+shared GUI reaches each browser through one broadcast stream, which is rewritten for a
+locked browser only (`locked_window`: every shared input is created disabled there and no
+update enables it; `server.view.guard.install_stream_filter`). On unlocking, that browser
+is sent each control's real state (enabled where the panel enables it); on locking again,
+every control disabled. Other browsers' streams are untouched.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import viser
 
-from server.view.guard import ViewAccess
+from server.view.guard import ViewAccess, install_stream_filter
 
-__all__ = ["LOCKED_NOTE", "UNLOCKED_NOTE", "ControlLock"]
+__all__ = ["LOCKED_NOTE", "UNLOCKED_NOTE", "ControlLock", "locked_window"]
 
 log = logging.getLogger(__name__)
 
@@ -29,6 +38,32 @@ LOCKED_NOTE = (
 UNLOCKED_NOTE = "🔓 **Unlocked:** this browser may start, change and stop runs."
 NOTIFY_EVERY_S = 3.0
 """Fewest seconds between two "read-only" notifications to one browser [s]."""
+
+
+def locked_window(window: Sequence[Any]) -> Sequence[Any]:
+    """A window of the shared GUI as a locked browser is shown it: every input disabled.
+
+    A created input (its props have ``disabled``) comes disabled; an update that would
+    enable one disables it instead. Changed messages are copies; the window itself is
+    returned when nothing in it changes.
+    """
+    from viser import _messages
+
+    out: list[Any] | None = None
+    for k, message in enumerate(window):
+        changed = None
+        props = getattr(message, "props", None)
+        if isinstance(message, _messages.GuiUpdateMessage):
+            if message.updates.get("disabled") is False:
+                updates = {**message.updates, "disabled": True}
+                changed = dataclasses.replace(message, updates=updates)
+        elif isinstance(props, _messages.GuiBaseProps) and not props.disabled:
+            changed = dataclasses.replace(message, props=dataclasses.replace(props, disabled=True))
+        if changed is not None:
+            if out is None:
+                out = list(window)
+            out[k] = changed
+    return window if out is None else out
 
 
 class ControlLock:
@@ -53,7 +88,22 @@ class ControlLock:
         """Each browser's (token box, unlock button, lock button), while it is connected."""
         server.on_client_disconnect(self._gone)
         if access.token_set:
+            install_stream_filter(server, self._rewrite)
             server.on_client_connect(self._add_controls)
+
+    def _rewrite(self, client_id: int, window: Sequence[Any]) -> Sequence[Any]:
+        return locked_window(window) if self._access.locked(client_id) else window
+
+    def _show_shared(self, client: viser.ClientHandle, *, locked: bool) -> None:
+        """Send one browser every shared input's state: disabled (``locked``) or the real one."""
+        handles = list(self._server.gui._gui_input_handle_from_uuid.values())
+        connection = client._websock_connection
+        for handle in handles:
+            if handle._impl.removed:
+                continue
+            disabled = True if locked else bool(handle.disabled)
+            message = self._update_message(handle._impl.uuid, {"disabled": disabled})
+            connection.queue_message(message)
 
     def _add_controls(self, client: viser.ClientHandle) -> None:
         gui, cid = client.gui, client.client_id
@@ -76,6 +126,7 @@ class ControlLock:
             box.value = ""  # type: ignore[misc]  # never left in the box
             result = self._access.try_unlock(cid, text)
             if result == "unlocked":
+                self._show_shared(client, locked=False)
                 note.content = UNLOCKED_NOTE
                 unlock.visible = box.visible = False
                 relock.visible = True
@@ -88,6 +139,7 @@ class ControlLock:
 
         def on_relock(_: viser.GuiEvent[Any]) -> None:
             self._access.lock(cid)
+            self._show_shared(client, locked=True)
             note.content = LOCKED_NOTE
             unlock.visible = box.visible = True
             relock.visible = False

@@ -1,9 +1,12 @@
 """The live view's control lock in a real headless Chromium, with a token set.
 
-A browser that has not unlocked sees the live run but its change of K is not applied
-(no event is stored, its box shows the run's K again); a wrong token is refused without
-showing or logging what was typed or the token; after unlocking with the right token the
-same change is applied and stored as an event. Needs Debian's Chromium.
+A browser that has not unlocked sees the live run with every shared control disabled
+(greyed, not editable), even one the panel enables meanwhile (Resume once the run is
+paused), and a change of K sent past the page is not applied (no event is stored); a wrong
+token is refused without showing or logging what was typed or the token; after unlocking
+with the right token the controls are enabled as the panel has them (Start stays disabled
+while a run is live), the same change is applied and stored as an event; "Lock again"
+disables them again. Needs Debian's Chromium.
 """
 
 from __future__ import annotations
@@ -19,12 +22,33 @@ from server.sim.config import preset
 from server.view import LiveView, ViewSettings, create_live_view
 from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
 from tests.support.view_fakes import FakeManager
+from tests.support.viser_client import RawViserClient
 from tests.support.viser_page import field, number_box
 
 TOKEN = "lock-test-t0ken-9f2"
 WRONG = "not-the-token-55"
 
 pytestmark = BROWSER_MARKS
+
+SHARED = ("K gain [-]", "α3 torque Φ3 [-]", "Target schedule")
+"""Shared controls the test finds by label (text boxes and a dropdown)."""
+SLIDERS = ("K slider [-]", "Target A [px]")
+"""Shared sliders: their track is disabled (viser 1.1 leaves a slider's number box editable
+whatever its state; the message filter refuses what is typed there)."""
+
+SLIDER_DISABLED_JS = """(label) => {
+  const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
+  if (!l) return null;
+  const thumb = l.parentElement.parentElement.parentElement.querySelector('[role=slider]');
+  return thumb ? thumb.getAttribute('aria-disabled') === 'true' : null;
+}"""
+
+
+def slider_disabled(page: Any, label: str) -> bool:
+    """Whether the track of the slider labelled ``label`` is disabled in the page."""
+    state = page.evaluate(SLIDER_DISABLED_JS, label)
+    assert state is not None, f"no slider labelled {label!r}"
+    return bool(state)
 
 
 def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
@@ -74,13 +98,34 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
             text = page.evaluate("document.body.innerText")
             assert "Torque" in text or "Live plots" in text  # it sees the live run
 
-            # a locked browser's change of K: dropped, put back, no event
-            dropped = view.message_filter.dropped
-            number_box(page, "K gain [-]").focus()
-            page.keyboard.press("Control+A")
-            page.keyboard.type("0.12")  # each keystroke is sent, refused and put back
-            wait_for(lambda: view.message_filter.dropped > dropped, 15, "the refusal")
-            wait_for(lambda: field(page, "K gain [-]")["value"] == "0.05", 15, "K put back")
+            # every shared control is shown disabled in the locked browser
+            wait_for(lambda: field(page, "K gain [-]")["disabled"], 30, "K shown disabled")
+            for label in SHARED:
+                assert field(page, label)["disabled"], f"{label} is enabled while locked"
+            for label in SLIDERS:
+                assert slider_disabled(page, label), f"{label} is enabled while locked"
+            for name in ("Pause", "Stop", "Reset"):
+                assert page.get_by_role("button", name=name, exact=True).is_disabled(), name
+            # the panel enables Resume for everyone when the run pauses: not here
+            manager.pause(run_id)
+            wait_for(lambda: not view.panel.resume.disabled, 30, "Resume enabled by the panel")
+            # a mark sent after that change: once the page shows it, it has the change too
+            mark = view.server.gui.add_markdown("lock-test: after Resume was enabled")
+            page.get_by_text("lock-test: after Resume was enabled").wait_for(timeout=30_000)
+            assert page.get_by_role("button", name="Resume", exact=True).is_disabled()
+            mark.remove()
+            manager.resume(run_id)
+            wait_for(lambda: view.panel.resume.disabled, 30, "Resume disabled again")
+
+            # a change of K sent past the disabled box (a script on the page): dropped, no event
+            raw = RawViserClient(view.port)
+            try:
+                raw.hello()
+                dropped = view.message_filter.dropped
+                raw.update(view.panel.gain, value="0.12")
+                wait_for(lambda: view.message_filter.dropped > dropped, 30, "the refusal")
+            finally:
+                raw.close()
             time.sleep(1.0)  # a change would be applied at the next cycle (34 ms)
             assert gain_events(manager, run_id) == []
             assert manager.snapshot(run_id).gain == 0.05
@@ -99,11 +144,25 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
             page.get_by_role("button", name="Unlock controls").click()
             page.get_by_text("Unlocked").first.wait_for(timeout=15_000)
             assert TOKEN not in page.content()
+            wait_for(lambda: not field(page, "K gain [-]")["disabled"], 30, "K enabled")
+            for label in SHARED:
+                assert not field(page, label)["disabled"], f"{label} still disabled"
+            for label in SLIDERS:
+                assert not slider_disabled(page, label), f"{label} still disabled"
+            assert page.get_by_role("button", name="Stop", exact=True).is_enabled()
+            assert page.get_by_role("button", name="Start", exact=True).is_disabled()  # live run
             box = number_box(page, "K gain [-]")
             box.fill("0.12", force=True)
             box.press("Enter")
             wait_for(lambda: gain_events(manager, run_id), 15, "the change stored as an event")
             assert gain_events(manager, run_id)[0].payload == {"gain": 0.12}
+
+            # locked again: disabled again
+            page.get_by_role("button", name="Lock again").click()
+            page.get_by_text("Read-only in this browser").first.wait_for(timeout=15_000)
+            wait_for(lambda: field(page, "K gain [-]")["disabled"], 30, "K disabled again")
+            assert slider_disabled(page, "K slider [-]")
+            assert page.get_by_role("button", name="Stop", exact=True).is_disabled()
         finally:
             browser.close()
     logged = "\n".join(r.getMessage() for r in caplog.records)
