@@ -1,25 +1,33 @@
-"""The one annotator of the hand image: tracked point, desired point, error, caption, legend.
+"""The one annotator of the hand image: every tracked point, its desired point, the error
+between them, each point's name, a caption and a legend.
 
-Used by GET /api/runs/{id}/camera.png and by the live view's image panel (both show the
-same picture). Points are clipped before OpenCV draws them (a far-off point from a
-diverging run never overflows its int coordinates).
+Used by GET /api/runs/{id}/camera.png, by the live view's image panel and by its replays
+(all show the same picture). A run tracks one point (the template tracker: the marker
+centre) or several (the ArUco tracker: the centre and corners its features name); each is
+drawn with its own desired point and labelled with its name (`image_points`). Points are
+clipped before OpenCV draws them (a far-off point from a diverging run never overflows its
+int coordinates).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from server.sim.config import parse_feature
 from server.sim.types import Snapshot
 
 __all__ = [
+    "ImagePoint",
     "annotate",
     "camera_png",
     "caption",
     "desired_point_px",
     "feature_axes",
+    "image_points",
     "legend_items",
     "placeholder_image",
 ]
@@ -37,6 +45,10 @@ BAND_ALPHA = 0.75
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 FONT_SCALE = 0.45
 LEGEND_SCALE = 0.38
+LABEL_SCALE = 0.36
+"""Size of a point's name beside its marks."""
+CAPTION_VALUES = 2
+"""Most features whose error the caption lists one by one; more: their norm ‖e‖."""
 
 
 def feature_axes(features: Sequence[str]) -> list[int]:
@@ -56,6 +68,61 @@ def desired_point_px(
     for axis, value in zip(axes, xd_px, strict=True):
         point[axis] = value
     return point
+
+
+@dataclass(frozen=True)
+class ImagePoint:
+    """One point drawn on the hand image.
+
+    Attributes:
+        name: the marker point (``center``, ``c0`` … ``c3``; ``""`` when unknown).
+        tracked_px: its measured (u, v) [px] (NaN when lost).
+        desired_px: its desired (u, v) [px]: the tracked point with each of its features
+            set to x_d (a coordinate that is no feature stays the tracked one); None when
+            unknown.
+        axes: image axes of its features (0 = u, 1 = v).
+    """
+
+    name: str
+    tracked_px: np.ndarray
+    desired_px: np.ndarray | None
+    axes: tuple[int, ...]
+
+
+def image_points(snap: Snapshot) -> list[ImagePoint]:
+    """Every tracked point of a snapshot with its desired point, in the order of ``points``.
+
+    A snapshot that names its points (``points`` and ``tracked_points_px``) gives one entry
+    per point; an older one (or a hand-made one) only its first point, ``tracked_xy_px``.
+    """
+    features = tuple(snap.features)
+    xd = np.asarray(snap.xd_px, dtype=float).ravel()
+    parsed: list[tuple[str, int]] = []
+    for f in features:
+        try:
+            point, coordinate = parse_feature(f)
+        except ValueError:
+            point, coordinate = "", f
+        parsed.append((point, 0 if coordinate == "u" else 1))
+    tracked_all = snap.tracked_points_px
+    names = tuple(snap.points)
+    if tracked_all is None or not names or np.shape(tracked_all) != (len(names), 2):
+        first = parsed[0][0] if parsed else ""
+        names = (first,)
+        tracked_all = np.asarray(snap.tracked_xy_px, dtype=float).reshape(1, 2)
+    out: list[ImagePoint] = []
+    for name, xy in zip(names, np.asarray(tracked_all, dtype=float), strict=True):
+        tracked = np.array(xy, dtype=float)
+        mine = [
+            (axis, xd[k]) for k, (point, axis) in enumerate(parsed) if k < xd.size and point == name
+        ]
+        desired: np.ndarray | None = None
+        if mine and len(xd) == len(features):
+            desired = tracked.copy()
+            for axis, value in mine:
+                desired[axis] = value
+        out.append(ImagePoint(name, tracked, desired, tuple(a for a, _ in mine)))
+    return out
 
 
 def placeholder_image(
@@ -124,10 +191,15 @@ def _error_line(img: np.ndarray, a: tuple[int, int], b: tuple[int, int]) -> None
 
 
 def caption(snap: Snapshot) -> str:
-    """The image's caption, ASCII only: ``t = 3.2 s   e = -7.0 px`` (one value per feature)."""
+    """The image's caption, ASCII only: ``t = 3.2 s   e = -7.0 px`` (one value per feature;
+    with more than `CAPTION_VALUES` features their norm: ``|e| = 12.3 px (6 features)``)."""
+    values = np.asarray(snap.e_px, dtype=float).ravel()
+    if values.size > CAPTION_VALUES:
+        norm = f"{float(np.linalg.norm(values)):.1f}" if np.all(np.isfinite(values)) else "lost"
+        return f"t = {snap.t_s:.1f} s   |e| = {norm} px ({values.size} features)"
     e = [
         f"{round(float(v), 1) + 0.0:+.1f}" if np.isfinite(v) else "lost"  # no "-0.0"
-        for v in np.asarray(snap.e_px, dtype=float)
+        for v in values
     ]
     err = e[0] if len(e) == 1 else "(" + ", ".join(e) + ")"
     return f"t = {snap.t_s:.1f} s   e = {err} px"
@@ -165,34 +237,56 @@ def _legend(img: np.ndarray, axes: Sequence[int]) -> None:
             break
 
 
+def _label(img: np.ndarray, text: str, xy: tuple[int, int], rgb: tuple[int, int, int]) -> None:
+    """A point's name just above right of ``xy`` (kept inside the picture, off the bands)."""
+    h, w = img.shape[:2]
+    (tw, th), _ = cv2.getTextSize(text, FONT, LABEL_SCALE, 1)
+    x = min(max(xy[0] + 8, 1), max(1, w - tw - 1))
+    y = min(max(xy[1] - 8, BAND_PX + th + 1), h - BAND_PX - 2)
+    cv2.putText(img, text, (x, y), FONT, LABEL_SCALE, OUTLINE_RGB, 3, cv2.LINE_AA)
+    cv2.putText(img, text, (x, y), FONT, LABEL_SCALE, rgb, 1, cv2.LINE_AA)
+
+
 def annotate(image: np.ndarray, snap: Snapshot, axes: Sequence[int]) -> np.ndarray:
-    """Draw the tracked point, the desired point and the error on a copy of ``image``.
+    """Draw every tracked point, its desired point and the error on a copy of ``image``.
 
     Args:
         image: the hand image, (H, W, 3) uint8, row 0 on top.
-        snap: the snapshot whose points to draw (``tracked_xy_px``, ``xd_px``, ``e_px``).
+        snap: the snapshot whose points to draw (see `image_points`; ``xd_px``, ``e_px``).
         axes: image axis of each feature (see `feature_axes`).
 
     Returns:
-        The annotated (H, W, 3) uint8 image: green cross = tracked point, red
-        circle = desired point, yellow line (black-edged) = error; with one
-        feature a thin dashed red line marks the desired row (v) or column (u),
-        where any point is on target. A dark band on top carries the caption
-        (t [s], e [px]); one at the bottom the legend.
+        The annotated (H, W, 3) uint8 image: per point a green cross = tracked,
+        a red circle = desired, a yellow line (black-edged) = error, and the
+        point's name (``center``, ``c0`` …) beside the cross (green) and the
+        ring (red); with one feature a thin dashed red
+        line marks the desired row (v) or column (u), where any point is on
+        target. A dark band on top carries the caption (t [s], e [px]); one at
+        the bottom the legend.
     """
     out = np.ascontiguousarray(image[:, :, :3], dtype=np.uint8).copy()
     h, w = out.shape[:2]
-    tracked = np.asarray(snap.tracked_xy_px, dtype=float)
-    finite = bool(np.all(np.isfinite(tracked)) and np.all(np.isfinite(snap.xd_px)))
-    if finite:
-        desired = desired_point_px(tracked, np.asarray(snap.xd_px), axes)
-        if len(axes) == 1:
-            d = _pt(desired)[axes[0]]
-            a, b = ((0, d), (w - 1, d)) if axes[0] == 1 else ((d, 0), (d, h - 1))
-            _dashed_line(out, a, b, DESIRED_RGB)
-        _error_line(out, _pt(tracked), _pt(desired))
-        _ring(out, _pt(desired), 7)
-        _cross(out, _pt(tracked), 14)
+    points = image_points(snap)
+    goal = points[0].desired_px if len(points) == 1 and len(axes) == 1 else None
+    if goal is not None and np.all(np.isfinite(goal)):
+        d = _pt(goal)[axes[0]]
+        a, b = ((0, d), (w - 1, d)) if axes[0] == 1 else ((d, 0), (d, h - 1))
+        _dashed_line(out, a, b, DESIRED_RGB)
+    drawn = [p for p in points if np.all(np.isfinite(p.tracked_px))]
+    for p in drawn:  # every error line first, so that no line hides another point's marks
+        if p.desired_px is not None and np.all(np.isfinite(p.desired_px)):
+            _error_line(out, _pt(p.tracked_px), _pt(p.desired_px))
+    for p in drawn:
+        if p.desired_px is not None and np.all(np.isfinite(p.desired_px)):
+            _ring(out, _pt(p.desired_px), 7)
+    for p in drawn:
+        _cross(out, _pt(p.tracked_px), 14)
+    for p in drawn:
+        if not p.name:
+            continue
+        if p.desired_px is not None and np.all(np.isfinite(p.desired_px)):
+            _label(out, p.name, _pt(p.desired_px), DESIRED_RGB)
+        _label(out, p.name, _pt(p.tracked_px), TRACKED_RGB)
     _band(out, 0, BAND_PX)
     _text(out, caption(snap), (6, BAND_PX - 6))
     _legend(out, axes)

@@ -1,4 +1,12 @@
-"""Live uPlot plots over simulated time: joint angles with ranges, error, Ĵ vs J, diag Φ, τ."""
+"""Live uPlot plots over simulated time, sized by the run's m features and n joints.
+
+One angle plot per active joint (with its Φ2 range when it has one), the image error of
+every feature, ‖Ĵ − J‖ / ‖J‖, Ĵ's entries against J's while there are few of them (m·n ≤
+`JAC_PLOT_MAX_ENTRIES`; a larger Ĵ is read in `server.view.jacobian`'s table), diag Φ and τ.
+What a refresh sends is bounded: at most `MAX_PLOT_POINTS` points per series (every k-th
+cycle, k fixed by the cycle's number so the curves do not shimmer) and at most
+`PLOT_BUDGET_BYTES_S` a second (a large layout is refreshed less often).
+"""
 
 from __future__ import annotations
 
@@ -12,8 +20,12 @@ from viser import uplot
 
 from server.sim.config import JOINT_NAMES
 from server.sim.types import Snapshot
+from server.view.jacobian import relative_error
 
 __all__ = [
+    "JAC_PLOT_MAX_ENTRIES",
+    "MAX_PLOT_POINTS",
+    "PLOT_BUDGET_BYTES_S",
     "History",
     "LivePlots",
     "PlotLayout",
@@ -26,6 +38,15 @@ __all__ = [
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")
 RANGE_RGB = "#888888"
 FEATURE_NAMES = ("u", "v")
+JAC_PLOT_MAX_ENTRIES = 4
+"""Most entries of Ĵ drawn as curves against J's (2 series each); more: the table only."""
+MAX_PLOT_POINTS = 300
+"""Most points per series a refresh sends [-]."""
+PLOT_BUDGET_BYTES_S = 250_000
+"""Most plot data a refresh rate may send per second to each browser [bytes/s]."""
+COMPACT_JOINTS = 3
+"""With more active joints than this, their angle plots are `COMPACT_HEIGHT_PX` high."""
+COMPACT_HEIGHT_PX = 130
 
 
 def _joint_label(j: int) -> str:
@@ -71,15 +92,16 @@ class PlotLayout:
     def width(self) -> int:
         """Number of values in a row (see `row`)."""
         n, m = self.n, self.n_features
-        return n + 2 * n + m + 2 * m * n + n + n
+        return n + 2 * n + m + 2 * m * n + n + n + 1
 
     def row(self, snap: Snapshot) -> np.ndarray:
-        """One row of plotted values: θ, range lo/hi, e, Ĵ, J, diag Φ, τ (see `columns`).
+        """One row of plotted values: θ, range lo/hi, e, Ĵ, J, diag Φ, τ, ‖Ĵ−J‖/‖J‖.
 
         Returns:
             Shape (width,): θ [deg] (n), range (min, max) [deg] per joint (2n, NaN
             when none), e [px] (m), Ĵ [px/deg] (m·n, row-major), true J [px/deg]
-            (m·n), diag Φ (n), τ [N·m] (n).
+            (m·n), diag Φ (n), τ [N·m] (n), ‖Ĵ − J‖_F / ‖J‖_F [-] (1; NaN while Ĵ
+            is unknown). See `columns` for the names.
         """
         idx = [j - 1 for j in self.joints]
         lims = np.full((self.n, 2), np.nan)
@@ -95,6 +117,7 @@ class PlotLayout:
             np.asarray(snap.jtrue, dtype=float).ravel(),
             np.diag(np.asarray(snap.phi, dtype=float)),
             np.asarray(snap.tau_Nm, dtype=float)[idx],
+            np.array([relative_error(snap.jhat, snap.jtrue)]),
         ]
         row = np.concatenate(parts)
         if row.shape != (self.width,):
@@ -102,7 +125,8 @@ class PlotLayout:
         return row
 
     def columns(self) -> dict[str, int]:
-        """Column name → index in `row` (theta_S2, lo_S2, hi_S2, e_x, Jhat_x_S2, J_x_S2, …)."""
+        """Column name → index in `row` (theta_S2, lo_S2, hi_S2, e_x, Jhat_x_S2, J_x_S2, …,
+        Jerr)."""
         n, m = self.n, self.n_features
         names = [_joint_label(j) for j in self.joints]
         feats = self.feature_names()
@@ -114,7 +138,8 @@ class PlotLayout:
         cols += [f"J_{f}_{a}" for f in feats for a in names]
         cols += [f"Phi_{a}" for a in names]
         cols += [f"tau_{a}" for a in names]
-        assert len(cols) == self.width == n + 2 * n + m + 2 * m * n + 2 * n
+        cols.append("Jerr")
+        assert len(cols) == self.width == n + 2 * n + m + 2 * m * n + 2 * n + 1
         return {c: i for i, c in enumerate(cols)}
 
 
@@ -132,6 +157,8 @@ class History:
         self.window_s = window_s
         self._t: deque[float] = deque(maxlen=max_rows)
         self._rows: deque[np.ndarray] = deque(maxlen=max_rows)
+        self.appended = 0
+        """Rows added since the last `clear` (numbers every row for `arrays`' decimation)."""
 
     def __len__(self) -> int:
         return len(self._t)
@@ -140,6 +167,7 @@ class History:
         """Forget everything."""
         self._t.clear()
         self._rows.clear()
+        self.appended = 0
 
     def append(self, t_s: float, row: np.ndarray) -> bool:
         """Add a row at simulated time ``t_s`` [s]; drop rows older than the window.
@@ -158,16 +186,30 @@ class History:
                 self.clear()
         self._t.append(float(t_s))
         self._rows.append(np.asarray(row, dtype=float))
+        self.appended += 1
         while self._t and self._t[0] < t_s - self.window_s:
             self._t.popleft()
             self._rows.popleft()
         return True
 
-    def arrays(self, width: int) -> tuple[np.ndarray, np.ndarray]:
-        """Times (N,) [s] and rows (N, width); empty arrays when there is no data."""
+    def arrays(self, width: int, max_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Times (N,) [s] and rows (N, width); empty arrays when there is no data.
+
+        With ``max_points``, at most that many (and the newest row always): every k-th row
+        by the row's own number, so a row kept once stays kept while k is the same.
+        """
         if not self._t:
             return np.zeros(0), np.zeros((0, width))
-        return np.fromiter(self._t, dtype=float), np.vstack(list(self._rows))
+        t = np.fromiter(self._t, dtype=float)
+        rows = list(self._rows)
+        if max_points is not None and len(rows) > max_points >= 2:
+            k = -(-len(rows) // (max_points - 1))  # ceil: leaves room for the newest row
+            first = self.appended - len(rows)  # the number of the oldest row held
+            keep = [i for i in range(len(rows)) if (first + i) % k == 0]
+            if keep[-1] != len(rows) - 1:
+                keep.append(len(rows) - 1)
+            return t[keep], np.vstack([rows[i] for i in keep])
+        return t, np.vstack(rows)
 
 
 @dataclass(frozen=True)
@@ -178,10 +220,13 @@ class PlotSpec:
     y_label: str
     series: tuple[tuple[str, str, str, bool], ...]
     log_y: bool = False
+    joint: int = 0
+    """The joint (1-based) of a joint's angle plot; 0 for the other plots."""
 
 
 def plot_specs(layout: PlotLayout) -> list[PlotSpec]:
-    """The plots: an angle plot per active joint (with its range), e, Ĵ vs J, diag Φ, τ."""
+    """The plots: an angle plot per active joint (with its range), e, ‖Ĵ−J‖/‖J‖, Ĵ vs J
+    (only with at most `JAC_PLOT_MAX_ENTRIES` entries), diag Φ, τ."""
     names = [_joint_label(j) for j in layout.joints]
     feats = layout.feature_names()
     specs: list[PlotSpec] = []
@@ -194,7 +239,7 @@ def plot_specs(layout: PlotLayout) -> list[PlotSpec]:
                 (f"hi_{a}", f"{a} max", RANGE_RGB, True),
             ]
             title = f"{a} angle and its range [deg]"
-        specs.append(PlotSpec(title, "deg", tuple(series)))
+        specs.append(PlotSpec(title, "deg", tuple(series), joint=j))
     specs.append(
         PlotSpec(
             "Image error e [px]",
@@ -202,13 +247,21 @@ def plot_specs(layout: PlotLayout) -> list[PlotSpec]:
             tuple((f"e_{f}", f"e {f}", PALETTE[k], False) for k, f in enumerate(feats)),
         )
     )
-    jac: list[tuple[str, str, str, bool]] = []
-    for fi, f in enumerate(feats):
-        for i, a in enumerate(names):
-            color = PALETTE[(fi * len(names) + i) % len(PALETTE)]
-            jac.append((f"Jhat_{f}_{a}", f"Ĵ {f},{a}", color, False))
-            jac.append((f"J_{f}_{a}", f"J {f},{a}", color, True))
-    specs.append(PlotSpec("Ĵ (solid) vs true J (dashed) [px/deg]", "px/deg", tuple(jac)))
+    specs.append(
+        PlotSpec(
+            f"Ĵ's error ‖Ĵ−J‖/‖J‖ ({layout.n_features} × {layout.n}) [-]",
+            "-",
+            (("Jerr", "‖Ĵ−J‖/‖J‖", PALETTE[0], False),),
+        )
+    )
+    if layout.n_features * layout.n <= JAC_PLOT_MAX_ENTRIES:
+        jac: list[tuple[str, str, str, bool]] = []
+        for fi, f in enumerate(feats):
+            for i, a in enumerate(names):
+                color = PALETTE[(fi * len(names) + i) % len(PALETTE)]
+                jac.append((f"Jhat_{f}_{a}", f"Ĵ {f},{a}", color, False))
+                jac.append((f"J_{f}_{a}", f"J {f},{a}", color, True))
+        specs.append(PlotSpec("Ĵ (solid) vs true J (dashed) [px/deg]", "px/deg", tuple(jac)))
     specs.append(
         PlotSpec(
             "diag Φ (log scale) [-]",
@@ -281,6 +334,10 @@ class LivePlots:
         self._handles: list[tuple[viser.GuiUplotHandle, list[int]]] = []
         self._specs: list[PlotSpec] = []
         self._labels: list[list[str]] = []
+        self.last_bytes = 0
+        """Plot data the last refresh sent [bytes]."""
+        self.bytes_sent = 0
+        """Plot data sent so far [bytes] (to each browser)."""
 
     def ensure(self, layout: PlotLayout) -> bool:
         """Build the plots for ``layout`` unless they exist; return True if rebuilt."""
@@ -291,14 +348,29 @@ class LivePlots:
         self._handles = []
         self._specs = plot_specs(layout)
         self._labels = [series_labels(spec, {}, None) for spec in self._specs]
+        self.layout = layout  # before the plots are made: their heights depend on it
+        self.last_bytes = 0
         cols = layout.columns()
         empty = np.zeros(0)
         for k, spec in enumerate(self._specs):
             data = tuple(empty for _ in range(len(spec.series) + 1))
             handle = self._make(spec, data, self._labels[k], None)
             self._handles.append((handle, [cols[c] for c, _, _, _ in spec.series]))
-        self.layout = layout
         return True
+
+    def height_of(self, spec: PlotSpec) -> int:
+        """A plot's height [px]: a joint's angle plot is compact when there are many joints."""
+        many = self.layout is not None and self.layout.n > COMPACT_JOINTS
+        if spec.joint and many:
+            return min(self._height_px, COMPACT_HEIGHT_PX)
+        return self._height_px
+
+    def rate_hz(self, wanted_hz: float) -> float:
+        """The refresh rate that keeps to `PLOT_BUDGET_BYTES_S` (at most ``wanted_hz``, at
+        least 1 Hz) given what the last refresh sent [Hz]."""
+        if self.last_bytes <= 0:
+            return wanted_hz
+        return max(1.0, min(wanted_hz, PLOT_BUDGET_BYTES_S / self.last_bytes))
 
     def _make(
         self,
@@ -321,15 +393,17 @@ class LivePlots:
                     uplot.Axis(label=spec.y_label, space=self._tick_space_px),
                 ),
                 legend=uplot.Legend(show=True),
-                height=self._height_px,
+                height=self.height_of(spec),
                 order=order,
             )
 
     def update(self, history: History) -> None:
-        """Send the history's data to every plot."""
+        """Send the history's data (at most `MAX_PLOT_POINTS` per series) to every plot."""
         if self.layout is None:
             return
-        t, rows = history.arrays(self.layout.width)
+        t, rows = history.arrays(self.layout.width, MAX_PLOT_POINTS)
+        self.last_bytes = 8 * t.size * sum(len(idx) + 1 for _, idx in self._handles)
+        self.bytes_sent += self.last_bytes
         cols = self.layout.columns()
         last = rows[-1] if len(rows) else None
         for k, (handle, idx) in enumerate(self._handles):

@@ -26,13 +26,14 @@ import numpy as np
 import viser
 from viser import uplot
 
-from server.camera_image import annotate, desired_point_px, placeholder_image
+from server.camera_image import annotate, image_points, placeholder_image
 from server.sim.config import parse_feature
 from server.sim.fiducial import MARKER_SITES
 from server.sim.plant import DEFAULT_SCENE
 from server.sim.types import Snapshot
 from server.view.decor import pixel_of
 from server.view.geoms import BodyPoses, body_poses, camera_pose
+from server.view.jacobian import JacobianPanel
 from server.view.plots import PlotLayout, PlotSpec, plot_specs, series_labels
 from server.view.scene import ArmOverlay, MarkInput, SceneLayout
 from server.view.stored import (
@@ -102,23 +103,35 @@ def complete_points(
     layout: SceneLayout,
     wh: tuple[int, int],
 ) -> Snapshot:
-    """Fill what a stored cycle lacks from its posture: the projected point and, with one
-    feature, the tracked point's other coordinate (``data`` after the posture's kinematics).
-    """
+    """Fill what a stored cycle lacks from its posture: each point's projection and the
+    coordinates of a tracked point that are no feature (``data`` after the posture's
+    kinematics)."""
     cam = layout.camera
     if cam is None:
         return snap
-    point = parse_feature(snap.features[0])[0] if snap.features else "center"
-    sid = mujoco.mj_name2id(
-        model, mujoco.mjtObj.mjOBJ_SITE, MARKER_SITES.get(point, "target_marker")
-    )
-    if sid < 0:
-        return snap
+    names = snap.points or ((parse_feature(snap.features[0])[0],) if snap.features else ("center",))
     poses = BodyPoses(pos_m=data.xpos, wxyz=data.xquat)
     origin, rot = camera_pose(cam, poses)
-    truth = pixel_of(data.site_xpos[sid], origin, rot, wh[0], wh[1], cam.fovy_rad)
-    tracked = np.where(np.isfinite(snap.tracked_xy_px), snap.tracked_xy_px, truth)
-    return replace(snap, tracked_xy_px=tracked, truth_xy_px=truth)
+    truth = np.full((len(names), 2), np.nan)
+    for k, name in enumerate(names):
+        sid = mujoco.mj_name2id(
+            model, mujoco.mjtObj.mjOBJ_SITE, MARKER_SITES.get(name, "target_marker")
+        )
+        if sid >= 0:
+            truth[k] = pixel_of(data.site_xpos[sid], origin, rot, wh[0], wh[1], cam.fovy_rad)
+    given = snap.tracked_points_px
+    if given is None or np.shape(given) != truth.shape:
+        given = np.full(truth.shape, np.nan)
+        given[0] = snap.tracked_xy_px
+    tracked = np.where(np.isfinite(given), given, truth)
+    return replace(
+        snap,
+        tracked_xy_px=tracked[0].copy(),
+        truth_xy_px=truth[0].copy(),
+        tracked_points_px=tracked,
+        truth_points_px=truth,
+        points=tuple(names),
+    )
 
 
 def cursor_data(
@@ -368,7 +381,14 @@ class ReplaySession:
         self._last_now: float | None = None
         self._shown: int | None = None
         self._imaged: int | None = None
-        self._next: dict[str, float] = {"image": 0.0, "slider": 0.0, "cursor": 0.0, "status": 0.0}
+        self._next: dict[str, float] = {
+            "image": 0.0,
+            "slider": 0.0,
+            "cursor": 0.0,
+            "status": 0.0,
+            "jacobian": 0.0,
+        }
+        self._jacobian_at: tuple[str, int] | None = None
         self._slider_sent = math.nan
         self._choices: dict[str, str] = {}
         self.frames: list[float] = []
@@ -420,6 +440,7 @@ class ReplaySession:
                 order=IMAGE_ORDER,
             )
             self.events_md = gui.add_markdown("", order=IMAGE_ORDER + 1)
+            self.jacobian = JacobianPanel(gui, order=IMAGE_ORDER + 2, hz=CURSOR_HZ)
         self.refresh.on_click(lambda e: self.list_runs())
         self.load.on_click(lambda e: self._load_choice())
         self.back.on_click(lambda e: self.stop())
@@ -512,6 +533,7 @@ class ReplaySession:
             self.play.label = "▶ Play"
             self.back.disabled = True
             self.events_md.content = ""
+            self.jacobian.clear()
             self.image.image = placeholder_image(320, 240, "replay: no run")
             self.status.content = "_No replay: this browser shows the live run._"
 
@@ -522,6 +544,7 @@ class ReplaySession:
         if self.plots is not None:
             self.plots.remove()
         self.run = self.overlay = self.plots = None
+        self._jacobian_at = None
         self.playing = False
 
     def toggle(self) -> None:
@@ -600,6 +623,7 @@ class ReplaySession:
                 self._shown = i
                 self.frames.append(now)
                 self.frames_total += 1
+            self._show_jacobian(run, i, now)
             if i != self._imaged and self._due("image", now, IMAGE_HZ):
                 self._imaged = i
                 snap = run.snapshot(i, self.desk.model, self.desk.home_qpos)
@@ -622,18 +646,33 @@ class ReplaySession:
         snap = run.snapshot(i, self.desk.model, self.desk.home_qpos)
         poses = body_poses(self.desk.model, self.desk.data, snap.qpos)
         snap = complete_points(snap, self.desk.model, self.desk.data, self.desk.layout, self._wh())
-        desired = desired_point_px(snap.tracked_xy_px, snap.xd_px, snap.feature_axes)
+        first = image_points(snap)[0]
         marks = MarkInput(
             theta_deg=snap.theta_deg,
             active_joints=snap.active_joints,
             task_ranges_deg=snap.joint_ranges_deg,
-            tracked_uv_px=snap.tracked_xy_px,
-            desired_uv_px=desired,
+            tracked_uv_px=first.tracked_px,
+            desired_uv_px=first.desired_px,
             image_wh_px=self._wh(),
         )
         with self.desk.server.atomic():
             overlay.set_poses(poses)
             overlay.show_marks(poses, marks)
+
+    def _show_jacobian(self, run: StoredRun, i: int, now: float) -> None:
+        """Ĵ against J at the replayed instant (at most `CURSOR_HZ`; only when it changed)."""
+        if now < self._next["jacobian"]:
+            return
+        self._next["jacobian"] = now + 1.0 / CURSOR_HZ
+        if self._jacobian_at == (run.run_id, i):
+            return
+        self._jacobian_at = (run.run_id, i)
+        tab = run.table
+        joints = tab.active_joints
+        m = tab.m
+        jhat = np.array([[tab.jhat(f, j)[i] for j in joints] for f in range(1, m + 1)])
+        jtrue = np.array([[tab.jtrue(f, j)[i] for j in joints] for f in range(1, m + 1)])
+        self.jacobian.show(run.features, joints, jhat, jtrue, t_s=float(run.t_s[i]))
 
     def _deliver(self, run: StoredRun) -> Callable[[np.ndarray], None]:
         def deliver(image: np.ndarray) -> None:

@@ -18,7 +18,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from server.sim.columns import SampleTable
-from server.sim.config import JOINT_NAMES, RunConfig, parse_feature
+from server.sim.config import JOINT_NAMES, RunConfig, feature_points, parse_feature
 from server.sim.types import TERMINAL_STATUSES, Snapshot
 
 __all__ = [
@@ -179,11 +179,13 @@ class StoredRun:
         return out
 
     def snapshot(self, i: int, model: mujoco.MjModel, base_qpos: np.ndarray) -> Snapshot:
-        """The stored cycle ``i`` as a snapshot (no image; tracked point: see below).
+        """The stored cycle ``i`` as a snapshot (no image; tracked points: see below).
 
-        The stored features are the tracked point's measured coordinates; the other
-        coordinate of that point (with one feature) is not stored, so ``tracked_xy_px``
-        carries NaN there until the replay fills it from the posture's projection.
+        The stored features are the tracked points' measured coordinates (one point per
+        marker point the features name, in order of first use, as a run's ``points``); a
+        coordinate that is no feature (with ``v`` alone: u) is not stored, so
+        ``tracked_points_px`` (and ``tracked_xy_px``, the first point) carry NaN there
+        until the replay fills it from the posture's projection.
         """
         tab = self.table
         m, joints = tab.m, tab.active_joints
@@ -195,12 +197,12 @@ class StoredRun:
         jhat = np.array([[tab.jhat(f, j)[i] for j in joints] for f in range(1, m + 1)])
         jtrue = np.array([[tab.jtrue(f, j)[i] for j in joints] for f in range(1, m + 1)])
         phi = np.array([[tab.phi(a, b)[i] for b in joints] for a in joints]).reshape(n, n)
-        tracked = np.full(2, np.nan)
-        first = parse_feature(self.features[0])[0] if self.features else "center"
+        points = feature_points(list(self.features)) if self.features else ["center"]
+        tracked_points = np.full((len(points), 2), np.nan)
         for name, value in zip(self.features, x, strict=False):
             point, axis = parse_feature(name)
-            if point == first:
-                tracked[0 if axis == "u" else 1] = value
+            tracked_points[points.index(point), 0 if axis == "u" else 1] = value
+        tracked = tracked_points[0].copy()
         t = float(self.t_s[i])
         force = self.in_force(t)
         score = tab["track_score"][i] if "track_score" in tab else math.nan
@@ -217,6 +219,9 @@ class StoredRun:
             e_px=e,
             tracked_xy_px=tracked,
             truth_xy_px=np.full(2, np.nan),
+            tracked_points_px=tracked_points,
+            truth_points_px=np.full((len(points), 2), np.nan),
+            points=tuple(points),
             jhat=jhat,
             jtrue=jtrue,
             phi=phi,

@@ -26,7 +26,8 @@ from server.view.decor import frame_view
 from server.view.geoms import body_poses
 from server.view.guard import HandshakeGate, MessageFilter, ViewAccess, install_message_filter
 from server.view.gui import ControlPanel
-from server.view.images import annotate, desired_point_px, placeholder_image
+from server.view.images import ImagePoint, annotate, image_points, placeholder_image
+from server.view.jacobian import JacobianPanel
 from server.view.lock import ControlLock
 from server.view.plots import History, LivePlots, PlotLayout
 from server.view.protocol import RunManagerLike
@@ -123,7 +124,7 @@ class ViewSettings:
 
 
 class RateMeter:
-    """Events per second over a sliding window.
+    """Events (or amounts, e.g. bytes) per second over a sliding window.
 
     Args:
         window_s: averaging window [s].
@@ -131,24 +132,24 @@ class RateMeter:
 
     def __init__(self, window_s: float = 2.0) -> None:
         self.window_s = window_s
-        self._times: deque[float] = deque()
+        self._times: deque[tuple[float, float]] = deque()
         self._lock = threading.Lock()
 
-    def tick(self, now: float) -> None:
-        """Count one event at time ``now`` [s]."""
+    def tick(self, now: float, amount: float = 1.0) -> None:
+        """Count one event (of ``amount``) at time ``now`` [s]."""
         with self._lock:
-            self._times.append(now)
+            self._times.append((now, float(amount)))
             self._trim(now)
 
     def _trim(self, now: float) -> None:
-        while self._times and self._times[0] < now - self.window_s:
+        while self._times and self._times[0][0] < now - self.window_s:
             self._times.popleft()
 
     def rate_hz(self, now: float) -> float:
-        """Events per second in the window ending at ``now`` [Hz] (any thread)."""
+        """Events (amount) per second in the window ending at ``now`` [Hz] (any thread)."""
         with self._lock:
             self._trim(now)
-            return len(self._times) / self.window_s
+            return sum(a for _, a in self._times) / self.window_s
 
 
 class LiveView:
@@ -230,6 +231,7 @@ class LiveView:
             gui.add_markdown(
                 f"_x axis: simulated time [s], the last {self.settings.window_s:g} s._"
             )
+            self.jacobian = JacobianPanel(gui)
         with panel.add_tab("Replay") as replay_tab:
             gui.add_markdown(REPLAY_NOTE)
         panel.dock_left()
@@ -257,6 +259,9 @@ class LiveView:
         self.image_rate = RateMeter(RATE_WINDOW_S)
         self.frame_rate = RateMeter(RATE_WINDOW_S)
         self.snapshot_rate = RateMeter(RATE_WINDOW_S)
+        self.plot_bytes = RateMeter(RATE_WINDOW_S)
+        self.image_points: list[ImagePoint] = []
+        """The points drawn on the hand image last sent (names, tracked and desired [px])."""
         self._next = {"image": 0.0, "plot": 0.0, "gui": 0.0, "stats": 0.0}
         self.cpu_pct = 0.0
         """CPU time of the view thread over the last second [% of one core]."""
@@ -328,12 +333,18 @@ class LiveView:
                 self.plots.ensure(layout)
             self.history.append(snap.t_s, layout.row(snap))
             self._show_pose(snap.qpos, self._marks_of(snap, state))
+        if snap is not None:
+            self.jacobian.show(
+                snap.features, snap.active_joints, snap.jhat, snap.jtrue, t_s=snap.t_s, now=now
+            )
         self._show_image(state, now)
         self.panel.flush(now)
         if self._due("gui", now, self.settings.gui_hz):
             self.panel.sync(state)
-        if self._due("plot", now, self.settings.plot_hz) and len(self.history):
+        plot_hz = self.plots.rate_hz(self.settings.plot_hz)
+        if self._due("plot", now, plot_hz) and len(self.history):
             self.plots.update(self.history)
+            self.plot_bytes.tick(now, self.plots.last_bytes)
         self.replay.tick(now)
         if self._due("stats", now, 1.0):
             self._show_stats(now)
@@ -348,6 +359,8 @@ class LiveView:
             self._followed = run_id
             self._last_snap = self._last_image_snap = None
             self.history.clear()
+            self.jacobian.clear()
+            self.image_points = []
         if run_id is None:
             self._state = RunState()
             return self._state
@@ -376,25 +389,23 @@ class LiveView:
         self._last_snap = self._last_image_snap = None
         self.history.clear()
         self.plots.update(self.history)
+        self.jacobian.clear()
+        self.image_points = []
         self._show_pose(self._home_qpos)
         self.image.image = placeholder_image(*self._image_wh)
 
     # --- drawing -------------------------------------------------------------------
     def _marks_of(self, snap: Snapshot, state: RunState) -> MarkInput:
         """The joint marks and image rays of a snapshot."""
-        axes = snap.feature_axes
-        tracked = np.asarray(snap.tracked_xy_px, dtype=float)
-        desired = None
-        if len(axes) == len(snap.xd_px):
-            desired = desired_point_px(tracked, np.asarray(snap.xd_px, dtype=float), axes)
+        first = image_points(snap)[0]  # the rays go to the first point
         cfg = state.config
         wh = (cfg.image_width_px, cfg.image_height_px) if cfg is not None else self._image_wh
         return MarkInput(
             theta_deg=np.asarray(snap.theta_deg, dtype=float),
             active_joints=tuple(int(j) for j in snap.active_joints),
             task_ranges_deg=dict(snap.joint_ranges_deg),
-            tracked_uv_px=tracked,
-            desired_uv_px=desired,
+            tracked_uv_px=first.tracked_px,
+            desired_uv_px=first.desired_px,
             image_wh_px=(int(wh[0]), int(wh[1])),
         )
 
@@ -418,6 +429,7 @@ class LiveView:
         self._last_image_snap = snap
         image = np.asarray(snap.image)
         self.image.image = annotate(image, snap, snap.feature_axes)
+        self.image_points = image_points(snap)
         self.scene.set_camera_image(image)
         self.image_rate.tick(now)
 
@@ -429,19 +441,22 @@ class LiveView:
         s = self.stats(now)
         text = (
             f"<sub>stream: poses {s['poses_hz']:.1f} Hz · image {s['image_hz']:.1f} Hz · "
-            f"snapshots {s['snapshots_hz']:.1f} Hz · view loop {s['loop_hz']:.1f} Hz, "
+            f"snapshots {s['snapshots_hz']:.1f} Hz · plots {s['plot_kB_s']:.0f} kB/s · "
+            f"view loop {s['loop_hz']:.1f} Hz, "
             f"{s['view_cpu_pct']:.0f}% CPU · {s['clients']:.0f} browser(s)</sub>"
         )
         if self.stream_md.content != text:
             self.stream_md.content = text
 
     def stats(self, now: float | None = None) -> dict[str, float]:
-        """Rates over the last `RATE_WINDOW_S` [Hz], the view thread's CPU [%], browsers [-]."""
+        """Rates over the last `RATE_WINDOW_S` [Hz], the plot data sent to each browser
+        [kB/s], the view thread's CPU [%], browsers [-]."""
         now = time.monotonic() if now is None else now
         return {
             "poses_hz": self.pose_rate.rate_hz(now),
             "image_hz": self.image_rate.rate_hz(now),
             "snapshots_hz": self.snapshot_rate.rate_hz(now),
+            "plot_kB_s": self.plot_bytes.rate_hz(now) / 1000.0,
             "loop_hz": self.frame_rate.rate_hz(now),
             "view_cpu_pct": self.cpu_pct,
             "clients": float(len(self.server.get_clients())),

@@ -58,7 +58,7 @@ def test_plots_show_each_joint_with_its_range_and_the_paper_quantities() -> None
     assert any("N·m" in t for t in titles) and any("[px]" in t for t in titles)
     phi = next(s for s in specs if "Φ" in s.title)
     assert phi.log_y
-    jac = next(s for s in specs if "Ĵ" in s.title)
+    jac = next(s for s in specs if s.title.startswith("Ĵ (solid)"))
     assert [dashed for *_, dashed in jac.series] == [False, True, False, True]
 
 
@@ -153,5 +153,101 @@ def test_live_plots_label_the_range_and_have_dense_y_ticks() -> None:
         assert [s["label"] for s in new.series[2:]] == ["W1 min 45°", "W1 max 55°"]
         assert len(new.data[0]) == 2
         assert new.axes is not None and new.axes[1]["space"] < 30  # uPlot's default: 30
+    finally:
+        server.stop()
+
+
+def arm7_pose_snap(t_s: float = 0.0, **changes: object):  # type: ignore[no-untyped-def]
+    """A 6 × 7 snapshot (three marker corners, every joint ranged), as an arm7_pose cycle."""
+    from server.sim.config import soft_ranges
+
+    rng = np.random.default_rng(0)
+    jtrue = rng.normal(size=(6, 7))
+    base: dict[str, object] = dict(
+        features=("c0.u", "c0.v", "c1.u", "c1.v", "c2.u", "c2.v"),
+        active_joints=(1, 2, 3, 4, 5, 6, 7),
+        x_px=np.zeros(6),
+        xd_px=np.zeros(6),
+        e_px=np.arange(6, dtype=float),
+        jhat=jtrue * 1.2,
+        jtrue=jtrue,
+        phi=np.eye(7),
+        u_deg=np.zeros(7),
+        joint_ranges_deg=soft_ranges(),
+    )
+    base.update(changes)
+    return snap(t_s, **base)
+
+
+def test_a_6_by_7_run_gets_a_plot_per_joint_and_no_curve_per_entry() -> None:
+    layout = PlotLayout.of(arm7_pose_snap())
+    specs = plot_specs(layout)
+    joints = [s for s in specs if s.joint]
+    assert [s.title for s in joints] == [
+        f"{a} angle and its range [deg]" for a in ("S1", "S2", "S3", "E1", "E2", "W1", "W2")
+    ]
+    assert all(len(s.series) == 3 for s in joints)
+    titles = [s.title for s in specs]
+    assert "Ĵ's error ‖Ĵ−J‖/‖J‖ (6 × 7) [-]" in titles
+    assert not any(t.startswith("Ĵ (solid)") for t in titles)  # 84 curves: the table instead
+    error = next(s for s in specs if s.title.startswith("Image error"))
+    assert [label for _, label, _, _ in error.series] == [
+        "e c0.u",
+        "e c0.v",
+        "e c1.u",
+        "e c1.v",
+        "e c2.u",
+        "e c2.v",
+    ]
+    row = layout.row(arm7_pose_snap())
+    assert row[layout.columns()["Jerr"]] == pytest.approx(0.2)
+
+
+def test_paper_layout_keeps_its_entry_curves_and_gets_the_error() -> None:
+    layout = PlotLayout.of(snap())
+    titles = [s.title for s in plot_specs(layout)]
+    assert "Ĵ (solid) vs true J (dashed) [px/deg]" in titles
+    assert "Ĵ's error ‖Ĵ−J‖/‖J‖ (1 × 2) [-]" in titles
+    row = layout.row(snap())
+    want = np.linalg.norm([[1.0, 4.5]]) / np.linalg.norm([[-11.0, -5.5]])
+    assert row[layout.columns()["Jerr"]] == pytest.approx(want)
+
+
+def test_history_sends_at_most_max_points_and_keeps_the_same_rows() -> None:
+    h = History(window_s=1000.0)
+    for k in range(1000):
+        h.append(k * 0.034, np.array([float(k)]))
+    t, rows = h.arrays(1, 100)
+    assert len(t) <= 100 and rows[-1, 0] == 999.0 and rows[0, 0] == 0.0
+    h.append(1000 * 0.034, np.array([1000.0]))
+    _, rows2 = h.arrays(1, 100)
+    kept = set(rows[:-1, 0]) - {0.0}
+    assert kept <= set(rows2[:, 0])  # a row once kept is kept again: no shimmer
+    assert h.arrays(1)[1].shape == (1001, 1)
+
+
+def test_large_layouts_get_compact_joint_plots_and_a_bounded_rate() -> None:
+    viser = pytest.importorskip("viser")
+    from server.view.plots import COMPACT_HEIGHT_PX, MAX_PLOT_POINTS, PLOT_BUDGET_BYTES_S
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        plots = LivePlots(server.gui, server.gui.add_folder("plots"))
+        layout = PlotLayout.of(arm7_pose_snap())
+        plots.ensure(layout)
+        heights = [h.height for h, _ in plots._handles]
+        assert heights[:7] == [COMPACT_HEIGHT_PX] * 7 and heights[7] > COMPACT_HEIGHT_PX
+        h = History(window_s=1000.0)
+        for k in range(2000):
+            h.append(k * 0.034, layout.row(arm7_pose_snap(k * 0.034)))
+        plots.update(h)
+        assert all(len(handle.data[0]) <= MAX_PLOT_POINTS for handle, _ in plots._handles)
+        assert plots.last_bytes > 0
+        rate = plots.rate_hz(5.0)
+        assert 1.0 <= rate <= 5.0
+        assert rate * plots.last_bytes <= PLOT_BUDGET_BYTES_S or rate == 1.0
+        small = LivePlots(server.gui, server.gui.add_folder("small"))
+        small.ensure(PlotLayout.of(snap()))
+        assert all(handle.height == 200 for handle, _ in small._handles)
     finally:
         server.stop()

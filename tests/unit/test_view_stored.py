@@ -47,6 +47,8 @@ def test_a_stored_run_gives_the_stored_angles_at_any_time(
     assert snap.active_joints == (2, 6) and snap.features == ("v",)
     assert snap.e_px[0] == pytest.approx(2.0 * math.sin(run.t_s[i]))
     assert math.isnan(snap.tracked_xy_px[0]) and snap.tracked_xy_px[1] == snap.x_px[0]
+    assert snap.points == ("center",) and snap.tracked_points_px is not None
+    np.testing.assert_array_equal(snap.tracked_points_px[0], snap.tracked_xy_px)
     # the plot row of a rebuilt snapshot is the live view's
     row = PlotLayout.of(snap).row(snap)
     assert row.shape == (PlotLayout.of(snap).width,)
@@ -110,3 +112,28 @@ def test_the_cursor_is_a_vertical_line_and_the_curves_run_on() -> None:
     # nothing is NaN (uPlot would draw nothing), a NaN column included
     _, gaps, _ = cursor_data(t, [np.array([1.0, np.nan, 3.0, 4.0])], 0.5)
     assert np.isfinite(gaps[[0, 2, 3, 4]]).all()
+
+
+def test_a_stored_6_by_7_run_gives_every_tracked_point(
+    store: RunStore, model: mujoco.MjModel
+) -> None:
+    from server.camera_image import image_points
+    from server.view.replay import complete_points
+    from server.view.scene import SceneLayout
+
+    cfg = preset("arm7_pose", {"duration_s": 1.0})
+    run = load_stored_run(store, store_run(store, cfg, preset_name="arm7_pose"))
+    assert run.features == ("c0.u", "c0.v", "c1.u", "c1.v", "c2.u", "c2.v")
+    snap = run.snapshot(3, model, model.key("home").qpos)
+    assert snap.points == ("c0", "c1", "c2") and snap.jhat.shape == (6, 7)
+    assert snap.tracked_points_px is not None
+    np.testing.assert_allclose(snap.tracked_points_px.ravel(), snap.x_px)
+    data = mujoco.MjData(model)
+    data.qpos[:] = snap.qpos
+    mujoco.mj_forward(model, data)
+    done = complete_points(snap, model, data, SceneLayout.of(model, "hand_camera"), (320, 240))
+    assert done.truth_points_px is not None and np.all(np.isfinite(done.truth_points_px))
+    np.testing.assert_allclose(done.tracked_points_px, snap.tracked_points_px)
+    assert [p.name for p in image_points(done)] == ["c0", "c1", "c2"]
+    # the marker's corners project to distinct places (each its own site)
+    assert len({tuple(np.round(p, 1)) for p in done.truth_points_px}) == 3
