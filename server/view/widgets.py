@@ -66,6 +66,10 @@ MODIFIED = " (modified)"
 """Suffix of the Preset dropdown's extra entry while the panel differs from the preset."""
 NEXT_RUN_HINT = "Sets up the run at t = 0: applies to the next run (stop the live run first)."
 LIVE_HINT = "Applies at the next control cycle and is recorded as an event of the run."
+J0_MEASURED = (
+    "_Ĵ(0) is measured at the start of the run: a small exploratory move of each joint "
+    "(the preset's `J0_init`)._"
+)
 
 
 def set_value(handle: Any, value: Any) -> None:
@@ -206,6 +210,9 @@ class Widgets:
                 + NEXT_RUN_HINT,
             )
             self._j0_folder = gui.add_folder("Ĵ(0) [px/deg]", expand_by_default=True)
+            with self._j0_folder:
+                self.j0_note = gui.add_markdown(J0_MEASURED, visible=False)
+                """Shown instead of the fields when the preset measures Ĵ(0) itself."""
             self.j0: list[list[viser.GuiNumberHandle[float]]] = []
             self.rho = gui.add_number(
                 "ρ estimator [deg²]",
@@ -228,7 +235,11 @@ class Widgets:
         """Hook: called for each Ĵ(0) field created (the panel wires its callback)."""
 
     def build_j0(self, features: list[str], joints: list[int]) -> None:
-        """One number field per entry of Ĵ(0) (features × active joints), rebuilt on a new shape."""
+        """One number field per entry of Ĵ(0) (features × active joints), rebuilt on a new shape;
+        none (and a note) with no features: Ĵ(0) is measured at the start of the run."""
+        measured = not features
+        if self.j0_note.visible != measured:
+            self.j0_note.visible = measured
         labels = [
             [f"Ĵ(0) {f}/{JOINT_NAMES[j - 1].upper()} [px/deg]" for j in joints] for f in features
         ]
@@ -263,7 +274,10 @@ class Widgets:
         set_value(self.target_px, min(max(v.target_px, -150.0), 150.0))
         set_value(self.period, v.period_s)
         self.period.visible = v.schedule == "sine"
-        self.build_j0(list(v.features), list(v.joints))
+        if v.J0:
+            self.build_j0(list(v.features), list(v.joints))
+        else:  # measured at the start of the run (J0_init explore): no fields to fill
+            self.build_j0([], [])
         for row_h, row_v in zip(self.j0, v.J0, strict=True):
             for h, value in zip(row_h, row_v, strict=True):
                 set_value(h, value)

@@ -554,3 +554,18 @@ def test_a_run_with_an_oracle_says_so_in_the_status(manager: FakeManager, view: 
     wait_for(lambda: "`calibrated_ibvs` (oracle)" in view.panel.status_md.content, what="oracle")
     assert view.panel.method.value == "calibrated_ibvs"  # the followed run's method is shown
     manager.stop(run_id)
+
+
+def test_a_preset_that_measures_j0_shows_no_j0_fields_and_starts_so(
+    manager: FakeManager, view: LiveView
+) -> None:
+    panel = view.panel
+    assert panel.j0 and not panel.j0_note.visible  # case3: Ĵ(0) typed in
+    user_sets(panel.preset, "arm7_pose")
+    assert panel.j0 == [] and panel.j0_note.visible
+    assert panel.changed == []  # the panel shows the preset as it is
+    config = panel.config_for_start()
+    assert config.J0 is None and config.J0_init is not None and config.J0_init.kind == "explore"
+    assert config.features == ["c0.u", "c0.v", "c1.u", "c1.v", "c2.u", "c2.v"]
+    user_sets(panel.preset, "case3")
+    assert len(panel.j0) == 1 and len(panel.j0[0]) == 2 and not panel.j0_note.visible
