@@ -237,14 +237,23 @@ def _legend(img: np.ndarray, axes: Sequence[int]) -> None:
             break
 
 
-def _label(img: np.ndarray, text: str, xy: tuple[int, int], rgb: tuple[int, int, int]) -> None:
-    """A point's name just above right of ``xy`` (kept inside the picture, off the bands)."""
+def _label(
+    img: np.ndarray, text: str, xy: tuple[int, int], rgb: tuple[int, int, int], *, below: bool
+) -> None:
+    """A point's name beside ``xy``: above right (``below``: below right), kept inside the
+    picture and off the bands."""
     h, w = img.shape[:2]
     (tw, th), _ = cv2.getTextSize(text, FONT, LABEL_SCALE, 1)
     x = min(max(xy[0] + 8, 1), max(1, w - tw - 1))
-    y = min(max(xy[1] - 8, BAND_PX + th + 1), h - BAND_PX - 2)
+    y = xy[1] + 8 + th if below else xy[1] - 8
+    y = min(max(y, BAND_PX + th + 1), h - BAND_PX - 2)
     cv2.putText(img, text, (x, y), FONT, LABEL_SCALE, OUTLINE_RGB, 3, cv2.LINE_AA)
     cv2.putText(img, text, (x, y), FONT, LABEL_SCALE, rgb, 1, cv2.LINE_AA)
+
+
+LABEL_APART_PX = 12.0
+"""A desired point this far from its tracked point gets a name of its own [px] (nearer,
+the tracked point's name serves both)."""
 
 
 def annotate(image: np.ndarray, snap: Snapshot, axes: Sequence[int]) -> np.ndarray:
@@ -258,7 +267,8 @@ def annotate(image: np.ndarray, snap: Snapshot, axes: Sequence[int]) -> np.ndarr
     Returns:
         The annotated (H, W, 3) uint8 image: per point a green cross = tracked,
         a red circle = desired, a yellow line (black-edged) = error, and the
-        point's name (``center``, ``c0`` …) beside the cross (green) and the
+        point's name (``center``, ``c0`` …) above right of the cross (green)
+        and, when the ring is `LABEL_APART_PX` or more away, below right of the
         ring (red); with one feature a thin dashed red
         line marks the desired row (v) or column (u), where any point is on
         target. A dark band on top carries the caption (t [s], e [px]); one at
@@ -284,9 +294,13 @@ def annotate(image: np.ndarray, snap: Snapshot, axes: Sequence[int]) -> np.ndarr
     for p in drawn:
         if not p.name:
             continue
-        if p.desired_px is not None and np.all(np.isfinite(p.desired_px)):
-            _label(out, p.name, _pt(p.desired_px), DESIRED_RGB)
-        _label(out, p.name, _pt(p.tracked_px), TRACKED_RGB)
+        _label(out, p.name, _pt(p.tracked_px), TRACKED_RGB, below=False)
+        goal = p.desired_px
+        if goal is None or not np.all(np.isfinite(goal)):
+            continue
+        apart = float(np.hypot(*np.clip(goal - p.tracked_px, -LIMIT_PX, LIMIT_PX)))
+        if apart >= LABEL_APART_PX:
+            _label(out, p.name, _pt(goal), DESIRED_RGB, below=True)
     _band(out, 0, BAND_PX)
     _text(out, caption(snap), (6, BAND_PX - 6))
     _legend(out, axes)

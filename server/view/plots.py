@@ -40,9 +40,9 @@ RANGE_RGB = "#888888"
 FEATURE_NAMES = ("u", "v")
 JAC_PLOT_MAX_ENTRIES = 4
 """Most entries of Ĵ drawn as curves against J's (2 series each); more: the table only."""
-MAX_PLOT_POINTS = 300
-"""Most points per series a refresh sends [-]."""
-PLOT_BUDGET_BYTES_S = 250_000
+MAX_PLOT_POINTS = 240
+"""Most points per series a refresh sends [-] (a plot is ~290 px wide in its panel)."""
+PLOT_BUDGET_BYTES_S = 150_000
 """Most plot data a refresh rate may send per second to each browser [bytes/s]."""
 COMPACT_JOINTS = 3
 """With more active joints than this, their angle plots are `COMPACT_HEIGHT_PX` high."""

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -14,6 +17,17 @@ from server.view.plots import (
     series_labels,
 )
 from tests.support.snapshots import snap
+
+
+@pytest.fixture
+def server() -> Iterator[Any]:
+    """A viser server on a free port (the plots' GUI)."""
+    viser = pytest.importorskip("viser")
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        yield s
+    finally:
+        s.stop()
 
 
 def test_row_holds_the_plotted_values_by_name() -> None:
@@ -99,27 +113,22 @@ def test_empty_history_gives_empty_arrays() -> None:
     assert t.shape == (0,) and rows.shape == (0, 5)
 
 
-def test_live_plots_rebuild_only_for_a_new_layout() -> None:
-    viser = pytest.importorskip("viser")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        folder = server.gui.add_folder("plots")
-        plots = LivePlots(server.gui, folder)
-        layout = PlotLayout.of(snap())
-        assert plots.ensure(layout)
-        assert not plots.ensure(layout)
-        h = History()
-        for k in range(5):
-            h.append(k * 0.034, layout.row(snap(k * 0.034)))
-        plots.update(h)
-        handle, _ = plots._handles[0]
-        t, theta = handle.data
-        np.testing.assert_allclose(t, np.arange(5) * 0.034)
-        np.testing.assert_allclose(theta, 30.0)
-        assert handle.scales is not None and handle.scales["x"]["time"] is False
-        assert plots.ensure(PlotLayout.of(snap(active_joints=(2, 6), joint_ranges_deg={})))
-    finally:
-        server.stop()
+def test_live_plots_rebuild_only_for_a_new_layout(server: Any) -> None:
+    folder = server.gui.add_folder("plots")
+    plots = LivePlots(server.gui, folder)
+    layout = PlotLayout.of(snap())
+    assert plots.ensure(layout)
+    assert not plots.ensure(layout)
+    h = History()
+    for k in range(5):
+        h.append(k * 0.034, layout.row(snap(k * 0.034)))
+    plots.update(h)
+    handle, _ = plots._handles[0]
+    t, theta = handle.data
+    np.testing.assert_allclose(t, np.arange(5) * 0.034)
+    np.testing.assert_allclose(theta, 30.0)
+    assert handle.scales is not None and handle.scales["x"]["time"] is False
+    assert plots.ensure(PlotLayout.of(snap(active_joints=(2, 6), joint_ranges_deg={})))
 
 
 def test_range_lines_are_labelled_with_their_values() -> None:
@@ -131,30 +140,25 @@ def test_range_lines_are_labelled_with_their_values() -> None:
     assert range_label("W1 min", float("nan")) == "W1 min"
 
 
-def test_live_plots_label_the_range_and_have_dense_y_ticks() -> None:
-    viser = pytest.importorskip("viser")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        plots = LivePlots(server.gui, server.gui.add_folder("plots"))
-        layout = PlotLayout.of(snap())
-        plots.ensure(layout)
-        h = History()
-        h.append(0.0, layout.row(snap()))
-        plots.update(h)
-        handle, _ = plots._handles[1]
-        assert [s["label"] for s in handle.series[1:]] == ["θ W1", "W1 min 47°", "W1 max 53°"]
-        order = handle.order
-        h.append(0.1, layout.row(snap(0.1, joint_ranges_deg={"w1": (45.0, 55.0)})))  # live
-        plots.update(h)
-        # a new label makes the plot anew in its place (a browser that sees a plot's series
-        # change stops drawing every plot), with the data so far
-        new, _ = plots._handles[1]
-        assert new is not handle and new.order == order
-        assert [s["label"] for s in new.series[2:]] == ["W1 min 45°", "W1 max 55°"]
-        assert len(new.data[0]) == 2
-        assert new.axes is not None and new.axes[1]["space"] < 30  # uPlot's default: 30
-    finally:
-        server.stop()
+def test_live_plots_label_the_range_and_have_dense_y_ticks(server: Any) -> None:
+    plots = LivePlots(server.gui, server.gui.add_folder("plots"))
+    layout = PlotLayout.of(snap())
+    plots.ensure(layout)
+    h = History()
+    h.append(0.0, layout.row(snap()))
+    plots.update(h)
+    handle, _ = plots._handles[1]
+    assert [s["label"] for s in handle.series[1:]] == ["θ W1", "W1 min 47°", "W1 max 53°"]
+    order = handle.order
+    h.append(0.1, layout.row(snap(0.1, joint_ranges_deg={"w1": (45.0, 55.0)})))  # live
+    plots.update(h)
+    # a new label makes the plot anew in its place (a browser that sees a plot's series
+    # change stops drawing every plot), with the data so far
+    new, _ = plots._handles[1]
+    assert new is not handle and new.order == order
+    assert [s["label"] for s in new.series[2:]] == ["W1 min 45°", "W1 max 55°"]
+    assert len(new.data[0]) == 2
+    assert new.axes is not None and new.axes[1]["space"] < 30  # uPlot's default: 30
 
 
 def arm7_pose_snap(t_s: float = 0.0, **changes: object):  # type: ignore[no-untyped-def]
@@ -226,28 +230,23 @@ def test_history_sends_at_most_max_points_and_keeps_the_same_rows() -> None:
     assert h.arrays(1)[1].shape == (1001, 1)
 
 
-def test_large_layouts_get_compact_joint_plots_and_a_bounded_rate() -> None:
-    viser = pytest.importorskip("viser")
+def test_large_layouts_get_compact_joint_plots_and_a_bounded_rate(server: Any) -> None:
     from server.view.plots import COMPACT_HEIGHT_PX, MAX_PLOT_POINTS, PLOT_BUDGET_BYTES_S
 
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        plots = LivePlots(server.gui, server.gui.add_folder("plots"))
-        layout = PlotLayout.of(arm7_pose_snap())
-        plots.ensure(layout)
-        heights = [h.height for h, _ in plots._handles]
-        assert heights[:7] == [COMPACT_HEIGHT_PX] * 7 and heights[7] > COMPACT_HEIGHT_PX
-        h = History(window_s=1000.0)
-        for k in range(2000):
-            h.append(k * 0.034, layout.row(arm7_pose_snap(k * 0.034)))
-        plots.update(h)
-        assert all(len(handle.data[0]) <= MAX_PLOT_POINTS for handle, _ in plots._handles)
-        assert plots.last_bytes > 0
-        rate = plots.rate_hz(5.0)
-        assert 1.0 <= rate <= 5.0
-        assert rate * plots.last_bytes <= PLOT_BUDGET_BYTES_S or rate == 1.0
-        small = LivePlots(server.gui, server.gui.add_folder("small"))
-        small.ensure(PlotLayout.of(snap()))
-        assert all(handle.height == 200 for handle, _ in small._handles)
-    finally:
-        server.stop()
+    plots = LivePlots(server.gui, server.gui.add_folder("plots"))
+    layout = PlotLayout.of(arm7_pose_snap())
+    plots.ensure(layout)
+    heights = [h.height for h, _ in plots._handles]
+    assert heights[:7] == [COMPACT_HEIGHT_PX] * 7 and heights[7] > COMPACT_HEIGHT_PX
+    h = History(window_s=1000.0)
+    for k in range(2000):
+        h.append(k * 0.034, layout.row(arm7_pose_snap(k * 0.034)))
+    plots.update(h)
+    assert all(len(handle.data[0]) <= MAX_PLOT_POINTS for handle, _ in plots._handles)
+    assert plots.last_bytes > 0
+    rate = plots.rate_hz(5.0)
+    assert 1.0 <= rate <= 5.0
+    assert rate * plots.last_bytes <= PLOT_BUDGET_BYTES_S or rate == 1.0
+    small = LivePlots(server.gui, server.gui.add_folder("small"))
+    small.ensure(PlotLayout.of(snap()))
+    assert all(handle.height == 200 for handle, _ in small._handles)
