@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -21,6 +21,7 @@ import pytest
 from server.sim.config import preset
 from server.view import LiveView, ViewSettings, create_live_view
 from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
 from tests.support.viser_client import RawViserClient
 from tests.support.viser_page import field, number_box
@@ -49,16 +50,6 @@ def slider_disabled(page: Any, label: str) -> bool:
     state = page.evaluate(SLIDER_DISABLED_JS, label)
     assert state is not None, f"no slider labelled {label!r}"
     return bool(state)
-
-
-def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 @pytest.fixture

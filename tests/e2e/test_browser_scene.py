@@ -9,22 +9,19 @@ PA10_SERVO_SCREENSHOT) and must clear generous thresholds. Needs Debian's Chromi
 from __future__ import annotations
 
 import json
-import os
-import tempfile
-import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
 
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS
+from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
+from tests.support.viser_page import SCREENSHOT_DIR, chromium_page, screenshot_grey
 
-OUT_DIR = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir()))
-SCENE_NUMBERS = OUT_DIR / "pa10-servo-scene.json"
+SCENE_NUMBERS = SCREENSHOT_DIR / "pa10-servo-scene.json"
 """The arm's measured share of the canvas and its contrast."""
 
 ARM_BODIES = ("base", "s1_link", "s2_link", "s3_link", "e1_link", "e2_link", "w1_link", "w2_link")
@@ -35,22 +32,6 @@ MIN_CONTRAST = 40.0
 """Least mean difference of grey level between the arm and what it hides [0–255]."""
 
 pytestmark = BROWSER_MARKS
-
-CANVAS_JS = """() => {
-  const rects = [...document.querySelectorAll('canvas')].map(c => c.getBoundingClientRect());
-  const r = rects.reduce((a, b) => (b.width * b.height > a.width * a.height ? b : a));
-  return {x: r.x, y: r.y, width: r.width, height: r.height};
-}"""
-
-
-def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.2)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 @pytest.fixture
@@ -67,11 +48,11 @@ def view() -> Iterator[LiveView]:
 def still_canvas(page: Any) -> np.ndarray:
     """The canvas once two screenshots in a row agree (viser's fade-in is over, however
     slowly this machine draws); the timeout only catches a canvas that never settles."""
-    last = grey_canvas(page)
+    last = screenshot_grey(page)
 
     def settled() -> tuple[np.ndarray] | None:
         nonlocal last
-        now = grey_canvas(page)
+        now = screenshot_grey(page)
         same = now.shape == last.shape and float(np.abs(now - last).max()) <= 2.0
         last = now
         return (now,) if same else None
@@ -80,46 +61,25 @@ def still_canvas(page: Any) -> np.ndarray:
     return np.asarray(still)
 
 
-def grey_canvas(page: Any) -> np.ndarray:
-    """The 3-D canvas of a screenshot, as grey levels (H, W) float."""
-    import cv2
-
-    box = page.evaluate(CANVAS_JS)
-    png = page.screenshot()
-    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
-    x, y, w, h = (int(box[k]) for k in ("x", "y", "width", "height"))
-    return np.asarray(img[max(0, y) : y + h, max(0, x) : x + w], dtype=float)
-
-
 def test_the_arm_is_large_and_contrasted_in_the_default_view(view: LiveView) -> None:
-    from playwright.sync_api import sync_playwright
-
     scene = view.scene
     for label in scene.marks.labels.values():  # measure the arm itself, not its labels
         label.visible = False
     arm = [scene.body_names.index(name) for name in ARM_BODIES]
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.set_default_timeout(90_000)  # screenshots too: a safety net, not a speed test
-            page.goto(view.url)
-            page.get_by_text("Hand camera").first.wait_for(timeout=90_000)
-            wait_for(lambda: grey_canvas(page).std() > 25.0, 90, "a drawn canvas")
-            with_arm = still_canvas(page)  # viser fades new nodes in
-            for b in arm:
-                scene.frames.handles[b].visible = False
+    with chromium_page(view.url, ready_text="Hand camera") as page:
+        wait_for(lambda: screenshot_grey(page).std() > 25.0, 90, "a drawn canvas")
+        with_arm = still_canvas(page)  # viser fades new nodes in
+        for b in arm:
+            scene.frames.handles[b].visible = False
 
-            def arm_mask() -> np.ndarray | None:
-                without = grey_canvas(page)
-                mask = np.abs(with_arm - without) > 25.0
-                return (mask, without) if mask.mean() > 0.01 else None
-
-            mask, without = wait_for(arm_mask, 90, "the arm to disappear")
-            without = still_canvas(page)
+        def arm_mask() -> np.ndarray | None:
+            without = screenshot_grey(page)
             mask = np.abs(with_arm - without) > 25.0
-        finally:
-            browser.close()
+            return (mask, without) if mask.mean() > 0.01 else None
+
+        mask, without = wait_for(arm_mask, 90, "the arm to disappear")
+        without = still_canvas(page)
+        mask = np.abs(with_arm - without) > 25.0
     fraction = float(mask.mean())
     contrast = float(np.abs(with_arm - without)[mask].mean())
     numbers = {

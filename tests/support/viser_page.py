@@ -1,8 +1,18 @@
-"""Finding viser's inputs in a real browser page by their labels (for the browser tests)."""
+"""The browser tests' page set-up: a page of the view in Debian's Chromium, viser's inputs
+found by their labels, screenshots of the 3-D canvas or of any box."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+from tests.support.browser import CHROMIUM, CHROMIUM_FLAGS
 
 FIELD_JS = """(label) => {
   const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
@@ -38,3 +48,60 @@ def choose(page: Any, label: str, option_text: str) -> None:
     box = number_box(page, label)
     box.click(force=True)
     page.get_by_role("option").filter(has_text=option_text).first.click()
+
+
+SCREENSHOT_DIR = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir()))
+"""Where the browser tests leave their screenshots and measured numbers."""
+
+CANVAS_JS = """() => {
+  const rects = [...document.querySelectorAll('canvas')].map(c => c.getBoundingClientRect());
+  const r = rects.reduce((a, b) => (b.width * b.height > a.width * a.height ? b : a));
+  return {x: r.x, y: r.y, width: r.width, height: r.height};
+}"""
+"""The box of the largest canvas of the page: viser's 3-D view."""
+
+PAGE_TIMEOUT_S = 90.0
+"""Playwright's default timeout in these pages (screenshots too): a safety net that only a
+hang reaches, not a speed test."""
+
+
+@contextlib.contextmanager
+def chromium_page(
+    url: str,
+    *,
+    ready_text: str = "K gain [-]",
+    viewport: tuple[int, int] = (1280, 800),
+    timeout_s: float = PAGE_TIMEOUT_S,
+) -> Iterator[Any]:
+    """A page of ``url`` in Debian's headless Chromium, once ``ready_text`` shows in it."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        try:
+            page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
+            page.set_default_timeout(timeout_s * 1000.0)
+            page.goto(url)
+            page.get_by_text(ready_text).first.wait_for(timeout=timeout_s * 1000.0)
+            yield page
+        finally:
+            browser.close()
+
+
+def screenshot_grey(page: Any, box: dict[str, float] | None = None) -> np.ndarray:
+    """Grey levels (H, W) float of a screenshot, cropped to ``box`` (default: the 3-D canvas)."""
+    import cv2
+
+    box = box if box is not None else page.evaluate(CANVAS_JS)
+    img = cv2.imdecode(np.frombuffer(page.screenshot(), np.uint8), cv2.IMREAD_GRAYSCALE)
+    x, y, w, h = (int(box[k]) for k in ("x", "y", "width", "height"))
+    return np.asarray(img[max(0, y) : y + h, max(0, x) : x + w], dtype=float)
+
+
+def screenshot_rgb(page: Any, box: dict[str, float]) -> np.ndarray:
+    """RGB (H, W, 3) uint8 of a screenshot cropped to ``box`` (page pixels)."""
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(page.screenshot(), np.uint8), cv2.IMREAD_COLOR)
+    x, y, w, h = (int(box[k]) for k in ("x", "y", "width", "height"))
+    return np.ascontiguousarray(img[max(0, y) : y + h, max(0, x) : x + w, ::-1])
