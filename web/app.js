@@ -3,7 +3,8 @@
 
 const POLL_ACTIVE_MS = 1000;   // refresh period while a run is queued or running [ms]
 const POLL_IDLE_MS = 5000;     // refresh period otherwise [ms]
-const FIGURE_ACTIVE_MS = 3000; // figure refresh period of a running run [ms]
+const FIGURE_ACTIVE_MS = 3000; // shortest figure refresh period of a running run [ms]
+const FIGURE_IDLE_SHARE = 2;   // a running run's figures wait this many times their last draw [-]
 const COPIED_MS = 1500;        // how long a copy button says "copied" [ms]
 // run statuses: the server's RunStatus enum, read from GET /api/health (statuses.all/active)
 // before the first refresh; the dashboard keeps no list of its own
@@ -28,6 +29,7 @@ const state = {
   figureBusy: false,    // a batch of detail figures is loading
   figureAgain: false,   // load another batch once the current one is in
   lastFigureAt: 0,      // when the detail figures were last requested [ms]
+  figureCostMs: 0,      // how long the last batch of detail figures took [ms]
   wasActive: false,     // the detail run was queued/running at the previous refresh
   copied: { id: null, until: 0 }, // run id copied last, for the button's feedback
   form: { ui: null, loaded: false }, // the start form (web/form.js), built from the API's schema
@@ -821,7 +823,7 @@ function figureUrl(id, kind, stamp) {
 }
 
 /**
- * Load the three detail figures of `run` as one batch (the same request time, so the same
+ * Load the detail figures of `run` (KINDS) as one batch (the same request time, so the same
  * stored samples) and show them together once all are in, with the simulated time they
  * reach. While a batch loads, a further request waits for it (no pile-up on a slow server).
  */
@@ -839,6 +841,7 @@ async function loadFigures(run) {
   try {
     const urls = KINDS.map((kind) => figureUrl(id, kind, stamp));
     const blobs = await Promise.all(urls.map(fetchFigure));
+    state.figureCostMs = Date.now() - stamp;
     if (state.detailId !== id) {
       blobs.forEach((b) => { if (b) URL.revokeObjectURL(b); });
       return;
@@ -849,7 +852,7 @@ async function loadFigures(run) {
     });
     const reach = n > 0 ? `t = ${((n - 1) * period).toFixed(1)} s` : "no samples yet";
     $("d-fig-time").textContent = active
-      ? `figures at ${reach} (simulated; redrawn every ${FIGURE_ACTIVE_MS / 1000} s while the run runs, drawn ${new Date(stamp).toLocaleTimeString()})`
+      ? `figures at ${reach} (simulated; redrawn every ${(figurePeriodMs() / 1000).toFixed(0)} s while the run runs, drawn ${new Date(stamp).toLocaleTimeString()})`
       : `figures of the whole run: ${n > 0 ? `t = 0 … ${((n - 1) * period).toFixed(1)} s` : "no samples"}`;
     $("d-fig-time").title = `${n} samples of period ${period} s`;
   } finally {
@@ -857,9 +860,21 @@ async function loadFigures(run) {
     if (state.figureAgain && state.detailId) {
       const latest = state.details.get(state.detailId);
       state.figureAgain = false;
-      if (latest) loadFigures(latest);
+      // another run, or this one ended meanwhile: now; a running one: at its period
+      const due = !latest || latest.id !== id || !ACTIVE.has(latest.status)
+        || Date.now() - state.lastFigureAt >= figurePeriodMs();
+      if (latest && due) loadFigures(latest);
     }
   }
+}
+
+/**
+ * Refresh period of a running run's figures [ms]: FIGURE_ACTIVE_MS, or longer when a batch
+ * takes long to draw (a 6 × 7 run's Ĵ grid takes seconds), so that the server's figure
+ * process is idle at least half the time instead of drawing back to back.
+ */
+function figurePeriodMs() {
+  return Math.max(FIGURE_ACTIVE_MS, FIGURE_IDLE_SHARE * state.figureCostMs);
 }
 
 function openDetail(id) {
@@ -884,6 +899,7 @@ function openDetail(id) {
   state.figureId = null;
   state.figureAgain = false;
   state.lastFigureAt = 0;
+  state.figureCostMs = 0;
   state.wasActive = false;
   $("d-camera").removeAttribute("src");
   $("d-camera-box").classList.add("hidden");
@@ -1054,7 +1070,7 @@ async function refreshDetail() {
     el("td", {}, el("code", {}, JSON.stringify(e.payload || {}))))) : [el("tr", {}, el("td", { colspan: 3, class: "hint" }, "no events"))]));
   const now = Date.now();
   const ended = state.wasActive && !active;  // reload once more with the final samples
-  const elapsed = now - state.lastFigureAt >= FIGURE_ACTIVE_MS;
+  const elapsed = now - state.lastFigureAt >= figurePeriodMs();
   const wide = (cfg.features || []).length * (cfg.active_joints || []).length > 4;
   $("d-figures").classList.toggle("wide", wide); // a big m × n: one figure a row
   if (state.figureId !== run.id || ended || (active && elapsed)) loadFigures(run);
