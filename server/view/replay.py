@@ -26,7 +26,7 @@ import numpy as np
 import viser
 from viser import uplot
 
-from server.camera_image import annotate, image_points, placeholder_image
+from server.camera_image import ImagePoint, annotate, image_points, placeholder_image
 from server.sim.config import parse_feature
 from server.sim.fiducial import MARKER_SITES
 from server.sim.plant import DEFAULT_SCENE
@@ -250,6 +250,7 @@ class ReplayPlots:
 
 @dataclass
 class _Render:
+    key: int
     snap: Snapshot
     wh: tuple[int, int]
     deliver: Callable[[np.ndarray], None]
@@ -274,6 +275,8 @@ class ReplayRenderer:
         self._stop = False
         self.rendered = 0
         """Images rendered so far."""
+        self.drawn: dict[int, list[ImagePoint]] = {}
+        """The points drawn on each browser's (key's) last rendered image."""
         self.error: str | None = None
         """Why rendering is unavailable (then a placeholder is delivered), or None."""
         self._thread = threading.Thread(target=self._loop, name="pa10-replay-render", daemon=True)
@@ -284,13 +287,14 @@ class ReplayRenderer:
     ) -> None:
         """Render ``snap``'s posture at ``wh`` (width, height) and hand it to ``deliver``."""
         with self._cond:
-            self._pending[key] = _Render(snap, wh, deliver)
+            self._pending[key] = _Render(key, snap, wh, deliver)
             self._cond.notify()
 
     def cancel(self, key: int) -> None:
-        """Drop a browser's pending request."""
+        """Drop a browser's pending request (and what its last image showed)."""
         with self._cond:
             self._pending.pop(key, None)
+        self.drawn.pop(key, None)
 
     def _loop(self) -> None:
         from server.sim.render import HandCameraRenderer
@@ -345,6 +349,7 @@ class ReplayRenderer:
                 return placeholder_image(*job.wh, text="rendering unavailable")
         image = renderers[job.wh].render(data)
         self.rendered += 1
+        self.drawn[job.key] = image_points(snap)
         return annotate(image, snap, snap.feature_axes)
 
     def close(self, timeout_s: float = 5.0) -> None:

@@ -152,3 +152,33 @@ def test_with_a_read_token_a_locked_browser_cannot_replay_until_unlocked(
         view.close()
         manager.shutdown()
         store.close()
+
+
+def test_a_stored_6_by_7_run_replays_with_its_table_plots_and_every_point(
+    setup: tuple[LiveView, FakeManager, RunStore],
+) -> None:
+    from server.sim.config import preset
+
+    view, _, store = setup
+    run_id = store_run(store, preset("arm7_pose", {"duration_s": 2.0}), preset_name="arm7_pose")
+    client, session = browser(view)
+    try:
+        session.start(run_id)
+        session.seek(1.0)
+        assert session.plots is not None
+        joints = [s.title for s in session.plots.specs if s.joint]
+        assert len(joints) == 7 and joints[0] == "S1 angle and its range [deg]"
+        text = wait_for(
+            lambda: "(6 × 7)" in session.jacobian.text and session.jacobian.text,
+            what="the replay's 6 × 7 table",
+        )
+        assert text.count("<td ") == 42 and "c2.v" in text and "W2" in text
+        drawn = wait_for(
+            lambda: view.replay.renderer.drawn.get(session.client_id),
+            what="a rendered hand image",
+        )
+        assert [p.name for p in drawn] == ["c0", "c1", "c2"]
+        assert all(np.all(np.isfinite(p.tracked_px)) for p in drawn)
+        assert all(p.desired_px is not None for p in drawn)
+    finally:
+        client.close()
