@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -101,6 +102,9 @@ def create_app(
                 app.state.view = view_factory(manager, settings)
             except Exception:  # the REST API stays useful without the view
                 log.exception("the live view did not start; serving the REST API only")
+        # what start-up made (imports, models, the view's scene) lives as long as the
+        # process: out of the collector's reach, a full collection no longer walks it
+        gc.freeze()
         try:
             yield
         finally:
@@ -128,6 +132,9 @@ def create_app(
         lifespan=lifespan,
         static_url="/docs/static",
         redoc_url=None,
+        # no OpenTelemetry: FastAPI would otherwise look for configured providers on
+        # every request (a tenth of a small request's time on the event loop)
+        telemetry={"tracing": False, "metrics": False, "logs": False},
     )
     app.state.settings = settings
     app.state.view = None
