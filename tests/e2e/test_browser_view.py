@@ -10,28 +10,30 @@ are never used.
 
 from __future__ import annotations
 
-import io
 import json
-import os
-import tempfile
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
-from tests.support.viser_page import field, number_box
+from tests.support import live_server
+from tests.support.browser import BROWSER_MARKS
+from tests.support.viser_page import (
+    CANVAS_JS,
+    SCREENSHOT_DIR,
+    chromium_page,
+    field,
+    number_box,
+    screenshot_rgb,
+)
 
-OUT_DIR = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir()))
-SCREENSHOT = OUT_DIR / "pa10-servo-live-view.png"
+SCREENSHOT = SCREENSHOT_DIR / "pa10-servo-live-view.png"
 """Where the test leaves its screenshot (directory from PA10_SERVO_SCREENSHOT)."""
-PANEL_SCREENSHOT = OUT_DIR / "pa10-servo-live-view-panel.png"
+PANEL_SCREENSHOT = SCREENSHOT_DIR / "pa10-servo-live-view-panel.png"
 """The control panel after a bad value was typed (its message shown)."""
-RATES = OUT_DIR / "pa10-servo-live-view-rates.json"
+RATES = SCREENSHOT_DIR / "pa10-servo-live-view-rates.json"
 """The stream rates measured with the browser connected."""
 
 pytestmark = BROWSER_MARKS
@@ -65,13 +67,7 @@ TIMEOUT_S = 90.0
 
 
 def wait_for(cond: Callable[[], Any], what: str, timeout_s: float = TIMEOUT_S) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+    return live_server.wait_for(cond, timeout_s, what)
 
 
 @pytest.fixture
@@ -92,29 +88,13 @@ def live(tmp_path: Path) -> Iterator[tuple[LiveView, Any, Any]]:
         store.close()
 
 
-BIGGEST_CANVAS_JS = """() => {
-  const rects = [...document.querySelectorAll('canvas')].map(c => c.getBoundingClientRect());
-  const r = rects.reduce((a, b) => (b.width * b.height > a.width * a.height ? b : a));
-  return {x: r.x, y: r.y, width: r.width, height: r.height};
-}"""
-
-
 def canvas_std(page: Any) -> float:
-    """Pixel standard deviation of the largest canvas (viser's 3-D view) in a screenshot."""
-    import cv2
-
-    box = page.evaluate(BIGGEST_CANVAS_JS)
-    png = page.screenshot(path=str(SCREENSHOT))
-    img = cv2.imdecode(np.frombuffer(io.BytesIO(png).getvalue(), np.uint8), cv2.IMREAD_COLOR)
-    assert img is not None
-    x, y, w, h = (int(box[k]) for k in ("x", "y", "width", "height"))
-    region = img[max(0, y) : y + h, max(0, x) : x + w]
-    return float(region.std())
+    """Pixel standard deviation of viser's 3-D canvas; the page is saved as `SCREENSHOT`."""
+    page.screenshot(path=str(SCREENSHOT))
+    return float(screenshot_rgb(page, page.evaluate(CANVAS_JS)).std())
 
 
 def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
-    from playwright.sync_api import sync_playwright
-
     view, manager, store = live
     from server.sim.config import preset
 
@@ -122,72 +102,64 @@ def test_live_view_in_chromium(live: tuple[LiveView, Any, Any]) -> None:
     # has taken its whole length: RunConfig's longest (1 h) outlasts any test's timeouts
     run_id = manager.submit(preset("case3", {"pace": "realtime", "duration_s": 3600.0}), "case3")
     wait_for(lambda: view.state.status == "running", "the run to be live")
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(view.url)
-            page.set_default_timeout(TIMEOUT_S * 1000)
-            page.get_by_text("K gain [-]").first.wait_for()
-            text = wait_for(
-                lambda: (t := page.evaluate("document.body.innerText")) and "Torque" in t and t,
-                "the plots",
-            )
-            missing = [c for c in CONTROLS if c not in text]
-            assert not missing, f"controls missing from the page: {missing}"
-            assert page.get_by_role("button", name="Reset", exact=True).count() == 1
-            assert field(page, "ρ estimator [deg²]")["disabled"]  # next run only
-            assert "apply to the next run" in text
+    with chromium_page(view.url, timeout_s=TIMEOUT_S) as page:
+        text = wait_for(
+            lambda: (t := page.evaluate("document.body.innerText")) and "Torque" in t and t,
+            "the plots",
+        )
+        missing = [c for c in CONTROLS if c not in text]
+        assert not missing, f"controls missing from the page: {missing}"
+        assert page.get_by_role("button", name="Reset", exact=True).count() == 1
+        assert field(page, "ρ estimator [deg²]")["disabled"]  # next run only
+        assert "apply to the next run" in text
 
-            # stream rates with a browser connected
-            wait_for(lambda: view.stats()["clients"] >= 1, "the browser to connect")
-            # poses and images stream while a browser watches (the rates themselves are
-            # measured by bench/live_timing.py, not asserted: these VMs stall at times)
-            rates = wait_for(
-                lambda: (r := view.stats())["poses_hz"] > 0 and r["image_hz"] > 0 and r,
-                "poses and images streamed",
-            )
-            RATES.write_text(json.dumps(rates, indent=2))
-            print(f"\nlive view rates with a browser connected: {rates}")
+        # stream rates with a browser connected
+        wait_for(lambda: view.stats()["clients"] >= 1, "the browser to connect")
+        # poses and images stream while a browser watches (the rates themselves are
+        # measured by bench/live_timing.py, not asserted: these VMs stall at times)
+        rates = wait_for(
+            lambda: (r := view.stats())["poses_hz"] > 0 and r["image_hz"] > 0 and r,
+            "poses and images streamed",
+        )
+        RATES.write_text(json.dumps(rates, indent=2))
+        print(f"\nlive view rates with a browser connected: {rates}")
 
-            # the gain through the GUI, typed in scientific notation, recorded as an event
-            box = number_box(page, "K gain [-]")
-            box.fill("1.2e-1", force=True)  # a real input event; skip waiting for a still frame
-            box.press("Enter")
-            wait_for(
-                lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
-                "the gain change stored as an event",
-            )
-            wait_for(lambda: manager.snapshot(run_id).gain == 0.12, "the run to use K")
-            wait_for(lambda: field(page, "K slider [-]")["value"] == "0.12", "the K slider")
+        # the gain through the GUI, typed in scientific notation, recorded as an event
+        box = number_box(page, "K gain [-]")
+        box.fill("1.2e-1", force=True)  # a real input event; skip waiting for a still frame
+        box.press("Enter")
+        wait_for(
+            lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
+            "the gain change stored as an event",
+        )
+        wait_for(lambda: manager.snapshot(run_id).gain == 0.12, "the run to use K")
+        wait_for(lambda: field(page, "K slider [-]")["value"] == "0.12", "the K slider")
 
-            # a bad value is refused with a message naming the field and its range
-            alpha3 = number_box(page, "α3 torque Φ3 [-]")
-            alpha3.fill("-1e9", force=True)
-            message = "α3 [-]: -1e9 is out of range (allowed α3 ≥ 0); not applied"
-            wait_for(lambda: message in page.evaluate("document.body.innerText"), message)
-            alpha3.scroll_into_view_if_needed()
-            page.screenshot(path=str(PANEL_SCREENSHOT))
-            alpha3.fill("1", force=True)
-            wait_for(lambda: message not in page.evaluate("document.body.innerText"), "fixed")
-            assert not any("alpha" in e.payload for e in store.events(run_id))
+        # a bad value is refused with a message naming the field and its range
+        alpha3 = number_box(page, "α3 torque Φ3 [-]")
+        alpha3.fill("-1e9", force=True)
+        message = "α3 [-]: -1e9 is out of range (allowed α3 ≥ 0); not applied"
+        wait_for(lambda: message in page.evaluate("document.body.innerText"), message)
+        alpha3.scroll_into_view_if_needed()
+        page.screenshot(path=str(PANEL_SCREENSHOT))
+        alpha3.fill("1", force=True)
+        wait_for(lambda: message not in page.evaluate("document.body.innerText"), "fixed")
+        assert not any("alpha" in e.payload for e in store.events(run_id))
 
-            # the 3-D canvas is drawn (viser fades in; SwiftShader is slow)
-            # ... with the hand camera in view at the top of the control panel
-            page.get_by_text("Hand camera").first.evaluate("e => e.scrollIntoView(true)")
-            std = wait_for(lambda: (s := canvas_std(page)) > 25.0 and s, "a drawn canvas")
-            print(f"3-D canvas pixel std {std:.1f}; screenshot {SCREENSHOT}")
+        # the 3-D canvas is drawn (viser fades in; SwiftShader is slow)
+        # ... with the hand camera in view at the top of the control panel
+        page.get_by_text("Hand camera").first.evaluate("e => e.scrollIntoView(true)")
+        std = wait_for(lambda: (s := canvas_std(page)) > 25.0 and s, "a drawn canvas")
+        print(f"3-D canvas pixel std {std:.1f}; screenshot {SCREENSHOT}")
 
-            # shared with a second browser, and kept over a reload
-            other = browser.new_page(viewport={"width": 800, "height": 600})
-            other.goto(view.url)
-            other.set_default_timeout(TIMEOUT_S * 1000)
-            other.get_by_text("K gain [-]").first.wait_for()
-            wait_for(lambda: field(other, "K gain [-]")["value"] == "1.2e-1", "K")
-            other.close()
-            page.reload()
-            page.get_by_text("K gain [-]").first.wait_for()
-            wait_for(lambda: field(page, "K gain [-]")["value"] == "1.2e-1", "K")
-            assert view.state.status == "running"
-        finally:
-            browser.close()
+        # shared with a second browser, and kept over a reload
+        other = page.context.browser.new_page(viewport={"width": 800, "height": 600})
+        other.goto(view.url)
+        other.set_default_timeout(TIMEOUT_S * 1000)
+        other.get_by_text("K gain [-]").first.wait_for()
+        wait_for(lambda: field(other, "K gain [-]")["value"] == "1.2e-1", "K")
+        other.close()
+        page.reload()
+        page.get_by_text("K gain [-]").first.wait_for()
+        wait_for(lambda: field(page, "K gain [-]")["value"] == "1.2e-1", "K")
+        assert view.state.status == "running"
