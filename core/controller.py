@@ -21,7 +21,7 @@ from core.pseudo_inverse import (
     _weighted_pseudo_inverse_diag,
     weighted_pseudo_inverse,
 )
-from core.records import Observation, StepRecord, check_observation
+from core.records import Observation, StepRecord, assemble, check_observation
 from core.validation import FloatArray, as_array, frozen, positive_scalar
 
 __all__ = ["NumericalError", "Observation", "ServoController", "StepRecord", "validate_gain"]
@@ -201,22 +201,27 @@ class ServoController:
                 f"u_deg: command {u.tolist()} is non-finite or exceeds "
                 f"max_step_deg={self.max_step_deg}"
             )
-        record = StepRecord(
-            k=self._k,
-            x_px=frozen(x),
-            xd_px=frozen(xd),
-            e_px=frozen(e),
-            jhat=frozen(J),
-            phi1=frozen(phi1),
-            phi2=frozen(phi2),
-            phi3=frozen(phi3),
-            phi=frozen(phi),
-            j_pinv=frozen(j_pinv),
-            u_deg=frozen(u.copy()),
-            limit_scale=scale,
-            clamped=clamped,
-            method="adaptive_wpinv",
-            u_ff_deg=u_ff,
+        record = assemble(
+            StepRecord,
+            {
+                "k": self._k,
+                "x_px": frozen(x),
+                "xd_px": frozen(xd),
+                "e_px": frozen(e),
+                "jhat": frozen(J),
+                "phi1": frozen(phi1),
+                "phi2": frozen(phi2),
+                "phi3": frozen(phi3),
+                "phi": frozen(phi),
+                "j_pinv": frozen(j_pinv),
+                "u_deg": frozen(u.copy()),
+                "limit_scale": scale,
+                "clamped": clamped,
+                "method": "adaptive_wpinv",
+                "oracle": False,
+                "u_ff_deg": u_ff,
+                "u_null_deg": None,
+            },
         )
         self._prev_x = x
         self._prev_u = u

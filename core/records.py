@@ -2,11 +2,37 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import NamedTuple
+from dataclasses import dataclass, fields
+from typing import Any, NamedTuple, TypeVar
 
 from core.exceptions import MissingInputError
 from core.validation import FloatArray, as_vector, positive_scalar
+
+_T = TypeVar("_T")
+
+_FIELD_NAMES: dict[type, frozenset[str]] = {}
+
+
+def assemble(cls: type[_T], values: dict[str, Any]) -> _T:
+    """An instance of the frozen dataclass ``cls`` holding ``values``, one per field.
+
+    The same object as ``cls(**values)``, made without the frozen ``__init__``'s
+    per-field ``object.__setattr__`` (several µs for a record of 20 fields): the form of a
+    loop that makes one record per control period. The values are taken as they are (no
+    ``__post_init__``, no default).
+
+    Raises:
+        TypeError: ``values`` does not name every field of ``cls`` exactly once.
+    """
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = frozenset(f.name for f in fields(cls))  # type: ignore[arg-type]
+    if values.keys() != names:
+        want, got = sorted(names), sorted(values)
+        raise TypeError(f"{cls.__name__}: expected the fields {want}, got {got}")
+    obj = object.__new__(cls)
+    obj.__dict__.update(values)
+    return obj
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,13 @@ from core.exceptions import InvalidParameterError, NumericalError
 from core.methods.base import Method, checked_ranges
 from core.potentials.joint_range import JointRange
 from core.pseudo_inverse import _weighted_pseudo_inverse, weighted_pseudo_inverse
-from core.records import CheckedObservation, Observation, StepRecord, check_observation
+from core.records import (
+    CheckedObservation,
+    Observation,
+    StepRecord,
+    assemble,
+    check_observation,
+)
 from core.validation import FloatArray, as_array, frozen, positive_scalar
 
 if TYPE_CHECKING:
@@ -153,23 +159,27 @@ class LeastNormMethod(Method):
                 f"u_deg: command {u.tolist()} is non-finite or exceeds "
                 f"max_step_deg={self.max_step_deg}"
             )
-        record = StepRecord(
-            k=self._k,
-            x_px=frozen(c.x),
-            xd_px=frozen(c.xd),
-            e_px=frozen(e),
-            jhat=frozen(np.array(J)),
-            phi1=None,
-            phi2=None,
-            phi3=None,
-            phi=frozen(phi),
-            j_pinv=frozen(j_pinv),
-            u_deg=frozen(u.copy()),
-            limit_scale=1.0,
-            method=self.name,
-            oracle=self.oracle,
-            u_ff_deg=None if u_ff is None else frozen(u_ff),
-            u_null_deg=None if u_null is None else frozen(np.array(u_null)),
+        record = assemble(
+            StepRecord,
+            {
+                "k": self._k,
+                "x_px": frozen(c.x),
+                "xd_px": frozen(c.xd),
+                "e_px": frozen(e),
+                "jhat": frozen(np.array(J)),
+                "phi1": None,
+                "phi2": None,
+                "phi3": None,
+                "phi": frozen(phi),
+                "j_pinv": frozen(j_pinv),
+                "u_deg": frozen(u.copy()),
+                "limit_scale": 1.0,
+                "clamped": (),
+                "method": self.name,
+                "oracle": self.oracle,
+                "u_ff_deg": None if u_ff is None else frozen(u_ff),
+                "u_null_deg": None if u_null is None else frozen(np.array(u_null)),
+            },
         )
         self._committed(c)
         self._prev_x = c.x
