@@ -254,6 +254,9 @@ def image_jacobian_px_per_deg(
     return np.asarray(dpi @ dpcam_dq[:, cols] * (math.pi / 180.0))
 
 
+_RAD_PER_DEG = math.pi / 180.0
+
+
 class CameraView:
     """One camera of a model at one image size, for per-cycle use: ids and intrinsics are
     looked up once, so a projection or an image Jacobian costs only its arithmetic.
@@ -279,6 +282,7 @@ class CameraView:
         self._f = self.intrinsics.f_px
         self._cx, self._cy = self.intrinsics.cx, self.intrinsics.cy
         self._cam_body = int(model.cam_bodyid[self.cam])
+        self._site_body = [int(b) for b in model.site_bodyid]
 
     def project(self, data: mujoco.MjData, point_world: np.ndarray) -> np.ndarray:
         """:func:`project_point` of a world point, shape (3,) [m] → ``(u, v)`` (2,) [px].
@@ -302,12 +306,13 @@ class CameraView:
         rot = data.cam_xmat[cam].reshape(3, 3)
         c = data.cam_xpos[cam]
         f, cx, cy = self._f, self._cx, self._cy
-        out = np.full((len(sites), 2), np.nan)
+        out = np.empty((len(sites), 2))
+        out.fill(np.nan)
         for row, sid in enumerate(sites):
-            p_cam = rot.T @ (data.site_xpos[sid] - c)
-            depth = -p_cam[2]
+            x, y, z = (rot.T @ (data.site_xpos[sid] - c)).tolist()
+            depth = -z
             if depth > 0.0:
-                out[row] = (cx + f * p_cam[0] / depth, cy - f * p_cam[1] / depth)
+                out[row] = (cx + f * x / depth, cy - f * y / depth)
         return out
 
     def jacobians(
@@ -335,20 +340,21 @@ class CameraView:
         for sid in sites:
             p = data.site_xpos[sid].copy()
             r = p - c
-            p_cam = rot.T @ r
-            jac_site = np.zeros((3, nv))
-            mujoco.mj_jac(model, data, jac_site, None, p, int(model.site_bodyid[sid]))
-            skew_r = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-            dpcam_dq = rot.T @ (jac_site - jac_cam + skew_r @ jacr_cam)
-            depth = -p_cam[2]
+            px, py, pz = (rot.T @ r).tolist()
+            depth = -pz
             if depth <= 0.0:
                 out.append(None)
                 continue
+            jac_site = np.zeros((3, nv))
+            mujoco.mj_jac(model, data, jac_site, None, p, self._site_body[sid])
+            r0, r1, r2 = r.tolist()
+            skew_r = np.array([[0.0, -r2, r1], [r2, 0.0, -r0], [-r1, r0, 0.0]])
+            dpcam_dq = rot.T @ (jac_site - jac_cam + skew_r @ jacr_cam)
             dpi = np.array(
                 [
-                    [f / depth, 0.0, f * p_cam[0] / depth**2],
-                    [0.0, -f / depth, -f * p_cam[1] / depth**2],
+                    [f / depth, 0.0, f * px / depth**2],
+                    [0.0, -f / depth, -f * py / depth**2],
                 ]
             )
-            out.append(np.asarray(dpi @ dpcam_dq[:, cols] * (math.pi / 180.0)))
+            out.append(dpi @ dpcam_dq[:, cols] * _RAD_PER_DEG)
         return out

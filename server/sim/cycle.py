@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from core import Method, MethodSettings, Observation, StepRecord, make_method, method_class
+from core.records import assemble
 from server.sim.camera import CameraView, site_id
 from server.sim.columns import FEATURE_STATUS_CODES, RowLayout
 from server.sim.config import ConstantTarget, RunConfig, StepsTarget, Target, parse_feature
@@ -295,6 +296,7 @@ class Cycle:
         self.config = config
         self._period = config.control_period_s
         self._cap_deg = self.plant.velocity_limit_deg_s()[self.active_idx] * self._period
+        self._neg_cap_deg = -self._cap_deg
         self._lost_timeout_s = config.camera_faults.lost_timeout_s
         self._snap_fixed: dict[str, Any] = {
             "features": self.features,
@@ -333,7 +335,7 @@ class Cycle:
         """The true image Jacobian of the features (m, n) [px/deg]; NaN rows for a marker
         point behind the camera (no ground truth)."""
         per_site = self._view.jacobians(d, self._site_ids, self._cols)
-        out = np.full((self.m, self.n), np.nan)
+        out = self._nan_jhat.copy()
         for i, (s, axis) in enumerate(zip(self._feature_site, self.axes.tolist(), strict=True)):
             J = per_site[s]
             if J is not None:
@@ -391,13 +393,16 @@ class Cycle:
             u_sent = self._explore_step(x if measured else None, theta)
         elif measured:
             idx = self.active_idx
-            obs = Observation(
-                features_px=x,
-                target_px=xd,
-                theta_deg=theta[idx],
-                tau_Nm=tau[idx],
-                period_s=period,
-                next_target_px=xd_next,
+            obs = assemble(
+                Observation,
+                {
+                    "features_px": x,
+                    "target_px": xd,
+                    "theta_deg": theta[idx],
+                    "tau_Nm": tau[idx],
+                    "period_s": period,
+                    "next_target_px": xd_next,
+                },
             )
             controller = self.controller
             assert controller is not None
@@ -425,26 +430,29 @@ class Cycle:
         )
         sent = u_sent if u_sent is not None else self._zero_u
         # the snapshot shares this cycle's arrays (none of them is written again)
-        snap = Snapshot(
-            k=k,
-            t_s=t_s,
-            theta_deg=theta,
-            tau_Nm=tau,
-            qpos=d.qpos.copy(),
-            x_px=x,
-            xd_px=xd,
-            e_px=e,
-            tracked_xy_px=fo.points_px[0],
-            truth_xy_px=fo.truth_px[0],
-            tracked_points_px=fo.points_px,
-            truth_points_px=fo.truth_px,
-            jhat=jhat if jhat is not None else self._nan_jhat,
-            jtrue=jtrue,
-            phi=rec.phi if rec is not None else self._nan_phi,
-            u_deg=sent,
-            track_score=fo.score,
-            image=fo.image if want_image else None,
-            **self._snap_fixed,
+        snap = assemble(
+            Snapshot,
+            {
+                "k": k,
+                "t_s": t_s,
+                "theta_deg": theta,
+                "tau_Nm": tau,
+                "qpos": d.qpos.copy(),
+                "x_px": x,
+                "xd_px": xd,
+                "e_px": e,
+                "tracked_xy_px": fo.points_px[0],
+                "truth_xy_px": fo.truth_px[0],
+                "tracked_points_px": fo.points_px,
+                "truth_points_px": fo.truth_px,
+                "jhat": jhat if jhat is not None else self._nan_jhat,
+                "jtrue": jtrue,
+                "phi": rec.phi if rec is not None else self._nan_phi,
+                "u_deg": sent,
+                "track_score": fo.score,
+                "image": fo.image if want_image else None,
+                **self._snap_fixed,
+            },
         )
         # hold still (zero velocity) while the features are missing
         plant._command(sent / period)
@@ -476,9 +484,8 @@ class Cycle:
         When a limit clips the controller's u, the controller is told, so the next Ĵ
         update and Φ2's direction use the motion actually commanded.
         """
-        cap = self._cap_deg
         u = rec.u_deg
-        sent = np.clip(u, -cap, cap)
+        sent = np.minimum(np.maximum(u, self._neg_cap_deg), self._cap_deg)  # np.clip's values
         if not (sent == u).all():
             assert self.controller is not None
             self.controller.replace_last_command(sent)

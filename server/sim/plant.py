@@ -118,6 +118,7 @@ class Plant:
         self.active_joints = self._validate_joints(active_joints)
         self._active_idx = np.array([j - 1 for j in self.active_joints], dtype=int)
         self._active_limit_rad_s = self._qdot_max_rad_s[self._active_idx]
+        self._active_neg_limit_rad_s = -self._active_limit_rad_s
 
         body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, TARGET_BODY)
         self._target_mocap = int(self.model.body_mocapid[body_id]) if body_id >= 0 else -1
@@ -289,9 +290,12 @@ class Plant:
     def _command(self, qdot_deg_s: np.ndarray) -> None:
         """:meth:`command_velocity` of a checked command (float64, finite, one per active
         joint): the per-cycle form."""
-        limit = self._active_limit_rad_s
         ctrl = np.zeros(len(JOINT_NAMES))
-        ctrl[self._active_idx] = np.clip(np.radians(qdot_deg_s), -limit, limit)
+        qdot = np.radians(qdot_deg_s)
+        # np.clip's values, without its overhead
+        ctrl[self._active_idx] = np.minimum(
+            np.maximum(qdot, self._active_neg_limit_rad_s), self._active_limit_rad_s
+        )
         self.data.ctrl[self._actuator_ids] = ctrl
 
     def advance(self, duration_s: float) -> None:

@@ -226,7 +226,9 @@ class ServoRun:
         plant = res.plant(timestep_s=cfg.physics_timestep_s, active_joints=cfg.active_joints)
         renderer = None
         if cfg.feature_source == "vision":
-            renderer = res.renderer(CAMERA, cfg.image_width_px, cfg.image_height_px)
+            renderer = res.renderer(
+                CAMERA, cfg.image_width_px, cfg.image_height_px, msaa=cfg.multisample
+            )
         return plant, make_feature_source(cfg, renderer=renderer)
 
     def _want_image(self, k: int) -> bool:
@@ -269,9 +271,12 @@ class ServoRun:
         Each applied command is recorded at ``t``: the first row it acts on. Returns True
         at the first stop (commands queued after it are not applied).
         """
+        inbox = self._inbox
         while True:
+            if inbox.empty():  # the usual cycle: no command (and no exception to catch)
+                return False
             try:
-                cmd = self._inbox.get_nowait()
+                cmd = inbox.get_nowait()
             except queue.Empty:
                 return False
             if cmd.kind == "stop":
