@@ -291,8 +291,8 @@ class _SiteSource:
     def _start(self, model: mujoco.MjModel, *, renderer: bool) -> None:
         """Look up the ids, (re)create the renderer if wanted, clear noise/delay/faults.
 
-        A lent renderer is used when it renders ``model`` (same camera and size, and
-        no multisampling wanted); otherwise the source makes its own.
+        A lent renderer is used when it renders ``model`` (same camera, size and
+        multisampling); otherwise the source makes its own.
 
         Raises:
             ValueError: unknown camera or site.
@@ -307,9 +307,9 @@ class _SiteSource:
             lent = self._shared
             if (
                 lent is not None
-                and not self.antialias
                 and lent.model is model
-                and (lent.camera, lent.width, lent.height) == (self.camera, self.width, self.height)
+                and (lent.camera, lent.width, lent.height, lent.msaa)
+                == (self.camera, self.width, self.height, self.antialias)
             ):
                 self._renderer = lent
             else:

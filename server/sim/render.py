@@ -31,6 +31,7 @@ class HandCameraRenderer:
 
     Attributes:
         model: the model it renders (data of this model, or of an identical copy).
+        msaa: whether it renders with the model's multisampling.
     """
 
     def __init__(
@@ -50,6 +51,7 @@ class HandCameraRenderer:
         self.camera = camera
         self.width = width
         self.height = height
+        self.msaa = bool(msaa)
         samples = model.vis.quality.offsamples
         if not msaa:
             model.vis.quality.offsamples = 0  # read only when the GL context is made

@@ -36,7 +36,7 @@ class SimResources:
     def __init__(self, scene: Path = DEFAULT_SCENE) -> None:
         self.scene = Path(scene)
         self._model: mujoco.MjModel | None = None
-        self._renderers: dict[tuple[str, int, int], HandCameraRenderer] = {}
+        self._renderers: dict[tuple[str, int, int, bool], HandCameraRenderer] = {}
 
     @property
     def model(self) -> mujoco.MjModel:
@@ -51,19 +51,23 @@ class SimResources:
             self.scene, timestep_s=timestep_s, active_joints=active_joints, model=self.model
         )
 
-    def renderer(self, camera: str, width: int, height: int) -> HandCameraRenderer:
-        """The renderer of ``camera`` at ``width`` × ``height`` [px] (made on first use).
+    def renderer(
+        self, camera: str, width: int, height: int, *, msaa: bool = False
+    ) -> HandCameraRenderer:
+        """The renderer of ``camera`` at ``width`` × ``height`` [px] (made on first use),
+        with the model's multisampling if ``msaa`` (the ArUco source's default, and any
+        run with ``tracker.antialias``), else without (the template tracker's).
 
         At most :data:`MAX_RENDERERS` are kept (runs of many image sizes cannot pile up
         GL contexts); the caller must not close it, and must not keep it past its run.
         """
-        key = (camera, width, height)
+        key = (camera, width, height, bool(msaa))
         renderer = self._renderers.pop(key, None)
         if renderer is None:
             while len(self._renderers) >= MAX_RENDERERS:
                 oldest = next(iter(self._renderers))
                 self._renderers.pop(oldest).close()
-            renderer = HandCameraRenderer(self.model, camera, width, height)
+            renderer = HandCameraRenderer(self.model, camera, width, height, msaa=msaa)
         self._renderers[key] = renderer  # now the most recently used
         return renderer
 
