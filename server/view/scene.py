@@ -50,6 +50,7 @@ __all__ = [
     "BodyFrames",
     "MarkInput",
     "SceneLayout",
+    "label_anchor",
     "rgb255",
 ]
 
@@ -70,6 +71,16 @@ BOARD_EDGE_RGB = (20, 20, 20)
 """Outline of the target board."""
 RAY_FALLBACK_M = 0.8
 """Length of a ray that does not meet the board [m]."""
+
+
+def label_anchor(joint: int, active: set[int] | frozenset[int]) -> str:
+    """Which side of its housing a joint's label goes: an active joint's to the right, a held
+    joint's to the left; an active joint with an active neighbour (joint ± 1) and an even
+    number to the left too, so that neighbours (W1 and W2 with all seven joints) alternate."""
+    if joint not in active:
+        return "center-right"
+    crowded = (joint - 1) in active or (joint + 1) in active
+    return "center-right" if crowded and joint % 2 == 0 else "center-left"
 
 
 def rgb255(rgba: tuple[float, float, float, float]) -> tuple[int, int, int]:
@@ -271,6 +282,7 @@ class ArmMarks:
             self.layout.mechanical_ranges_deg,
         )
         by_joint = {m.joint: m for m in self.marks}
+        active_joints = {m.joint for m in self.marks if m.state != "inactive"}
         for h in self.layout.housings:
             joint, band = h.joint, self.bands[h.joint]
             mark = by_joint[joint]
@@ -279,7 +291,7 @@ class ArmMarks:
                 _set(band, "color", STATE_RGB[mark.state])
             _set(band, "visible", active)
             label = self.labels[joint]
-            _set(label, "anchor", "center-left" if active else "center-right")
+            _set(label, "anchor", label_anchor(joint, active_joints))
             _set(label, "font_screen_scale", 0.9 if active else 0.75)
             _set(label, "text", mark.text if active else mark.name)
         for key, uv in (("tracked", state.tracked_uv_px), ("desired", state.desired_uv_px)):

@@ -232,3 +232,20 @@ def test_active_joints_get_coloured_bands_labels_and_rays_to_the_board(
         assert tip[2] > origin[2]  # v = 100 < 120: above the optical axis
     finally:
         server.stop()
+
+
+def test_labels_of_neighbouring_active_joints_alternate_sides() -> None:
+    from itertools import pairwise
+
+    from server.view.scene import label_anchor
+
+    paper = {2, 6}  # S2 and W1: both to the right, the held joints to the left
+    assert [label_anchor(j, paper) for j in (1, 2, 6, 7)] == [
+        "center-right",
+        "center-left",
+        "center-left",
+        "center-right",
+    ]
+    every = set(range(1, 8))
+    sides = [label_anchor(j, every) for j in range(1, 8)]
+    assert all(a != b for a, b in pairwise(sides))  # W1 ≠ W2 …
