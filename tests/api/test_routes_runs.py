@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import sqlite3
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -392,3 +393,24 @@ def test_run_bodies_are_the_response_models_bodies(client: TestClient) -> None:
         assert r.content == _canonical(model, r.content)
     listed = client.get("/api/runs").json()["runs"]
     assert {r["id"] for r in listed} >= {run_id} and len(listed) == 2
+
+
+def test_a_delete_cut_short_leaves_no_figure_of_the_run_in_the_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the first write of a delete hides the run from every read; if the rest of it then
+    # fails (the next start-up finishes it), the run's cached figures must not outlive it
+    with TestClient(create_app(settings(tmp_path)), raise_server_exceptions=False) as c:
+        run_id = start(c)
+        wait_ended(c, run_id)
+        figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
+        assert c.get(figure).status_code == 200  # drawn and cached (the run has ended)
+        store = c.app.state.store  # type: ignore[attr-defined]
+
+        def purge(run_id: str) -> None:
+            raise sqlite3.OperationalError("disk I/O error")
+
+        monkeypatch.setattr(store, "_purge", purge)
+        assert c.delete(f"/api/runs/{run_id}").status_code >= 500
+        assert c.get(f"/api/runs/{run_id}").status_code == 404  # marked deleting: hidden
+        assert c.get(figure).status_code == 404  # not served from the cache either

@@ -502,8 +502,10 @@ def delete_run(run_id: RunId, manager: ManagerDep, figures: FiguresDep) -> Respo
     """Delete an ended run with its samples and events (409 while queued or running).
 
     Works on a full disk (the store keeps space in reserve for deletes)."""
-    manager.delete(run_id)
-    figures.cache.drop_run(run_id)
+    try:
+        manager.delete(run_id)
+    finally:  # also when the delete stopped after hiding the run (a start-up finishes it)
+        figures.cache.drop_run(run_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
