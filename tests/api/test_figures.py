@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -189,6 +190,29 @@ def test_route_errors(client: tuple[TestClient, list[str]]) -> None:
     assert c.get("/api/compare.png", params={"ids": many}).status_code == 422
     bad_kind = c.get("/api/compare.png", params={"ids": ",".join(ids), "kind": "torque"})
     assert bad_kind.status_code == 422
+
+
+def test_a_run_deleted_while_its_figure_is_stored_leaves_it_out_of_the_cache(
+    client: tuple[TestClient, list[str]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the delete (hide, purge, drop the run's figures) ends between the figure's last look
+    # at the run and its entry in the cache: the figure must not be served afterwards
+    c, ids = client
+    assert c.get(f"/api/runs/{ids[0]}/figures/joints.png").status_code == 200
+    service = c.app.state.figures  # type: ignore[attr-defined]
+    store = c.app.state.store  # type: ignore[attr-defined]
+    put = service.cache.put
+
+    def deleted_first(key: Any, png: bytes, run_ids: frozenset[str]) -> None:
+        if ids[1] in run_ids and store.delete_run(ids[1]):
+            service.cache.drop_run(ids[1])  # what DELETE /api/runs/{id} does after it
+        put(key, png, run_ids)
+
+    monkeypatch.setattr(service.cache, "put", deleted_first)
+    url = f"/api/runs/{ids[1]}/figures/joints.png"
+    assert c.get(url).status_code == 200  # drawn while the run still existed
+    assert c.get(url).status_code == 404  # deleted: not served from the cache
+    assert c.get(f"/api/runs/{ids[0]}/figures/joints.png").status_code == 200
 
 
 def test_route_decimates_long_runs_in_the_store(

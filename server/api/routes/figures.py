@@ -122,8 +122,13 @@ async def _png(
         return series
 
     png = await service.render(load, draw)
-    if ended and all(store.get_run(run_id) is not None for run_id in run_ids):
+    if ended:
+        # kept first, then checked: a delete that hid a run before the check is seen
+        # here, one after it drops the entry it finds (DELETE drops a run's figures last)
         service.cache.put(key, png, frozenset(run_ids))
+        for run_id in run_ids:
+            if store.get_run(run_id) is None:
+                service.cache.drop_run(run_id)
     return Response(content=png, media_type="image/png", headers=_HEADERS)
 
 
