@@ -186,3 +186,29 @@ def test_the_token_guards_every_change(tmp_path: Path) -> None:
         r = c.post("/api/studies", json=body, headers=auth)
         assert r.status_code == 201
         assert c.get("/api/studies").status_code == 200  # reads stay open by default
+
+
+def test_a_resume_leaves_no_figure_of_the_runs_it_deleted(client: TestClient) -> None:
+    # a resume deletes the stopped runs it runs again: their cached figures go with them
+    long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
+    study_id = create(client, base=long, grid={"gain": [0.05, 0.06]})["id"]
+    deadline = time.monotonic() + 120.0
+    while not (runs := client.get(f"/api/studies/{study_id}").json()["runs"]) or not all(
+        r.get("run_id") for r in runs
+    ):
+        assert time.monotonic() < deadline, "the study's runs never started"
+        time.sleep(0.05)
+    assert client.post(f"/api/studies/{study_id}/cancel").status_code == 202
+    run_id = runs[0]["run_id"]
+    while client.get(f"/api/runs/{run_id}").json()["status"] != "stopped":
+        assert time.monotonic() < deadline, "the run was never stopped"
+        time.sleep(0.05)
+    figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
+    assert client.get(figure).status_code == 200  # drawn and cached (the run has ended)
+    lines = client.get(f"/api/studies/{study_id}/figures/lines.png")
+    assert lines.status_code == 200  # cached too (the study has ended)
+    assert client.post(f"/api/studies/{study_id}/resume").status_code == 202
+    assert client.app.state.figures.cache.size_bytes == 0  # type: ignore[attr-defined]
+    assert client.get(f"/api/runs/{run_id}").status_code == 404  # replaced by a new run
+    assert client.get(figure).status_code == 404  # and not served from the cache
+    assert client.post(f"/api/studies/{study_id}/cancel").status_code == 202

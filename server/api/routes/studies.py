@@ -193,16 +193,23 @@ def cancel_study(study_id: StudyId, studies: StudiesDep) -> Any:
 def resume_study(
     study_id: StudyId,
     studies: StudiesDep,
+    figures: FiguresDep,
     body: Annotated[ResumeBody | None, Body()] = None,
 ) -> Any:
     """Run only what is missing: the points without a run, or whose run was stopped or
     interrupted (and, with ``retry_failed``, failed). Their old partial runs are deleted.
     409 while the study is queued or running."""
     options = body or ResumeBody()
+    before = [r.id for r in studies.store.study_runs(study_id)]
     try:
         n = studies.resume(study_id, retry_failed=options.retry_failed)
     except StudyInvalid as exc:
         _refuse(exc, ["body", "spec"])
+    finally:  # the runs it deleted take their figures along; the study's figures change
+        figures.cache.drop_run(study_id)
+        for run_id in before:
+            if studies.store.get_run(run_id) is None:
+                figures.cache.drop_run(run_id)
     return ResumeOut(id=study_id, status=studies.get(study_id).status, n_runs=n)
 
 
