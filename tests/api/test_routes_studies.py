@@ -212,3 +212,28 @@ def test_a_resume_leaves_no_figure_of_the_runs_it_deleted(client: TestClient) ->
     assert client.get(f"/api/runs/{run_id}").status_code == 404  # replaced by a new run
     assert client.get(figure).status_code == 404  # and not served from the cache
     assert client.post(f"/api/studies/{study_id}/cancel").status_code == 202
+
+
+def test_a_study_figure_drawn_across_a_resume_is_not_kept(client: TestClient) -> None:
+    # the resume (and its drop of the study's figures) comes between the figure's look at
+    # the study and its entry in the cache: the figure of before must not be kept
+    long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
+    study_id = create(client, base=long, grid={"gain": [0.05, 0.06]})["id"]
+    assert client.post(f"/api/studies/{study_id}/cancel").status_code == 202
+    wait_ended(client, study_id)
+    cache = client.app.state.figures.cache  # type: ignore[attr-defined]
+    studies = client.app.state.studies  # type: ignore[attr-defined]
+    put = cache.put
+
+    def resumed_first(key: Any, png: bytes, run_ids: frozenset[str]) -> None:
+        studies.resume(study_id)
+        cache.drop_run(study_id)  # what POST /api/studies/{id}/resume does after it
+        put(key, png, run_ids)
+
+    cache.put = resumed_first
+    try:
+        assert client.get(f"/api/studies/{study_id}/figures/lines.png").status_code == 200
+    finally:
+        cache.put = put
+    assert cache.size_bytes == 0
+    assert client.post(f"/api/studies/{study_id}/cancel").status_code == 202

@@ -334,6 +334,10 @@ async def study_figure(
     if ended:
         run_ids = frozenset(r.id for r in studies.store.study_runs(study_id)) | {study_id}
         figures.cache.put(key, png, run_ids)
+        # kept first, then checked: a resume or delete meanwhile drops it (or this does)
+        now = studies.store.get_study(study_id)
+        if now is None or now.status.active or studies.is_active(study_id):
+            figures.cache.drop_run(study_id)
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-cache"})
 
 
