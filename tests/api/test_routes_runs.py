@@ -414,3 +414,26 @@ def test_a_delete_cut_short_leaves_no_figure_of_the_run_in_the_cache(
         assert c.delete(f"/api/runs/{run_id}").status_code >= 500
         assert c.get(f"/api/runs/{run_id}").status_code == 404  # marked deleting: hidden
         assert c.get(figure).status_code == 404  # not served from the cache either
+
+
+def test_a_run_being_deleted_has_no_figure_in_the_cache(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # from the delete's first write on the run is hidden, while its samples go in chunks
+    # (seconds for a long run): its cached figures must be gone by then, not only after
+    run_id = start(client)
+    wait_ended(client, run_id)
+    figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
+    assert client.get(figure).status_code == 200  # drawn and cached (the run has ended)
+    store = client.app.state.store  # type: ignore[attr-defined]
+    cache = client.app.state.figures.cache  # type: ignore[attr-defined]
+    purge, cached_meanwhile = store._purge, []
+
+    def watched(run_id: str) -> None:
+        cached_meanwhile.append(cache.size_bytes)
+        purge(run_id)
+
+    monkeypatch.setattr(store, "_purge", watched)
+    assert client.delete(f"/api/runs/{run_id}").status_code == 204
+    assert cached_meanwhile == [0]
+    assert client.get(figure).status_code == 404

@@ -502,6 +502,7 @@ def delete_run(run_id: RunId, manager: ManagerDep, figures: FiguresDep) -> Respo
     """Delete an ended run with its samples and events (409 while queued or running).
 
     Works on a full disk (the store keeps space in reserve for deletes)."""
+    figures.cache.drop_run(run_id)  # first: the run is hidden from the delete's first write
     try:
         manager.delete(run_id)
     finally:  # also when the delete stopped after hiding the run (a start-up finishes it)

@@ -223,6 +223,8 @@ def resume_study(
 def delete_study(study_id: StudyId, studies: StudiesDep, figures: FiguresDep) -> Response:
     """Delete an ended study and all its runs (409 while it or one of its runs is active)."""
     run_ids = [r.id for r in studies.store.study_runs(study_id)]
+    for run_id in (study_id, *run_ids):  # first: hidden from the delete's first write on
+        figures.cache.drop_run(run_id)
     try:
         studies.delete(study_id)
     finally:  # also when the delete stopped after hiding the runs (a start-up finishes it)
