@@ -103,8 +103,10 @@ def create_app(
             except Exception:  # the REST API stays useful without the view
                 log.exception("the live view did not start; serving the REST API only")
         # what start-up made (imports, models, the view's scene) lives as long as the
-        # process: out of the collector's reach, a full collection no longer walks it
-        gc.freeze()
+        # process: out of the collector's reach, a full collection no longer walks it.
+        # Once per process (a test process starts many apps: later ones freeze nothing)
+        if gc.get_freeze_count() == 0:
+            gc.freeze()
         try:
             yield
         finally:

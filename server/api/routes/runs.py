@@ -143,7 +143,7 @@ class _StoredModels:
     The models are shared between requests and never modified.
     """
 
-    def __init__(self, size: int = 4096) -> None:
+    def __init__(self, size: int = 1024) -> None:  # a page of GET /api/runs: at most 1000
         self._size = size
         self._lock = threading.Lock()
         self._items: OrderedDict[
