@@ -121,12 +121,15 @@ def test_files_exist_with_the_right_columns(quick_out: tuple[Path, int, str]) ->
             assert str(out) not in path.read_text(), path.name
 
 
+# the step of a run calls the checked-input methods (_update, weights, _weights): break those
+
+
 def _broken_estimator(self: core.JacobianEstimator, dx: object, u: object) -> np.ndarray:
     return np.array(self.J)  # never learns: Ĵ stays Ĵ(0)
 
 
 def _no_torque(self: core.TorquePotential) -> np.ndarray:
-    return np.eye(self.n)  # Φ3 without torque information
+    return np.ones(self.n)  # Φ3 without torque information
 
 
 def _no_range(self: core.JointRangePotential, theta: object, u: object) -> np.ndarray:
@@ -137,9 +140,9 @@ def _no_range(self: core.JointRangePotential, theta: object, u: object) -> np.nd
 @pytest.mark.parametrize(
     ("target", "name", "fake", "must_fail"),
     [
-        (core.JacobianEstimator, "update", _broken_estimator, {"jacobian_explains"}),
-        (core.TorquePotential, "matrix", _no_torque, {"case2_w1", "case2_spread"}),
-        (core.JointRangePotential, "weights", _no_range, {"case3_range", "case3_limit", "A2"}),
+        (core.JacobianEstimator, "_update", _broken_estimator, {"jacobian_explains"}),
+        (core.TorquePotential, "weights", _no_torque, {"case2_w1", "case2_spread"}),
+        (core.JointRangePotential, "_weights", _no_range, {"case3_range", "case3_limit", "A2"}),
     ],
 )
 def test_claims_fail_when_the_method_is_broken(
