@@ -100,6 +100,7 @@ class ServoController:
         self.feedforward = bool(feedforward)
         # J# of the checked inputs; m > n goes through the public checks (a ShapeError)
         self._pinv = _weighted_pseudo_inverse if m <= n else weighted_pseudo_inverse
+        self._eye = np.eye(n)
         self.reset()
 
     # --- live parameters ---------------------------------------------------------
@@ -169,7 +170,8 @@ class ServoController:
             self.torque._accumulate(tau, period)
         phi2_w = self.joint_range._weights(theta, self._prev_u)
         phi3_w = self.torque.weights()
-        phi2, phi3 = np.diag(phi2_w), np.diag(phi3_w)
+        eye = self._eye
+        phi2, phi3 = eye * phi2_w, eye * phi3_w  # diag(φ): the weights are > 0
         a1, a2, a3 = self.weighted.alpha
         if a1 == 0.0 and self.m <= self.n:
             # Φ = α2 Φ2 + α3 Φ3 + εI is diagonal: the same sums on the diagonal alone
@@ -177,7 +179,7 @@ class ServoController:
             # Φ1 is only reported
             phi1 = self.manipulability._matrix_quick(J)
             phi_w = a2 * phi2_w + a3 * phi3_w + self.weighted.epsilon
-            phi = np.diag(phi_w)
+            phi = eye * phi_w
             j_pinv = _weighted_pseudo_inverse_diag(J, phi_w)
         else:
             phi1 = self.manipulability._matrix(J)
@@ -196,7 +198,7 @@ class ServoController:
             u, clamped = self._redistribute(J, phi, theta, v, u)
             scale = self.joint_range.limit_scale(theta, u)
             u = u * scale
-        if not np.isfinite(u).all() or np.abs(u).max() > self.max_step_deg:
+        if not np.abs(u).max() <= self.max_step_deg:  # also NaN or inf
             raise NumericalError(
                 f"u_deg: command {u.tolist()} is non-finite or exceeds "
                 f"max_step_deg={self.max_step_deg}"

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple, TypeVar
 
+import numpy as np
+
 from core.exceptions import MissingInputError
 from core.validation import FloatArray, as_vector, positive_scalar
 
@@ -139,6 +141,9 @@ def check_observation(
         InvalidParameterError: ``period_s`` is not > 0.
         MissingInputError: ``need_next_target`` and ``obs.next_target_px`` is ``None``.
     """
+    quick = _checked_at_once(obs, m, n, need_next_target)
+    if quick is not None:
+        return quick
     x = as_vector(obs.features_px, "features_px", m)
     xd = as_vector(obs.target_px, "target_px", m)
     theta = as_vector(obs.theta_deg, "theta_deg", n)
@@ -152,3 +157,28 @@ def check_observation(
             )
         xd_next = as_vector(obs.next_target_px, "next_target_px", m)
     return CheckedObservation(x, xd, theta, tau, period, xd_next)
+
+
+def _checked_at_once(
+    obs: Observation, m: int, n: int, need_next_target: bool
+) -> CheckedObservation | None:
+    """:func:`check_observation` of float64 arrays of the right shapes, all finite: one
+    copy and one finiteness test for all of them (the arrays are views of that copy).
+
+    None when anything is off: the caller then checks field by field and names it.
+    """
+    parts = [obs.features_px, obs.target_px, obs.theta_deg, obs.tau_Nm]
+    sizes = [m, m, n, n]
+    if need_next_target:
+        parts.append(obs.next_target_px)  # type: ignore[arg-type]
+        sizes.append(m)
+    for part, size in zip(parts, sizes, strict=True):
+        if type(part) is not np.ndarray or part.dtype != np.float64 or part.shape != (size,):
+            return None
+    buf = np.concatenate(parts)
+    if not np.isfinite(buf).all():
+        return None
+    period = positive_scalar(obs.period_s, "period_s")
+    a, b, c = m, 2 * m, 2 * m + n
+    xd_next = buf[c + n :] if need_next_target else None
+    return CheckedObservation(buf[:a], buf[a:b], buf[b:c], buf[c : c + n], period, xd_next)

@@ -61,6 +61,7 @@ class JointRangePotential:
         self.cap = positive_scalar(cap, "cap")
         if self.cap <= self.eps2:
             raise JointRangeError(f"cap: must be > eps2, got cap={self.cap} ≤ eps2={self.eps2}")
+        self._eps2_row = np.full(self.n, self.eps2)
         # (joint, min, max, middle) of each joint that has a range [deg]
         self._ranged = [
             (i, r[0], r[1], 0.5 * (r[0] + r[1]))
@@ -86,7 +87,7 @@ class JointRangePotential:
 
     def _weights(self, theta: FloatArray, u: FloatArray) -> FloatArray:
         """:meth:`weights` of checked inputs (float64, shape (n,), finite)."""
-        phi = np.full(self.n, self.eps2)
+        phi = self._eps2_row.copy()
         if not self._ranged:
             return phi
         th, uu = theta.tolist(), u.tolist()

@@ -41,6 +41,5 @@ class ManipulabilityPotential:
             j = J[0]
             ss = float(j @ j)
             if 1e-290 < ss < 1e290:  # else the SVD (no under/overflow)
-                P = np.multiply.outer(j, j) / ss
-                return 0.5 * (P + P.T)
+                return np.multiply.outer(j, j) / ss  # exactly symmetric
         return self._matrix(J)
