@@ -7,6 +7,7 @@ the API and the figures. :class:`RowLayout` encodes a cycle's values into a row;
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -204,27 +205,29 @@ class RowLayout:
         ``u_deg``, ``jhat`` or ``phi`` fills its columns (NaN: the controller did not step).
         """
         m, n = self.m, self.n
+        if not isinstance(u_deg, np.ndarray):
+            u_deg = np.full(n, u_deg)
+        if not isinstance(jhat, np.ndarray):
+            jhat = np.full(m * n, jhat)
+        if not isinstance(phi, np.ndarray):
+            phi = np.full(n * n, phi)
+        parts = (x_px, xd_px, e_px, theta_deg, tau_Nm, u_deg, jhat.ravel(), jtrue.ravel())
+        row[self._places] = np.concatenate((*parts, phi.ravel()))
         row[0] = k
         row[1] = t_s
-        o = 2
-        row[o : o + 3 * m : 3] = x_px
-        row[o + 1 : o + 3 * m : 3] = xd_px
-        row[o + 2 : o + 3 * m : 3] = e_px
-        o += 3 * m
-        row[o : o + 2 * N_JOINTS : 2] = theta_deg
-        row[o + 1 : o + 2 * N_JOINTS : 2] = tau_Nm
-        o += 2 * N_JOINTS
-        row[o : o + n] = u_deg
-        o += n
-        row[o : o + m * n] = np.ravel(jhat) if isinstance(jhat, np.ndarray) else jhat
-        o += m * n
-        row[o : o + m * n] = np.ravel(jtrue)
-        o += m * n
-        row[o : o + n * n] = np.ravel(phi) if isinstance(phi, np.ndarray) else phi
-        o += n * n
+        o = self.width - 3
         row[o] = track_score
         row[o + 1] = track_err_px
         row[o + 2] = feature_status
+
+    @functools.cached_property
+    def _places(self) -> np.ndarray:
+        """Where the values of x, xd, e (m each), θ, τ (7 each), u, Ĵ, J, Φ stand in a row."""
+        m, n = self.m, self.n
+        feats = 2 + 3 * np.arange(m)
+        joints = 2 + 3 * m + 2 * np.arange(N_JOINTS)
+        rest = 2 + 3 * m + 2 * N_JOINTS + np.arange(n + 2 * m * n + n * n)
+        return np.concatenate((feats, feats + 1, feats + 2, joints, joints + 1, rest))
 
     def table(self, rows: np.ndarray) -> SampleTable:
         """Rows of this layout, read by column name."""

@@ -370,8 +370,11 @@ class Cycle:
         theta = plant.theta_deg()
         tau = plant.tau_Nm()
         jtrue = self._jtrue(d)
-        err = fo.points_px - fo.truth_px
-        track_err = math.sqrt(float((err**2).sum(axis=1).sum()) / err.shape[0])
+        if fo.points_px is fo.truth_px:  # measured = projected: x − x is 0, or NaN
+            track_err = 0.0 if np.isfinite(fo.truth_px).all() else math.nan
+        else:
+            err = fo.points_px - fo.truth_px
+            track_err = math.sqrt(float((err**2).sum(axis=1).sum()) / err.shape[0])
         measured = fo.status == "ok" and bool(np.isfinite(x).all())
         status = fo.status if fo.status != "ok" or measured else "lost"
         lost: str | None = None

@@ -20,6 +20,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from core.records import assemble
 from server.sim.camera import CameraView, site_id
 from server.sim.config import CameraFaults
 from server.sim.fiducial import (
@@ -90,6 +91,28 @@ class FeatureObservation:
     def truth_xy_px(self) -> np.ndarray:
         """Shape (2,), the first point's projection [px]."""
         return np.asarray(self.truth_px[0])
+
+
+def _observation(
+    points_px: np.ndarray,
+    truth_px: np.ndarray,
+    score: float,
+    status: FeatureStatus,
+    image: np.ndarray | None,
+    reason: str | None = None,
+) -> FeatureObservation:
+    """``FeatureObservation(...)`` in the per-cycle form (:func:`core.records.assemble`)."""
+    return assemble(
+        FeatureObservation,
+        {
+            "points_px": points_px,
+            "truth_px": truth_px,
+            "score": score,
+            "status": status,
+            "image": image,
+            "reason": reason,
+        },
+    )
 
 
 class FeatureSource(Protocol):
@@ -410,7 +433,7 @@ class ProjectionSource(_SiteSource):
                 truth, truth, 0.0, "lost", image, "the target point left the image"
             )
         else:
-            obs = FeatureObservation(truth, truth, 1.0, "ok", image)
+            obs = _observation(truth, truth, 1.0, "ok", image)
         return self._deliver(obs, truth)
 
 
@@ -515,7 +538,7 @@ class VisionSource(_ImageSource):
         res = self.tracker.update(frame)
         point = res.center_px.reshape(1, 2)
         if not res.lost:
-            return FeatureObservation(point, truth, res.score, "ok", frame)
+            return _observation(point, truth, res.score, "ok", frame)
         why = f"tracker score {res.score:.3f}, threshold {self.tracker.lost_threshold:g}"
         return self._not_measured(point, truth, res.score, frame, why, data.time)
 
@@ -582,7 +605,7 @@ class ArucoSource(_ImageSource):
     ) -> FeatureObservation:
         found = self.detector.detect(frame)
         if found.found and found.score >= self.lost_threshold:
-            return FeatureObservation(found.points_px[self._rows], truth, found.score, "ok", frame)
+            return _observation(found.points_px[self._rows], truth, found.score, "ok", frame)
         if found.found:
             why = f"marker score {found.score:.3f}, threshold {self.lost_threshold:g}"
         elif not _in_image(self._marker(model, data)[1:], self.width, self.height):

@@ -119,6 +119,7 @@ class Plant:
         self._active_idx = np.array([j - 1 for j in self.active_joints], dtype=int)
         self._active_limit_rad_s = self._qdot_max_rad_s[self._active_idx]
         self._active_neg_limit_rad_s = -self._active_limit_rad_s
+        self._active_actuators = self._actuator_ids[self._active_idx]
 
         body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, TARGET_BODY)
         self._target_mocap = int(self.model.body_mocapid[body_id]) if body_id >= 0 else -1
@@ -285,18 +286,20 @@ class Plant:
             raise PlantError(f"qdot_deg_s: expected shape {expected}, got {qdot.shape}")
         if not np.all(np.isfinite(qdot)):
             raise PlantError(f"qdot_deg_s: values must be finite, got {qdot.tolist()}")
-        self._command(qdot)
+        ctrl = np.zeros(len(JOINT_NAMES))
+        ctrl[self._active_idx] = self._clipped_rad_s(qdot)
+        self.data.ctrl[self._actuator_ids] = ctrl
+
+    def _clipped_rad_s(self, qdot_deg_s: np.ndarray) -> np.ndarray:
+        """The active servos' commands [rad/s]: np.clip's values, without its overhead."""
+        qdot = np.radians(qdot_deg_s)
+        return np.minimum(np.maximum(qdot, self._active_neg_limit_rad_s), self._active_limit_rad_s)
 
     def _command(self, qdot_deg_s: np.ndarray) -> None:
         """:meth:`command_velocity` of a checked command (float64, finite, one per active
-        joint): the per-cycle form."""
-        ctrl = np.zeros(len(JOINT_NAMES))
-        qdot = np.radians(qdot_deg_s)
-        # np.clip's values, without its overhead
-        ctrl[self._active_idx] = np.minimum(
-            np.maximum(qdot, self._active_neg_limit_rad_s), self._active_limit_rad_s
-        )
-        self.data.ctrl[self._actuator_ids] = ctrl
+        joint) to a plant whose other servos are commanded 0 (as `reset` and
+        `command_velocity` leave them): the per-cycle form."""
+        self.data.ctrl[self._active_actuators] = self._clipped_rad_s(qdot_deg_s)
 
     def advance(self, duration_s: float) -> None:
         """Step the physics for `duration_s`, at least one step.
