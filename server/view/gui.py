@@ -113,7 +113,10 @@ class ControlPanel(Widgets):
         self.message_text = ""
         """The Run folder's message line (results of the buttons and live changes)."""
         self.input_text = ""
-        """Why typed values are not used, as shown below their boxes (empty when all are)."""
+        """Why typed values are not used, as shown below their boxes (empty when all are).
+
+        Plain text that may quote what a client typed, not escaped: never put it in a
+        markdown element as it is (the notes shown pass through ``md_escape``)."""
         self.changed: list[str] = []
         """Fields that differ from the chosen preset (empty: the panel shows the preset)."""
         self._message_is_run = False
