@@ -18,6 +18,7 @@ import numpy as np
 
 from core import Method, MethodSettings, Observation, StepRecord, make_method, method_class
 from core.records import assemble
+from core.validation import frozen
 from server.sim.camera import CameraView, site_id
 from server.sim.columns import FEATURE_STATUS_CODES, RowLayout
 from server.sim.config import ConstantTarget, RunConfig, StepsTarget, Target, parse_feature
@@ -200,11 +201,6 @@ class _Exploration:
         return True
 
 
-def _read_only(arr: np.ndarray) -> np.ndarray:
-    arr.setflags(write=False)
-    return arr
-
-
 def target_path(target: Target, initial_px: list[float]) -> Callable[[float], np.ndarray]:
     """x_d(t) [px] as an array, the values of ``Target.value_px(t, initial_px)``.
 
@@ -215,9 +211,9 @@ def target_path(target: Target, initial_px: list[float]) -> Callable[[float], np
 
     def level(rel: list[float]) -> np.ndarray:
         if target.reference == "absolute":
-            return _read_only(np.array(rel, dtype=float))
+            return frozen(np.array(rel, dtype=float))
         values = [x0 + r for x0, r in zip(initial_px, rel, strict=True)]
-        return _read_only(np.array(values, dtype=float))
+        return frozen(np.array(values, dtype=float))
 
     if isinstance(s, ConstantTarget):
         const = level(list(s.offset_px))
@@ -286,9 +282,9 @@ class Cycle:
         if self._cols.size and (self._cols.min() < 0 or self._cols.max() >= model.nv):
             raise ValueError(f"dofs must lie in [0, {model.nv}), got {self.dofs}")
         self._steps = plant.steps(config.control_period_s)
-        self._zero_u = _read_only(np.zeros(n))
-        self._nan_phi = _read_only(np.full((n, n), np.nan))
-        self._nan_jhat = _read_only(np.full((m, n), np.nan))
+        self._zero_u = frozen(np.zeros(n))
+        self._nan_phi = frozen(np.full((n, n), np.nan))
+        self._nan_jhat = frozen(np.full((m, n), np.nan))
         self._set_config(config)
 
     def _set_config(self, config: RunConfig) -> None:
@@ -358,6 +354,12 @@ class Cycle:
         t_s = self.t_s = k * period
         mujoco.mj_forward(m, d)
         fo: FeatureObservation = self.source.observe(m, d)
+        # the snapshot shares the observation's arrays: read-only before any view is taken
+        # (with latency_frames > 0 a queued observation is a later cycle's control input)
+        frozen(fo.points_px)
+        frozen(fo.truth_px)
+        if fo.image is not None:
+            fo.image.setflags(write=False)
         x = fo.points_px[self.rows, self.axes]
         if self.initial_px is None:
             x_truth = fo.truth_px[self.rows, self.axes]
@@ -432,7 +434,10 @@ class Cycle:
             feature_status=FEATURE_STATUS_CODES[status],
         )
         sent = u_sent if u_sent is not None else self._zero_u
-        # the snapshot shares this cycle's arrays (none of them is written again)
+        # the snapshot shares this cycle's arrays: all read-only, so no reader can write
+        # into a later cycle's input (Φ, Ĵ and the controller's arrays are already)
+        for arr in (theta, tau, x, xd, e, jtrue, sent):
+            frozen(arr)
         snap = assemble(
             Snapshot,
             {
@@ -440,7 +445,7 @@ class Cycle:
                 "t_s": t_s,
                 "theta_deg": theta,
                 "tau_Nm": tau,
-                "qpos": d.qpos.copy(),
+                "qpos": frozen(d.qpos.copy()),
                 "x_px": x,
                 "xd_px": xd,
                 "e_px": e,

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from core.records import assemble
+from core.validation import frozen
 from server.sim.camera import CameraView, site_id
 from server.sim.config import CameraFaults
 from server.sim.fiducial import (
@@ -151,7 +152,7 @@ class _NoiseDelay:
     def push(self, obs: FeatureObservation, truth_now: np.ndarray) -> FeatureObservation:
         if self.noise_px > 0.0 and obs.status == "ok":
             noisy = obs.points_px + self._rng.normal(0.0, self.noise_px, size=obs.points_px.shape)
-            obs = replace(obs, points_px=noisy)
+            obs = replace(obs, points_px=frozen(noisy))  # queued: a later cycle's input
         self._queue.append(obs)
         delayed = self._queue[0]
         if delayed.truth_px is truth_now:  # no delay: it is this cycle's own observation
@@ -349,8 +350,9 @@ class _SiteSource:
         return self._view.project_sites(data, sids)
 
     def _truth(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-        """Projection of the source's sites, shape (p, 2) [px]; NaN behind the camera."""
-        return self._project(data, self._sids)
+        """Projection of the source's sites, shape (p, 2) [px], read-only (observations and
+        snapshots share it); NaN behind the camera."""
+        return frozen(self._project(data, self._sids))
 
     def _marker(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         """Projection of the marker's centre and corners (5, 2) [px], for the occluder."""
@@ -360,7 +362,7 @@ class _SiteSource:
 
     def _missing(self, status: FeatureStatus, reason: str, truth: np.ndarray) -> FeatureObservation:
         held = self._last if self._last is not None else truth
-        return FeatureObservation(held.copy(), truth, 0.0, status, None, reason)
+        return FeatureObservation(frozen(held.copy()), truth, 0.0, status, None, reason)
 
     def _deliver(self, obs: FeatureObservation, truth: np.ndarray) -> FeatureObservation:
         if obs.status == "ok":

@@ -234,3 +234,22 @@ def test_a_lost_target_ends_the_run_with_that_reason() -> None:
     assert "target lost" in res.reason
     # held still for camera_faults.lost_timeout_s (1 s ≈ 29 cycles), then ended
     assert 38 <= res.rows.shape[0] <= 41
+
+
+@pytest.mark.parametrize(("latency", "noise_px"), [(0, 0.0), (2, 0.0), (2, 0.5)])
+def test_every_array_a_snapshot_shares_is_read_only(latency: int, noise_px: float) -> None:
+    # with a latency, a snapshot's truth points are a later cycle's control input: no
+    # reader of the snapshot can write into them (nor into any other array it shares)
+    snaps: list = []
+    cfg = quick("case2", duration_s=0.5, latency_frames=latency, noise_px=noise_px)
+    res = ServoRun(cfg, on_snapshot=snaps.append, image_every=0).execute()
+    assert res.status == "finished", res.reason
+    assert len(snaps) == res.rows.shape[0]
+    for snap in (snaps[0], snaps[len(snaps) // 2], snaps[-1]):
+        arrays = {k: v for k, v in vars(snap).items() if isinstance(v, np.ndarray)}
+        assert {"theta_deg", "x_px", "truth_points_px", "jhat", "u_deg"} <= arrays.keys()
+        for name, arr in arrays.items():
+            assert not arr.flags.writeable, name
+            with pytest.raises(ValueError, match="read-only"):
+                arr[...] = 0.0
+
