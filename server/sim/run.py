@@ -153,12 +153,20 @@ class ServoRun:
         try:
             source.reset(plant.model, plant.data)
             cycle = Cycle(config=cfg, plant=plant, controller=controller, source=source)
+            # one row per cycle, written in place (pages are touched only as the run fills them)
+            rows = np.empty((cfg.n_cycles, len(self.columns)))
         except (ValueError, RuntimeError) as exc:
             source.close()
             return self._result(RunStatus.FAILED, f"setup failed: {exc}", no_rows, events, wall0)
+        except MemoryError:
+            source.close()
+            size_mb = cfg.n_cycles * len(self.columns) * 8 / 1e6
+            why = (
+                f"setup failed: not enough memory for the rows ({cfg.n_cycles} cycles × "
+                f"{len(self.columns)} columns, {size_mb:.0f} MB)"
+            )
+            return self._result(RunStatus.FAILED, why, no_rows, events, wall0)
         self._cycle = cycle
-        # one row per cycle, written in place (pages are touched only as the run fills them)
-        rows = np.empty((cfg.n_cycles, len(self.columns)))
         wall0 = time.perf_counter()  # the run's wall time excludes set-up (renderer, model)
         self.started.set()
         last_flush = time.perf_counter()

@@ -253,3 +253,39 @@ def test_every_array_a_snapshot_shares_is_read_only(latency: int, noise_px: floa
             with pytest.raises(ValueError, match="read-only"):
                 arr[...] = 0.0
 
+
+def test_a_run_without_memory_for_its_rows_fails_with_a_reason(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    cfg = quick("case1", duration_s=1.0)
+    run = ServoRun(cfg)
+    width = len(run.columns)
+    closed: list[bool] = []
+    original_source = ServoRun._plant_and_source
+
+    def spied(self: ServoRun, config):
+        plant, source = original_source(self, config)
+        close = source.close
+
+        def close_and_record() -> None:
+            closed.append(True)
+            close()
+
+        source.close = close_and_record  # type: ignore[method-assign]
+        return plant, source
+
+    empty = np.empty
+
+    def no_memory_for_the_rows(shape, *args, **kwargs):
+        if shape == (cfg.n_cycles, width):
+            raise MemoryError
+        return empty(shape, *args, **kwargs)
+
+    monkeypatch.setattr(ServoRun, "_plant_and_source", spied)
+    monkeypatch.setattr(run_module.np, "empty", no_memory_for_the_rows)
+    res = run.execute()
+    assert res.status == "failed"
+    assert res.reason is not None and "not enough memory" in res.reason
+    assert f"{cfg.n_cycles} cycles" in res.reason
+    assert closed
+    assert res.rows.shape == (0, width)
