@@ -282,6 +282,8 @@ class Cycle:
         if self._cols.size and (self._cols.min() < 0 or self._cols.max() >= model.nv):
             raise ValueError(f"dofs must lie in [0, {model.nv}), got {self.dofs}")
         self._steps = plant.steps(config.control_period_s)
+        # `Plant._command` writes only the active servos: the others must stay commanded 0
+        plant.data.ctrl[:] = 0.0
         self._zero_u = frozen(np.zeros(n))
         self._nan_phi = frozen(np.full((n, n), np.nan))
         self._nan_jhat = frozen(np.full((m, n), np.nan))

@@ -298,7 +298,8 @@ class Plant:
     def _command(self, qdot_deg_s: np.ndarray) -> None:
         """:meth:`command_velocity` of a checked command (float64, finite, one per active
         joint) to a plant whose other servos are commanded 0 (as `reset` and
-        `command_velocity` leave them): the per-cycle form."""
+        `command_velocity` leave them, and as the cycle sets them when it is built): the
+        per-cycle form."""
         self.data.ctrl[self._active_actuators] = self._clipped_rad_s(qdot_deg_s)
 
     def advance(self, duration_s: float) -> None:
