@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from core.estimator import JacobianEstimator
-from core.exceptions import InvalidParameterError, NumericalError, ShapeError
+from core.exceptions import InvalidParameterError, NonFiniteError, NumericalError, ShapeError
 from core.potentials import (
     JointRangePotential,
     ManipulabilityPotential,
@@ -155,6 +156,7 @@ class ServoController:
             ShapeError, NonFiniteError: malformed observation (state unchanged).
             MissingInputError: feed-forward is on and ``obs.next_target_px`` is missing.
             NumericalError: Ĵ or u became non-finite or absurdly large.
+            NonFiniteError: a weight of Φ2 or Φ3 is not finite (the matrix named).
         """
         x, xd, theta, tau, period, xd_next = check_observation(
             obs, self.m, self.n, need_next_target=self.feedforward
@@ -170,6 +172,9 @@ class ServoController:
             self.torque._accumulate(tau, period)
         phi2_w = self.joint_range._weights(theta, self._prev_u)
         phi3_w = self.torque.weights()
+        if not math.isfinite(float(phi2_w.sum()) + float(phi3_w.sum())):  # one cheap test
+            _check_weights(phi2_w, "phi2")
+            _check_weights(phi3_w, "phi3")
         eye = self._eye
         phi2, phi3 = eye * phi2_w, eye * phi3_w  # diag(φ): the weights are > 0
         a1, a2, a3 = self.weighted.alpha
@@ -267,3 +272,11 @@ class ServoController:
             residual = v - J[:, clamped] @ u[clamped]
             u[free] = weighted_pseudo_inverse(J[:, free], phi[np.ix_(free, free)]) @ residual
         return u, tuple(sorted(clamped))
+
+
+def _check_weights(phi_w: FloatArray, field: str) -> None:
+    """Raise the error of a non-finite Φ2 or Φ3 = diag(``phi_w``) (as its check by
+    :meth:`WeightedPotential.matrix`): a NaN weight would otherwise surface as a
+    misleading overflow of Ĵ Φ^(-1/2), an infinite one silently lock its joint."""
+    if not np.isfinite(phi_w).all():
+        raise NonFiniteError(f"{field}: must be finite, got {np.diag(phi_w).tolist()}")

@@ -104,10 +104,6 @@ class JointRangePotential:
         """Return Φ2 = diag(φ), shape (n, n) [1/deg²]."""
         return np.diag(self.weights(theta_deg, last_u_deg))
 
-    def _matrix(self, theta: FloatArray, u: FloatArray) -> FloatArray:
-        """:meth:`matrix` of checked inputs (float64, shape (n,), finite)."""
-        return np.diag(self._weights(theta, u))
-
     def limit_scale(self, theta_deg: ArrayLike, u_deg: ArrayLike) -> float:
         """Largest s ∈ [0, 1] such that ``θ + s·u`` crosses no limit (strict mode).
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from core.pseudo_inverse import _NORMAL_SQUARE
 from core.validation import FloatArray, as_array, positive_scalar
 
 
@@ -40,6 +41,6 @@ class ManipulabilityPotential:
         if J.shape[0] == 1 and self.rcond < 1.0:
             j = J[0]
             ss = float(j @ j)
-            if 1e-290 < ss < 1e290:  # else the SVD (no under/overflow)
+            if _NORMAL_SQUARE[0] < ss < _NORMAL_SQUARE[1]:  # else the SVD (no under/overflow)
                 return np.multiply.outer(j, j) / ss  # exactly symmetric
         return self._matrix(J)

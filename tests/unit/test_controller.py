@@ -237,3 +237,26 @@ def test_importing_core_loads_no_simulator_or_web_stack() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+@pytest.mark.parametrize("alpha", [CASE2, CASE1], ids=["diagonal-phi", "full-phi"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+@pytest.mark.parametrize("part", ["phi2", "phi3"])
+def test_a_non_finite_weight_is_named_not_an_overflow(
+    monkeypatch: pytest.MonkeyPatch, alpha: tuple[float, float, float], bad: float, part: str
+) -> None:
+    # a NaN weight must not pass for an overflow of Ĵ Φ^(-1/2), an infinite one must not
+    # silently lock its joint: the step fails, naming the matrix
+    ctl = controller(gain=0.05, alpha=alpha)
+    potential = ctl.joint_range if part == "phi2" else ctl.torque
+    weights = potential._weights if part == "phi2" else potential.weights
+
+    def poisoned(*args: object) -> np.ndarray:
+        w = np.array(weights(*args))  # type: ignore[operator]
+        w[1] = bad
+        return w
+
+    monkeypatch.setattr(potential, "_weights" if part == "phi2" else "weights", poisoned)
+    with pytest.raises(NonFiniteError, match=f"^{part}: must be finite") as info:
+        ctl.step(obs(110.0))
+    assert type(info.value) is NonFiniteError  # not a NumericalError ("overflows")
