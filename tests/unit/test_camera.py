@@ -12,9 +12,11 @@ import mujoco
 
 from server.sim.camera import (
     CameraIntrinsics,
+    CameraView,
     image_jacobian_px_per_deg,
     point_in_camera,
     project_point,
+    site_id,
 )
 
 FIXED_XML = """
@@ -45,6 +47,7 @@ ARM_XML = """
       </body>
     </body>
     <site name="target" pos="0.04 0.03 0.0"/>
+    <site name="above" pos="0 0 2.0"/>
   </worldbody>
 </mujoco>
 """
@@ -170,3 +173,33 @@ def test_jacobian_sign_matches_small_motion() -> None:
     mujoco.mj_forward(model, data)
     uv1 = project_point(model, data, "hand", data.site("target").xpos)
     np.testing.assert_allclose(uv1 - uv0, jac @ step_deg, rtol=0.02, atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    "q", [[0.0, 0.0, 0.0], [0.02, 0.15, -0.1], [-0.03, -0.2, 0.12], [0.01, 0.3, 0.25]]
+)
+def test_camera_view_gives_the_numbers_of_project_point_and_the_image_jacobian(
+    q: list[float],
+) -> None:
+    # the cycle uses CameraView; fiducial.py and the benches the functions: the same bits
+    model, data = _arm(np.array(q))
+    view = CameraView(model, "hand", 320, 240)
+    front, behind = site_id(model, "target"), site_id(model, "above")
+    dofs = [0, 1, 2]
+    uv = view.project_sites(data, [front, behind])
+    jacs = view.jacobians(data, [front, behind], np.array(dofs))
+    p = data.site("target").xpos
+    np.testing.assert_array_equal(uv[0], project_point(model, data, "hand", p))
+    np.testing.assert_array_equal(view.project(data, p), uv[0])
+    expected = image_jacobian_px_per_deg(model, data, "hand", "target", dofs)
+    assert jacs[0] is not None
+    np.testing.assert_array_equal(jacs[0], expected)
+    # a point behind the camera: NaN and None in the view, an error from the functions
+    assert np.isnan(uv[1]).all() and jacs[1] is None
+    p_behind = data.site("above").xpos
+    with pytest.raises(ValueError, match="behind"):
+        project_point(model, data, "hand", p_behind)
+    with pytest.raises(ValueError, match="behind"):
+        view.project(data, p_behind)
+    with pytest.raises(ValueError, match="behind"):
+        image_jacobian_px_per_deg(model, data, "hand", "above", dofs)
