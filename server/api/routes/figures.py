@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import functools
 import math
 import re
@@ -121,14 +122,17 @@ async def _png(
         ended = all(r is not None and not r.status.active for r in records)
         return series
 
-    png = await service.render(load, draw)
-    if ended:
+    def keep(png: bytes) -> None:
         # kept first, then checked: a delete that hid a run before the check is seen
         # here, one after it drops the entry it finds (DELETE drops a run's figures last)
         service.cache.put(key, png, frozenset(run_ids))
         for run_id in run_ids:
             if store.get_run(run_id) is None:
                 service.cache.drop_run(run_id)
+
+    png = await service.render(load, draw)
+    if ended:
+        await asyncio.to_thread(keep, png)  # store reads: off the event loop
     return Response(content=png, media_type="image/png", headers=_HEADERS)
 
 
