@@ -237,3 +237,36 @@ def test_a_study_figure_drawn_across_a_resume_is_not_kept(client: TestClient) ->
         cache.put = put
     assert cache.size_bytes == 0
     assert client.post(f"/api/studies/{study_id}/cancel").status_code == 202
+
+
+def test_a_study_figure_drawn_before_a_resume_that_ended_is_not_kept(client: TestClient) -> None:
+    # a resume that drops the study's figures, runs the missing points and ends, all between
+    # the figure's table and its entry in the cache: the study is ended again at the check,
+    # but with a new end, so the figure of before must not be kept
+    long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
+    study_id = create(client, base=long, grid={"gain": [0.05, 0.06]})["id"]
+    assert client.post(f"/api/studies/{study_id}/cancel").status_code == 202
+    ended_before = wait_ended(client, study_id)["ended_at"]
+    cache = client.app.state.figures.cache  # type: ignore[attr-defined]
+    studies = client.app.state.studies  # type: ignore[attr-defined]
+    put = cache.put
+
+    def resumed_and_ended_first(key: Any, png: bytes, run_ids: frozenset[str]) -> None:
+        studies.resume(study_id)
+        cache.drop_run(study_id)  # what POST /api/studies/{id}/resume does after it
+        studies.cancel(study_id)  # its end (runs of 600 s: a cancel ends it at once)
+        deadline = time.monotonic() + 120.0
+        while studies.is_active(study_id) or studies.get(study_id).status.active:
+            assert time.monotonic() < deadline, "the resumed study never ended"
+            time.sleep(0.05)
+        put(key, png, run_ids)
+
+    cache.put = resumed_and_ended_first
+    try:
+        assert client.get(f"/api/studies/{study_id}/figures/lines.png").status_code == 200
+    finally:
+        cache.put = put
+    assert studies.get(study_id).ended_at != ended_before  # ended again, after the resume
+    assert cache.size_bytes == 0
+    r = client.get(f"/api/studies/{study_id}/figures/lines.png")  # drawn again, now kept
+    assert r.status_code == 200 and cache.size_bytes > 0

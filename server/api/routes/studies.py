@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import functools
 import json
 from typing import Annotated, Any, Literal
@@ -300,7 +301,12 @@ async def study_figure(
     none). Runs sharing a cell (repeats, other swept fields) are combined by ``agg``.
     Figures of ended studies are cached."""
     studies = studies_of(request)
-    record = studies.get(study_id)
+
+    def look() -> tuple[StudyRecord, bool]:
+        record = studies.get(study_id)
+        return record, not record.status.active and not studies.is_active(study_id)
+
+    record, ended = await asyncio.to_thread(look)  # store reads: off the event loop
     spec = StudySpec.model_validate(record.spec)
     swept = spec.swept()
     x = x or (swept[0] if swept else "")
@@ -317,12 +323,13 @@ async def study_figure(
         title=f"{record.name}: {metric or 'final_error_px'}",
     )
     key = ("study", study_id, name, req.metric, x, y, agg, width_px, height_px)
-    ended = not record.status.active and not studies.is_active(study_id)
     cached = figures.cache.get(key) if ended else None
     if cached is not None:
         return Response(cached, media_type="image/png", headers={"Cache-Control": "no-cache"})
+    drawn_end: list[str | None] = []  # the study's end as load() saw it, before its table
 
     def load() -> StudyTable:
+        drawn_end.append(studies.get(study_id).ended_at)  # a resume clears it, its end resets it
         table = studies.table(study_id)
         try:
             check(table, req)
@@ -332,14 +339,23 @@ async def study_figure(
             ) from exc
         return table
 
-    png = await figures.render(load, functools.partial(_draw, req))
-    if ended:
+    def keep(png: bytes) -> None:
         run_ids = frozenset(r.id for r in studies.store.study_runs(study_id)) | {study_id}
         figures.cache.put(key, png, run_ids)
-        # kept first, then checked: a resume or delete meanwhile drops it (or this does)
+        # kept first, then checked: a resume or delete meanwhile drops it (or this does),
+        # also one that has run the missing points and ended since load() (a new end)
         now = studies.store.get_study(study_id)
-        if now is None or now.status.active or studies.is_active(study_id):
+        if (
+            now is None
+            or now.status.active
+            or studies.is_active(study_id)
+            or now.ended_at != drawn_end[0]
+        ):
             figures.cache.drop_run(study_id)
+
+    png = await figures.render(load, functools.partial(_draw, req))
+    if ended:
+        await asyncio.to_thread(keep, png)
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-cache"})
 
 
