@@ -3,18 +3,19 @@
 The page must show an angle plot (with its range) for every active joint, the 6 × 7 table
 of Ĵ against J with its row and column labels and the relative error, and the hand image
 with every tracked point drawn: a green cross at each corner the view reports and a red
-ring at its desired point, in the picture the page shows. The plot data sent per second
-is measured and written to a JSON file with a screenshot (directory from
-PA10_SERVO_SCREENSHOT). The run is the preset's own (the ArUco tracker on the rendered
-hand image: an in-process run renders only for a tracker), real time, so the view follows
-it as it would any live run. Needs Debian's Chromium.
+ring at its desired point, in the picture the page shows; plot data reaches the page. A
+screenshot and a JSON file of what was sent are written (directory from
+PA10_SERVO_SCREENSHOT); the plot data's rate is bench/view_bandwidth.py's to measure and
+its budget tests/unit/test_view_plots.py's to test (on a fake clock). The run is the
+preset's own (the ArUco tracker on the rendered hand image: an in-process run renders only
+for a tracker), real time, so the view follows it as it would any live run. Needs Debian's
+Chromium.
 """
 
 from __future__ import annotations
 
 import json
 import re
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -152,23 +153,17 @@ def test_a_6_by_7_run_in_the_view(
         assert shown["points"] == ["c0", "c1", "c2"]
         manager.resume(run_id)
 
-        wait_for(lambda: view.stats()["plot_kB_s"] > 0, TIMEOUT_S, "plot data measured")
-        time.sleep(6.0)  # the rates are averaged over 5 s
-        stats = view.stats()
+        wait_for(lambda: view.plots.bytes_sent > 0, TIMEOUT_S, "plot data sent")
         close = page.locator(".mantine-Notification-root button")  # SwiftShader's warning
         if close.count():
             close.first.click()
         page.screenshot(path=str(SCREENSHOT))
     numbers = {
         "layout": "6 x 7 (arm7_pose, ArUco tracker, realtime)",
-        "plot_kB_s_per_browser": round(stats["plot_kB_s"], 1),
-        "snapshots_hz": round(stats["snapshots_hz"], 1),
-        "image_hz": round(stats["image_hz"], 1),
-        "view_cpu_pct": round(stats["view_cpu_pct"], 1),
+        "plot_bytes_sent_per_browser": view.plots.bytes_sent,
         "jacobian_texts_sent": view.jacobian.sent,
     }
     failed = [r.getMessage() for r in caplog.records if "tick failed" in r.getMessage()]
     assert not failed, failed  # the view drew every cycle (the panel took the 6 × 7 run)
     NUMBERS.write_text(json.dumps(numbers, indent=2))
     print(f"\n6 x 7 view: {numbers}; screenshot {SCREENSHOT}")
-    assert stats["plot_kB_s"] < 250.0  # the plots' budget (150 kB/s) and some slack

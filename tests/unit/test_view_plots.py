@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -250,3 +251,63 @@ def test_large_layouts_get_compact_joint_plots_and_a_bounded_rate(server: Any) -
     small = LivePlots(server.gui, server.gui.add_folder("small"))
     small.ensure(PlotLayout.of(snap()))
     assert all(handle.height == 200 for handle, _ in small._handles)
+
+
+class _Feed:
+    """A live 6 × 7 run as the view sees it: a new snapshot at every look (no thread)."""
+
+    def __init__(self) -> None:
+        self.t_s = 0.0
+
+    def snapshot(self, run_id: str | None = None):  # type: ignore[no-untyped-def]
+        self.t_s += 0.034
+        return arm7_pose_snap(self.t_s, qpos=np.zeros(7))
+
+    def live_run_id(self) -> str:
+        return "r"
+
+    def image_snapshot(self, run_id: str | None = None) -> None:
+        return None
+
+    def current_config(self, run_id: str) -> None:
+        return None
+
+    def is_active(self, run_id: str) -> bool:
+        return True
+
+    def is_paused(self, run_id: str) -> bool:
+        return False
+
+    def subscribe(self, callback: Any) -> None:
+        pass
+
+
+def test_the_view_keeps_its_plot_data_within_the_budget_on_a_fake_clock() -> None:
+    # the view's own tick, driven by a clock of the test's (its thread stopped): what the
+    # plots send per second is a property of the limiter, not of the machine's speed
+    from server.view import ViewSettings, create_live_view
+    from server.view.plots import PLOT_BUDGET_BYTES_S
+    from server.view.view import RATE_WINDOW_S
+
+    view = create_live_view(_Feed(), ViewSettings(port=0))  # type: ignore[arg-type]
+    try:
+        view._stop.set()
+        view._thread.join(60.0)
+        assert not view._thread.is_alive()
+        hz = view.settings.rate_hz
+        start = time.monotonic() + 100.0  # after every time the thread's ticks have seen
+        worst = 0.0
+        for k in range(int(40.0 * hz)):  # 40 s of the view's 60 Hz loop
+            now = start + k / hz
+            view._tick(now)
+            if k / hz > 35.0:  # after the history has filled its window (30 s)
+                worst = max(worst, view.plot_bytes.rate_hz(now))
+        refresh = view.plots.last_bytes
+        assert refresh * view.settings.plot_hz > PLOT_BUDGET_BYTES_S  # the limiter is needed
+        assert view.plots.bytes_sent > 0 and worst > 0.0
+        # at most the budget, plus the refreshes a window's two edges may hold (the view
+        # refreshes at its loop's ticks, up to one tick after each refresh is due)
+        assert worst <= PLOT_BUDGET_BYTES_S + 2 * refresh / RATE_WINDOW_S
+        assert worst < refresh * view.settings.plot_hz / 2  # far below the unlimited rate
+    finally:
+        view.close()
