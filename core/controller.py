@@ -172,7 +172,9 @@ class ServoController:
             self.torque._accumulate(tau, period)
         phi2_w = self.joint_range._weights(theta, self._prev_u)
         phi3_w = self.torque.weights()
-        if not math.isfinite(float(phi2_w.sum()) + float(phi3_w.sum())):  # one cheap test
+        # one cheap test (1 µs): the weights are > 0, so a NaN or inf in either makes their
+        # dot product non-finite (an overflow of finite ones is let through below)
+        if not math.isfinite(phi2_w @ phi3_w):
             _check_weights(phi2_w, "phi2")
             _check_weights(phi3_w, "phi3")
         eye = self._eye
