@@ -63,6 +63,23 @@ def stored(tmp_path: Path) -> Iterator[tuple[LiveView, Any, str]]:
         store.close()
 
 
+CHANGED = 0.002
+"""Share of the canvas's pixels that must change (by over 25 grey levels) between poses."""
+
+
+def changed_share(a: np.ndarray, b: np.ndarray) -> float:
+    """Share of pixels that differ by over 25 grey levels (0 when the sizes differ)."""
+    if a.shape != b.shape:
+        return 0.0
+    return float((np.abs(b - a) > 25).mean())
+
+
+def redrawn(page: Any, before: np.ndarray) -> tuple[np.ndarray] | None:
+    """(a screenshot of the canvas,) once it differs from ``before``; else None."""
+    now = screenshot_grey(page)
+    return (now,) if changed_share(before, now) > CHANGED else None
+
+
 def test_replay_a_stored_run_from_the_page(stored: tuple[LiveView, Any, str]) -> None:
     view, store, run_id = stored
     table = SampleTable(*store.samples(run_id))
@@ -88,6 +105,7 @@ def test_replay_a_stored_run_from_the_page(stored: tuple[LiveView, Any, str]) ->
 
         shots, ends = [], []
         wait_for(lambda: not field(page, "t [s] (simulated)")["disabled"], 90, "the timeline")
+        shown = screenshot_grey(page)  # the replay's first instant (or the canvas before it)
         for t in (6.0, 13.0):
             box = number_box(page, "t [s] (simulated)")
             box.fill(str(t), force=True)
@@ -106,13 +124,19 @@ def test_replay_a_stored_run_from_the_page(stored: tuple[LiveView, Any, str]) ->
                 90,
                 "the plot cursor at that time",
             )
-            time.sleep(2.0)  # SwiftShader draws the new pose
-            shots.append(screenshot_grey(page))
+            # SwiftShader draws the new pose when it gets to it: until then the canvas
+            # shows the one before
+            (shown,) = wait_for(
+                lambda before=shown: redrawn(page, before),
+                90,
+                f"the canvas redrawn for t = {t} s",
+            )
+            shots.append(shown)
             ends.append(want)
         moved = float(np.linalg.norm(ends[1] - ends[0]))
         assert moved > 0.005, f"the stored postures barely differ ({moved} m)"
-        changed = float((np.abs(shots[1] - shots[0]) > 25).mean())
-        assert changed > 0.002, f"the canvas did not change between the times ({changed})"
+        changed = changed_share(shots[0], shots[1])
+        assert changed > CHANGED, f"the canvas did not change between the times ({changed})"
 
         page.get_by_role("button", name="▶ Play").click()
         wait_for(lambda: session.playing, 90, "playing")
