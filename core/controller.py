@@ -18,6 +18,10 @@ from core.potentials import (
 )
 from core.potentials.joint_range import JointRange
 from core.pseudo_inverse import (
+    _NORMAL_SQUARE,
+    DEFAULT_RCOND,
+    DEFAULT_SIGMA_MIN,
+    _not_positive_definite,
     _weighted_pseudo_inverse,
     _weighted_pseudo_inverse_diag,
     weighted_pseudo_inverse,
@@ -102,6 +106,8 @@ class ServoController:
         # J# of the checked inputs; m > n goes through the public checks (a ShapeError)
         self._pinv = _weighted_pseudo_inverse if m <= n else weighted_pseudo_inverse
         self._eye = np.eye(n)
+        # one feature row, Broyden with W = I: the step in Python floats (_step_one_row)
+        self._one_row = m == 1 and estimator._plain
         self.reset()
 
     # --- live parameters ---------------------------------------------------------
@@ -158,6 +164,10 @@ class ServoController:
             NumericalError: Ĵ or u became non-finite or absurdly large.
             NonFiniteError: a weight of Φ2 or Φ3 is not finite (the matrix named).
         """
+        if self._one_row and not self.strict_limits:
+            record = self._step_one_row(obs)
+            if record is not None:
+                return record
         x, xd, theta, tau, period, xd_next = check_observation(
             obs, self.m, self.n, need_next_target=self.feedforward
         )
@@ -234,6 +244,147 @@ class ServoController:
         )
         self._prev_x = x
         self._prev_u = u
+        self._k += 1
+        return record
+
+    def _step_one_row(self, obs: Observation) -> StepRecord | None:
+        """:meth:`step` of one feature row (m = 1, Broyden with W = I, no strict limits)
+        in Python floats: the same operations in the same order as the array path (so the
+        same numbers up to the last bits of a dot product's summation), without ~60 numpy
+        calls on 1 × n arrays; the record's arrays are read-only views of one array.
+
+        None (nothing changed) when the path does not apply: α1 > 0, an observation that
+        is not float64 arrays of the right shapes with finite values (the array path
+        then names the fault), or a case the closed forms leave to LAPACK (a squared norm
+        that under- or overflows); :meth:`step` then takes the array path.
+        """
+        n = self.n
+        a1, a2, a3 = self.weighted.alpha.tolist()
+        if a1 != 0.0:
+            return None
+        parts = (obs.features_px, obs.target_px, obs.theta_deg, obs.tau_Nm)
+        for part, size in zip(parts, (1, 1, n, n), strict=True):
+            if type(part) is not np.ndarray or part.dtype != np.float64 or part.shape != (size,):
+                return None
+        x, xd = float(obs.features_px[0]), float(obs.target_px[0])
+        theta, tau = obs.theta_deg.tolist(), obs.tau_Nm.tolist()
+        xn = 0.0
+        if self.feedforward:
+            nxt = obs.next_target_px
+            if type(nxt) is not np.ndarray or nxt.dtype != np.float64 or nxt.shape != (1,):
+                return None
+            xn = float(nxt[0])
+        isfinite = math.isfinite
+        if not (isfinite(x + xd + xn) and all(map(isfinite, theta)) and all(map(isfinite, tau))):
+            return None
+        period = positive_scalar(obs.period_s, "period_s")
+        est = self.estimator
+        J = est._J[0].tolist()
+        prev_u = self._prev_u.tolist()
+        if self._prev_x is not None:  # eq. (3), as JacobianEstimator._update
+            ju = sum(j * v for j, v in zip(J, prev_u, strict=True))
+            residual = (x - float(self._prev_x[0])) - ju
+            r = residual / (float(est._rho[0]) + sum(v * v for v in prev_u))
+            J = [j + r * v for j, v in zip(J, prev_u, strict=True)]
+        torque = self.torque
+        integral = torque._integral.tolist()
+        k = self._k
+
+        def commit(stage: int) -> None:
+            """Leave the state as the array path does at an error of ``stage`` (0: Ĵ
+            updated only, 1: and the torque integral) or at the end (1)."""
+            est._J[0] = J
+            if stage and k > 0:
+                torque._integral[:] = integral
+
+        if not all(map(isfinite, J)):
+            commit(0)
+            raise NumericalError(f"jhat: the Jacobian estimate diverged ({[J]})")
+        if k > 0:  # eq. (11), as TorquePotential._accumulate
+            integral = [s + t * t * period for s, t in zip(integral, tau, strict=True)]
+        phi3_w = torque._weights_list(integral)
+        phi2_w = self.joint_range._weights_list(theta, prev_u)
+        if not (all(map(isfinite, phi2_w)) and all(map(isfinite, phi3_w))):
+            commit(1)
+            _check_weights(np.array(phi2_w), "phi2")
+            _check_weights(np.array(phi3_w), "phi3")
+        eps = self.weighted.epsilon
+        phi_w = [a2 * w2 + a3 * w3 + eps for w2, w3 in zip(phi2_w, phi3_w, strict=True)]
+        ss = sum(j * j for j in J)  # Φ1 = jᵀj / |j|² (only reported), as _matrix_quick
+        if not (_NORMAL_SQUARE[0] < ss < _NORMAL_SQUARE[1] and self.manipulability.rcond < 1.0):
+            return None
+        phi1 = [a * b / ss for a in J for b in J]
+        if min(phi_w) <= 0.0:  # J#: as _weighted_pseudo_inverse_diag, its closed form
+            commit(1)
+            raise _not_positive_definite(min(phi_w))
+        s = [1.0 / math.sqrt(w) for w in phi_w]
+        A = [j * si for j, si in zip(J, s, strict=True)]
+        aa = sum(a * a for a in A)
+        if all(map(isfinite, A)) and not _NORMAL_SQUARE[0] < aa < _NORMAL_SQUARE[1]:
+            return None  # the SVD's case
+        if not all(map(isfinite, A)):
+            commit(1)
+            raise NumericalError(f"J: Ĵ·Φ^(-1/2) overflows to {[A]} (J = {[J]})")
+        sigma = math.sqrt(aa)
+        if not sigma > DEFAULT_RCOND * sigma:
+            j_pinv = [0.0] * n
+        else:
+            if sigma < DEFAULT_SIGMA_MIN:
+                d2 = (1.0 - (sigma / DEFAULT_SIGMA_MIN) ** 2) * DEFAULT_SIGMA_MIN**2
+                inv = sigma / (sigma**2 + d2)
+            else:
+                inv = 1.0 / sigma
+            j_pinv = [si * ((a / sigma) * inv) for si, a in zip(s, A, strict=True)]
+        e = x - xd
+        v = -(float(self._K[0, 0]) * e)
+        if self.feedforward:
+            v = v + (xn - xd)
+            u_ff = [p * (xn - xd) for p in j_pinv]
+        u = [p * v for p in j_pinv]
+        commit(1)
+        if not all(abs(ui) <= self.max_step_deg for ui in u):  # also NaN or inf
+            raise NumericalError(
+                f"u_deg: command {u} is non-finite or exceeds max_step_deg={self.max_step_deg}"
+            )
+        # the record: every array a read-only view of one
+        flat = [x, xd, e, *J, *phi1]
+        for w in (phi2_w, phi3_w, phi_w):  # diag(w) as eye * w: 0·w_j off the diagonal
+            flat += [w[j] if i == j else 0.0 * w[j] for i in range(n) for j in range(n)]
+        flat += j_pinv
+        flat += u
+        if self.feedforward:
+            flat += u_ff
+        buf = np.array(flat)
+        buf.flags.writeable = False
+        nn = n * n
+        o = 3 + n  # offsets: x, xd, e, J (n), then four n × n matrices, J# (n), u (n)
+        mats = [buf[o + i * nn : o + (i + 1) * nn].reshape(n, n) for i in range(4)]
+        o += 4 * nn
+        u_arr = buf[o + n : o + 2 * n]
+        record = assemble(
+            StepRecord,
+            {
+                "k": k,
+                "x_px": buf[0:1],
+                "xd_px": buf[1:2],
+                "e_px": buf[2:3],
+                "jhat": buf[3 : 3 + n].reshape(1, n),
+                "phi1": mats[0],
+                "phi2": mats[1],
+                "phi3": mats[2],
+                "phi": mats[3],
+                "j_pinv": buf[o : o + n].reshape(n, 1),
+                "u_deg": u_arr,
+                "limit_scale": 1.0,
+                "clamped": (),
+                "method": "adaptive_wpinv",
+                "oracle": False,
+                "u_ff_deg": buf[o + 2 * n :] if self.feedforward else None,
+                "u_null_deg": None,
+            },
+        )
+        self._prev_x = buf[0:1]
+        self._prev_u = u_arr
         self._k += 1
         return record
 

@@ -87,10 +87,13 @@ class JointRangePotential:
 
     def _weights(self, theta: FloatArray, u: FloatArray) -> FloatArray:
         """:meth:`weights` of checked inputs (float64, shape (n,), finite)."""
-        phi = self._eps2_row.copy()
         if not self._ranged:
-            return phi
-        th, uu = theta.tolist(), u.tolist()
+            return self._eps2_row.copy()
+        return np.array(self._weights_list(theta.tolist(), u.tolist()))
+
+    def _weights_list(self, th: list[float], uu: list[float]) -> list[float]:
+        """:meth:`_weights` of angles and last step as lists of Python floats (n each)."""
+        phi = [self.eps2] * len(th)
         inv_cap = 1.0 / self.cap
         for i, lo, hi, mid in self._ranged:
             t = th[i]

@@ -54,6 +54,12 @@ class TorquePotential:
         raw = self._integral + self.eps3
         return raw / raw.max()
 
+    def _weights_list(self, integral: list[float]) -> list[float]:
+        """:meth:`weights` of the integral as a list of Python floats (n)."""
+        raw = [s + self.eps3 for s in integral]
+        top = max(raw)
+        return [r / top for r in raw]
+
     def matrix(self) -> FloatArray:
         """Return Φ3, shape (n, n) [-]."""
         return np.diag(self.weights())

@@ -18,6 +18,7 @@ from core import (
     Observation,
     ServoController,
     ShapeError,
+    StepRecord,
 )
 from tests.support.planar_model import run_case
 
@@ -256,7 +257,56 @@ def test_a_non_finite_weight_is_named_not_an_overflow(
         w[1] = bad
         return w
 
+    listed = potential._weights_list  # the same weights as lists (the one-row path)
+
+    def poisoned_list(*args: object) -> list[float]:
+        w = list(listed(*args))  # type: ignore[operator]
+        w[1] = bad
+        return w
+
     monkeypatch.setattr(potential, "_weights" if part == "phi2" else "weights", poisoned)
+    monkeypatch.setattr(potential, "_weights_list", poisoned_list)
     with pytest.raises(NonFiniteError, match=f"^{part}: must be finite") as info:
         ctl.step(obs(110.0))
     assert type(info.value) is NonFiniteError  # not a NumericalError ("overflows")
+
+
+@pytest.mark.parametrize("feedforward", [False, True])
+@pytest.mark.parametrize("alpha", [CASE2, CASE3])
+def test_the_one_row_path_gives_the_array_paths_records(
+    monkeypatch: pytest.MonkeyPatch, alpha: tuple[float, float, float], feedforward: bool
+) -> None:
+    # one feature row takes the step in Python floats: every field as the array path's
+    # (bit for bit here; the golden runs allow 1e-12), every array read-only, same state
+    def run() -> list[StepRecord]:
+        ctl = controller(gain=0.3, alpha=alpha, feedforward=feedforward)
+        J = np.array([[-8.0, -2.0]])
+        theta, x, recs = np.array([30.0, 50.0]), 110.0, []
+        for k in range(40):
+            xd = 100.0 + 5.0 * np.sin(0.2 * k)
+            o = Observation(
+                features_px=np.array([x]),
+                target_px=np.array([xd]),
+                theta_deg=theta.copy(),
+                tau_Nm=10.0 * np.cos(np.radians(theta)),
+                period_s=0.034,
+                next_target_px=np.array([100.0 + 5.0 * np.sin(0.2 * (k + 1))]),
+            )
+            rec = ctl.step(o)
+            recs.append(rec)
+            theta = theta + rec.u_deg
+            x = x + float((J @ rec.u_deg)[0])
+        assert ctl.estimator.J.tolist() == recs[-1].jhat.tolist()
+        return recs
+
+    fast = run()
+    monkeypatch.setattr(ServoController, "_step_one_row", lambda self, obs: None)
+    slow = run()
+    for a, b in zip(fast, slow, strict=True):
+        for field in dataclasses.fields(StepRecord):
+            va, vb = getattr(a, field.name), getattr(b, field.name)
+            if isinstance(va, np.ndarray):
+                assert va.shape == vb.shape and not va.flags.writeable, field.name
+                np.testing.assert_allclose(va, vb, rtol=1e-12, atol=1e-12, err_msg=field.name)
+            else:
+                assert va == vb, field.name
