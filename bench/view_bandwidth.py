@@ -3,11 +3,13 @@
 For each preset (CASE 3: 1 × 2; arm7_pose: 6 × 7) a realtime run goes through a real run
 manager (in a worker process) with the live view on a free loopback port; no browser is
 needed, since the view counts the plot data it hands viser (what each browser is sent;
-viser adds its own framing and zstd compression). After the 30 s plot window has filled,
-it reads over 5 s: the plot data rate [kB/s], the refresh rate it keeps to within the
-budget [Hz], the points per series, one refresh's size, the size of the Ĵ table's text and
-how often it changed, the view thread's CPU and the snapshot rate. ``unbounded_kB_s`` is
-what the same plots would send with every held cycle at the 5 Hz default (no bounds).
+viser adds its own framing and zstd compression), but one websocket client is connected
+(`Watcher`): without a client the view draws and sends nothing. After the 30 s plot
+window has filled, it reads over 5 s: the plot data rate [kB/s], the refresh rate it
+keeps to within the budget [Hz], the points per series, one refresh's size, the size of
+the Ĵ table's text and how often it changed, the view thread's CPU and the snapshot
+rate. ``unbounded_kB_s`` is what the same plots would send with every held cycle at the
+5 Hz default (no bounds).
 
 Usage: ``python bench/view_bandwidth.py [--presets case3 arm7_pose] [--fill 31] [--window 5]``.
 """
@@ -15,14 +17,21 @@ Usage: ``python bench/view_bandwidth.py [--presets case3 arm7_pose] [--fill 31] 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
 import shutil
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
+
+import msgspec
+import viser
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
 
 import server  # noqa: F401  (MUJOCO_GL as the server picks it)
 from server.sim.config import preset
@@ -38,6 +47,45 @@ def wait_for(cond: Any, timeout_s: float, what: str) -> Any:
     raise RuntimeError(f"timed out waiting for {what}")
 
 
+class Watcher:
+    """A websocket client viser counts as a connected browser (it reads and drops all).
+
+    viser counts a client once its first camera message arrives; the view draws only
+    while at least one is connected.
+    """
+
+    def __init__(self, port: int) -> None:
+        self.ws = connect(
+            f"ws://127.0.0.1:{port}",
+            origin=f"http://127.0.0.1:{port}",  # type: ignore[arg-type]
+            subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+            open_timeout=30,
+        )
+        self._reader = threading.Thread(target=self._drain, daemon=True)
+        self._reader.start()
+        camera = {
+            "wxyz": [1.0, 0.0, 0.0, 0.0],
+            "position": [0.0, -2.0, 1.0],
+            "fov": 1.0,
+            "near": 0.01,
+            "far": 100.0,
+            "image_height": 480,
+            "image_width": 640,
+            "look_at": [0.0, 0.0, 0.5],
+            "up_direction": [0.0, 0.0, 1.0],
+        }
+        self.ws.send(msgspec.msgpack.encode({"type": "ViewerCameraMessage", **camera}))
+
+    def _drain(self) -> None:
+        with contextlib.suppress(ConnectionClosed, OSError):
+            while True:
+                self.ws.recv()
+
+    def close(self) -> None:
+        self.ws.close()
+        self._reader.join(5.0)
+
+
 def measure(name: str, fill_s: float, window_s: float) -> dict[str, Any]:
     from server.manager import RunManager
     from server.store import RunStore
@@ -48,7 +96,9 @@ def measure(name: str, fill_s: float, window_s: float) -> dict[str, Any]:
     manager = RunManager(store, image_every=2)
     manager.start()
     view = create_live_view(manager, ViewSettings(port=0))
+    watcher = Watcher(view.port)
     try:
+        wait_for(lambda: view.server.get_clients(), 60, "the client to connect")
         config = preset(name, {"pace": "realtime", "duration_s": 3600.0})
         manager.submit(config, name)
         wait_for(lambda: view.state.status == "running", 120, "the run to be live")
@@ -79,6 +129,7 @@ def measure(name: str, fill_s: float, window_s: float) -> dict[str, Any]:
             "python": platform.python_version(),
         }
     finally:
+        watcher.close()
         view.close()
         manager.shutdown()
         store.close()

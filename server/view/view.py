@@ -1,8 +1,14 @@
-"""The live view: a viser server and its own thread that follows the live run at ~30 Hz.
+"""The live view: a viser server and its own thread that follows the live run at ~60 Hz.
 
 The view only reads ``manager.snapshot()``; it never steps a simulation and the
 run loop never waits on it. It draws with its own MjModel/MjData (forward
 kinematics of ``Snapshot.qpos``), never the run's.
+
+While no browser is connected (``server.get_clients()`` is empty) the thread only
+follows the run (the run shown, its status, the plotted history) and draws nothing: no
+poses, hand image, plots, Ĵ table or control-panel state. A browser that connects
+(``on_client_connect``) gets the current pose, image, plots, table and panel on the next
+tick.
 """
 
 from __future__ import annotations
@@ -186,6 +192,7 @@ class LiveView:
         except Exception:
             self.server.stop()
             raise
+        self.server.on_client_connect(lambda _client: self._catch_up.set())
         self.gate.accepting = True  # browsers connect from now on
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="pa10-live-view", daemon=True)
@@ -254,6 +261,12 @@ class LiveView:
         self._dismissed: set[str] = set()
         self._last_snap: Snapshot | None = None
         self._last_image_snap: Snapshot | None = None
+        self._posed: tuple[Any, ...] | None = None
+        """What the last pose drawn was made of (the same again is not drawn)."""
+        self._catch_up = threading.Event()
+        """Set when a browser connects: draw everything on the next tick."""
+        self.watched = False
+        """Whether a browser was connected at the last tick (else nothing is drawn)."""
         self._state = RunState()
         self.pose_rate = RateMeter(RATE_WINDOW_S)
         self.image_rate = RateMeter(RATE_WINDOW_S)
@@ -332,23 +345,47 @@ class LiveView:
                 self.history.clear()
                 self.plots.ensure(layout)
             self.history.append(snap.t_s, layout.row(snap))
-            self._show_pose(snap.qpos, self._marks_of(snap, state))
-        if snap is not None:
-            self.jacobian.show(
-                snap.features, snap.active_joints, snap.jhat, snap.jtrue, t_s=snap.t_s, now=now
-            )
-        self._show_image(state, now)
+        # Drawing is for browsers: with none connected, nothing is posed, annotated,
+        # encoded or sent (nor is the panel synced); one that connects gets it all on
+        # this tick (`_catch_up`).
+        self.watched = bool(self.server.get_clients())
+        catch_up = self.watched and self._catch_up.is_set()
+        if catch_up:
+            self._catch_up.clear()
+        if self.watched:
+            self._draw(state, now, pose=fresh or catch_up, catch_up=catch_up)
         self.panel.flush(now)
-        if self._due("gui", now, self.settings.gui_hz):
+        if self.watched and (self._due("gui", now, self.settings.gui_hz) or catch_up):
             self.panel.sync(state)
-        plot_hz = self.plots.rate_hz(self.settings.plot_hz)
-        if self._due("plot", now, plot_hz) and len(self.history):
-            self.plots.update(self.history)
-            self.plot_bytes.tick(now, self.plots.last_bytes)
         self.replay.tick(now)
-        if self._due("stats", now, 1.0):
+        if self._due("stats", now, 1.0) or catch_up:
             self._show_stats(now)
         self.frame_rate.tick(now)
+
+    def _draw(self, state: RunState, now: float, *, pose: bool, catch_up: bool) -> None:
+        """Pose (with ``pose``: a new snapshot), hand image, Ĵ table and plots of the
+        followed run (for connected browsers).
+
+        With ``catch_up`` (a browser just connected) the table and the plots are sent now
+        rather than at their next due time, and the image even when the run has ended.
+        """
+        snap = state.snapshot
+        if snap is not None:
+            if pose:
+                self._pose_of(snap, state)
+            self.jacobian.show(
+                snap.features,
+                snap.active_joints,
+                snap.jhat,
+                snap.jtrue,
+                t_s=snap.t_s,
+                now=None if catch_up else now,
+            )
+        self._show_image(state, now, catch_up=catch_up)
+        plot_hz = self.plots.rate_hz(self.settings.plot_hz)
+        if (self._due("plot", now, plot_hz) or catch_up) and len(self.history):
+            self.plots.update(self.history)
+            self.plot_bytes.tick(now, self.plots.last_bytes)
 
     def _follow(self, now: float) -> RunState:
         """Pick the run to show (the live one; else the last one shown) and its status."""
@@ -409,7 +446,24 @@ class LiveView:
             image_wh_px=(int(wh[0]), int(wh[1])),
         )
 
+    def _pose_of(self, snap: Snapshot, state: RunState) -> None:
+        """Draw a snapshot's pose and marks unless they are the ones drawn last."""
+        marks = self._marks_of(snap, state)
+        key = (
+            np.asarray(snap.qpos, dtype=float).tobytes(),
+            marks.theta_deg.tobytes(),
+            marks.active_joints,
+            tuple(sorted(marks.task_ranges_deg.items())),
+            None if marks.tracked_uv_px is None else np.asarray(marks.tracked_uv_px).tobytes(),
+            None if marks.desired_uv_px is None else np.asarray(marks.desired_uv_px).tobytes(),
+            marks.image_wh_px,
+        )
+        if key != self._posed:
+            self._show_pose(snap.qpos, marks)
+            self._posed = key
+
     def _show_pose(self, qpos: np.ndarray, marks: MarkInput | None = None) -> None:
+        self._posed = None  # whatever is drawn now, the next snapshot's pose is drawn
         poses = body_poses(self.model, self.data, qpos)
         with self.server.atomic():  # one atomic update per frame
             sent = self.scene.set_poses(poses)
@@ -417,14 +471,19 @@ class LiveView:
         if sent:
             self.pose_rate.tick(time.monotonic())
 
-    def _show_image(self, state: RunState, now: float) -> None:
-        """The newest hand image with its own snapshot's points (so they match the picture)."""
-        if state.run_id is None or not state.live:
+    def _show_image(self, state: RunState, now: float, *, catch_up: bool = False) -> None:
+        """The newest hand image with its own snapshot's points (so they match the picture).
+
+        Annotated and encoded only when a new image snapshot arrived, at most `image_hz`
+        times a second; with ``catch_up`` at once, and also for a run that has ended (a
+        browser that connects after the end gets the last image).
+        """
+        if state.run_id is None or not (state.live or catch_up):
             return
         snap = self._manager.image_snapshot(state.run_id)
         if snap is None or snap.image is None or snap is self._last_image_snap:
             return
-        if not self._due("image", now, self.settings.image_hz):
+        if not self._due("image", now, self.settings.image_hz) and not catch_up:
             return
         self._last_image_snap = snap
         image = np.asarray(snap.image)
@@ -438,6 +497,8 @@ class LiveView:
         if now > self._cpu_mark[0]:
             self.cpu_pct = 100.0 * (cpu - self._cpu_mark[1]) / (now - self._cpu_mark[0])
         self._cpu_mark = (now, cpu)
+        if not self.watched:
+            return
         s = self.stats(now)
         text = (
             f"<sub>stream: poses {s['poses_hz']:.1f} Hz · image {s['image_hz']:.1f} Hz · "

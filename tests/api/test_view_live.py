@@ -21,6 +21,7 @@ from server.view.runs import RunCatalog, RunState, button_states
 from server.view.server import port_is_free, start_viser
 from server.view.view import RateMeter
 from tests.support.view_fakes import FakeManager, quick_config
+from tests.support.viser_client import watcher
 
 
 def wait_for(cond: Callable[[], object], timeout_s: float = 60.0, what: str = "") -> Any:
@@ -55,8 +56,11 @@ def manager() -> Iterator[FakeManager]:
 
 @pytest.fixture
 def view(manager: FakeManager) -> Iterator[LiveView]:
+    """A view with one connected client (without any it draws nothing)."""
     v = create_live_view(manager, ViewSettings(port=0))
+    client = watcher(v.server)
     yield v
+    client.close()
     v.close()
 
 
@@ -370,6 +374,7 @@ def test_with_the_real_manager_gui_changes_are_stored_as_events(tmp_path: Any) -
     manager = RunManager(store, image_every=2)
     manager.start()
     view = create_live_view(manager, ViewSettings(port=0))
+    client = watcher(view.server)
     try:
         user_sets(view.panel.duration, 20.0)
         user_clicks(view.panel.start)
@@ -389,6 +394,7 @@ def test_with_the_real_manager_gui_changes_are_stored_as_events(tmp_path: Any) -
         wait_for(lambda: view.state.status == "stopped", 60.0, "stopped")
         assert [e.kind for e in store.events(run_id)] == ["set", "pause", "stop"]
     finally:
+        client.close()
         view.close()
         manager.shutdown()
         store.close()

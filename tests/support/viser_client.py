@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import socket
 import threading
+import time
 from typing import Any
 
 import msgspec
@@ -12,7 +13,7 @@ import viser
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
-__all__ = ["InvalidStatus", "RawViserClient", "handshake_status"]
+__all__ = ["InvalidStatus", "RawViserClient", "handshake_status", "watcher"]
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"
 
@@ -83,3 +84,20 @@ class RawViserClient:
     def close(self) -> None:
         self.ws.close()
         self._reader.join(5.0)
+
+
+def watcher(server: viser.ViserServer, timeout_s: float = 60.0) -> RawViserClient:
+    """A client counted as connected by ``server`` (the live view draws only for those).
+
+    Returns once ``server.get_clients()`` holds it; close it when done.
+    """
+    before = set(server.get_clients())
+    client = RawViserClient(server.get_port())
+    client.hello()
+    deadline = time.monotonic() + timeout_s
+    while not set(server.get_clients()) - before:
+        if time.monotonic() > deadline:
+            client.close()
+            raise AssertionError("the watching client was not counted as connected")
+        time.sleep(0.02)
+    return client

@@ -1,0 +1,118 @@
+"""With no browser connected the live view draws nothing; one that connects gets it all.
+
+Counted in calls (never in time): posing the scene, annotating the hand image, refreshing
+the plots and the Ĵ table. The history and the control panel follow the run all along,
+so a browser that connects later gets the live run's pose, image, plots and table at once.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import mujoco
+import numpy as np
+import pytest
+
+import server.view.view as view_module
+from server.view import LiveView, ViewSettings, create_live_view
+from server.view.geoms import body_poses
+from server.view.jacobian import EMPTY
+from tests.support.view_fakes import FakeManager, quick_config
+from tests.support.viser_client import watcher
+
+
+def wait_for(cond: Callable[[], object], timeout_s: float = 60.0, what: str = "") -> Any:
+    """Poll ``cond`` until truthy; the timeout only catches a hang, never a slow machine."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what or cond}")
+
+
+@pytest.fixture
+def counted(
+    monkeypatch: pytest.MonkeyPatch,
+) -> Iterator[tuple[LiveView, FakeManager, Counter[str]]]:
+    manager = FakeManager()
+    view = create_live_view(manager, ViewSettings(port=0))
+    calls: Counter[str] = Counter()
+
+    def counting(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            calls[name] += 1
+            return fn(*args, **kwargs)
+
+        return wrapper
+
+    monkeypatch.setattr(view_module, "annotate", counting("annotate", view_module.annotate))
+    monkeypatch.setattr(view_module, "body_poses", counting("poses", view_module.body_poses))
+    monkeypatch.setattr(view.scene, "set_poses", counting("set_poses", view.scene.set_poses))
+    monkeypatch.setattr(
+        view.scene, "set_camera_image", counting("frustum", view.scene.set_camera_image)
+    )
+    monkeypatch.setattr(view.plots, "update", counting("plots", view.plots.update))
+    monkeypatch.setattr(view.jacobian, "show", counting("table", view.jacobian.show))
+    try:
+        yield view, manager, calls
+    finally:
+        view.close()
+        manager.shutdown()
+
+
+def test_without_a_browser_nothing_is_drawn_and_one_that_connects_gets_it_all(
+    counted: tuple[LiveView, FakeManager, Counter[str]],
+) -> None:
+    view, manager, calls = counted
+    assert not view.server.get_clients()
+    run_id = manager.submit(quick_config(duration_s=60.0), preset="case3")
+    wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: manager.image_snapshot(run_id) is not None, what="a hand image")
+    # the view thread follows the run (its history fills) but draws none of it
+    wait_for(lambda: len(view.history) > 30, what="thirty plotted cycles")
+    assert view.snapshot_rate.rate_hz(time.monotonic()) > 0
+    assert sum(calls.values()) == 0, calls
+    assert view.image_points == [] and view.jacobian.text == EMPTY
+    assert all(len(a) == 0 for a in view.plots._handles[0][0].data)
+
+    client = watcher(view.server)  # a browser connects while the run goes on
+    try:
+        wait_for(lambda: calls["annotate"] and calls["plots"] and calls["set_poses"], what="drawn")
+        assert calls["frustum"] >= 1 and calls["table"] >= 1
+        assert view.image_points, "the hand image's points"
+        assert view.jacobian.text != EMPTY
+        t, *series = view.plots._handles[0][0].data
+        assert len(t) > 30 and all(len(s) == len(t) for s in series)  # the history so far
+        manager.pause(run_id)
+        wait_for(lambda: view.state.status == "paused", what="paused")
+        snap = manager.snapshot(run_id)
+        assert snap is not None
+        poses = body_poses(view.model, mujoco.MjData(view.model), snap.qpos)
+        wait_for(
+            lambda: all(
+                np.allclose(f.position, poses.pos_m[b]) and np.allclose(f.wxyz, poses.wxyz[b])
+                for b, f in enumerate(view.scene.frames.handles)
+            ),
+            what="the current pose drawn",
+        )
+        # a paused run sends no new snapshot: the same pose is not posed again
+        wait_for(lambda: view.state.snapshot is snap, what="the paused snapshot followed")
+        posed = calls["poses"]
+        for _ in range(20):
+            time.sleep(0.02)
+        assert view.state.snapshot is snap and calls["poses"] == posed
+    finally:
+        client.close()
+    wait_for(lambda: not view.server.get_clients(), what="the client gone")
+    manager.resume(run_id)
+    wait_for(lambda: view.state.status == "running", what="running again")
+    before = view.history.appended
+    wait_for(lambda: view.history.appended > before + 10, what="ten more cycles")
+    drawn = dict(calls)
+    wait_for(lambda: view.history.appended > before + 20, what="ten more cycles")
+    assert dict(calls) == drawn  # gone again: nothing drawn
