@@ -288,8 +288,10 @@ def test_the_view_keeps_its_plot_data_within_the_budget_on_a_fake_clock() -> Non
     from server.view import ViewSettings, create_live_view
     from server.view.plots import PLOT_BUDGET_BYTES_S
     from server.view.view import RATE_WINDOW_S
+    from tests.support.viser_client import watcher
 
     view = create_live_view(_Feed(), ViewSettings(port=0))  # type: ignore[arg-type]
+    client = watcher(view.server)  # the view draws (and sends plots) only for a client
     try:
         view._stop.set()
         view._thread.join(60.0)
@@ -310,4 +312,5 @@ def test_the_view_keeps_its_plot_data_within_the_budget_on_a_fake_clock() -> Non
         assert worst <= PLOT_BUDGET_BYTES_S + 2 * refresh / RATE_WINDOW_S
         assert worst < refresh * view.settings.plot_hz / 2  # far below the unlimited rate
     finally:
+        client.close()
         view.close()
