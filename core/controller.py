@@ -279,13 +279,11 @@ class ServoController:
             return None
         period = positive_scalar(obs.period_s, "period_s")
         est = self.estimator
-        J = est._J[0].tolist()
         prev_u = self._prev_u.tolist()
-        if self._prev_x is not None:  # eq. (3), as JacobianEstimator._update
-            ju = sum(j * v for j, v in zip(J, prev_u, strict=True))
-            residual = (x - float(self._prev_x[0])) - ju
-            r = residual / (float(est._rho[0]) + sum(v * v for v in prev_u))
-            J = [j + r * v for j, v in zip(J, prev_u, strict=True)]
+        if self._prev_x is not None:  # eq. (3)
+            J = est._update_one_row(x - float(self._prev_x[0]), prev_u)
+        else:
+            J = est._J[0].tolist()
         torque = self.torque
         integral = torque._integral.tolist()
         k = self._k

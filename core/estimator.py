@@ -134,6 +134,17 @@ class JacobianEstimator:
         self._update(dx_a, u_a)
         return self._J.copy()
 
+    def _update_one_row(self, dx: float, u: list[float]) -> list[float]:
+        """Eq. (3) for a one-row Broyden estimate with W = I, in Python floats.
+
+        The same operations in the same order as :meth:`_update`'s; returns the updated
+        row (n) and leaves Ĵ as it is (the caller stores it). ``dx`` [px], ``u`` (n) [deg].
+        """
+        J = self._J[0].tolist()
+        ju = sum(j * v for j, v in zip(J, u, strict=True))
+        r = (dx - ju) / (float(self._rho[0]) + sum(v * v for v in u))
+        return [j + r * v for j, v in zip(J, u, strict=True)]
+
     def _update(self, dx: FloatArray, u: FloatArray) -> FloatArray:
         """:meth:`update` of checked inputs (float64, shapes (m,) and (n,), finite).
 

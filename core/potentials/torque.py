@@ -51,8 +51,7 @@ class TorquePotential:
 
     def weights(self) -> FloatArray:
         """Return the normalised diagonal, shape (n,), entries in (0, 1]."""
-        raw = self._integral + self.eps3
-        return raw / raw.max()
+        return np.array(self._weights_list(self._integral.tolist()))
 
     def _weights_list(self, integral: list[float]) -> list[float]:
         """:meth:`weights` of the integral as a list of Python floats (n)."""

@@ -121,39 +121,53 @@ def test_files_exist_with_the_right_columns(quick_out: tuple[Path, int, str]) ->
             assert str(out) not in path.read_text(), path.name
 
 
-# the step of a run calls the checked-input methods (_update, weights, _weights): break those
+# A run's step reaches the method's parts through its checked-input methods, and a
+# one-row step (CASE 2 and 3) through their float forms: break both.
 
 
 def _broken_estimator(self: core.JacobianEstimator, dx: object, u: object) -> np.ndarray:
     return np.array(self.J)  # never learns: Ĵ stays Ĵ(0)
 
 
-def _no_torque(self: core.TorquePotential) -> np.ndarray:
-    return np.ones(self.n)  # Φ3 without torque information
+def _broken_estimator_row(self: core.JacobianEstimator, dx: float, u: object) -> list[float]:
+    return list(self._J[0].tolist())  # the one-row form: never learns either
 
 
-def _no_range(self: core.JointRangePotential, theta: object, u: object) -> np.ndarray:
-    return np.full(self.n, self.eps2)  # Φ2 never rises near a limit
+def _no_torque(self: core.TorquePotential, integral: list[float]) -> list[float]:
+    return [1.0] * self.n  # Φ3 without torque information
+
+
+def _no_range(self: core.JointRangePotential, theta: object, u: object) -> list[float]:
+    return [self.eps2] * self.n  # Φ2 never rises near a limit
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("target", "name", "fake", "must_fail"),
+    ("patches", "must_fail"),
     [
-        (core.JacobianEstimator, "_update", _broken_estimator, {"jacobian_explains"}),
-        (core.TorquePotential, "weights", _no_torque, {"case2_w1", "case2_spread"}),
-        (core.JointRangePotential, "_weights", _no_range, {"case3_range", "case3_limit", "A2"}),
+        (
+            [
+                (core.JacobianEstimator, "_update", _broken_estimator),
+                (core.JacobianEstimator, "_update_one_row", _broken_estimator_row),
+            ],
+            {"jacobian_explains"},
+        ),
+        ([(core.TorquePotential, "_weights_list", _no_torque)], {"case2_w1", "case2_spread"}),
+        (
+            [(core.JointRangePotential, "_weights_list", _no_range)],
+            {"case3_range", "case3_limit", "A2"},
+        ),
     ],
+    ids=["estimator", "torque", "range"],
 )
 def test_claims_fail_when_the_method_is_broken(
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
-    target: type,
-    name: str,
-    fake: object,
+    patches: list[tuple[type, str, object]],
     must_fail: set[str],
 ) -> None:
-    monkeypatch.setattr(target, name, fake)
+    for target, name, fake in patches:
+        monkeypatch.setattr(target, name, fake)
     result = reproduce(tmp_path, feature_source="projection", quick=True, quiet=True)
     failed = {c.id for c in result.claims if not c.passed}
     assert must_fail <= failed, failed
