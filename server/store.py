@@ -436,9 +436,13 @@ class RunStore:
                 check_same_thread=False,
                 factory=_Connection,
             )
-            # auto_vacuum first: it takes effect only in a new file (a no-op in others)
-            pragmas = ("auto_vacuum=INCREMENTAL", "journal_mode=WAL", "synchronous=NORMAL")
+            pragmas = ("journal_mode=WAL", "synchronous=NORMAL")
             try:
+                # auto_vacuum first: it takes effect only in a new file; set only where it is
+                # not so already, since setting it writes (and fails on a full disk, which
+                # would leave a new thread's connection unable to read)
+                if conn.execute("PRAGMA auto_vacuum").fetchone()[0] != 2:  # 2: incremental
+                    conn.execute("PRAGMA auto_vacuum=INCREMENTAL")
                 # secure_delete (on in some SQLite builds) would zero every freed page in
                 # the WAL: a delete would need as much free disk as the run it frees
                 for pragma in (*pragmas, "foreign_keys=ON", "secure_delete=FAST"):

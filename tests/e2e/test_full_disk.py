@@ -7,6 +7,7 @@ Needs root to mount the tmpfs (CI runs as root); elsewhere it is skipped.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -16,6 +17,7 @@ import httpx
 import pytest
 
 from server.settings import DB_FILE
+from server.store import RunStore
 from tests.support.disk import fill, integrity, mount_tmpfs, unmount
 from tests.support.live_server import Server, wait_ended, wait_for
 
@@ -124,3 +126,22 @@ def test_a_run_that_fills_the_disk_ends_stored_and_its_delete_works(
         assert server.terminate() == 0
     finally:
         server.kill()
+
+
+def test_a_new_thread_reads_the_store_on_a_full_disk(disk: Path) -> None:
+    # every request thread opens its own connection: opening must not write (setting
+    # auto_vacuum on an existing file did, and failed on a full disk: reads gave 507)
+    store = RunStore(disk / "data" / DB_FILE)
+    try:
+        assert store.list_runs() == []
+        filler = fill(disk)
+        try:
+            got: list[object] = []
+            reader = threading.Thread(target=lambda: got.append(store.list_runs()))
+            reader.start()
+            reader.join(60)
+            assert got == [[]], got
+        finally:
+            filler.unlink()
+    finally:
+        store.close()
