@@ -437,3 +437,16 @@ def test_a_run_being_deleted_has_no_figure_in_the_cache(
     assert client.delete(f"/api/runs/{run_id}").status_code == 204
     assert cached_meanwhile == [0]
     assert client.get(figure).status_code == 404
+
+
+def test_a_deleted_run_leaves_no_validated_models_behind(client: TestClient) -> None:
+    # the per-process cache of validated configs and summaries is bounded, but a deleted
+    # run's entries must go with it (a soak of create-and-delete would otherwise grow it)
+    from server.api.routes import runs as runs_routes
+
+    run_id = start(client)
+    wait_ended(client, run_id)
+    assert client.get(f"/api/runs/{run_id}").status_code == 200
+    assert any(key[0] == run_id for key in runs_routes._MODELS._items)
+    assert client.delete(f"/api/runs/{run_id}").status_code == 204
+    assert not any(key[0] == run_id for key in runs_routes._MODELS._items)

@@ -164,8 +164,19 @@ class _StoredModels:
                 self._items.popitem(last=False)
         return models
 
+    def drop(self, run_id: str) -> None:
+        """Forget a run's entries (a deleted run's models must not outlive it)."""
+        with self._lock:
+            for key in [k for k in self._items if k[0] == run_id]:
+                del self._items[key]
+
 
 _MODELS = _StoredModels()
+
+
+def forget_stored_models(run_id: str) -> None:
+    """Drop a deleted run's validated config and summary from this process's cache."""
+    _MODELS.drop(run_id)
 
 
 def _json(adapter: TypeAdapter[Any], value: BaseModel) -> Response:
@@ -507,6 +518,7 @@ def delete_run(run_id: RunId, manager: ManagerDep, figures: FiguresDep) -> Respo
         manager.delete(run_id)
     finally:  # also when the delete stopped after hiding the run (a start-up finishes it)
         figures.cache.drop_run(run_id)
+        forget_stored_models(run_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 

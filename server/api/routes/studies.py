@@ -12,6 +12,7 @@ from fastapi import APIRouter, Body, Depends, HTTPException, Path, Query, Reques
 from server.api.deps import Mutating
 from server.api.responses import BODY, E401, E422, E503, error
 from server.api.routes.figures import FiguresDep
+from server.api.routes.runs import forget_stored_models
 from server.api.study_schemas import (
     STUDY_ID_PATTERN,
     ResumeBody,
@@ -211,6 +212,7 @@ def resume_study(
         for run_id in before:
             if studies.store.get_run(run_id) is None:
                 figures.cache.drop_run(run_id)
+                forget_stored_models(run_id)
     return ResumeOut(id=study_id, status=studies.get(study_id).status, n_runs=n)
 
 
@@ -232,6 +234,7 @@ def delete_study(study_id: StudyId, studies: StudiesDep, figures: FiguresDep) ->
         figures.cache.drop_run(study_id)
         for run_id in run_ids:
             figures.cache.drop_run(run_id)
+            forget_stored_models(run_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
