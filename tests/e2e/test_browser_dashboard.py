@@ -11,10 +11,7 @@ import csv
 import io
 import os
 import re
-import socket
 import tempfile
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -27,6 +24,7 @@ from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
 from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.live_server import app_in_thread, free_port
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
     "pa10-servo-dashboard.png"
@@ -39,19 +37,10 @@ TIMEOUT_MS = 180_000
 """Playwright's safety timeout: only a hang reaches it, never a busy machine."""
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 @pytest.fixture(scope="module")
 def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """A real server (uvicorn in a thread, live view off) on a free loopback port."""
-    import uvicorn
-
-    port = _free_port()
+    port = free_port()
     settings = Settings(
         host="127.0.0.1", port=port, data_dir=tmp_path_factory.mktemp("data"), view_enabled=False
     )
@@ -59,22 +48,8 @@ def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     assert "/api/compare.png" in app.openapi()["paths"], (
         "register server.api.routes.figures in server/app.py"
     )
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=srv.run, name="uvicorn", daemon=True)
-    thread.start()
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 120
-    while True:
-        try:
-            if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        assert time.monotonic() < deadline, "server did not start"
-        time.sleep(0.1)
-    yield url
-    srv.should_exit = True
-    thread.join(timeout=30)
+    with app_in_thread(app, port) as url:
+        yield url
 
 
 @pytest.fixture(scope="module")

@@ -15,10 +15,7 @@ import csv
 import io
 import json
 import os
-import socket
 import tempfile
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -32,6 +29,7 @@ from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
 from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.live_server import app_in_thread, free_port
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
     "pa10-servo-dashboard-6x7.png"
@@ -49,19 +47,10 @@ JOINTS = ["s1", "s2", "s3", "e1", "e2", "w1", "w2"]
 KINDS = ("joints", "error", "jacobian", "effort")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 @pytest.fixture(scope="module")
 def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """A real server (uvicorn in a thread, live view off) with a token for reads too."""
-    import uvicorn
-
-    port = _free_port()
+    port = free_port()
     settings = Settings(
         host="127.0.0.1",
         port=port,
@@ -71,22 +60,8 @@ def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         read_token=True,
     )
     app = server.app.create_app(settings)
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=srv.run, name="uvicorn", daemon=True)
-    thread.start()
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 120
-    while True:
-        try:
-            if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        assert time.monotonic() < deadline, "server did not start"
-        time.sleep(0.1)
-    yield url
-    srv.should_exit = True
-    thread.join(timeout=30)
+    with app_in_thread(app, port) as url:
+        yield url
 
 
 @pytest.fixture(scope="module")

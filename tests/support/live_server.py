@@ -7,8 +7,10 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,33 @@ def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
             assert value, f"timed out after {timeout_s} s waiting for {what}"
             return value
         time.sleep(0.05)
+
+
+@contextmanager
+def app_in_thread(app: Any, port: int) -> Iterator[str]:
+    """Serve the ASGI ``app`` with uvicorn in a daemon thread on loopback ``port``.
+
+    Yields its URL once ``/api/health`` answers; stops the server on exit.
+    """
+    import uvicorn
+
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=srv.run, name="uvicorn", daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{port}"
+
+    def healthy() -> bool:
+        try:
+            return httpx.get(f"{url}/api/health", timeout=1).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    try:
+        wait_for(healthy, 120, "the server to start")
+        yield url
+    finally:
+        srv.should_exit = True
+        thread.join(timeout=30)
 
 
 def wait_ended(client: httpx.Client, run_id: str, timeout_s: float = 180.0) -> dict[str, Any]:
