@@ -20,19 +20,9 @@ import server.view.view as view_module
 from server.view import LiveView, ViewSettings, create_live_view
 from server.view.geoms import body_poses
 from server.view.jacobian import EMPTY
+from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager, quick_config
 from tests.support.viser_client import watcher
-
-
-def wait_for(cond: Callable[[], object], timeout_s: float = 60.0, what: str = "") -> Any:
-    """Poll ``cond`` until truthy; the timeout only catches a hang, never a slow machine."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what or cond}")
 
 
 @pytest.fixture

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import mujoco
@@ -20,19 +20,9 @@ from server.view.gui import ControlPanel
 from server.view.runs import RunCatalog, RunState, button_states
 from server.view.server import port_is_free, start_viser
 from server.view.view import RateMeter
+from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager, quick_config
 from tests.support.viser_client import watcher
-
-
-def wait_for(cond: Callable[[], object], timeout_s: float = 60.0, what: str = "") -> Any:
-    """Poll ``cond`` until truthy; the timeout only catches a hang, never a slow machine."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what or cond}")
 
 
 def user_sets(handle: Any, value: Any) -> None:

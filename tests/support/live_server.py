@@ -27,7 +27,7 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+def wait_for(cond: Callable[[], Any], timeout_s: float = 60.0, what: str = "a condition") -> Any:
     """Poll ``cond`` until it is truthy and return its value; fail after ``timeout_s``.
 
     Give a timeout that only a hang reaches (a busy machine is slower, never wrong).
