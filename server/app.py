@@ -63,7 +63,19 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = RunStore(settings.db_path, reserve_bytes=int(settings.store_reserve_mb * 1e6))
+        figure_service = FigureService(
+            settings.max_figure_renders,
+            int(settings.figure_cache_mb * 1e6),
+            max_waiting=settings.max_figure_waiting,
+        )
+        # the process's caches of stored runs forget what the store forgets (a deleted or
+        # ended run, a study's new status), from the store's opening on: it finishes the
+        # deletes a crash interrupted before it returns
+        store = RunStore(
+            settings.db_path,
+            reserve_bytes=int(settings.store_reserve_mb * 1e6),
+            forget_hooks=(figure_service.cache.drop_run, runs.forget_stored_models),
+        )
         manager = RunManager(
             store,
             max_parallel=settings.max_parallel,
@@ -90,11 +102,7 @@ def create_app(
         app.state.store = store
         app.state.manager = manager
         app.state.studies = study_service
-        app.state.figures = FigureService(
-            settings.max_figure_renders,
-            int(settings.figure_cache_mb * 1e6),
-            max_waiting=settings.max_figure_waiting,
-        )
+        app.state.figures = figure_service
         app.state.view = None
         # --- live view hook: server/view/ plugs in through `view_factory` ---------------
         if view_factory is not None:

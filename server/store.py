@@ -144,6 +144,13 @@ class RunNotFound(KeyError):  # noqa: N818 - name fixed by the API
         return str(self.args[0]) if self.args else "run not found"
 
 
+ForgetHook = Callable[[str], None]
+"""``hook(id)``: the store forgot run (or study) ``id``: deleted it, or changed what was
+stored of it (an end, a study's status) so that whatever a process keeps derived from it
+(a cached figure, a validated config) is stale and must go. Called after the write's
+commit, outside the store's lock, from the writing thread; an exception is logged."""
+
+
 @dataclass(frozen=True)
 class RunRecord:
     """One stored run. Times are fixed-width ISO-8601 UTC, ``2025-01-31T12:00:00.000000Z``."""
@@ -298,6 +305,12 @@ class RunStore:
     processes) and are atomic: a failed write is rolled back entirely. The
     database path must come from server settings, never from a client.
 
+    Forgetting: every write that deletes a run or a study, or changes what was stored of
+    one after the fact (a run's end, a study's status), calls the store's forget hooks
+    (:data:`ForgetHook`) with the id once it is committed, so that a process's caches of
+    stored runs subscribe in one place instead of each route that deletes remembering
+    each cache. A delete calls them as soon as the run is hidden (before its samples go).
+
     A full disk: the store keeps ``reserve_bytes`` of disk space in a file beside the
     database (`server.reserve.SpaceReserve`). Deleting a run, ending a run and the
     start-up writes (schema, `mark_interrupted`) release it when they hit a full disk and
@@ -310,10 +323,20 @@ class RunStore:
         path: Database file; its parent directory is created if missing.
         timeout_s: How long a write waits for another process's lock [s].
         reserve_bytes: Disk space held in reserve [bytes] (0: none).
+        forget_hooks: The forget hooks, set before the store finishes the deletes a
+            crash interrupted (more: :meth:`add_forget_hook`).
     """
 
-    def __init__(self, path: Path, timeout_s: float = 10.0, reserve_bytes: int = 0) -> None:
+    def __init__(
+        self,
+        path: Path,
+        timeout_s: float = 10.0,
+        reserve_bytes: int = 0,
+        *,
+        forget_hooks: Iterable[ForgetHook] = (),
+    ) -> None:
         self.path = Path(path)
+        self._forget_hooks: tuple[ForgetHook, ...] = tuple(forget_hooks)
         self._timeout_s = timeout_s
         self._local = threading.local()
         self._write_lock = threading.Lock()
@@ -340,6 +363,21 @@ class RunStore:
                 "runs are deleted or disk space is freed",
                 format_bytes(self.reserve.size_bytes),
             )
+
+    def add_forget_hook(self, hook: ForgetHook) -> None:
+        """Call ``hook(id)`` whenever the store forgets a run or study (:data:`ForgetHook`)."""
+        with self._conns_lock:
+            self._forget_hooks = (*self._forget_hooks, hook)
+
+    def _forget(self, ids: Iterable[str]) -> None:
+        """Tell the forget hooks about ``ids`` (after the write; never raises)."""
+        hooks = self._forget_hooks
+        for forgotten in ids:
+            for hook in hooks:
+                try:
+                    hook(forgotten)
+                except Exception:
+                    log.exception("a forget hook failed for %s", forgotten)
 
     @property
     def degraded(self) -> bool:
@@ -622,6 +660,7 @@ class RunStore:
         self._privileged(
             lambda: self._update_active(run_id, "finish", sets, args, True), RESERVE_FOR_DELETES
         )
+        self._forget((run_id,))  # its summary and end are new
 
     def get_run(self, run_id: str) -> RunRecord | None:
         """Return the run, or None if the id is unknown."""
@@ -677,6 +716,7 @@ class RunStore:
 
         if not self._privileged(mark):
             return False
+        self._forget((run_id,))  # hidden from now on: nothing derived from it may be served
         self._purge(run_id)
         return True
 
@@ -725,6 +765,7 @@ class RunStore:
         ids = [r[0] for r in rows]
         for run_id in ids:
             log.warning("finishing the delete of run %s (interrupted by a crash)", run_id)
+            self._forget((run_id,))
             self._purge(run_id)
         return ids
 
@@ -761,7 +802,9 @@ class RunStore:
                     )
             return ids
 
-        return self._privileged(mark)
+        ids = self._privileged(mark)
+        self._forget(ids)
+        return ids
 
     def append_samples(self, run_id: str, first_k: int, rows: np.ndarray) -> None:
         """Store rows for cycles ``first_k .. first_k + N - 1`` in one transaction.
@@ -1048,6 +1091,7 @@ class RunStore:
                     raise RunNotFound(f"unknown study id {study_id!r}")
 
         self._privileged(write)
+        self._forget((study_id,))  # its figures, drawn at its previous end, are stale
 
     def study_runs(self, study_id: str) -> list[RunRecord]:
         """The study's runs in point order (oldest first within a point)."""
@@ -1091,6 +1135,7 @@ class RunStore:
         run_ids = self._privileged(mark)
         if run_ids is None:
             return False
+        self._forget((study_id, *run_ids))  # hidden from now on
         for run_id in run_ids:
             self._purge(run_id)
         if not self._degraded:

@@ -7,8 +7,8 @@ every other request of the server), so health and run control never queue behind
 figure; at most ``max_renders`` are loaded or drawn at once, at most ``max_waiting`` more
 wait for their turn (on the event loop: no thread each), and a further request gets 429
 at once (no queue to pile up). Figures of ended runs never change: they are cached
-(LRU within a byte budget) under the run ids, kind and size, and dropped when one of their
-runs is deleted.
+(LRU within a byte budget) under the run ids, kind and size, and dropped when the store
+forgets one of their runs (deleted, ended) or their study (`server.store.ForgetHook`).
 """
 
 from __future__ import annotations
@@ -68,11 +68,17 @@ class FigureCache:
                 self._bytes -= len(dropped)
 
     def drop_run(self, run_id: str) -> None:
-        """Forget every figure that shows ``run_id`` (it was deleted)."""
+        """Forget every figure that shows ``run_id``: a run's or study's id (the store's
+        forget hook: it was deleted or changed)."""
         with self._lock:
             for key in [k for k, (_, ids) in self._items.items() if run_id in ids]:
                 png, _ = self._items.pop(key)
                 self._bytes -= len(png)
+
+    def __contains__(self, run_id: object) -> bool:
+        """Whether a cached figure shows ``run_id`` (a run or study id)."""
+        with self._lock:
+            return any(run_id in ids for _, ids in self._items.values())
 
     @property
     def size_bytes(self) -> int:

@@ -204,8 +204,8 @@ def test_a_run_deleted_while_its_figure_is_stored_leaves_it_out_of_the_cache(
     put = service.cache.put
 
     def deleted_first(key: Any, png: bytes, run_ids: frozenset[str]) -> None:
-        if ids[1] in run_ids and store.delete_run(ids[1]):
-            service.cache.drop_run(ids[1])  # what DELETE /api/runs/{id} does after it
+        if ids[1] in run_ids:
+            assert store.delete_run(ids[1])  # its forget hook finds nothing to drop yet
         put(key, png, run_ids)
 
     monkeypatch.setattr(service.cache, "put", deleted_first)

@@ -395,7 +395,26 @@ def test_run_bodies_are_the_response_models_bodies(client: TestClient) -> None:
     assert {r["id"] for r in listed} >= {run_id} and len(listed) == 2
 
 
-def test_a_delete_cut_short_leaves_no_figure_of_the_run_in_the_cache(
+def _cached(client: TestClient, run_id: str) -> dict[str, bool]:
+    """Which of the process's caches of stored runs hold something of ``run_id``."""
+    from server.api.routes import runs as runs_routes
+
+    figures = client.app.state.figures.cache  # type: ignore[attr-defined]
+    return {"figure": run_id in figures, "models": run_id in runs_routes._MODELS}
+
+
+NOTHING = {"figure": False, "models": False}
+
+
+def _cache_both(client: TestClient, run_id: str) -> None:
+    """Draw a figure of the ended run and read it: both caches hold it."""
+    figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
+    assert client.get(figure).status_code == 200
+    assert client.get(f"/api/runs/{run_id}").status_code == 200
+    assert _cached(client, run_id) == {"figure": True, "models": True}
+
+
+def test_a_delete_cut_short_leaves_nothing_of_the_run_in_the_caches(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # the first write of a delete hides the run from every read; if the rest of it then
@@ -404,7 +423,7 @@ def test_a_delete_cut_short_leaves_no_figure_of_the_run_in_the_cache(
         run_id = start(c)
         wait_ended(c, run_id)
         figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
-        assert c.get(figure).status_code == 200  # drawn and cached (the run has ended)
+        _cache_both(c, run_id)
         store = c.app.state.store  # type: ignore[attr-defined]
 
         def purge(run_id: str) -> None:
@@ -412,6 +431,7 @@ def test_a_delete_cut_short_leaves_no_figure_of_the_run_in_the_cache(
 
         monkeypatch.setattr(store, "_purge", purge)
         assert c.delete(f"/api/runs/{run_id}").status_code >= 500
+        assert _cached(c, run_id) == NOTHING
         assert c.get(f"/api/runs/{run_id}").status_code == 404  # marked deleting: hidden
         assert c.get(figure).status_code == 404  # not served from the cache either
 
@@ -424,29 +444,68 @@ def test_a_run_being_deleted_has_no_figure_in_the_cache(
     run_id = start(client)
     wait_ended(client, run_id)
     figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
-    assert client.get(figure).status_code == 200  # drawn and cached (the run has ended)
+    _cache_both(client, run_id)
     store = client.app.state.store  # type: ignore[attr-defined]
-    cache = client.app.state.figures.cache  # type: ignore[attr-defined]
     purge, cached_meanwhile = store._purge, []
 
     def watched(run_id: str) -> None:
-        cached_meanwhile.append(cache.size_bytes)
+        cached_meanwhile.append(_cached(client, run_id))
         purge(run_id)
 
     monkeypatch.setattr(store, "_purge", watched)
     assert client.delete(f"/api/runs/{run_id}").status_code == 204
-    assert cached_meanwhile == [0]
+    assert cached_meanwhile == [NOTHING]
+    assert _cached(client, run_id) == NOTHING
     assert client.get(figure).status_code == 404
 
 
-def test_a_deleted_run_leaves_no_validated_models_behind(client: TestClient) -> None:
-    # the per-process cache of validated configs and summaries is bounded, but a deleted
-    # run's entries must go with it (a soak of create-and-delete would otherwise grow it)
+def test_a_delete_the_next_start_up_finishes_leaves_nothing_in_the_caches(
+    tmp_path: Path,
+) -> None:
+    # a crash (kill -9) after a delete's first write: the next opening of the store
+    # finishes the delete, and this process's caches of the run (the validated models
+    # outlive an app) must not outlive it
+    with TestClient(create_app(settings(tmp_path))) as c:
+        run_id = start(c)
+        wait_ended(c, run_id)
+        _cache_both(c, run_id)
+    with sqlite3.connect(settings(tmp_path).db_path) as db:  # what the crashed delete wrote
+        db.execute("UPDATE runs SET deleting_at = '2025-01-01T00:00:00.000000Z'")
+    with TestClient(create_app(settings(tmp_path))) as c:
+        assert _cached(c, run_id) == NOTHING
+        assert c.get(f"/api/runs/{run_id}").status_code == 404
+
+
+def test_models_read_before_their_run_was_deleted_are_not_kept(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a GET reads the run, then a delete hides it and forgets it, then the GET validates
+    # the models it read and would cache them: they must not be kept (they would outlive
+    # the run; a bounded leak, but one a soak of GETs beside deletes grows)
     from server.api.routes import runs as runs_routes
 
+    store = client.app.state.store  # type: ignore[attr-defined]
+    run_id = store.create_run(preset("case3").model_dump(mode="json"), status="running")
+    store.finish_run(run_id, "finished")
+    validate = runs_routes._stored_config
+
+    def deleted_meanwhile(rec: Any) -> Any:
+        if rec.id == run_id:
+            assert store.delete_run(run_id)
+        return validate(rec)
+
+    monkeypatch.setattr(runs_routes, "_stored_config", deleted_meanwhile)
+    assert client.get(f"/api/runs/{run_id}").status_code == 200  # read before the delete
+    assert _cached(client, run_id) == NOTHING
+    monkeypatch.setattr(runs_routes, "_stored_config", validate)
+    assert client.get(f"/api/runs/{run_id}").status_code == 404
+
+
+def test_a_deleted_run_leaves_nothing_in_the_caches(client: TestClient) -> None:
+    # the per-process caches are bounded, but a deleted run's entries must go with it (a
+    # soak of create-and-delete would otherwise grow them)
     run_id = start(client)
     wait_ended(client, run_id)
-    assert client.get(f"/api/runs/{run_id}").status_code == 200
-    assert any(key[0] == run_id for key in runs_routes._MODELS._items)
+    _cache_both(client, run_id)
     assert client.delete(f"/api/runs/{run_id}").status_code == 204
-    assert not any(key[0] == run_id for key in runs_routes._MODELS._items)
+    assert _cached(client, run_id) == NOTHING

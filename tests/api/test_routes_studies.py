@@ -188,8 +188,39 @@ def test_the_token_guards_every_change(tmp_path: Path) -> None:
         assert c.get("/api/studies").status_code == 200  # reads stay open by default
 
 
-def test_a_resume_leaves_no_figure_of_the_runs_it_deleted(client: TestClient) -> None:
-    # a resume deletes the stopped runs it runs again: their cached figures go with them
+def _cached(client: TestClient, run_id: str) -> dict[str, bool]:
+    """Which of the process's caches of stored runs hold something of ``run_id``."""
+    from server.api.routes import runs as runs_routes
+
+    figures = client.app.state.figures.cache  # type: ignore[attr-defined]
+    return {"figure": run_id in figures, "models": run_id in runs_routes._MODELS}
+
+
+NOTHING = {"figure": False, "models": False}
+
+
+def test_a_deleted_study_leaves_nothing_of_it_or_its_runs_in_the_caches(
+    client: TestClient,
+) -> None:
+    study_id = create(client, grid={"gain": [0.05, 0.06]})["id"]
+    run_ids = [r["run_id"] for r in wait_ended(client, study_id)["runs"]]
+    assert len(run_ids) == 2
+    for run_id in run_ids:
+        figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
+        assert client.get(figure).status_code == 200
+        assert client.get(f"/api/runs/{run_id}").status_code == 200
+        assert _cached(client, run_id) == {"figure": True, "models": True}
+    assert client.get(f"/api/studies/{study_id}/figures/lines.png").status_code == 200
+    assert _cached(client, study_id)["figure"]
+    assert client.delete(f"/api/studies/{study_id}").status_code == 204
+    for any_id in (study_id, *run_ids):
+        assert _cached(client, any_id) == NOTHING
+    assert client.app.state.figures.cache.size_bytes == 0  # type: ignore[attr-defined]
+
+
+def test_a_resume_leaves_nothing_of_the_runs_it_deleted_in_the_caches(client: TestClient) -> None:
+    # a resume deletes the stopped runs it runs again: their cached figures and models go
+    # with them, and the study's figures (drawn at its previous end) too
     long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
     study_id = create(client, base=long, grid={"gain": [0.05, 0.06]})["id"]
     deadline = time.monotonic() + 120.0
@@ -207,7 +238,10 @@ def test_a_resume_leaves_no_figure_of_the_runs_it_deleted(client: TestClient) ->
     assert client.get(figure).status_code == 200  # drawn and cached (the run has ended)
     lines = client.get(f"/api/studies/{study_id}/figures/lines.png")
     assert lines.status_code == 200  # cached too (the study has ended)
+    assert _cached(client, run_id) == {"figure": True, "models": True}
     assert client.post(f"/api/studies/{study_id}/resume").status_code == 202
+    assert _cached(client, run_id) == NOTHING
+    assert not _cached(client, study_id)["figure"]
     assert client.app.state.figures.cache.size_bytes == 0  # type: ignore[attr-defined]
     assert client.get(f"/api/runs/{run_id}").status_code == 404  # replaced by a new run
     assert client.get(figure).status_code == 404  # and not served from the cache
@@ -226,8 +260,7 @@ def test_a_study_figure_drawn_across_a_resume_is_not_kept(client: TestClient) ->
     put = cache.put
 
     def resumed_first(key: Any, png: bytes, run_ids: frozenset[str]) -> None:
-        studies.resume(study_id)
-        cache.drop_run(study_id)  # what POST /api/studies/{id}/resume does after it
+        studies.resume(study_id)  # the store's forget hook drops the study's figures
         put(key, png, run_ids)
 
     cache.put = resumed_first
@@ -252,8 +285,7 @@ def test_a_study_figure_drawn_before_a_resume_that_ended_is_not_kept(client: Tes
     put = cache.put
 
     def resumed_and_ended_first(key: Any, png: bytes, run_ids: frozenset[str]) -> None:
-        studies.resume(study_id)
-        cache.drop_run(study_id)  # what POST /api/studies/{id}/resume does after it
+        studies.resume(study_id)  # the store's forget hook drops the study's figures
         studies.cancel(study_id)  # its end (runs of 600 s: a cancel ends it at once)
         deadline = time.monotonic() + 120.0
         while studies.is_active(study_id) or studies.get(study_id).status.active:

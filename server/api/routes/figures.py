@@ -79,10 +79,14 @@ def _series(store: RunStore, run_id: str) -> RunSeries:
 
 async def get_figures(request: Request) -> FigureService:
     """The app's figure service (its threads, limit and cache); a default one for an app
-    whose lifespan made none (e.g. a bare app with only this router)."""
+    whose lifespan made none (e.g. a bare app with only this router), its cache
+    subscribed to the app's store's forget hook."""
     service: FigureService | None = getattr(request.app.state, "figures", None)
     if service is None:
         service = request.app.state.figures = FigureService(2, 32_000_000)
+        store: RunStore | None = getattr(request.app.state, "store", None)
+        if store is not None:
+            store.add_forget_hook(service.cache.drop_run)
     return service
 
 

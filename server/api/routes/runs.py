@@ -18,7 +18,6 @@ from starlette.background import BackgroundTask
 from server.api.deps import ManagerDep, Mutating, RunId, StoreDep
 from server.api.errors import unprocessable
 from server.api.responses import BODY, E401, E422, E503, error
-from server.api.routes.figures import FiguresDep
 from server.api.routes.presets import resolve_config
 from server.api.schemas import (
     EventOut,
@@ -135,47 +134,76 @@ def _stored_summary(rec: RunRecord) -> RunSummary | None:
         return None
 
 
+_Models = tuple[RunConfig | dict[str, Any], RunSummary | None]
+"""A run's validated stored config (as stored if it no longer validates) and summary."""
+
+
 class _StoredModels:
     """Each run's stored config and summary, validated once per process (bounded LRU).
 
     A run's stored config never changes and its summary is written once, with its
-    ``ended_at``: keyed by (id, ended_at), an entry is valid for as long as the run exists.
-    The models are shared between requests and never modified.
+    ``ended_at``: an entry holds the ``ended_at`` it was made for and is used only while
+    the run's record has the same. The models are shared between requests and never
+    modified. The store's forget hook (:meth:`drop`, subscribed by the app) removes a
+    run's entry when the run is deleted or ends; an entry made from a record read before
+    its run was forgotten is not kept (:meth:`mark`, then ``get(record, since=mark)``).
     """
 
-    def __init__(self, size: int = 1024) -> None:  # a page of GET /api/runs: at most 1000
-        self._size = size
+    def __init__(self, size: int = 1024, forgotten: int = 4096) -> None:
+        self._size = size  # a page of GET /api/runs: at most 1000
         self._lock = threading.Lock()
-        self._items: OrderedDict[
-            tuple[str, str | None], tuple[RunConfig | dict[str, Any], RunSummary | None]
-        ] = OrderedDict()
+        self._items: OrderedDict[str, tuple[str | None, _Models]] = OrderedDict()
+        self._forgets = 0  # drops so far
+        # the latest drops: run id -> the drop's number; and the number of the newest drop
+        # no longer listed (an entry made since before it is not kept: it cannot be told)
+        self._forgotten: OrderedDict[str, int] = OrderedDict()
+        self._forgotten_size = forgotten
+        self._unlisted = 0
 
-    def get(self, rec: RunRecord) -> tuple[RunConfig | dict[str, Any], RunSummary | None]:
-        key = (rec.id, rec.ended_at)
+    def mark(self) -> int:
+        """The drops so far: take it before reading the records handed to :meth:`get`."""
         with self._lock:
-            hit = self._items.get(key)
-            if hit is not None:
-                self._items.move_to_end(key)
-                return hit
+            return self._forgets
+
+    def get(self, rec: RunRecord, since: int) -> _Models:
+        """The run's models (validated now if not cached); kept unless the run was
+        forgotten after ``since`` (a :meth:`mark` taken before ``rec`` was read)."""
+        with self._lock:
+            hit = self._items.get(rec.id)
+            if hit is not None and hit[0] == rec.ended_at:
+                self._items.move_to_end(rec.id)
+                return hit[1]
         models = (_stored_config(rec), _stored_summary(rec))  # outside the lock
         with self._lock:
-            self._items[key] = models
+            if since < self._unlisted or self._forgotten.get(rec.id, 0) > since:
+                return models  # forgotten since the record was read: not kept
+            self._items[rec.id] = (rec.ended_at, models)
+            self._items.move_to_end(rec.id)
             while len(self._items) > self._size:
                 self._items.popitem(last=False)
         return models
 
     def drop(self, run_id: str) -> None:
-        """Forget a run's entries (a deleted run's models must not outlive it)."""
+        """Forget a run's entry (the store's forget hook: deleted, or ended)."""
         with self._lock:
-            for key in [k for k in self._items if k[0] == run_id]:
-                del self._items[key]
+            self._items.pop(run_id, None)
+            self._forgets += 1
+            self._forgotten[run_id] = self._forgets
+            self._forgotten.move_to_end(run_id)
+            while len(self._forgotten) > self._forgotten_size:
+                _, self._unlisted = self._forgotten.popitem(last=False)
+
+    def __contains__(self, run_id: object) -> bool:
+        with self._lock:
+            return run_id in self._items
 
 
 _MODELS = _StoredModels()
 
 
 def forget_stored_models(run_id: str) -> None:
-    """Drop a deleted run's validated config and summary from this process's cache."""
+    """Drop a run's validated config and summary from this process's cache (a
+    :data:`server.store.ForgetHook`: the app subscribes it to its store)."""
     _MODELS.drop(run_id)
 
 
@@ -201,10 +229,11 @@ def _status(rec: RunRecord, manager: RunManager) -> tuple[RunStatus, str | None]
     return rec.status, rec.reason
 
 
-def _info_fields(rec: RunRecord, manager: RunManager) -> dict[str, Any]:
-    """RunInfo's fields of a stored run (validated parts only)."""
+def _info_fields(rec: RunRecord, manager: RunManager, since: int) -> dict[str, Any]:
+    """RunInfo's fields of a stored run (validated parts only; ``since``: the models
+    cache's mark taken before ``rec`` was read)."""
     status, reason = _status(rec, manager)
-    config, summary = _MODELS.get(rec)
+    config, summary = _MODELS.get(rec, since)
     return {
         "id": rec.id,
         "preset": rec.preset,
@@ -288,8 +317,9 @@ def list_runs(
     ] = None,
 ) -> Any:
     """Runs, newest first, optionally filtered by status and by study."""
+    since = _MODELS.mark()
     records = store.list_runs(status_, limit=limit, offset=offset, study_id=study)
-    runs = [RunInfo.model_construct(**_info_fields(r, manager)) for r in records]
+    runs = [RunInfo.model_construct(**_info_fields(r, manager, since)) for r in records]
     return _json(_RUN_LIST, RunList.model_construct(runs=runs, offset=offset, limit=limit))
 
 
@@ -298,13 +328,14 @@ def list_runs(
 )
 def get_run(run_id: RunId, store: StoreDep, manager: ManagerDep) -> Any:
     """Config, status, times, reason, summary, events, and the live state while running."""
+    since = _MODELS.mark()
     found = store.run_with_events(run_id)
     if found is None:
         raise RunNotFound(f"unknown run id {run_id!r}")
     rec, events = found
     columns = list(rec.columns) if rec.columns is not None else None
     detail = RunDetail.model_construct(
-        **_info_fields(rec, manager),
+        **_info_fields(rec, manager, since),
         columns=columns,
         units=column_units(columns or []),
         events=[_event(e) for e in events],
@@ -509,16 +540,12 @@ def export_run(
     responses={401: E401, 404: _E404, 409: _E409},
     summary="Delete a run",
 )
-def delete_run(run_id: RunId, manager: ManagerDep, figures: FiguresDep) -> Response:
+def delete_run(run_id: RunId, manager: ManagerDep) -> Response:
     """Delete an ended run with its samples and events (409 while queued or running).
 
-    Works on a full disk (the store keeps space in reserve for deletes)."""
-    figures.cache.drop_run(run_id)  # first: the run is hidden from the delete's first write
-    try:
-        manager.delete(run_id)
-    finally:  # also when the delete stopped after hiding the run (a start-up finishes it)
-        figures.cache.drop_run(run_id)
-        forget_stored_models(run_id)
+    Works on a full disk (the store keeps space in reserve for deletes). The store's
+    forget hook takes the run's cached figures and models along once it is hidden."""
+    manager.delete(run_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 

@@ -12,7 +12,6 @@ from fastapi import APIRouter, Body, Depends, HTTPException, Path, Query, Reques
 from server.api.deps import Mutating
 from server.api.responses import BODY, E401, E422, E503, error
 from server.api.routes.figures import FiguresDep
-from server.api.routes.runs import forget_stored_models
 from server.api.study_schemas import (
     STUDY_ID_PATTERN,
     ResumeBody,
@@ -195,24 +194,16 @@ def cancel_study(study_id: StudyId, studies: StudiesDep) -> Any:
 def resume_study(
     study_id: StudyId,
     studies: StudiesDep,
-    figures: FiguresDep,
     body: Annotated[ResumeBody | None, Body()] = None,
 ) -> Any:
     """Run only what is missing: the points without a run, or whose run was stopped or
     interrupted (and, with ``retry_failed``, failed). Their old partial runs are deleted.
     409 while the study is queued or running."""
     options = body or ResumeBody()
-    before = [r.id for r in studies.store.study_runs(study_id)]
-    try:
+    try:  # the store's forget hook drops the deleted runs' and the study's figures
         n = studies.resume(study_id, retry_failed=options.retry_failed)
     except StudyInvalid as exc:
         _refuse(exc, ["body", "spec"])
-    finally:  # the runs it deleted take their figures along; the study's figures change
-        figures.cache.drop_run(study_id)
-        for run_id in before:
-            if studies.store.get_run(run_id) is None:
-                figures.cache.drop_run(run_id)
-                forget_stored_models(run_id)
     return ResumeOut(id=study_id, status=studies.get(study_id).status, n_runs=n)
 
 
@@ -223,18 +214,11 @@ def resume_study(
     responses={401: E401, 404: _E404, 409: _E409},
     summary="Delete a study with its runs",
 )
-def delete_study(study_id: StudyId, studies: StudiesDep, figures: FiguresDep) -> Response:
-    """Delete an ended study and all its runs (409 while it or one of its runs is active)."""
-    run_ids = [r.id for r in studies.store.study_runs(study_id)]
-    for run_id in (study_id, *run_ids):  # first: hidden from the delete's first write on
-        figures.cache.drop_run(run_id)
-    try:
-        studies.delete(study_id)
-    finally:  # also when the delete stopped after hiding the runs (a start-up finishes it)
-        figures.cache.drop_run(study_id)
-        for run_id in run_ids:
-            figures.cache.drop_run(run_id)
-            forget_stored_models(run_id)
+def delete_study(study_id: StudyId, studies: StudiesDep) -> Response:
+    """Delete an ended study and all its runs (409 while it or one of its runs is active).
+
+    The store's forget hook drops the study's and its runs' cached figures and models."""
+    studies.delete(study_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
