@@ -308,6 +308,17 @@ def _series(spec: PlotSpec, labels: Sequence[str] | None = None) -> tuple[uplot.
     return tuple(out)
 
 
+def _no_data(n_series: int) -> tuple[np.ndarray, ...]:
+    """What an empty plot is sent: one point at t = 0 with no value in any series.
+
+    Never zero-length arrays: viser's uPlot keeps its x range relative to the data's span
+    (xMax − xMin), and a plot shown with no point at all gets the span −inf and a NaN x
+    range it never leaves, so nothing it receives afterwards is drawn. With one point the
+    span is 0, which it skips.
+    """
+    return (np.zeros(1), *(np.full(1, np.nan) for _ in range(n_series)))
+
+
 class LivePlots:
     """The plots in a GUI container, rebuilt when the layout changes, refreshed from a History.
 
@@ -351,10 +362,8 @@ class LivePlots:
         self.layout = layout  # before the plots are made: their heights depend on it
         self.last_bytes = 0
         cols = layout.columns()
-        empty = np.zeros(0)
         for k, spec in enumerate(self._specs):
-            data = tuple(empty for _ in range(len(spec.series) + 1))
-            handle = self._make(spec, data, self._labels[k], None)
+            handle = self._make(spec, _no_data(len(spec.series)), self._labels[k], None)
             self._handles.append((handle, [cols[c] for c, _, _, _ in spec.series]))
         return True
 
@@ -407,7 +416,10 @@ class LivePlots:
         cols = self.layout.columns()
         last = rows[-1] if len(rows) else None
         for k, (handle, idx) in enumerate(self._handles):
-            data = (t, *(np.ascontiguousarray(rows[:, i]) for i in idx))
+            if len(t):
+                data = (t, *(np.ascontiguousarray(rows[:, i]) for i in idx))
+            else:
+                data = _no_data(len(idx))
             labels = series_labels(self._specs[k], cols, last)
             if labels != self._labels[k]:  # a range line's value (changed live, or first seen)
                 # made anew in its place: a browser that sees a plot's series change stops

@@ -1,4 +1,5 @@
-"""The live plots are drawn in a browser that was already open when the run started.
+"""The live plots are drawn in a browser that was already open when the run started, and
+again after a reset.
 
 Regression: a plot whose series changed (its range lines' legend gets their values with
 the first data) made viser 1.1's page stop drawing every plot; a browser that connected
@@ -95,5 +96,50 @@ def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeM
                 120,
                 "the S2 and W1 curves drawn in the page",
             )
+        finally:
+            browser.close()
+
+
+def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> None:
+    """Reset empties the plots; the next run with the same plots must draw in them.
+
+    Regression: viser's uPlot keeps the x range relative to the data's span, and a plot
+    that was shown with no data at all got a NaN span (min +inf, max -inf) it never left,
+    so nothing it received afterwards was drawn. The plots are never sent empty.
+    """
+    from playwright.sync_api import sync_playwright
+
+    live, manager = view
+    config = preset(
+        "case3", {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"}
+    )
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+
+            def curves() -> bool:
+                return colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100
+
+            page.goto(live.url)
+            page.get_by_text("K gain [-]").first.wait_for(timeout=90_000)
+            wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
+            manager.submit(config, "case3")
+            wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")
+            wait_for(curves, 120, "the first run's curves drawn in the page")
+            page.get_by_role("button", name="Reset").click()
+            wait_for(
+                lambda: manager.live_run_id() is None and len(live.history) == 0,
+                90,
+                "the reset: no live run, the plots emptied",
+            )
+            wait_for(
+                lambda: colour_pixels(page, S2_RGB, 0) < 20,
+                60,
+                "the S2 curve gone from the page",
+            )
+            manager.submit(config, "case3")
+            wait_for(lambda: len(live.history) > 60, 180, "two seconds of the second run")
+            wait_for(curves, 60, "the second run's curves drawn in the page")
         finally:
             browser.close()

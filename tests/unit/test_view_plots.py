@@ -132,6 +132,29 @@ def test_live_plots_rebuild_only_for_a_new_layout(server: Any) -> None:
     assert plots.ensure(PlotLayout.of(snap(active_joints=(2, 6), joint_ranges_deg={})))
 
 
+def test_live_plots_are_never_sent_without_a_point(server: Any) -> None:
+    """viser's uPlot takes a plot shown with no point for a NaN x range it never leaves."""
+    plots = LivePlots(server.gui, server.gui.add_folder("plots"))
+    layout = PlotLayout.of(snap())
+
+    def sent() -> list[tuple[np.ndarray, ...]]:
+        return [tuple(handle.data) for handle, _ in plots._handles]
+
+    plots.ensure(layout)  # made before any data
+    h = History()
+    for when in ("made", "filled", "emptied"):
+        for data in sent():
+            assert all(len(a) == len(data[0]) >= 1 for a in data), when
+            if when != "filled":  # one point at t = 0 with no value
+                assert data[0].tolist() == [0.0] and np.isnan(np.concatenate(data[1:])).all()
+        if when == "made":
+            h.append(0.0, layout.row(snap()))
+            h.append(0.1, layout.row(snap(0.1)))
+        else:
+            h.clear()
+        plots.update(h)
+
+
 def test_range_lines_are_labelled_with_their_values() -> None:
     layout = PlotLayout.of(snap())
     w1 = plot_specs(layout)[1]
