@@ -277,7 +277,12 @@ class Cycle:
         self._view = CameraView(model, CAMERA, config.image_width_px, config.image_height_px)
         self._site_ids = sorted({site_id(model, s) for s in self.sites})
         by_id = {sid: i for i, sid in enumerate(self._site_ids)}
-        self._feature_site = [by_id[site_id(model, s)] for s in self.sites]
+        # each feature's (index into _site_ids, image axis)
+        self._feature_site_axis = [
+            (by_id[site_id(model, s)], axis)
+            for s, axis in zip(self.sites, self.axes.tolist(), strict=True)
+        ]
+        self._row_axis = list(zip(self.rows.tolist(), self.axes.tolist(), strict=True))
         self._cols = np.asarray(self.dofs, dtype=int)
         if self._cols.size and (self._cols.min() < 0 or self._cols.max() >= model.nv):
             raise ValueError(f"dofs must lie in [0, {model.nv}), got {self.dofs}")
@@ -293,8 +298,8 @@ class Cycle:
         """Take ``config`` and what the cycle derives from it."""
         self.config = config
         self._period = config.control_period_s
-        self._cap_deg = self.plant.velocity_limit_deg_s()[self.active_idx] * self._period
-        self._neg_cap_deg = -self._cap_deg
+        cap_deg = self.plant.velocity_limit_deg_s()[self.active_idx] * self._period
+        self._caps_deg = ((-cap_deg).tolist(), cap_deg.tolist())  # (lower, upper) per joint
         self._lost_timeout_s = config.camera_faults.lost_timeout_s
         self._snap_fixed: dict[str, Any] = {
             "features": self.features,
@@ -334,7 +339,7 @@ class Cycle:
         point behind the camera (no ground truth)."""
         per_site = self._view.jacobians(d, self._site_ids, self._cols)
         out = self._nan_jhat.copy()
-        for i, (s, axis) in enumerate(zip(self._feature_site, self.axes.tolist(), strict=True)):
+        for i, (s, axis) in enumerate(self._feature_site_axis):
             J = per_site[s]
             if J is not None:
                 out[i] = J[axis]
@@ -354,7 +359,7 @@ class Cycle:
         plant, period = self.plant, self._period
         m, d = plant.model, plant.data
         t_s = self.t_s = k * period
-        mujoco.mj_forward(m, d)
+        plant.begin_cycle()
         fo: FeatureObservation = self.source.observe(m, d)
         # the snapshot shares the observation's arrays: read-only before any view is taken
         # (with latency_frames > 0 a queued observation is a later cycle's control input)
@@ -362,10 +367,12 @@ class Cycle:
         frozen(fo.truth_px)
         if fo.image is not None:
             fo.image.setflags(write=False)
-        x = fo.points_px[self.rows, self.axes]
+        points = fo.points_px.tolist()
+        x_list = [points[r][a] for r, a in self._row_axis]
+        x = np.array(x_list)
         if self.initial_px is None:
-            x_truth = fo.truth_px[self.rows, self.axes]
-            self.initial_px = [float(v) for v in x_truth]
+            truth = fo.truth_px.tolist()
+            self.initial_px = [truth[r][a] for r, a in self._row_axis]
         xd_at = self._xd
         if xd_at is None:
             xd_at = self._xd = target_path(self.config.target, self.initial_px)
@@ -374,16 +381,19 @@ class Cycle:
         theta = plant.theta_deg()
         tau = plant.tau_Nm()
         jtrue = self._jtrue(d)
+        isfinite = math.isfinite
         if fo.points_px is fo.truth_px:  # measured = projected: x − x is 0, or NaN
-            track_err = 0.0 if np.isfinite(fo.truth_px).all() else math.nan
+            finite = all(isfinite(u) and isfinite(v) for u, v in points)
+            track_err = 0.0 if finite else math.nan
         else:
             err = fo.points_px - fo.truth_px
             track_err = math.sqrt(float((err**2).sum(axis=1).sum()) / err.shape[0])
-        measured = fo.status == "ok" and bool(np.isfinite(x).all())
+        measured = fo.status == "ok" and all(map(isfinite, x_list))
         status = fo.status if fo.status != "ok" or measured else "lost"
         lost: str | None = None
         rec: StepRecord | None = None
         u_sent: np.ndarray | None = None
+        sent_list: list[float] | None = None
         if not measured:
             if self.missing_since_s is None:
                 self.missing_since_s = t_s
@@ -398,6 +408,7 @@ class Cycle:
             self.missing_since_s = None
         if self.explore is not None:
             u_sent = self._explore_step(x if measured else None, theta)
+            sent_list = u_sent.tolist()
         elif measured:
             idx = self.active_idx
             obs = assemble(
@@ -415,7 +426,7 @@ class Cycle:
             assert controller is not None
             # ground truth goes to an oracle, and only to it
             rec = controller.step(obs, true_jacobian=jtrue) if self.oracle else controller.step(obs)
-            u_sent = self._sent(rec)
+            u_sent, sent_list = self._sent(rec)
         jhat = self._jhat() if rec is None else rec.jhat
         e = x - xd
         self.layout.encode_into(
@@ -465,8 +476,8 @@ class Cycle:
             },
         )
         # hold still (zero velocity) while the features are missing
-        plant._command(sent / period)
-        mujoco.mj_step(m, d, nstep=self._steps)
+        plant._command([0.0] * self.n if sent_list is None else [u / period for u in sent_list])
+        plant.finish_cycle(self._steps)
         return snap, lost
 
     def _jhat(self) -> np.ndarray | None:
@@ -488,15 +499,17 @@ class Cycle:
             self.explore = None
         return u
 
-    def _sent(self, rec: StepRecord) -> np.ndarray:
-        """The displacement the servos can execute this period [deg] (velocity limits).
+    def _sent(self, rec: StepRecord) -> tuple[np.ndarray, list[float]]:
+        """The displacement the servos can execute this period [deg] (velocity limits), as
+        an array (read-only: the record's own when nothing was clipped) and as floats.
 
         When a limit clips the controller's u, the controller is told, so the next Ĵ
         update and Φ2's direction use the motion actually commanded.
         """
-        u = rec.u_deg
-        sent = np.minimum(np.maximum(u, self._neg_cap_deg), self._cap_deg)  # np.clip's values
-        if not (sent == u).all():
-            assert self.controller is not None
-            self.controller.replace_last_command(sent)
-        return sent
+        u = rec.u_deg.tolist()
+        sent = [min(max(v, lo), hi) for v, lo, hi in zip(u, *self._caps_deg, strict=True)]
+        if sent == u:  # np.clip's values (np.minimum(np.maximum(u, −cap), cap))
+            return rec.u_deg, sent
+        assert self.controller is not None
+        self.controller.replace_last_command(sent)
+        return frozen(np.array(sent)), sent

@@ -239,9 +239,7 @@ def _check_size(width: int, height: int) -> None:
 def _in_image(xy: np.ndarray, width: int, height: int) -> bool:
     """Whether every point, shape (p, 2) [px], lies on the image (a NaN does not)."""
     u_max, v_max = width - 0.5, height - 0.5
-    return all(
-        -0.5 <= u <= u_max and -0.5 <= v <= v_max for u, v in np.asarray(xy).reshape(-1, 2).tolist()
-    )
+    return all(-0.5 <= u <= u_max and -0.5 <= v <= v_max for u, v in xy.tolist())
 
 
 class _Options(TypedDict, total=False):

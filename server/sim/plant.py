@@ -32,6 +32,9 @@ HAND_CAMERA = "hand_camera"
 """Name of the hand camera (the board follows it when the start posture changes)."""
 
 
+_RAD_PER_DEG = math.pi / 180.0
+
+
 class PlantError(ValueError):
     """Invalid plant configuration or command; the message names the offending field."""
 
@@ -119,7 +122,8 @@ class Plant:
         self._active_idx = np.array([j - 1 for j in self.active_joints], dtype=int)
         self._active_limit_rad_s = self._qdot_max_rad_s[self._active_idx]
         self._active_neg_limit_rad_s = -self._active_limit_rad_s
-        self._active_actuators = self._actuator_ids[self._active_idx]
+        self._active_actuators = self._actuator_ids[self._active_idx].tolist()
+        self._limits = (self._active_neg_limit_rad_s.tolist(), self._active_limit_rad_s.tolist())
 
         body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, TARGET_BODY)
         self._target_mocap = int(self.model.body_mocapid[body_id]) if body_id >= 0 else -1
@@ -295,12 +299,35 @@ class Plant:
         qdot = np.radians(qdot_deg_s)
         return np.minimum(np.maximum(qdot, self._active_neg_limit_rad_s), self._active_limit_rad_s)
 
-    def _command(self, qdot_deg_s: np.ndarray) -> None:
-        """:meth:`command_velocity` of a checked command (float64, finite, one per active
+    def _command(self, qdot_deg_s: Sequence[float]) -> None:
+        """:meth:`command_velocity` of a checked command (finite floats, one per active
         joint) to a plant whose other servos are commanded 0 (as `reset` and
         `command_velocity` leave them, and as the cycle sets them when it is built): the
-        per-cycle form."""
-        self.data.ctrl[self._active_actuators] = self._clipped_rad_s(qdot_deg_s)
+        per-cycle form, in Python floats (the values of :meth:`_clipped_rad_s`: np.radians
+        is the product with π/180)."""
+        ctrl = self.data.ctrl
+        for i, qdot, lo, hi in zip(self._active_actuators, qdot_deg_s, *self._limits, strict=True):
+            ctrl[i] = min(max(qdot * _RAD_PER_DEG, lo), hi)
+
+    def begin_cycle(self) -> None:
+        """Make what a control cycle reads current for the state in ``data``: positions and
+        frames (sites, cameras, the Jacobians' ``cdof``), velocities and the servo torques.
+
+        ``mj_step1`` (the position and velocity stages of the next step) and
+        ``mj_fwdActuation`` (``actuator_force``, for the command still in force): what
+        ``mj_forward`` gives a cycle, the same numbers, without the acceleration stage,
+        which :meth:`finish_cycle`'s first step computes.
+        """
+        mujoco.mj_step1(self.model, self.data)
+        mujoco.mj_fwdActuation(self.model, self.data)
+
+    def finish_cycle(self, nstep: int) -> None:
+        """Step the physics ``nstep`` (≥ 1) times after :meth:`begin_cycle` and a command:
+        ``mj_step2`` completes the step ``mj_step1`` began (together they are one
+        ``mj_step``, the same numbers), ``mj_step`` takes the others."""
+        mujoco.mj_step2(self.model, self.data)
+        if nstep > 1:
+            mujoco.mj_step(self.model, self.data, nstep=nstep - 1)
 
     def advance(self, duration_s: float) -> None:
         """Step the physics for `duration_s`, at least one step.
