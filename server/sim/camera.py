@@ -257,12 +257,25 @@ def image_jacobian_px_per_deg(
 _RAD_PER_DEG = math.pi / 180.0
 
 
-class CameraView:
-    """One camera of a model at one image size, for per-cycle use: ids and intrinsics are
-    looked up once, so a projection or an image Jacobian costs only its arithmetic.
+def _moved_by_dofs(model: mujoco.MjModel, body: int) -> bool:
+    """Whether a dof of the body or of one of its ancestors moves it (its ``mj_jac`` is
+    not identically zero)."""
+    while body > 0:
+        if model.body_dofnum[body] > 0:
+            return True
+        body = int(model.body_parentid[body])
+    return False
 
-    The numbers are those of :func:`project_point` and :func:`image_jacobian_px_per_deg`
-    (the same operations in the same order).
+
+class CameraView:
+    """One camera of a model at one image size, for per-cycle use: ids, intrinsics and the
+    Jacobians' buffers are set up once, and the arithmetic is done in Python floats (a few
+    numbers per site: cheaper than numpy calls on 3-vectors).
+
+    The projections are those of :func:`project_point`, bit for bit (the same operations in
+    the same order: numpy's matrix-vector product sums in order); the image Jacobians are
+    those of :func:`image_jacobian_px_per_deg` to the last bits (numpy's matrix products
+    fuse each multiply-add, Python rounds the product and the sum each).
 
     Args:
         model: the MuJoCo model.
@@ -283,6 +296,13 @@ class CameraView:
         self._cx, self._cy = self.intrinsics.cx, self.intrinsics.cy
         self._cam_body = int(model.cam_bodyid[self.cam])
         self._site_body = [int(b) for b in model.site_bodyid]
+        # a site that no dof moves (the target board, a mocap body) has J_site = 0
+        self._site_fixed = [not _moved_by_dofs(model, b) for b in self._site_body]
+        nv = model.nv
+        # mj_jac's outputs, overwritten by every call: the camera's translational and
+        # rotational Jacobians (rows 0-2, 3-5), the site's translational one
+        self._jac_cam = np.zeros((6, nv))
+        self._jac_site = np.zeros((3, nv))
 
     def project(self, data: mujoco.MjData, point_world: np.ndarray) -> np.ndarray:
         """:func:`project_point` of a world point, shape (3,) [m] → ``(u, v)`` (2,) [px].
@@ -303,17 +323,22 @@ class CameraView:
         """:meth:`project` of each site id's position, shape (p, 2) [px]; NaN for a site
         not in front of the camera."""
         cam = self.cam
-        rot = data.cam_xmat[cam].reshape(3, 3)
-        c = data.cam_xpos[cam]
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = data.cam_xmat[cam].tolist()
+        c0, c1, c2 = data.cam_xpos[cam].tolist()
         f, cx, cy = self._f, self._cx, self._cy
-        out = np.empty((len(sites), 2))
-        out.fill(np.nan)
-        for row, sid in enumerate(sites):
-            x, y, z = (rot.T @ (data.site_xpos[sid] - c)).tolist()
-            depth = -z
+        xpos = data.site_xpos
+        out: list[tuple[float, float]] = []
+        for sid in sites:
+            p0, p1, p2 = xpos[sid].tolist()
+            q0, q1, q2 = p0 - c0, p1 - c1, p2 - c2  # p_cam = Rᵀ (p − c), depth = −z
+            depth = -(r02 * q0 + r12 * q1 + r22 * q2)
             if depth > 0.0:
-                out[row] = (cx + f * x / depth, cy - f * y / depth)
-        return out
+                x = r00 * q0 + r10 * q1 + r20 * q2
+                y = r01 * q0 + r11 * q1 + r21 * q2
+                out.append((cx + f * x / depth, cy - f * y / depth))
+            else:
+                out.append((math.nan, math.nan))
+        return np.array(out).reshape(len(out), 2)
 
     def jacobians(
         self, data: mujoco.MjData, sites: Sequence[int], cols: np.ndarray
@@ -328,33 +353,60 @@ class CameraView:
         Returns:
             One (2, n) array per site; None for a site not in front of the camera.
         """
+        n = len(cols)
+        return [
+            None if rows is None else np.array(rows).reshape(2, n)
+            for rows in self.jacobian_rows(data, sites, cols)
+        ]
+
+    def jacobian_rows(
+        self, data: mujoco.MjData, sites: Sequence[int], cols: np.ndarray
+    ) -> list[tuple[list[float], list[float]] | None]:
+        """:meth:`jacobians` as Python floats: per site id its (du/dθ, dv/dθ) rows, n
+        values each [px/deg], or None for a site not in front of the camera.
+
+        With ``r = p − c`` and ``p_cam = Rᵀ r``: ``dp_cam/dq = Rᵀ (J_site − J_cam + [r]ₓ
+        Jr_cam)`` per dof column, then the pinhole derivative (see the function).
+        """
         model, cam = self.model, self.cam
-        nv = model.nv
-        c = data.cam_xpos[cam].copy()
-        rot = data.cam_xmat[cam].reshape(3, 3)
-        jac_cam = np.zeros((3, nv))
-        jacr_cam = np.zeros((3, nv))
-        mujoco.mj_jac(model, data, jac_cam, jacr_cam, c, self._cam_body)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = data.cam_xmat[cam].tolist()
+        c = data.cam_xpos[cam]
+        c0, c1, c2 = c.tolist()
+        jac_cam, jac_site = self._jac_cam, self._jac_site
+        mujoco.mj_jac(model, data, jac_cam[:3], jac_cam[3:], c, self._cam_body)
+        jc0, jc1, jc2, w0, w1, w2 = jac_cam.take(cols, 1).tolist()  # translation, rotation
         f = self._f
-        out: list[np.ndarray | None] = []
+        xpos = data.site_xpos
+        zeros = [0.0] * len(cols)
+        out: list[tuple[list[float], list[float]] | None] = []
         for sid in sites:
-            p = data.site_xpos[sid].copy()
-            r = p - c
-            px, py, pz = (rot.T @ r).tolist()
-            depth = -pz
+            p = xpos[sid]
+            p0, p1, p2 = p.tolist()
+            q0, q1, q2 = p0 - c0, p1 - c1, p2 - c2
+            px = r00 * q0 + r10 * q1 + r20 * q2
+            py = r01 * q0 + r11 * q1 + r21 * q2
+            depth = -(r02 * q0 + r12 * q1 + r22 * q2)
             if depth <= 0.0:
                 out.append(None)
                 continue
-            jac_site = np.zeros((3, nv))
-            mujoco.mj_jac(model, data, jac_site, None, p, self._site_body[sid])
-            r0, r1, r2 = r.tolist()
-            skew_r = np.array([[0.0, -r2, r1], [r2, 0.0, -r0], [-r1, r0, 0.0]])
-            dpcam_dq = rot.T @ (jac_site - jac_cam + skew_r @ jacr_cam)
-            dpi = np.array(
-                [
-                    [f / depth, 0.0, f * px / depth**2],
-                    [0.0, -f / depth, -f * py / depth**2],
-                ]
-            )
-            out.append(dpi @ dpcam_dq[:, cols] * _RAD_PER_DEG)
+            if self._site_fixed[sid]:
+                s0 = s1 = s2 = zeros
+            else:
+                mujoco.mj_jac(model, data, jac_site, None, p, self._site_body[sid])
+                s0, s1, s2 = jac_site.take(cols, 1).tolist()
+            a, bu = f / depth, f * px / depth**2  # the pinhole derivative's entries
+            na, bv = -f / depth, -f * py / depth**2
+            du: list[float] = []
+            dv: list[float] = []
+            for j in range(len(cols)):
+                # v = J_site − J_cam + r × ω (the skew product), then Rᵀ v
+                v0 = s0[j] - jc0[j] + (-q2 * w1[j] + q1 * w2[j])
+                v1 = s1[j] - jc1[j] + (q2 * w0[j] + -q0 * w2[j])
+                v2 = s2[j] - jc2[j] + (-q1 * w0[j] + q0 * w1[j])
+                d0 = r00 * v0 + r10 * v1 + r20 * v2
+                d1 = r01 * v0 + r11 * v1 + r21 * v2
+                d2 = r02 * v0 + r12 * v1 + r22 * v2
+                du.append((a * d0 + bu * d2) * _RAD_PER_DEG)
+                dv.append((na * d1 + bv * d2) * _RAD_PER_DEG)
+            out.append((du, dv))
         return out

@@ -292,6 +292,7 @@ class Cycle:
         self._zero_u = frozen(np.zeros(n))
         self._nan_phi = frozen(np.full((n, n), np.nan))
         self._nan_jhat = frozen(np.full((m, n), np.nan))
+        self._nan_row = [math.nan] * n
         self._set_config(config)
 
     def _set_config(self, config: RunConfig) -> None:
@@ -337,13 +338,13 @@ class Cycle:
     def _jtrue(self, d: mujoco.MjData) -> np.ndarray:
         """The true image Jacobian of the features (m, n) [px/deg]; NaN rows for a marker
         point behind the camera (no ground truth)."""
-        per_site = self._view.jacobians(d, self._site_ids, self._cols)
-        out = self._nan_jhat.copy()
-        for i, (s, axis) in enumerate(self._feature_site_axis):
+        per_site = self._view.jacobian_rows(d, self._site_ids, self._cols)
+        nan_row = self._nan_row
+        rows = []
+        for s, axis in self._feature_site_axis:
             J = per_site[s]
-            if J is not None:
-                out[i] = J[axis]
-        return out
+            rows.append(nan_row if J is None else J[axis])
+        return np.array(rows).reshape(self.m, self.n)
 
     def step(self, k: int, row: np.ndarray, *, want_image: bool) -> tuple[Snapshot, str | None]:
         """Run cycle ``k``: writes its sample into ``row`` (float64, the layout's width) and

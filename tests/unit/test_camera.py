@@ -39,6 +39,7 @@ ARM_XML = """
       <body name="link1">
         <joint name="j1" type="hinge" axis="0 1 0"/>
         <geom type="capsule" fromto="0 0 0 0 0 -0.15" size="0.01"/>
+        <site name="on_link1" pos="0.095 0.058 -0.51"/>
         <body name="link2" pos="0 0 -0.15">
           <joint name="j2" type="hinge" axis="1 0 0"/>
           <geom type="capsule" fromto="0 0 0 0.05 0 -0.05" size="0.01"/>
@@ -181,7 +182,9 @@ def test_jacobian_sign_matches_small_motion() -> None:
 def test_camera_view_gives_the_numbers_of_project_point_and_the_image_jacobian(
     q: list[float],
 ) -> None:
-    # the cycle uses CameraView; fiducial.py and the benches the functions: the same bits
+    # the cycle uses CameraView (Python floats); fiducial.py and the benches the functions
+    # (numpy): the same bits for the projection; the Jacobian to the last bits only, since
+    # numpy's matrix products fuse each multiply-add and Python rounds twice
     model, data = _arm(np.array(q))
     view = CameraView(model, "hand", 320, 240)
     front, behind = site_id(model, "target"), site_id(model, "above")
@@ -193,7 +196,20 @@ def test_camera_view_gives_the_numbers_of_project_point_and_the_image_jacobian(
     np.testing.assert_array_equal(view.project(data, p), uv[0])
     expected = image_jacobian_px_per_deg(model, data, "hand", "target", dofs)
     assert jacs[0] is not None
-    np.testing.assert_array_equal(jacs[0], expected)
+    np.testing.assert_allclose(jacs[0], expected, rtol=1e-14, atol=1e-14 * np.abs(expected).max())
+    rows = view.jacobian_rows(data, [front, behind], np.array(dofs))
+    assert rows[0] is not None and rows[1] is None
+    np.testing.assert_array_equal(np.array(rows[0]), jacs[0])
+    # a site that the dofs move too (the view skips mj_jac only for a site they do not)
+    moving = site_id(model, "on_link1")
+    (jac_moving,) = view.jacobians(data, [moving], np.array(dofs))
+    assert jac_moving is not None
+    expected = image_jacobian_px_per_deg(model, data, "hand", "on_link1", dofs)
+    # the slide and j1 move it with the camera (J_site − J_cam cancels), j2 the camera alone
+    assert np.abs(expected[:, 2]).min() > 1.0
+    np.testing.assert_allclose(
+        jac_moving, expected, rtol=1e-14, atol=1e-14 * np.abs(expected).max()
+    )
     # a point behind the camera: NaN and None in the view, an error from the functions
     assert np.isnan(uv[1]).all() and jacs[1] is None
     p_behind = data.site("above").xpos
