@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import functools
 import json
 import logging
 import re
@@ -153,22 +154,39 @@ commit, outside the store's lock, from the writing thread; an exception is logge
 
 @dataclass(frozen=True)
 class RunRecord:
-    """One stored run. Times are fixed-width ISO-8601 UTC, ``2025-01-31T12:00:00.000000Z``."""
+    """One stored run. Times are fixed-width ISO-8601 UTC, ``2025-01-31T12:00:00.000000Z``.
+
+    ``config`` and ``summary`` are decoded from their stored JSON when first read (most of
+    a record's reading time otherwise, and a caller that has them validated already, e.g.
+    GET /api/runs, never reads them).
+    """
 
     id: str  #: store-generated id: uuid4 as 32 lowercase hex digits
     preset: str | None  #: preset the config came from
     status: RunStatus  #: the run's life-cycle status
-    config: dict[str, Any]  #: run configuration as given to create_run
+    config_json: str  #: the run configuration as stored (JSON; decoded: ``config``)
     columns: tuple[str, ...] | None  #: sample column names in row order; None until set
     created_at: str  #: creation time
     started_at: str | None  #: time the run was marked running
     ended_at: str | None  #: time the run reached a terminal status
     reason: str | None  #: why the run ended (free text)
-    summary: dict[str, Any] | None  #: summary metrics written when the run ended
+    summary_json: str | None  #: the summary as stored (JSON; decoded: ``summary``)
     n_samples: int  #: number of stored sample rows (control cycles)
     study_id: str | None = None  #: the study this run belongs to, if any
     #: its point in the study: ``{"index", "repeat", "params"}`` (None: not a study run)
     study_point: dict[str, Any] | None = None
+
+    @functools.cached_property
+    def config(self) -> dict[str, Any]:
+        """The run configuration as given to create_run."""
+        config: dict[str, Any] = json.loads(self.config_json)
+        return config
+
+    @functools.cached_property
+    def summary(self) -> dict[str, Any] | None:
+        """The summary metrics written when the run ended (None: none)."""
+        summary: dict[str, Any] | None = _loads(self.summary_json)
+        return summary
 
 
 @dataclass(frozen=True)
@@ -261,22 +279,9 @@ def _is_full(exc: sqlite3.OperationalError) -> bool:
 def _row_to_run(r: tuple[Any, ...]) -> RunRecord:
     cols = _loads(r[4])
     columns = tuple(cols) if cols is not None else None
-    config, summary = json.loads(r[3]), _loads(r[9])
     status = RunStatus(r[2])
     return RunRecord(
-        r[0],
-        r[1],
-        status,
-        config,
-        columns,
-        r[5],
-        r[6],
-        r[7],
-        r[8],
-        summary,
-        r[10],
-        r[11],
-        _loads(r[12]),
+        r[0], r[1], status, r[3], columns, r[5], r[6], r[7], r[8], r[9], r[10], r[11], _loads(r[12])
     )
 
 

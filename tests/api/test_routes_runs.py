@@ -414,6 +414,60 @@ def _cache_both(client: TestClient, run_id: str) -> None:
     assert _cached(client, run_id) == {"figure": True, "models": True}
 
 
+def test_a_list_body_is_the_one_the_records_give_from_a_cold_and_a_warm_cache(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # GET /api/runs reads a listed run's config and summary from the cache of validated
+    # models without decoding its stored JSON: the body stays byte for byte the one the
+    # response model makes from the records validated in full
+    from server.api.routes import runs as runs_routes
+    from server.api.schemas import RunInfo
+
+    ended = start(client)
+    wait_ended(client, ended)
+    store = client.app.state.store  # type: ignore[attr-defined]
+    old = preset("case2").model_dump(mode="json") | {"gain": 5.0}  # no longer validates
+    store.finish_run(store.create_run(old, preset="case2", status="running"), "stopped", "x")
+    point = {"index": 1, "point": 0, "repeat": 0, "seed": 3, "params": {"gain": 0.1}}
+    config = preset("case3", {"gain": 0.1}).model_dump(mode="json")
+    store.create_run(config, study_id="ab" * 16, study_point=point)  # queued, never started
+    monkeypatch.setattr(runs_routes, "_MODELS", runs_routes._StoredModels())  # cold
+    records = store.list_runs(limit=3)
+    fields = ("id", "preset", "status", "created_at", "started_at", "ended_at", "reason")
+    expected = RunList(
+        runs=[
+            RunInfo(
+                **{f: getattr(r, f) for f in fields},
+                n_samples=r.n_samples,
+                config=r.config,
+                summary=r.summary,
+                study_id=r.study_id,
+                study_point=r.study_point,
+            )
+            for r in records
+        ],
+        offset=0,
+        limit=3,
+    )
+    body = TypeAdapter(RunList).dump_json(expected, by_alias=True)
+    cold = client.get("/api/runs", params={"limit": 3})
+    assert all(r.id in runs_routes._MODELS for r in records)
+    listed, list_runs = [], store.list_runs
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        listed.extend(list_runs(*args, **kwargs))
+        return listed
+
+    monkeypatch.setattr(store, "list_runs", spy)
+    warm = client.get("/api/runs", params={"limit": 3})
+    assert cold.content == warm.content == body
+    assert len(listed) == 3  # none of their stored JSON was decoded: the cache had it
+    assert not any({"config", "summary"} & vars(r).keys() for r in listed)
+    queued, stored_old, finished = expected.runs  # newest first
+    assert queued.summary is None and queued.study_point == point
+    assert isinstance(stored_old.config, dict) and finished.summary is not None
+
+
 def test_a_delete_cut_short_leaves_nothing_of_the_run_in_the_caches(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
