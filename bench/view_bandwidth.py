@@ -1,4 +1,4 @@
-"""What the live view's plots and Ĵ table send per browser: prints JSON lines (a benchmark).
+"""What the live view's plots, Ĵ table and camera rays send per browser: prints JSON lines.
 
 For each preset (CASE 3: 1 × 2; arm7_pose: 6 × 7) a realtime run goes through a real run
 manager (in a worker process) with the live view on a free loopback port; no browser is
@@ -7,9 +7,10 @@ viser adds its own framing and zstd compression), but one websocket client is co
 (`Watcher`): without a client the view draws and sends nothing. After the 30 s plot
 window has filled, it reads over 5 s: the plot data rate [kB/s], the refresh rate it
 keeps to within the budget [Hz], the points per series, one refresh's size, the size of
-the Ĵ table's text and how often it changed, the view thread's CPU and the snapshot
-rate. ``unbounded_kB_s`` is what the same plots would send with every held cycle at the
-5 Hz default (no bounds).
+the Ĵ table's text and how often it changed, the rays drawn in the 3-D scene (one to each
+tracked and each desired point) and the bytes of their arrays (per second and per pose
+drawn), the view thread's CPU and the snapshot rate. ``unbounded_kB_s`` is what the same
+plots would send with every held cycle at the 5 Hz default (no bounds).
 
 Usage: ``python bench/view_bandwidth.py [--presets case3 arm7_pose] [--fill 31] [--window 5]``.
 """
@@ -104,8 +105,11 @@ def measure(name: str, fill_s: float, window_s: float) -> dict[str, Any]:
         wait_for(lambda: view.state.status == "running", 120, "the run to be live")
         time.sleep(fill_s)
         sent_before = view.jacobian.sent
+        rays_before = view.scene.marks.ray_bytes
         time.sleep(window_s)
         stats = view.stats()
+        ray_b_s = (view.scene.marks.ray_bytes - rays_before) / window_s
+        rays = view.scene.marks.rays
         plots = view.plots
         layout = plots.layout
         assert layout is not None
@@ -122,6 +126,10 @@ def measure(name: str, fill_s: float, window_s: float) -> dict[str, Any]:
             "unbounded_kB_s": round(rows * arrays * 8 * view.settings.plot_hz / 1000.0, 1),
             "jacobian_table_bytes": len(view.jacobian.text.encode()),
             "jacobian_updates_hz": round((view.jacobian.sent - sent_before) / window_s, 2),
+            "rays": f"{rays['tracked'].count} tracked + {rays['desired'].count} desired",
+            "ray_B_s": round(ray_b_s, 1),
+            "ray_bytes_per_pose": round(ray_b_s / max(stats["poses_hz"], 1e-9), 1),
+            "poses_hz": round(stats["poses_hz"], 1),
             "snapshots_hz": round(stats["snapshots_hz"], 1),
             "view_cpu_pct": round(stats["view_cpu_pct"], 1),
             "load_1min": round(os.getloadavg()[0], 2),

@@ -35,7 +35,7 @@ from server.view.decor import pixel_of
 from server.view.geoms import BodyPoses, body_poses, camera_pose
 from server.view.jacobian import JacobianPanel
 from server.view.plots import PlotLayout, PlotSpec, plot_specs, series_labels
-from server.view.scene import ArmOverlay, MarkInput, SceneLayout
+from server.view.scene import ArmOverlay, MarkInput, SceneLayout, ray_points
 from server.view.stored import (
     ReplayStore,
     StoredRun,
@@ -651,13 +651,13 @@ class ReplaySession:
         snap = run.snapshot(i, self.desk.model, self.desk.home_qpos)
         poses = body_poses(self.desk.model, self.desk.data, snap.qpos)
         snap = complete_points(snap, self.desk.model, self.desk.data, self.desk.layout, self._wh())
-        first = image_points(snap)[0]
+        tracked, desired = ray_points(image_points(snap))
         marks = MarkInput(
             theta_deg=snap.theta_deg,
             active_joints=snap.active_joints,
             task_ranges_deg=snap.joint_ranges_deg,
-            tracked_uv_px=first.tracked_px,
-            desired_uv_px=first.desired_px,
+            tracked_uv_px=tracked,
+            desired_uv_px=desired,
             image_wh_px=self._wh(),
         )
         with self.desk.server.atomic():

@@ -2,14 +2,16 @@
 
 On top of the model: a band and a label on every active joint (its angle, amber near a
 limit of its range, red beyond it), the target board's outline, and the rays from the hand
-camera through the tracked and the desired image point to the board. Everything that
-moves is a named node under a body frame, so a browser that replays a stored run shadows
-exactly these nodes with its own (`ArmOverlay`) while every other browser sees the live run.
+camera through every tracked and every desired image point to the board (`RayBatch`: one
+line-segment node and one point-cloud node of their ends per kind, whatever the number of
+points). Everything that moves is a named node under a body frame, so a browser that
+replays a stored run shadows exactly these nodes with its own (`ArmOverlay`) while every
+other browser sees the live run.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,6 +19,7 @@ import mujoco
 import numpy as np
 import viser
 
+from server.camera_image import ImagePoint
 from server.sim.config import JOINT_NAMES
 from server.view.decor import (
     HOUSING_RGB,
@@ -49,8 +52,10 @@ __all__ = [
     "ArmScene",
     "BodyFrames",
     "MarkInput",
+    "RayBatch",
     "SceneLayout",
     "label_anchor",
+    "ray_points",
     "rgb255",
 ]
 
@@ -64,9 +69,15 @@ MATERIAL_RGB: dict[str, tuple[int, int, int]] = {"white": LINK_RGB, "grey": HOUS
 housings, with more contrast than a lit render of the MJCF's own greys."""
 
 TRACKED_RAY_RGB = (40, 200, 60)
-"""Ray to the tracked point (green, as its cross in the hand image)."""
+"""Rays to the tracked points (green, as their crosses in the hand image)."""
 DESIRED_RAY_RGB = (235, 40, 40)
-"""Ray to the desired point (red, as its ring in the hand image)."""
+"""Rays to the desired points (red, as their rings in the hand image)."""
+RAY_STYLES: dict[str, tuple[tuple[int, int, int], float, float]] = {
+    "tracked": (TRACKED_RAY_RGB, 0.0025, 0.018),
+    "desired": (DESIRED_RAY_RGB, 0.004, 0.024),
+}
+"""Colour, line thickness [m] and end-dot diameter [m] of each kind of ray (a desired ray is
+the thicker: where a point has converged, it shows around the tracked one)."""
 BOARD_EDGE_RGB = (20, 20, 20)
 """Outline of the target board."""
 RAY_FALLBACK_M = 0.8
@@ -154,8 +165,9 @@ class MarkInput:
         theta_deg: all 7 joint angles [deg].
         active_joints: the controlled joints (1-based).
         task_ranges_deg: Φ2 ranges by joint name [deg].
-        tracked_uv_px: the tracked image point (u, v) [px], or None.
-        desired_uv_px: the desired image point (u, v) [px], or None.
+        tracked_uv_px: every tracked image point (u, v), shape (p, 2) or (2,) for one [px]
+            (a lost one NaN: no ray), or None.
+        desired_uv_px: every desired image point known, shape (q, 2) or (2,) [px], or None.
         image_wh_px: the hand image's (width, height) [px].
     """
 
@@ -165,6 +177,14 @@ class MarkInput:
     tracked_uv_px: np.ndarray | None = None
     desired_uv_px: np.ndarray | None = None
     image_wh_px: tuple[int, int] = (320, 240)
+
+
+def ray_points(points: Sequence[ImagePoint]) -> tuple[np.ndarray, np.ndarray]:
+    """The image points the rays go to: every tracked point (p, 2) and every desired point
+    known (q ≤ p, 2) [px], in the order of ``points`` (`server.camera_image.image_points`)."""
+    tracked = np.array([p.tracked_px for p in points], dtype=float).reshape(-1, 2)
+    desired = [p.desired_px for p in points if p.desired_px is not None]
+    return tracked, np.array(desired, dtype=float).reshape(-1, 2)
 
 
 class BodyFrames:
@@ -216,6 +236,54 @@ def _set(handle: Any, attr: str, value: Any) -> bool:
     return True
 
 
+@dataclass(frozen=True)
+class RayBatch:
+    """Every ray of one kind (to the tracked, or to the desired points) in two scene nodes,
+    children of the camera frustum: the segments camera → board, and a dot at each end.
+
+    However many points a run has (at most its features), a frame sends one ``points``
+    array to each node, (k, 2, 3) and (k, 3) float32: 36 bytes a ray.
+
+    Attributes:
+        line: the line-segment node (k segments from the camera's origin).
+        ends: the point-cloud node of their ends (k points).
+    """
+
+    line: Any
+    ends: Any
+
+    @property
+    def count(self) -> int:
+        """The number of rays drawn (0 while hidden)."""
+        return int(self.line.points.shape[0]) if self.line.visible else 0
+
+    def show(self, tips: np.ndarray) -> int:
+        """Draw a ray to each of ``tips`` ((k, 3) [m], camera frame); none: hide them.
+
+        Returns:
+            The bytes of the arrays sent (0 when nothing moved by more than 0.2 mm).
+        """
+        if len(tips) == 0:
+            _set(self.line, "visible", False)
+            _set(self.ends, "visible", False)
+            return 0
+        segments = np.zeros((len(tips), 2, 3), dtype=np.float32)
+        segments[:, 1] = tips
+        sent = 0
+        old = self.line.points
+        if old.shape != segments.shape or not np.allclose(old, segments, atol=2e-4):
+            self.line.points = segments
+            self.ends.points = np.ascontiguousarray(tips, dtype=np.float32)
+            sent = segments.nbytes + tips.nbytes
+        _set(self.line, "visible", True)
+        _set(self.ends, "visible", True)
+        return sent
+
+    def remove(self) -> None:
+        self.line.remove()
+        self.ends.remove()
+
+
 class ArmMarks:
     """Bands and labels on the joints, and the rays from the camera to the board.
 
@@ -241,24 +309,30 @@ class ArmMarks:
                 visible=False,
             )
             self.labels[h.joint] = self._add_label(scene, h, active=False)
-        self.rays: dict[str, tuple[Any, Any]] = {}
+        self.rays: dict[str, RayBatch] = {}
+        """The rays to the tracked and to the desired points (none without a camera)."""
+        self.ray_bytes = 0
+        """Bytes of the ray arrays sent so far (the segments and their ends)."""
         if layout.camera is not None:
             cam = layout.camera_node()
-            for key, rgb in (("tracked", TRACKED_RAY_RGB), ("desired", DESIRED_RAY_RGB)):
+            for key, (rgb, thickness, dot_m) in RAY_STYLES.items():
                 line = scene.add_line_segments(
                     f"{cam}/ray_{key}",
                     np.zeros((1, 2, 3), dtype=np.float32),
                     rgb,
-                    thickness=0.004 if key == "desired" else 0.0025,
+                    thickness=thickness,
                     visible=False,
                 )
-                end = scene.add_icosphere(
+                ends = scene.add_point_cloud(
                     f"{cam}/ray_{key}_end",
-                    radius=0.012 if key == "desired" else 0.009,
-                    color=rgb,
+                    np.zeros((1, 3), dtype=np.float32),
+                    rgb,
+                    point_size=dot_m,
+                    point_shape="circle",
+                    precision="float32",
                     visible=False,
                 )
-                self.rays[key] = (line, end)
+                self.rays[key] = RayBatch(line, ends)
 
     def _add_label(self, scene: viser.SceneApi, h: JointHousing, *, active: bool) -> Any:
         """A joint's label beside its housing: an active joint's to the right (its angle and
@@ -296,19 +370,23 @@ class ArmMarks:
             _set(label, "text", mark.text if active else mark.name)
         for key, uv in (("tracked", state.tracked_uv_px), ("desired", state.desired_uv_px)):
             if key in self.rays:
-                self._show_ray(key, poses, uv, state.image_wh_px)
+                tips = self.ray_tips(poses, uv, state.image_wh_px)
+                self.ray_bytes += self.rays[key].show(tips)
 
-    def _show_ray(
-        self, key: str, poses: BodyPoses, uv: np.ndarray | None, wh: tuple[int, int]
-    ) -> None:
-        line, end = self.rays[key]
+    def ray_tips(self, poses: BodyPoses, uv: np.ndarray | None, wh: tuple[int, int]) -> np.ndarray:
+        """Where the rays through image points ``uv`` ((p, 2) or (2,) [px]) end: on the
+        board's plane, else `RAY_FALLBACK_M` from the camera; (k, 3) float32 [m] in the
+        camera's frame, one per finite point (a lost point has none)."""
         cam = self.layout.camera
-        if uv is None or cam is None or not np.all(np.isfinite(uv)):
-            _set(line, "visible", False)
-            _set(end, "visible", False)
-            return
-        d = pixel_ray(float(uv[0]), float(uv[1]), wh[0], wh[1], cam.fovy_rad)
-        length = RAY_FALLBACK_M
+        none = np.zeros((0, 3), dtype=np.float32)
+        if uv is None or cam is None:
+            return none
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        uv = uv[np.all(np.isfinite(uv), axis=1)]
+        if not len(uv):
+            return none
+        dirs = np.array([pixel_ray(u, v, wh[0], wh[1], cam.fovy_rad) for u, v in uv])
+        lengths = np.full(len(dirs), RAY_FALLBACK_M)
         board = self.layout.board
         if board is not None:
             origin, rot = camera_pose(cam, poses)
@@ -316,24 +394,19 @@ class ArmMarks:
             mujoco.mju_quat2Mat(body_rot, poses.wxyz[board.body_id])
             r_b = body_rot.reshape(3, 3)
             point = poses.pos_m[board.body_id] + r_b @ board.face_point_m
-            t = ray_to_plane(origin, rot @ d, point, r_b @ board.normal)
-            if t is not None:
-                length = t
-        tip = (d * length).astype(np.float32)
-        points = np.array([[[0.0, 0.0, 0.0], tip]], dtype=np.float32)
-        if not np.allclose(line.points, points, atol=2e-4):
-            line.points = points
-            end.position = tuple(float(v) for v in tip)
-        _set(line, "visible", True)
-        _set(end, "visible", True)
+            normal = r_b @ board.normal
+            for i, d in enumerate(dirs):
+                t = ray_to_plane(origin, rot @ d, point, normal)
+                if t is not None:
+                    lengths[i] = t
+        return np.asarray(dirs * lengths[:, None], dtype=np.float32)
 
     def remove(self) -> None:
         """Remove the marks (a shadowing browser then sees the server's again)."""
         for handle in [*self.bands.values(), *self.labels.values()]:
             handle.remove()
-        for line, end in self.rays.values():
-            line.remove()
-            end.remove()
+        for batch in self.rays.values():
+            batch.remove()
 
 
 class ArmScene:

@@ -39,7 +39,7 @@ from server.view.plots import History, LivePlots, PlotLayout
 from server.view.protocol import RunManagerLike
 from server.view.replay import ReplayDesk
 from server.view.runs import ENDED, PAUSED, RunCatalog, RunState
-from server.view.scene import ArmScene, MarkInput
+from server.view.scene import ArmScene, MarkInput, ray_points
 from server.view.server import ViewError, start_viser
 from server.view.stored import ReplayStore
 
@@ -433,16 +433,16 @@ class LiveView:
 
     # --- drawing -------------------------------------------------------------------
     def _marks_of(self, snap: Snapshot, state: RunState) -> MarkInput:
-        """The joint marks and image rays of a snapshot."""
-        first = image_points(snap)[0]  # the rays go to the first point
+        """The joint marks and image rays of a snapshot (a ray to every tracked point)."""
+        tracked, desired = ray_points(image_points(snap))
         cfg = state.config
         wh = (cfg.image_width_px, cfg.image_height_px) if cfg is not None else self._image_wh
         return MarkInput(
             theta_deg=np.asarray(snap.theta_deg, dtype=float),
             active_joints=tuple(int(j) for j in snap.active_joints),
             task_ranges_deg=dict(snap.joint_ranges_deg),
-            tracked_uv_px=first.tracked_px,
-            desired_uv_px=first.desired_px,
+            tracked_uv_px=tracked,
+            desired_uv_px=desired,
             image_wh_px=(int(wh[0]), int(wh[1])),
         )
 

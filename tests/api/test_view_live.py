@@ -169,6 +169,25 @@ def test_the_view_follows_the_live_run_and_draws_its_poses(
     wait_for(lambda: not view.panel.start.disabled, what="Start enabled")
 
 
+@pytest.mark.parametrize(("name", "points"), [("case3", 1), ("arm7_pose", 3)])
+def test_the_scene_draws_a_ray_to_every_tracked_point(
+    manager: FakeManager, view: LiveView, name: str, points: int
+) -> None:
+    """CASE 3 (1 × 2) tracks one point; arm7_pose (6 × 7) three marker corners."""
+    config = preset(name, {"pace": "realtime", "duration_s": 60.0, "feature_source": "projection"})
+    run_id = manager.submit(config, preset=name)
+    wait_for(lambda: view.state.status == "running", what="running")
+    snap = wait_for(lambda: manager.snapshot(run_id), what="a snapshot")
+    assert len(snap.points) == points
+    rays = view.scene.marks.rays
+    wait_for(
+        lambda: rays["tracked"].count == points and rays["desired"].count == points,
+        what=f"{points} ray(s) to the tracked and to the desired points",
+    )
+    assert rays["tracked"].ends.points.shape == (points, 3)
+    manager.stop(run_id)
+
+
 def test_gui_gain_change_is_a_patch_recorded_as_one_event(
     manager: FakeManager, view: LiveView
 ) -> None:

@@ -223,13 +223,55 @@ def test_active_joints_get_coloured_bands_labels_and_rays_to_the_board(
         assert tuple(marks.bands[6].color) == BEYOND_RGB
         assert marks.labels[6].text == "W1 53.5° beyond 47–53°"
         # the desired ray ends on the board's marker face; no tracked point: no ray
-        line, end = marks.rays["desired"]
-        assert line.visible and not marks.rays["tracked"][0].visible
+        desired = marks.rays["desired"]
+        assert desired.count == 1 and marks.rays["tracked"].count == 0
+        assert desired.ends.visible and not marks.rays["tracked"].ends.visible
         origin, rot = camera_pose(scene.layout.camera, poses)
-        tip = origin + rot @ np.asarray(end.position)
+        tip = origin + rot @ np.asarray(desired.ends.points[0], dtype=float)
         face_x = poses.pos_m[model.body("target").id][0] + scene.layout.board.face_point_m[0]
         assert tip[0] == pytest.approx(face_x, abs=1e-6)
         assert tip[2] > origin[2]  # v = 100 < 120: above the optical axis
+    finally:
+        server.stop()
+
+
+def test_every_tracked_point_gets_its_rays_in_one_batch_per_kind(model: mujoco.MjModel) -> None:
+    from server.view.decor import pixel_of
+    from server.view.geoms import camera_pose
+    from server.view.scene import MarkInput
+
+    viser = pytest.importorskip("viser")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = ArmScene(server, model)
+        marks, cam = scene.marks, scene.layout.camera
+        assert cam is not None
+        poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos)
+        theta = np.degrees(model.key("home").qpos[:7])
+        tracked = np.array([[150.0, 110.0], [190.0, 112.0], [np.nan, np.nan], [152.0, 150.0]])
+        desired = np.array([[140.0, 100.0], [180.0, 100.0], [145.0, 140.0]])
+        nodes = len(server.scene._handle_from_node_name)
+        scene.show_marks(poses, MarkInput(theta, (2, 6), {}, tracked, desired))
+        assert len(server.scene._handle_from_node_name) == nodes  # no node per ray
+        # a ray to each point (the lost one has none), two nodes per kind
+        assert marks.rays["tracked"].count == 3 and marks.rays["desired"].count == 3
+        assert marks.ray_bytes == 6 * 36  # (k, 2, 3) + (k, 3) float32 for each kind
+        origin, rot = camera_pose(cam, poses)
+        for key, uv in (("tracked", tracked[[0, 1, 3]]), ("desired", desired)):
+            batch = marks.rays[key]
+            np.testing.assert_array_equal(batch.line.points[:, 0], 0.0)  # from the camera
+            np.testing.assert_allclose(batch.line.points[:, 1], batch.ends.points)
+            for tip, want in zip(batch.ends.points, uv, strict=True):
+                world = origin + rot @ np.asarray(tip, dtype=float)
+                got = pixel_of(world, origin, rot, 320, 240, cam.fovy_rad)
+                np.testing.assert_allclose(got, want, atol=1e-3)  # through its pixel
+        sent = marks.ray_bytes
+        scene.show_marks(poses, MarkInput(theta, (2, 6), {}, tracked, desired))
+        assert marks.ray_bytes == sent  # nothing moved: nothing sent
+        one = MarkInput(theta, (2, 6), {}, np.array([160.0, 120.0]), np.array([160.0, 100.0]))
+        scene.show_marks(poses, one)  # a one-point run: one ray of each kind
+        assert marks.rays["tracked"].count == 1 and marks.rays["desired"].count == 1
+        assert marks.ray_bytes == sent + 2 * 36
     finally:
         server.stop()
 
