@@ -79,7 +79,10 @@ class ControlPanel(Widgets):
         gui: the server's GUI API.
         manager: the run manager (see `RunManagerLike`).
         catalog: what the view knows about runs (configs of runs started here).
-        on_reset: called after Reset (the view clears its plots and shows home).
+        on_reset: called on Reset (in the clicking browser's callback thread) instead of
+            resetting at once: the owner then calls `reset_to_preset` from its own thread
+            with the state it shows (the view does, before its next look at the runs).
+            None: Reset acts at once on the state last synced.
         debounce_s: a live change is sent once unchanged for this long [s].
         max_delay_s: ... or at the latest this long after it began [s].
     """
@@ -90,7 +93,7 @@ class ControlPanel(Widgets):
         manager: RunManagerLike,
         catalog: RunCatalog,
         *,
-        on_reset: Callable[[], None] = lambda: None,
+        on_reset: Callable[[], None] | None = None,
         debounce_s: float = 0.15,
         max_delay_s: float = 0.5,
     ) -> None:
@@ -138,7 +141,7 @@ class ControlPanel(Widgets):
         self.pause.on_click(lambda e: self._guarded(self._do_pause))
         self.resume.on_click(lambda e: self._guarded(self._do_resume))
         self.stop.on_click(lambda e: self._guarded(self._do_stop))
-        self.reset.on_click(lambda e: self._guarded(self._do_reset, about_run=False))
+        self.reset.on_click(lambda e: self._reset_clicked())
         self._load(initial)
         self.sync(RunState())
 
@@ -406,13 +409,27 @@ class ControlPanel(Widgets):
         self._manager.stop(self._live_id())
         return "stopping at the next cycle"
 
-    def _do_reset(self) -> str:
-        if self._state.live and self._state.run_id is not None:
-            self._manager.stop(self._state.run_id)
+    def _reset_clicked(self) -> None:
+        with self._lock:
+            self._pending.clear()  # a change typed before Reset is never sent
+        if self._on_reset is None:
+            self.reset_to_preset(self._state)
+        else:
+            self._on_reset()
+
+    def reset_to_preset(self, state: RunState) -> None:
+        """Reset: put the chosen preset's values back in every field, and stop ``state``'s
+        run if it is live (the run the caller shows; the panel then follows no run until
+        the next `sync`)."""
+        self._guarded(lambda: self._do_reset(state), about_run=False)
+
+    def _do_reset(self, state: RunState) -> str:
         name = self._preset
         self._pending.clear()
         self._load(self._presets[name])
-        self._on_reset()
+        self._state = RunState()
+        if state.live and state.run_id is not None:
+            self._manager.stop(state.run_id)
         return f"reset to {name}"
 
     # --- live changes ------------------------------------------------------------

@@ -420,6 +420,16 @@ class LiveView:
         return self._state
 
     def _do_reset(self) -> None:
+        """Reset (asked by the panel): restore the preset's values and stop the run shown if
+        it is live, let go of it, clear the plots and show home.
+
+        Done here, at the start of a tick, with the state the last tick showed: the run the
+        browsers saw is the one stopped (the panel's copy of the state is synced only at
+        the GUI rate, so it may not know that run yet), and no state of that run reaches
+        the panel after its values were restored (a tick's `panel.sync` of a state made
+        before the click would have put the run's α, K and target back).
+        """
+        self.panel.reset_to_preset(self._state)
         if self._followed is not None:
             self._dismissed.add(self._followed)
         self._followed = None

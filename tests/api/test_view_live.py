@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import mujoco
@@ -340,6 +341,60 @@ def test_reset_stops_the_run_and_restores_the_preset(manager: FakeManager, view:
     poses = body_poses(view.model, mujoco.MjData(view.model), home)
     np.testing.assert_allclose(view.scene.frames.handles[-2].position, poses.pos_m[-2], atol=1e-6)
     assert len(view.history) == 0
+
+
+@pytest.fixture
+def hand_driven(
+    manager: FakeManager, monkeypatch: pytest.MonkeyPatch
+) -> Iterator[tuple[LiveView, Callable[[], None]]]:
+    """A view whose ticks the test makes (its thread does none) and a tick function; one
+    client connected. The test then decides what happens between a tick's steps."""
+    monkeypatch.setattr(LiveView, "_loop", lambda self: None)
+    v = create_live_view(manager, ViewSettings(port=0))
+    client = watcher(v.server)
+    yield v, lambda: v._tick(time.monotonic())
+    client.close()
+    v.close()
+
+
+def ticked_until(tick: Callable[[], None], cond: Callable[[], bool], what: str) -> None:
+    wait_for(lambda: (tick(), cond())[1], what=what)
+
+
+def test_reset_stops_the_run_the_view_shows_though_the_panel_has_not_synced_it(
+    manager: FakeManager, hand_driven: tuple[LiveView, Callable[[], None]]
+) -> None:
+    """The panel's copy of the followed run is synced at the GUI rate (10 Hz), so for up to
+    a tenth of a second after a run appears the panel does not know it: Reset must stop the
+    run the view shows, not the one the panel last heard of."""
+    view, tick = hand_driven
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    ticked_until(tick, lambda: view.state.status == "running", "running")
+    view.panel.sync(RunState())  # as last synced before the run appeared
+    user_clicks(view.panel.reset)
+    tick()
+    assert ("stop", run_id) in manager.calls
+    assert view.state.run_id is None
+    wait_for(lambda: manager.status[run_id] == "stopped", what="stopped")
+
+
+def test_a_state_synced_after_reset_does_not_bring_the_run_values_back(
+    manager: FakeManager, hand_driven: tuple[LiveView, Callable[[], None]]
+) -> None:
+    """A tick makes its state, then syncs the panel with it; a Reset clicked in between
+    must still leave the preset's values (here K, changed meanwhile through the API)."""
+    view, tick = hand_driven
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    ticked_until(tick, lambda: view.state.status == "running", "running")
+    view.panel.sync(view.state)  # the panel shows the run: K = 0.05
+    config = manager.patch(run_id, {"gain": 0.2})  # e.g. PATCH /api/runs/{id}
+    before_click = dataclasses.replace(view.state, config=config)  # made by a tick …
+    user_clicks(view.panel.reset)
+    view.panel.sync(before_click)  # … that syncs it after the click
+    tick()
+    assert float(view.panel.gain.value) == PRESETS["case3"][1].gain
+    assert view.panel.gain_slider.value == PRESETS["case3"][1].gain
+    assert view.state.run_id is None and ("stop", run_id) in manager.calls
 
 
 def test_a_panel_adopts_gain_changed_elsewhere() -> None:
