@@ -8,6 +8,7 @@ the API and the figures. :class:`RowLayout` encodes a cycle's values into a row;
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -154,19 +155,19 @@ class RowLayout:
         m, n = self.m, self.n
         x, xd = _vec(x_px, m, "x_px"), _vec(xd_px, m, "xd_px")
         row = np.empty(self.width)
-        self.encode_into(
+        self.fill(
             row,
             k=k,
             t_s=t_s,
-            x_px=x,
-            xd_px=xd,
-            e_px=x - xd,
-            theta_deg=_vec(theta_deg, N_JOINTS, "theta_deg"),
-            tau_Nm=_vec(tau_Nm, N_JOINTS, "tau_Nm"),
-            u_deg=_vec(u_deg, n, "u_deg"),
-            jhat=_vec(jhat, m * n, "jhat"),
-            jtrue=_vec(jtrue, m * n, "jtrue"),
-            phi=_vec(phi, n * n, "phi"),
+            x_px=x.tolist(),
+            xd_px=xd.tolist(),
+            e_px=(x - xd).tolist(),
+            theta_deg=_vec(theta_deg, N_JOINTS, "theta_deg").tolist(),
+            tau_Nm=_vec(tau_Nm, N_JOINTS, "tau_Nm").tolist(),
+            u_deg=_vec(u_deg, n, "u_deg").tolist(),
+            jhat=_vec(jhat, m * n, "jhat").tolist(),
+            jtrue=_vec(jtrue, m * n, "jtrue").tolist(),
+            phi=_vec(phi, n * n, "phi").tolist(),
             track_score=track_score,
             track_err_px=track_err_px,
             feature_status=feature_status,
@@ -179,55 +180,77 @@ class RowLayout:
         m, n = self.m, self.n
         return 2 + 3 * m + 2 * N_JOINTS + n + 2 * m * n + n * n + 3
 
-    def encode_into(
+    def fill(
         self,
         row: np.ndarray,
         *,
         k: int,
         t_s: float,
-        x_px: np.ndarray,
-        xd_px: np.ndarray,
-        e_px: np.ndarray,
-        theta_deg: np.ndarray,
-        tau_Nm: np.ndarray,
-        u_deg: np.ndarray | float,
-        jhat: np.ndarray | float,
-        jtrue: np.ndarray,
-        phi: np.ndarray | float,
+        x_px: Sequence[float],
+        xd_px: Sequence[float],
+        e_px: Sequence[float],
+        theta_deg: Sequence[float],
+        tau_Nm: Sequence[float],
+        u_deg: Sequence[float] | None,
+        jhat: Sequence[float] | None,
+        jtrue: Sequence[float],
+        phi: Sequence[float] | None,
         track_score: float,
         track_err_px: float,
         feature_status: int,
     ) -> None:
-        """:meth:`encode` into ``row`` (a float64 array of :attr:`width`), values unchecked.
+        """:meth:`encode` into ``row`` (a float64 array of :attr:`width`) from Python
+        floats, unchecked: the per-cycle form (one numpy call).
 
-        The per-cycle form: the run fixed the shapes at its start (x_px, xd_px, e_px (m,);
-        theta_deg, tau_Nm (7,); u_deg (n,); jhat, jtrue (m, n); phi (n, n)); a float for
-        ``u_deg``, ``jhat`` or ``phi`` fills its columns (NaN: the controller did not step).
+        The run fixed the lengths at its start: x_px, xd_px, e_px m values; theta_deg,
+        tau_Nm 7; u_deg n; jhat, jtrue m·n (row-major); phi n·n. None for ``u_deg``,
+        ``jhat`` or ``phi`` leaves its columns NaN (the controller did not step).
         """
-        m, n = self.m, self.n
-        if not isinstance(u_deg, np.ndarray):
-            u_deg = np.full(n, u_deg)
-        if not isinstance(jhat, np.ndarray):
-            jhat = np.full(m * n, jhat)
-        if not isinstance(phi, np.ndarray):
-            phi = np.full(n * n, phi)
-        parts = (x_px, xd_px, e_px, theta_deg, tau_Nm, u_deg, jhat.ravel(), jtrue.ravel())
-        row[self._places] = np.concatenate((*parts, phi.ravel()))
-        row[0] = k
-        row[1] = t_s
-        o = self.width - 3
-        row[o] = track_score
-        row[o + 1] = track_err_px
-        row[o + 2] = feature_status
+        values = self._blank.copy()
+        s_x, s_xd, s_e, s_theta, s_tau, s_u, s_jhat, s_jtrue, s_phi = self._slices
+        values[0] = k
+        values[1] = t_s
+        values[s_x] = x_px
+        values[s_xd] = xd_px
+        values[s_e] = e_px
+        values[s_theta] = theta_deg
+        values[s_tau] = tau_Nm
+        if u_deg is not None:
+            values[s_u] = u_deg
+        if jhat is not None:
+            values[s_jhat] = jhat
+        values[s_jtrue] = jtrue
+        if phi is not None:
+            values[s_phi] = phi
+        values[-3] = track_score
+        values[-2] = track_err_px
+        values[-1] = feature_status
+        row[:] = values
 
     @functools.cached_property
-    def _places(self) -> np.ndarray:
-        """Where the values of x, xd, e (m each), θ, τ (7 each), u, Ĵ, J, Φ stand in a row."""
+    def _blank(self) -> list[float]:
+        """A row of NaN."""
+        return [math.nan] * self.width
+
+    @functools.cached_property
+    def _slices(self) -> tuple[slice, ...]:
+        """Where x, xd, e (interleaved per feature), θ, τ (interleaved per joint), u, Ĵ, J
+        and Φ stand in a row."""
         m, n = self.m, self.n
-        feats = 2 + 3 * np.arange(m)
-        joints = 2 + 3 * m + 2 * np.arange(N_JOINTS)
-        rest = 2 + 3 * m + 2 * N_JOINTS + np.arange(n + 2 * m * n + n * n)
-        return np.concatenate((feats, feats + 1, feats + 2, joints, joints + 1, rest))
+        b = 2 + 3 * m  # after the features
+        c = b + 2 * N_JOINTS  # after the joints
+        u, jhat, jtrue, phi = c, c + n, c + n + m * n, c + n + 2 * m * n
+        return (
+            slice(2, b, 3),
+            slice(3, b, 3),
+            slice(4, b, 3),
+            slice(b, c, 2),
+            slice(b + 1, c, 2),
+            slice(u, jhat),
+            slice(jhat, jtrue),
+            slice(jtrue, phi),
+            slice(phi, phi + n * n),
+        )
 
     def table(self, rows: np.ndarray) -> SampleTable:
         """Rows of this layout, read by column name."""

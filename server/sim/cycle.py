@@ -31,7 +31,7 @@ from server.sim.features import (
 )
 from server.sim.fiducial import MARKER_SITES, POINT_NAMES
 from server.sim.live import validate_live_change
-from server.sim.plant import Plant
+from server.sim.plant import JOINT_NAMES, Plant
 from server.sim.render import HandCameraRenderer
 from server.sim.types import Snapshot
 
@@ -204,8 +204,8 @@ class _Exploration:
 def target_path(target: Target, initial_px: list[float]) -> Callable[[float], np.ndarray]:
     """x_d(t) [px] as an array, the values of ``Target.value_px(t, initial_px)``.
 
-    Constant and piecewise-constant schedules give one read-only array per level (made
-    once); a sine is evaluated at each t, with the same arithmetic as ``value_px``.
+    Every array is read-only: constant and piecewise-constant schedules give one per level
+    (made once); a sine is evaluated at each t, with the same arithmetic as ``value_px``.
     """
     s = target.schedule
 
@@ -224,7 +224,7 @@ def target_path(target: Target, initial_px: list[float]) -> Callable[[float], np
         levels += [level(list(step.offset_px)) for step in s.steps]
         # the last step with t_s + 1e-9 >= step.t_s (times are non-decreasing)
         return lambda t_s: levels[bisect.bisect_right(times, t_s + 1e-9)]
-    return lambda t_s: np.array(target.value_px(t_s, initial_px), dtype=float)
+    return lambda t_s: frozen(np.array(target.value_px(t_s, initial_px), dtype=float))
 
 
 class Cycle:
@@ -283,6 +283,11 @@ class Cycle:
             for s, axis in zip(self.sites, self.axes.tolist(), strict=True)
         ]
         self._row_axis = list(zip(self.rows.tolist(), self.axes.tolist(), strict=True))
+        self._active_list = self.active_idx.tolist()
+        # step's one array: x, e (m), θ, τ (7), the active θ, τ (n), J (m·n), qpos
+        sizes = [m, m, len(JOINT_NAMES), len(JOINT_NAMES), n, n, m * n, plant.model.nq]
+        ends = np.cumsum(sizes).tolist()
+        self._buf_parts = [slice(end - size, end) for size, end in zip(sizes, ends, strict=True)]
         self._cols = np.asarray(self.dofs, dtype=int)
         if self._cols.size and (self._cols.min() < 0 or self._cols.max() >= model.nv):
             raise ValueError(f"dofs must lie in [0, {model.nv}), got {self.dofs}")
@@ -290,6 +295,7 @@ class Cycle:
         # `Plant._command` writes only the active servos: the others must stay commanded 0
         plant.data.ctrl[:] = 0.0
         self._zero_u = frozen(np.zeros(n))
+        self._zero_list = [0.0] * n
         self._nan_phi = frozen(np.full((n, n), np.nan))
         self._nan_jhat = frozen(np.full((m, n), np.nan))
         self._nan_row = [math.nan] * n
@@ -335,16 +341,16 @@ class Cycle:
             self.controller.strict_limits = new.strict_limits
         self._set_config(new)
 
-    def _jtrue(self, d: mujoco.MjData) -> np.ndarray:
-        """The true image Jacobian of the features (m, n) [px/deg]; NaN rows for a marker
-        point behind the camera (no ground truth)."""
+    def _jtrue(self, d: mujoco.MjData) -> list[float]:
+        """The true image Jacobian of the features (m, n) [px/deg], row-major as Python
+        floats; NaN rows for a marker point behind the camera (no ground truth)."""
         per_site = self._view.jacobian_rows(d, self._site_ids, self._cols)
         nan_row = self._nan_row
-        rows = []
+        out: list[float] = []
         for s, axis in self._feature_site_axis:
             J = per_site[s]
-            rows.append(nan_row if J is None else J[axis])
-        return np.array(rows).reshape(self.m, self.n)
+            out += nan_row if J is None else J[axis]
+        return out
 
     def step(self, k: int, row: np.ndarray, *, want_image: bool) -> tuple[Snapshot, str | None]:
         """Run cycle ``k``: writes its sample into ``row`` (float64, the layout's width) and
@@ -364,13 +370,12 @@ class Cycle:
         fo: FeatureObservation = self.source.observe(m, d)
         # the snapshot shares the observation's arrays: read-only before any view is taken
         # (with latency_frames > 0 a queued observation is a later cycle's control input)
-        frozen(fo.points_px)
-        frozen(fo.truth_px)
+        fo.points_px.setflags(write=False)
+        fo.truth_px.setflags(write=False)
         if fo.image is not None:
             fo.image.setflags(write=False)
         points = fo.points_px.tolist()
         x_list = [points[r][a] for r, a in self._row_axis]
-        x = np.array(x_list)
         if self.initial_px is None:
             truth = fo.truth_px.tolist()
             self.initial_px = [truth[r][a] for r, a in self._row_axis]
@@ -379,9 +384,27 @@ class Cycle:
             xd_at = self._xd = target_path(self.config.target, self.initial_px)
         xd = xd_at(t_s)
         xd_next = xd_at(t_s + period)
-        theta = plant.theta_deg()
-        tau = plant.tau_Nm()
-        jtrue = self._jtrue(d)
+        xd_list = xd.tolist()
+        e_list = [a - b for a, b in zip(x_list, xd_list, strict=True)]
+        theta_list, tau_list, qpos_list = plant.state()
+        jtrue_list = self._jtrue(d)
+        # this cycle's arrays: read-only views of one array (the snapshot shares them)
+        idx = self._active_list
+        buf = np.array(
+            [
+                *x_list,
+                *e_list,
+                *theta_list,
+                *tau_list,
+                *[theta_list[i] for i in idx],
+                *[tau_list[i] for i in idx],
+                *jtrue_list,
+                *qpos_list,
+            ]
+        )
+        buf.setflags(write=False)
+        x, e, theta, tau, theta_active, tau_active, jtrue, qpos = [buf[s] for s in self._buf_parts]
+        jtrue = jtrue.reshape(self.m, self.n)
         isfinite = math.isfinite
         if fo.points_px is fo.truth_px:  # measured = projected: x − x is 0, or NaN
             finite = all(isfinite(u) and isfinite(v) for u, v in points)
@@ -393,8 +416,8 @@ class Cycle:
         status = fo.status if fo.status != "ok" or measured else "lost"
         lost: str | None = None
         rec: StepRecord | None = None
-        u_sent: np.ndarray | None = None
-        sent_list: list[float] | None = None
+        # hold still (zero velocity) while the features are missing
+        sent, sent_list = self._zero_u, self._zero_list
         if not measured:
             if self.missing_since_s is None:
                 self.missing_since_s = t_s
@@ -408,17 +431,16 @@ class Cycle:
         else:
             self.missing_since_s = None
         if self.explore is not None:
-            u_sent = self._explore_step(x if measured else None, theta)
-            sent_list = u_sent.tolist()
+            sent = frozen(self._explore_step(x if measured else None, theta))
+            sent_list = sent.tolist()
         elif measured:
-            idx = self.active_idx
             obs = assemble(
                 Observation,
                 {
                     "features_px": x,
                     "target_px": xd,
-                    "theta_deg": theta[idx],
-                    "tau_Nm": tau[idx],
+                    "theta_deg": theta_active,
+                    "tau_Nm": tau_active,
                     "period_s": period,
                     "next_target_px": xd_next,
                 },
@@ -427,31 +449,27 @@ class Cycle:
             assert controller is not None
             # ground truth goes to an oracle, and only to it
             rec = controller.step(obs, true_jacobian=jtrue) if self.oracle else controller.step(obs)
-            u_sent, sent_list = self._sent(rec)
+            sent, sent_list = self._sent(rec)
         jhat = self._jhat() if rec is None else rec.jhat
-        e = x - xd
-        self.layout.encode_into(
+        self.layout.fill(
             row,
             k=k,
             t_s=t_s,
-            x_px=x,
-            xd_px=xd,
-            e_px=e,
-            theta_deg=theta,
-            tau_Nm=tau,
-            u_deg=u_sent if u_sent is not None else 0.0,
-            jhat=jhat if jhat is not None else math.nan,
-            jtrue=jtrue,
-            phi=rec.phi if rec is not None else math.nan,
+            x_px=x_list,
+            xd_px=xd_list,
+            e_px=e_list,
+            theta_deg=theta_list,
+            tau_Nm=tau_list,
+            u_deg=sent_list,
+            jhat=None if jhat is None else jhat.ravel().tolist(),
+            jtrue=jtrue_list,
+            phi=None if rec is None else rec.phi.ravel().tolist(),
             track_score=fo.score,
             track_err_px=track_err,
             feature_status=FEATURE_STATUS_CODES[status],
         )
-        sent = u_sent if u_sent is not None else self._zero_u
-        # the snapshot shares this cycle's arrays: all read-only, so no reader can write
-        # into a later cycle's input (Φ, Ĵ and the controller's arrays are already)
-        for arr in (theta, tau, x, xd, e, jtrue, sent):
-            frozen(arr)
+        # every array of the snapshot is read-only, so no reader can write into a later
+        # cycle's input (Φ, Ĵ, the target's and the controller's arrays are already)
         snap = assemble(
             Snapshot,
             {
@@ -459,7 +477,7 @@ class Cycle:
                 "t_s": t_s,
                 "theta_deg": theta,
                 "tau_Nm": tau,
-                "qpos": frozen(d.qpos.copy()),
+                "qpos": qpos,
                 "x_px": x,
                 "xd_px": xd,
                 "e_px": e,
@@ -476,8 +494,7 @@ class Cycle:
                 **self._snap_fixed,
             },
         )
-        # hold still (zero velocity) while the features are missing
-        plant._command([0.0] * self.n if sent_list is None else [u / period for u in sent_list])
+        plant._command([u / period for u in sent_list])
         plant.finish_cycle(self._steps)
         return snap, lost
 

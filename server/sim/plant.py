@@ -33,6 +33,7 @@ HAND_CAMERA = "hand_camera"
 
 
 _RAD_PER_DEG = math.pi / 180.0
+_DEG_PER_RAD = 180.0 / math.pi
 
 
 class PlantError(ValueError):
@@ -114,6 +115,8 @@ class Plant:
         self._qpos_adr = self.model.jnt_qposadr[self._joint_ids].copy()
         self._dof_adr = self.model.jnt_dofadr[self._joint_ids].copy()
         self._act_adr = self.model.actuator_actadr[self._actuator_ids].copy()
+        self._qpos_adr_list = self._qpos_adr.tolist()
+        self._actuator_id_list = self._actuator_ids.tolist()
         ctrl_range = self.model.actuator_ctrlrange[self._actuator_ids]
         self._qdot_max_rad_s = np.minimum(-ctrl_range[:, 0], ctrl_range[:, 1])
         self._qdot_max_rad_s.setflags(write=False)
@@ -248,6 +251,14 @@ class Plant:
             Shape (7,) [N·m].
         """
         return self.data.actuator_force[self._actuator_ids]  # a copy (fancy indexing)
+
+    def state(self) -> tuple[list[float], list[float], list[float]]:
+        """:meth:`theta_deg`, :meth:`tau_Nm` and ``data.qpos`` as Python floats: the
+        per-cycle form (the same values: np.degrees is the product with 180/π)."""
+        qpos = self.data.qpos.tolist()
+        force = self.data.actuator_force.tolist()
+        theta = [qpos[a] * _DEG_PER_RAD for a in self._qpos_adr_list]
+        return theta, [force[i] for i in self._actuator_id_list], qpos
 
     def joint_range_deg(self) -> np.ndarray:
         """Mechanical joint ranges.
