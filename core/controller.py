@@ -32,6 +32,10 @@ from core.validation import FloatArray, as_array, frozen, positive_scalar
 __all__ = ["NumericalError", "Observation", "ServoController", "StepRecord", "validate_gain"]
 
 
+_F64 = np.dtype(np.float64)
+"""float64 in native byte order (the one dtype object numpy gives such arrays)."""
+
+
 def validate_gain(gain: float | ArrayLike, m: int) -> FloatArray:
     """Return K as an (m, m) symmetric positive-definite matrix [-].
 
@@ -264,14 +268,14 @@ class ServoController:
             return None
         parts = (obs.features_px, obs.target_px, obs.theta_deg, obs.tau_Nm)
         for part, size in zip(parts, (1, 1, n, n), strict=True):
-            if type(part) is not np.ndarray or part.dtype != np.float64 or part.shape != (size,):
+            if type(part) is not np.ndarray or part.dtype is not _F64 or part.shape != (size,):
                 return None
         x, xd = float(obs.features_px[0]), float(obs.target_px[0])
         theta, tau = obs.theta_deg.tolist(), obs.tau_Nm.tolist()
         xn = 0.0
         if self.feedforward:
             nxt = obs.next_target_px
-            if type(nxt) is not np.ndarray or nxt.dtype != np.float64 or nxt.shape != (1,):
+            if type(nxt) is not np.ndarray or nxt.dtype is not _F64 or nxt.shape != (1,):
                 return None
             xn = float(nxt[0])
         isfinite = math.isfinite
@@ -344,19 +348,20 @@ class ServoController:
             raise NumericalError(
                 f"u_deg: command {u} is non-finite or exceeds max_step_deg={self.max_step_deg}"
             )
-        # the record: every array a read-only view of one
-        flat = [x, xd, e, *J, *phi1]
-        for w in (phi2_w, phi3_w, phi_w):  # diag(w) as eye * w: 0·w_j off the diagonal
-            flat += [w[j] if i == j else 0.0 * w[j] for i in range(n) for j in range(n)]
-        flat += j_pinv
-        flat += u
+        # the record: every array a read-only view of one. diag(w) as eye * w: its
+        # off-diagonal 0·w_j are +0.0, since every weight is finite and > 0 here
+        nn = n * n
+        diags = [0.0] * (3 * nn)
+        diags[0 : nn : n + 1] = phi2_w
+        diags[nn : 2 * nn : n + 1] = phi3_w
+        diags[2 * nn :: n + 1] = phi_w
+        flat = [x, xd, e, *J, *phi1, *diags, *j_pinv, *u]
         if self.feedforward:
             flat += u_ff
         buf = np.array(flat)
-        buf.flags.writeable = False
-        nn = n * n
+        buf.setflags(write=False)
         o = 3 + n  # offsets: x, xd, e, J (n), then four n × n matrices, J# (n), u (n)
-        mats = [buf[o + i * nn : o + (i + 1) * nn].reshape(n, n) for i in range(4)]
+        mats = buf[o : o + 4 * nn].reshape(4, n, n)
         o += 4 * nn
         u_arr = buf[o + n : o + 2 * n]
         record = assemble(
