@@ -172,14 +172,15 @@ class _Faults:
         # its own stream: the same drops whatever the noise settings
         self._rng = np.random.default_rng([0xD209, self.seed or 0])
         self._last_centre: np.ndarray | None = None
+        self._drops = self.faults.drop_probability > 0.0
+        self._occlusions = bool(self.faults.occlusions)
 
     def dropped(self) -> bool:
         """Draw whether this cycle's frame is dropped (one draw per cycle)."""
-        p = self.faults.drop_probability
-        return bool(p > 0.0 and self._rng.random() < p)
+        return self._drops and self._rng.random() < self.faults.drop_probability
 
     def occluded(self, t_s: float) -> bool:
-        return self.faults.occluded(t_s)
+        return self._occlusions and self.faults.occluded(t_s)
 
     def apply(self, image: np.ndarray, t_s: float, marker: Callable[[], np.ndarray]) -> np.ndarray:
         """The image as the camera delivers it: blur, light, occluder (in that order).

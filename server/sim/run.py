@@ -49,12 +49,13 @@ class _WallTimes:
     """The last ``size`` wall-clock durations [s] in a fixed numpy ring (8 bytes each)."""
 
     def __init__(self, size: int) -> None:
-        self._buf = np.empty(max(1, size))
+        self._size = max(1, size)
+        self._buf = np.empty(self._size)
         self._n = 0
 
     def append(self, value_s: float) -> None:
         """Record one duration, overwriting the oldest once the ring is full."""
-        self._buf[self._n % self._buf.size] = value_s
+        self._buf[self._n % self._size] = value_s
         self._n += 1
 
     def values(self) -> np.ndarray:
@@ -173,10 +174,14 @@ class ServoRun:
         deadline = time.perf_counter()
         last_start: float | None = None
         k = 0
+        # fixed for the run (a live change alters none of them): looked up once
+        n_cycles, period_s, realtime = cfg.n_cycles, cfg.control_period_s, cfg.pace == "realtime"
+        inbox, image_every, progress = self._inbox, self._image_every, self._progress
+        period_times, busy_times = self._period_s, self._busy_s
         try:
-            while k < cfg.n_cycles:
-                stop = self._apply_inbox(cycle, events, k * cfg.control_period_s)
-                if stop:
+            while k < n_cycles:
+                # the usual cycle finds no command
+                if not inbox.empty() and self._apply_inbox(cycle, events, k * period_s):
                     status, reason = RunStatus.STOPPED, "stopped by request"
                     break
                 if self._paused:
@@ -186,9 +191,10 @@ class ServoRun:
                     continue
                 start = time.perf_counter()
                 if last_start is not None:
-                    self._period_s.append(start - last_start)
+                    period_times.append(start - last_start)
                 last_start = start
-                snap, lost = cycle.step(k, rows[k], want_image=self._want_image(k))
+                want_image = image_every > 0 and k % image_every == 0
+                snap, lost = cycle.step(k, rows[k], want_image=want_image)
                 self._snapshot = snap
                 if self._on_snapshot is not None:
                     self._on_snapshot(snap)
@@ -196,16 +202,16 @@ class ServoRun:
                 if lost is not None:
                     status, reason = RunStatus.FAILED, lost
                     break
-                if self._progress is not None:
-                    self._progress(k, cfg.n_cycles)
+                if progress is not None:
+                    progress(k, n_cycles)
                 now = time.perf_counter()
                 if self._on_samples is not None and now - last_flush >= self._flush_every_s:
                     self._on_samples(flushed, rows[flushed:k].copy())
                     flushed = k
                     last_flush = now
-                self._busy_s.append(time.perf_counter() - start)
-                if cfg.pace == "realtime":
-                    deadline += cfg.control_period_s
+                busy_times.append(time.perf_counter() - start)
+                if realtime:
+                    deadline += period_s
                     delay = deadline - time.perf_counter()
                     if delay > 0:
                         time.sleep(delay)
@@ -238,9 +244,6 @@ class ServoRun:
                 CAMERA, cfg.image_width_px, cfg.image_height_px, msaa=cfg.multisample
             )
         return plant, make_feature_source(cfg, renderer=renderer)
-
-    def _want_image(self, k: int) -> bool:
-        return self._image_every > 0 and k % self._image_every == 0
 
     def _result(
         self,
