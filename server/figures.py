@@ -7,22 +7,45 @@ its sample ``columns`` (see :func:`server.sim.columns.sample_columns`), ``rows``
 object-oriented API is used (a fresh :class:`~matplotlib.figure.Figure` per call,
 never ``pyplot``), and drawing is serialised by a lock, so the functions are safe
 to call from the server's worker threads.
+
+Drawn for speed (a 6 × 7 run's Jacobian figure has 42 panels): no layout engine, but one
+pass that measures each panel's decorations and sets the grid's margins and gaps
+(:func:`_fit_grid`); the major ticks of a linear axis drawn as three artists
+(:class:`_LightAxis`: marks, grid lines, labels) instead of a matplotlib ``Tick`` (five
+artists) per value; every series reduced to its first, lowest, highest and last sample per
+pixel column (:func:`_envelope`: peaks stay); the PNG encoded as RGB at zlib level 3.
 """
 
 from __future__ import annotations
 
+import functools
 import io
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any, Literal, cast, get_args
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.axis import Axis
+from matplotlib.backend_bases import RendererBase
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
+from matplotlib.cbook import is_math_text
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
 from matplotlib.lines import Line2D
-from matplotlib.ticker import MaxNLocator
+from matplotlib.text import Text
+from matplotlib.ticker import (
+    Formatter,
+    Locator,
+    MaxNLocator,
+    NullFormatter,
+    NullLocator,
+    ScalarFormatter,
+)
+from matplotlib.transforms import Bbox, ScaledTranslation
+from PIL import Image
 from pydantic import BaseModel
 
 from server.sim.columns import SampleTable
@@ -34,8 +57,13 @@ FIGURE_KINDS: tuple[str, ...] = get_args(FigureKind)
 (x, x_d and e per feature), ``jacobian`` (Ĵ vs the true image Jacobian, one panel per
 entry: an m × n grid), ``effort`` (each active joint's share of the motion and its torque)."""
 
-MAX_POINTS = 4000
-"""Longest line drawn per series; longer runs are decimated by a stride [samples]."""
+POINTS_PER_COLUMN = 4
+"""A series longer than this many samples per pixel column of its panel is drawn as its
+first, lowest, highest and last sample in each column (:func:`_envelope`) [-]."""
+
+PNG_COMPRESS_LEVEL = 3
+"""zlib level of the PNGs: as small as level 6 for these figures (few colours, long runs),
+in about half the time [-]."""
 
 MAX_COMPARE = 8
 """Most runs one comparison figure overlays."""
@@ -98,14 +126,10 @@ class RunSeries:
         return SampleTable(self.columns, self.rows)
 
     def column(self, name: str) -> np.ndarray | None:
-        """Column ``name``, strided to at most MAX_POINTS values (shape (≤N,)), or None."""
-        if self.rows.ndim != 2 or self.rows.shape[0] == 0 or name not in self.columns:
-            return None
-        step = max(1, -(-self.rows.shape[0] // MAX_POINTS))
-        return self.table()[name][::step]
+        """Column ``name`` with every row (shape (N,)), or None (no rows, no such column).
 
-    def full_column(self, name: str) -> np.ndarray | None:
-        """Column ``name`` with every row (shape (N,)), or None."""
+        Drawn through :func:`_envelope`, which keeps every peak of a long run.
+        """
         if self.rows.ndim != 2 or self.rows.shape[0] == 0 or name not in self.columns:
             return None
         return self.table()[name]
@@ -141,7 +165,7 @@ class RunSeries:
             return {j: _finite(stored.get(JOINT_NAMES[j - 1])) for j in joints}
         moves = {}
         for j in joints:
-            u = self.full_column(f"u_{j}_deg")
+            u = self.column(f"u_{j}_deg")
             moves[j] = float(np.nansum(np.abs(u))) if u is not None else 0.0
         total = sum(moves.values())
         return {j: (v / total if total > 0 else None) for j, v in moves.items()}
@@ -150,7 +174,7 @@ class RunSeries:
         """(RMS, peak |τ|) of each active joint over the run [N·m], None without samples."""
         out: dict[int, tuple[float, float] | None] = {}
         for j in self.active_joints():
-            tau = self.full_column(f"tau_{j}_Nm")
+            tau = self.column(f"tau_{j}_Nm")
             finite = tau[np.isfinite(tau)] if tau is not None else np.empty(0)
             out[j] = (
                 (float(np.sqrt(np.mean(finite**2))), float(np.abs(finite).max()))
@@ -166,6 +190,44 @@ def _finite(value: Any) -> float | None:
     except (TypeError, ValueError):
         return None
     return v if np.isfinite(v) else None
+
+
+def _envelope(t: np.ndarray, y: np.ndarray, columns: int) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced, when longer than :data:`POINTS_PER_COLUMN` samples per column, to the
+    first, lowest, highest and last sample of each of ``columns`` equal slices of t (the M4
+    aggregation of Jugel et al., VLDB 2014): drawn ``columns`` pixels wide, the line covers
+    the same pixels as every sample would, so no peak is lost (a stride would drop them).
+    A slice's first NaN is kept too, so gaps stay gaps. t must be finite and increasing;
+    else, or when short enough, (t, y) is returned as it is.
+    """
+    n = y.shape[0]
+    if columns < 1 or n <= POINTS_PER_COLUMN * columns or t.shape != y.shape:
+        return t, y
+    span = float(t[-1] - t[0])
+    if not (np.isfinite(span) and span > 0) or not np.all(np.diff(t) >= 0):
+        return t, y
+    slot = np.minimum(((t - t[0]) * (columns / span)).astype(np.int64), columns - 1)
+    starts = np.flatnonzero(np.r_[True, slot[1:] != slot[:-1]])  # first sample of a slice
+    ends = np.r_[starts[1:], n] - 1
+    finite = np.isfinite(y)
+    order = np.lexsort((np.where(finite, y, np.inf), slot))  # by slice, then value (NaN last)
+    lows = order[starts]  # slices are runs of samples: sorted, they start where they did
+    n_finite = np.add.reduceat(finite.astype(np.int64), starts)
+    highs = order[starts + np.maximum(n_finite - 1, 0)]
+    gaps = np.flatnonzero(~finite)
+    first_gaps = gaps[np.r_[True, slot[gaps][1:] != slot[gaps][:-1]]] if gaps.size else gaps
+    keep = np.unique(np.concatenate([starts, ends, lows, highs, first_gaps]))
+    return t[keep], y[keep]
+
+
+def _plot(ax: Axes, t: np.ndarray, y: np.ndarray, columns: int, **style: Any) -> None:
+    """``ax.plot(t, y, **style)`` of the series' :func:`_envelope` over ``columns`` pixels."""
+    ax.plot(*_envelope(np.asarray(t, dtype=float), np.asarray(y, dtype=float), columns), **style)
+
+
+def _columns(fig: Figure, panels_across: int) -> int:
+    """Pixel columns of a panel, at most: the figure's width shared by the panels across."""
+    return max(1, int(fig.bbox.width / max(1, panels_across)))
 
 
 def _width(idx: int, n_runs: int) -> float:
@@ -267,9 +329,10 @@ def _show_limits(ax: Axes, ranges: Sequence[tuple[float, float]]) -> list[str]:
 
 
 def _grid(fig: Figure, rows: int, cols: int, count: int) -> list[Axes]:
-    """``count`` axes in a rows × cols grid sharing x; unused cells removed, and the
-    panel above a removed one shows the x axis."""
-    axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
+    """``count`` axes in a rows × cols grid sharing x (per column: every panel shows the
+    same time span); unused cells removed, and the panel above a removed one shows the x
+    axis."""
+    axes = fig.subplots(rows, cols, sharex="col", squeeze=False)
     out: list[Axes] = []
     for idx in range(rows * cols):
         r, c = divmod(idx, cols)
@@ -292,6 +355,7 @@ def _draw_joints(fig: Figure, runs: Sequence[RunSeries]) -> None:
     rows, cols = _joint_grid(len(joints))
     axes = _grid(fig, rows, cols, len(joints))
     single = len(runs) == 1
+    columns = _columns(fig, cols)
     for ax, j in zip(axes, joints, strict=True):
         shaded: set[tuple[float, float]] = set()
         any_data = False
@@ -307,7 +371,7 @@ def _draw_joints(fig: Figure, runs: Sequence[RunSeries]) -> None:
             if t is None or theta is None:
                 continue
             any_data = True
-            ax.plot(t, theta, color=color, lw=_width(idx, len(runs)))
+            _plot(ax, t, theta, columns, color=color, lw=_width(idx, len(runs)))
         notes = _show_limits(ax, sorted(shaded)) if any_data else []
         if not any_data:
             _no_data(ax)
@@ -323,8 +387,9 @@ def _draw_joints(fig: Figure, runs: Sequence[RunSeries]) -> None:
 
 def _draw_error(fig: Figure, runs: Sequence[RunSeries]) -> None:
     n_feat = max([r.n_features() for r in runs] + [1])
-    axes = fig.subplots(n_feat, 2, sharex=True, squeeze=False)
+    axes = fig.subplots(n_feat, 2, sharex="col", squeeze=False)
     single = len(runs) == 1
+    columns = _columns(fig, 2)
     for i in range(1, n_feat + 1):
         ax_x, ax_e = axes[i - 1, 0], axes[i - 1, 1]
         name = runs[0].feature_name(i)
@@ -337,16 +402,18 @@ def _draw_error(fig: Figure, runs: Sequence[RunSeries]) -> None:
                 continue
             any_data = True
             lw = _width(idx, len(runs))
-            ax_x.plot(t, x, color=color, lw=lw, label="x (measured)" if single else None)
-            ax_x.plot(
+            _plot(ax_x, t, x, columns, color=color, lw=lw, label="x (measured)" if single else None)
+            _plot(
+                ax_x,
                 t,
                 xd,
+                columns,
                 color=color if not single else "#555555",
                 lw=1.0,
                 ls="--",
                 label="x_d (target)" if single else None,
             )
-            ax_e.plot(t, e, color=color, lw=lw)
+            _plot(ax_e, t, e, columns, color=color, lw=lw)
             tol = float(run.config_dict().get("settle_tolerance_px", 0.0) or 0.0)
             if tol > 0 and idx == 0:
                 ax_e.axhspan(
@@ -377,9 +444,10 @@ def _draw_error(fig: Figure, runs: Sequence[RunSeries]) -> None:
 def _draw_jacobian(fig: Figure, runs: Sequence[RunSeries]) -> None:
     joints = _union([r.active_joints() for r in runs]) or [1]
     n_feat = max([r.n_features() for r in runs] + [1])
-    axes = fig.subplots(n_feat, len(joints), sharex=True, squeeze=False)
+    axes = fig.subplots(n_feat, len(joints), sharex="col", squeeze=False)
     single = len(runs) == 1
     big = n_feat * len(joints) > 4
+    columns = _columns(fig, len(joints))
     for i in range(1, n_feat + 1):
         for col, j in enumerate(joints):
             ax = axes[i - 1, col]
@@ -392,11 +460,14 @@ def _draw_jacobian(fig: Figure, runs: Sequence[RunSeries]) -> None:
                     continue
                 any_data = True
                 lw = _width(idx, len(runs))
-                ax.plot(t, jhat, color=color, lw=lw, label="Ĵ (estimate)" if single else None)
+                label = "Ĵ (estimate)" if single else None
+                _plot(ax, t, jhat, columns, color=color, lw=lw, label=label)
                 if jtrue is not None:
-                    ax.plot(
+                    _plot(
+                        ax,
                         t,
                         jtrue,
+                        columns,
                         color="#555555" if single else color,
                         lw=1.0,
                         ls="--",
@@ -423,7 +494,7 @@ def _draw_jacobian(fig: Figure, runs: Sequence[RunSeries]) -> None:
                 Line2D([], [], color=_COLORS[0], lw=1.6, label="Ĵ (estimate)"),
                 Line2D([], [], color="#555555", lw=1.0, ls="--", label="J (true)"),
             ],
-            loc="outside lower center",
+            loc="lower center",
             ncol=2,
             fontsize="small",
             frameon=False,
@@ -486,19 +557,16 @@ def _draw_effort(fig: Figure, runs: Sequence[RunSeries]) -> None:
         return
     run = runs[0]
     t = run.column("t_s")
+    columns = _columns(fig, 2)
     for j in joints:
         color = _JOINT_COLORS[(j - 1) % len(_JOINT_COLORS)]
-        u, tau_t = run.full_column(f"u_{j}_deg"), run.column(f"tau_{j}_Nm")
-        full_t = run.full_column("t_s")
-        if full_t is not None and u is not None:
-            motion_ax.plot(
-                full_t,
-                np.cumsum(np.nan_to_num(np.abs(u))),
-                color=color,
-                label=JOINT_NAMES[j - 1].upper(),
-            )
+        u, tau_t = run.column(f"u_{j}_deg"), run.column(f"tau_{j}_Nm")
+        name = JOINT_NAMES[j - 1].upper()
+        if t is not None and u is not None:
+            motion = np.cumsum(np.nan_to_num(np.abs(u)))
+            _plot(motion_ax, t, motion, columns, color=color, label=name)
         if t is not None and tau_t is not None:
-            tau_t_ax.plot(t, tau_t, color=color, lw=1.0, label=JOINT_NAMES[j - 1].upper())
+            _plot(tau_t_ax, t, tau_t, columns, color=color, lw=1.0, label=name)
     if t is None:
         _no_data(motion_ax)
         _no_data(tau_t_ax)
@@ -529,6 +597,427 @@ def _run_legend(
         fontsize="small",
         frameon=False,
     )
+
+
+_PAD_PT = 3.0
+"""Room between a panel's decorations and its neighbours', and at the figure's edges [pt]
+(twice this between two panels, as constrained layout pads)."""
+
+_MIN_PANEL_PX = 8.0
+"""Smallest width or height of a panel [px]: a figure too small for its decorations
+shrinks the margins and gaps instead (its text then overlaps, as with a layout engine)."""
+
+
+_XY: tuple[Literal["x", "y"], ...] = ("x", "y")
+
+
+class _OffsetOnly(NullFormatter):
+    """Formatter of an axis whose tick labels a :class:`_LightAxis` draws: no labels, but
+    the axis' offset text (e.g. ``1e−3``, ``+5``), which matplotlib places and keeps the
+    titles clear of."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.offset = ""
+
+    def get_offset(self) -> str:
+        return self.offset
+
+
+class _LightAxis:
+    """The major ticks of one linear axis as three artists: the marks (one Line2D of
+    markers), the grid lines (one LineCollection) and a Text per label, with the axis'
+    own locator, formatter and tick parameters (size, pad, colours, label font).
+
+    Matplotlib draws a ``Tick`` per value (two marks, a grid line, two labels, each an
+    artist with its own transforms), builds them while drawing and measures each several
+    times (for the title, label and offset positions): in a 42-panel figure most of the
+    time. These draw the same marks, lines and labels at the same places, and are updated
+    in place when the panel's size changes its ticks. An axis with a minor locator, ticks
+    on its other side, another scale or formatter, or an offset text on the x axis (it
+    would go below the labels) keeps matplotlib's ticks.
+    """
+
+    def __init__(self, ax: Axes, which: Literal["x", "y"]) -> None:
+        self.ax, self.which = ax, which
+        self.axis: Axis = ax.xaxis if which == "x" else ax.yaxis
+        self.locator: Locator = self.axis.get_major_locator()
+        self.formatter: Formatter = self.axis.get_major_formatter()
+        tick = self.axis.majorTicks[0]  # the axis' tick parameters
+        self.mark, self.grid, self.label = tick.tick1line, tick.gridline, tick.label1
+        base_pad: float = cast(Any, tick).get_pad()  # [pt] (its stub says None)
+        self.pad_pt = base_pad + tick.get_tick_padding()
+        self.offset = _OffsetOnly()
+        self.shown: list[tuple[float, str]] | None = None
+        self.grid_lines: LineCollection | None = None
+        self.marks: Line2D | None = None
+        self.texts: list[Text] = []
+        self.sizes: list[tuple[float, float]] = []  # of the texts [px]
+
+    @staticmethod
+    def eligible(ax: Axes, which: Literal["x", "y"]) -> bool:
+        """Whether the axis' ticks can be drawn light (see the class)."""
+        axis = ax.xaxis if which == "x" else ax.yaxis
+        tick = axis.majorTicks[0]
+        return (
+            axis.get_visible()
+            and axis.get_scale() == "linear"
+            and isinstance(axis.get_major_locator(), MaxNLocator)
+            and isinstance(axis.get_major_formatter(), ScalarFormatter)
+            and isinstance(axis.get_minor_locator(), NullLocator)
+            and not tick.tick2line.get_visible()
+            and not tick.label2.get_visible()
+        )
+
+    def take_over(self) -> None:
+        """Leave the axis no ticks of its own (only its offset text)."""
+        self.axis.set_major_locator(NullLocator())
+        self.axis.set_major_formatter(self.offset)
+
+    def give_back(self) -> None:
+        """Remove the light ticks; the axis draws its own again."""
+        for artist in [self.grid_lines, self.marks, *self.texts]:
+            if artist is not None:
+                artist.remove()
+        self.grid_lines, self.marks, self.texts = None, None, []
+        self.axis.set_major_locator(self.locator)
+        self.axis.set_major_formatter(self.formatter)
+
+    def update(self) -> Literal["same", "changed", "unfit"]:
+        """Draw the ticks for the axis' current view and size: ``same`` ticks as before,
+        ``changed`` (or first drawn), or ``unfit``: nothing drawn, the x axis needs an
+        offset text (give it back)."""
+        axis, is_x = self.axis, self.which == "x"
+        lo, hi = sorted(axis.get_view_interval())
+        self.locator.set_axis(axis)
+        self.formatter.set_axis(axis)
+        locs = [float(v) for v in self.locator()]
+        labels = self.formatter.format_ticks(locs)
+        self.offset.offset = self.formatter.get_offset()
+        if is_x and self.offset.offset:
+            return "unfit"
+        tol = 1e-10 * (hi - lo)  # as matplotlib keeps a tick that is only rounded out
+        shown = [(v, s) for v, s in zip(locs, labels, strict=True) if lo - tol <= v <= hi + tol]
+        if shown == self.shown:
+            return "same"
+        self.shown = shown
+        self._draw(shown)
+        self._place_label()
+        return "changed"
+
+    def _draw(self, shown: Sequence[tuple[float, str]]) -> None:
+        ax, is_x = self.ax, self.which == "x"
+        values = [v for v, _ in shown]
+        zorder = self.axis.get_zorder()
+        if self.grid.get_visible():
+            ends = [((v, 0.0), (v, 1.0)) if is_x else ((0.0, v), (1.0, v)) for v in values]
+            if self.grid_lines is None:
+                self.grid_lines = LineCollection(
+                    [],
+                    colors=[self.grid.get_color()],
+                    linewidths=self.grid.get_linewidth(),
+                    linestyles=self.grid.get_linestyle(),
+                    alpha=self.grid.get_alpha(),
+                    zorder=zorder,
+                    transform=ax.get_xaxis_transform("grid")
+                    if is_x
+                    else ax.get_yaxis_transform("grid"),
+                )
+                ax.add_collection(self.grid_lines, autolim=False)
+            self.grid_lines.set_segments(ends)
+        if self.mark.get_visible():
+            if self.marks is None:
+                self.marks = Line2D(
+                    [],
+                    [],
+                    transform=ax.get_xaxis_transform("tick1")
+                    if is_x
+                    else ax.get_yaxis_transform("tick1"),
+                    linestyle="none",
+                    marker=self.mark.get_marker(),
+                    markersize=self.mark.get_markersize(),
+                    markeredgewidth=self.mark.get_markeredgewidth(),
+                    markeredgecolor=self.mark.get_markeredgecolor(),
+                    zorder=zorder,
+                    clip_on=False,
+                    gid=f"tick-marks-{self.which}",
+                )
+                ax.add_artist(self.marks)
+            zeros = [0.0] * len(values)
+            self.marks.set_data(values if is_x else zeros, zeros if is_x else values)
+        wanted = [(v, s) for v, s in shown if s] if self.label.get_visible() else []
+        while len(self.texts) > len(wanted):
+            self.texts.pop().remove()
+        if len(self.texts) < len(wanted):
+            trans, va, ha = (
+                ax.get_xaxis_text1_transform(self.pad_pt)
+                if is_x
+                else ax.get_yaxis_text1_transform(self.pad_pt)
+            )
+            style: dict[str, Any] = {
+                "transform": trans,
+                "va": va,
+                "ha": ha,
+                "fontproperties": self.label.get_fontproperties(),
+                "color": self.label.get_color(),
+                "gid": f"tick-{self.which}",
+            }
+            self.texts += [ax.text(0.0, 0.0, "", **style) for _ in wanted[len(self.texts) :]]
+        for text, (v, s) in zip(self.texts, wanted, strict=True):
+            text.set_text(s)
+            text.set_position((v, 0.0) if is_x else (0.0, v))
+
+    def _place_label(self) -> None:
+        """The axis label beside its tick labels (else the marks), ``labelpad`` away, as
+        matplotlib places it; the labels' sizes from the font's metrics (:func:`_text_size`)."""
+        ax, axis = self.ax, self.axis
+        dpi = self._dpi()
+        prop = self.label.get_fontproperties().copy()
+        line = _text_size("lp", prop, dpi)[1]  # Text makes a line at least this tall
+        self.sizes = [
+            (w, max(h, line)) for w, h in (_text_size(t.get_text(), prop, dpi) for t in self.texts)
+        ]
+        reach = self.mark.get_markersize() * dpi / 72 if self.mark.get_visible() else 0.0
+        if self.sizes:
+            extent = max(h if self.which == "x" else w for w, h in self.sizes)
+            reach = max(reach, self.pad_pt * dpi / 72 + extent)
+        edge = -(reach + axis.labelpad * dpi / 72)
+        fig = ax.get_figure(root=True)
+        assert isinstance(fig, Figure)
+        if self.which == "x":
+            shift = ScaledTranslation(0.0, edge / dpi, fig.dpi_scale_trans)
+            axis.set_label_coords(0.5, 0.0, ax.transAxes + shift)
+        else:
+            shift = ScaledTranslation(edge / dpi, 0.0, fig.dpi_scale_trans)
+            axis.set_label_coords(0.0, 0.5, ax.transAxes + shift)
+
+    def _dpi(self) -> float:
+        fig = self.ax.get_figure(root=True)
+        assert isinstance(fig, Figure)
+        return float(fig.dpi)
+
+    def extent(self) -> Bbox | None:
+        """Where the marks and labels are drawn now [display px] (None: nothing drawn), from
+        the labels' sizes, without laying a Text out."""
+        if not self.shown:
+            return None
+        ax, is_x, box, dpi = self.ax, self.which == "x", self.ax.bbox, self._dpi()
+        pad = self.pad_pt * dpi / 72
+        mark = self.mark.get_markersize() * dpi / 72 if self.mark.get_visible() else 0.0
+        boxes = [
+            Bbox.from_extents(box.x0, box.y0 - mark, box.x1, box.y0)
+            if is_x
+            else Bbox.from_extents(box.x0 - mark, box.y0, box.x0, box.y1)
+        ]
+        wanted = [v for v, s in self.shown if s]
+        if self.texts and len(wanted) == len(self.texts):
+            zeros = np.zeros(len(wanted))
+            trans = ax.get_xaxis_transform("tick1") if is_x else ax.get_yaxis_transform("tick1")
+            xy = trans.transform(np.column_stack([wanted, zeros] if is_x else [zeros, wanted]))
+            for (x, y), (w, h) in zip(xy, self.sizes, strict=True):
+                boxes.append(
+                    Bbox.from_extents(x - w / 2, y - pad - h, x + w / 2, y - pad)
+                    if is_x
+                    else Bbox.from_extents(x - pad - w, y - h / 2, x - pad, y + h / 2)
+                )
+        return Bbox.union(boxes)
+
+
+@functools.lru_cache(maxsize=4096)
+def _text_size(text: str, prop: FontProperties, dpi: float) -> tuple[float, float]:
+    """(width, height) [px] of one line of ``text`` in font ``prop`` (pass a copy: it is a
+    cache key) at ``dpi``, as Agg measures it (without its "lp" minimum height)."""
+    w, h, _ = _metrics_renderer(dpi).get_text_width_height_descent(
+        text, prop, ismath=is_math_text(text)
+    )
+    return float(w), float(h)
+
+
+@functools.lru_cache(maxsize=8)
+def _metrics_renderer(dpi: float) -> RendererAgg:
+    """A 1 × 1 px Agg renderer: text metrics depend on the font and dpi only."""
+    return RendererAgg(1, 1, dpi)
+
+
+def _lighten(panels: Sequence[Axes]) -> list[_LightAxis]:
+    """A :class:`_LightAxis` for each eligible axis of the panels, the axes taken over.
+
+    Every locator and formatter is read before any is replaced: axes that share x share
+    them."""
+    light = [
+        _LightAxis(ax, which) for ax in panels for which in _XY if _LightAxis.eligible(ax, which)
+    ]
+    for one in light:
+        one.take_over()
+    return light
+
+
+def shown_tick_labels(ax: Axes, which: Literal["x", "y"]) -> list[Text]:
+    """The tick labels axis ``which`` of ``ax`` draws, light or matplotlib's (its own
+    ``get_xticklabels`` also lists those of ticks outside the view)."""
+    light = [t for t in ax.texts if t.get_gid() == f"tick-{which}"]
+    axis = ax.xaxis if which == "x" else ax.yaxis
+    lo, hi = sorted(axis.get_view_interval())
+    tol = 1e-10 * (hi - lo)
+    side = 0 if which == "x" else 1
+    return light + [
+        t
+        for t in (ax.get_xticklabels() if which == "x" else ax.get_yticklabels())
+        if t.get_visible() and t.get_text() and lo - tol <= t.get_position()[side] <= hi + tol
+    ]
+
+
+def _cells(ax: Axes) -> tuple[int, int, int, int]:
+    """(first row, last row, first column, last column) of a panel in its grid."""
+    spec = ax.get_subplotspec()
+    assert spec is not None
+    return spec.rowspan.start, spec.rowspan.stop - 1, spec.colspan.start, spec.colspan.stop - 1
+
+
+def _spread(extent: float, decorations: Sequence[float], count: int) -> list[float]:
+    """``decorations`` [px] (margins and the gaps between ``count`` panels) as they are, or
+    shrunk alike so that each panel keeps :data:`_MIN_PANEL_PX`."""
+    room = extent - count * min(_MIN_PANEL_PX, extent / (2 * count))
+    total = sum(decorations)
+    scale = min(1.0, room / total) if total > 0 else 1.0
+    return [d * scale for d in decorations]
+
+
+def _panel_box(ax: Axes, light: Sequence[_LightAxis], renderer: RendererBase) -> Bbox:
+    """Where panel ``ax`` and its decorations are drawn [display px]: with both its axes
+    light and no y offset text, the union of the axes, the light ticks'
+    :meth:`~_LightAxis.extent`, the axis labels and its own texts (titles); else
+    matplotlib's tight box (which lays every tick label and title out again)."""
+    if len(light) < 2 or any(one.offset.offset for one in light):
+        tight = ax.get_tightbbox(renderer, for_layout_only=True)
+        return tight if tight is not None else ax.bbox
+    boxes = [ax.bbox.frozen()]
+    for one in light:
+        drawn = one.extent()
+        if drawn is not None:
+            boxes.append(drawn)
+    texts = [ax.xaxis.label, ax.yaxis.label] + [
+        a
+        for a in ax.get_children()
+        if isinstance(a, Text) and not str(a.get_gid() or "").startswith("tick-")
+    ]
+    boxes += [t.get_window_extent(renderer) for t in texts if t.get_visible() and t.get_text()]
+    return Bbox.union(boxes)
+
+
+def _grid_params(
+    fig: Figure,
+    panels: Sequence[Axes],
+    light: Mapping[Axes, Sequence[_LightAxis]],
+    title: Text | None,
+    renderer: RendererBase,
+) -> dict[str, float]:
+    """``subplots_adjust`` arguments that fit every panel's ticks, labels and title, the
+    figure's ``title`` (above) and legends (below), measured where they are drawn now."""
+    first = panels[0].get_subplotspec()
+    assert first is not None
+    rows, cols = first.get_gridspec().get_geometry()
+    width, height = fig.bbox.width, fig.bbox.height
+    pad = _PAD_PT * fig.dpi / 72
+    cells = {ax: _cells(ax) for ax in panels}
+    taken = {
+        (r, c)
+        for r0, r1, c0, c1 in cells.values()
+        for r in range(r0, r1 + 1)
+        for c in range(c0, c1 + 1)
+    }
+    left: dict[Axes, float] = {}
+    right: dict[Axes, float] = {}
+    below: dict[Axes, float] = {}
+    above: dict[Axes, float] = {}
+    for ax in panels:
+        tight, box = _panel_box(ax, light.get(ax, ()), renderer), ax.bbox
+        left[ax], right[ax] = max(0.0, box.x0 - tight.x0), max(0.0, tight.x1 - box.x1)
+        below[ax], above[ax] = max(0.0, box.y0 - tight.y0), max(0.0, tight.y1 - box.y1)
+
+    def has_below(ax: Axes) -> bool:
+        _, r1, c0, c1 = cells[ax]
+        return any((r1 + 1, col) in taken for col in range(c0, c1 + 1))
+
+    def most(side: dict[Axes, float], edge: int, at: int, only_above: bool = False) -> float:
+        """The largest ``side`` of the panels whose ``cells[ax][edge]`` is ``at``."""
+        found = [v for ax, v in side.items() if cells[ax][edge] == at]
+        if only_above:  # a panel with none below it (a removed cell) needs no gap there
+            found = [v for ax, v in side.items() if cells[ax][edge] == at and has_below(ax)]
+        return max([*found, 0.0])
+
+    first_row, last_row, first_col, last_col = 0, 1, 2, 3  # indices into a panel's cells
+    gap_w = max(
+        [most(right, last_col, k) + most(left, first_col, k + 1) for k in range(cols - 1)] + [0.0]
+    )
+    gap_h = max(
+        [
+            most(below, last_row, k, only_above=True) + most(above, first_row, k + 1)
+            for k in range(rows - 1)
+        ]
+        + [0.0]
+    )
+    head = height - title.get_window_extent(renderer).y0 if title and title.get_text() else 0.0
+    foot = max([legend.get_window_extent(renderer).y1 for legend in fig.legends] + [0.0])
+    l_px, r_px, *gaps_w = _spread(
+        width,
+        [pad + most(left, first_col, 0), pad + most(right, last_col, cols - 1)]
+        + [gap_w + 2 * pad] * (cols - 1),
+        cols,
+    )
+    t_px, b_px, *gaps_h = _spread(
+        height,
+        [head + pad + most(above, first_row, 0), foot + pad + most(below, last_row, rows - 1)]
+        + [gap_h + 2 * pad] * (rows - 1),
+        rows,
+    )
+    cell_w = (width - l_px - r_px - sum(gaps_w)) / cols
+    cell_h = (height - t_px - b_px - sum(gaps_h)) / rows
+    return {
+        "left": l_px / width,
+        "right": 1 - r_px / width,
+        "bottom": b_px / height,
+        "top": 1 - t_px / height,
+        "wspace": gaps_w[0] / cell_w if gaps_w else 0.0,
+        "hspace": gaps_h[0] / cell_h if gaps_h else 0.0,
+    }
+
+
+def _fit_grid(fig: Figure, title: Text | None) -> None:
+    """Lay the figure's panels (one grid) out without a layout engine: the light ticks
+    (:class:`_LightAxis`) drawn, each panel's decorations measured once, the margins and
+    gaps set from them (:func:`_grid_params`); again while that moves a panel by a pixel
+    or more (its size sets its ticks), at most three times."""
+    panels = [ax for ax in fig.axes if ax.get_subplotspec() is not None]
+    if not panels:
+        return
+    canvas = fig.canvas
+    assert isinstance(canvas, FigureCanvasAgg)
+    renderer = canvas.get_renderer()
+    light = _lighten(panels)
+
+    for attempt in range(3):
+        states = [one.update() for one in light]
+        for one, state in zip(light, states, strict=True):
+            if state == "unfit":
+                one.give_back()
+        light = [one for one, state in zip(light, states, strict=True) if state != "unfit"]
+        if attempt and all(state == "same" for state in states):
+            break  # the same ticks as measured: the same margins
+        before = [ax.bbox.frozen() for ax in panels]
+        by_panel: dict[Axes, list[_LightAxis]] = {}
+        for one in light:
+            by_panel.setdefault(one.ax, []).append(one)
+        fig.subplots_adjust(**_grid_params(fig, panels, by_panel, title, renderer))
+        moved = max(
+            float(np.max(np.abs(b.get_points() - ax.bbox.get_points())))
+            for b, ax in zip(before, panels, strict=True)
+        )
+        if moved < 1.0:
+            break
+    else:
+        for one in light:
+            one.update()
 
 
 _DRAW = {
@@ -567,13 +1056,11 @@ def figure(
     height_px = auto_h if height_px is None else height_px
     if not (64 <= width_px <= 4096 and 64 <= height_px <= 4096 and 20 <= dpi <= 600):
         raise FigureError("width_px and height_px must be 64 … 4096, dpi 20 … 600")
-    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, layout="constrained")
+    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi)
     FigureCanvasAgg(fig)
     draw(fig, runs)
-    fig.suptitle(title or _TITLES[kind], fontsize=11)
-    if len(runs) > 1:  # room for the runs' legend below the panels
-        bottom = min(0.25, 45.0 / height_px + 0.01 * len(runs))
-        fig.get_layout_engine().set(rect=(0, bottom, 1, 1 - bottom))  # type: ignore[call-arg, union-attr]
+    top = 1 - _PAD_PT / 72 * dpi / height_px
+    _fit_grid(fig, fig.suptitle(title or _TITLES[kind], fontsize=11, y=top, va="top"))
     return fig
 
 
@@ -601,8 +1088,14 @@ def render(
     """
     with _LOCK:
         fig = figure(kind, runs, title=title, width_px=width_px, height_px=height_px, dpi=dpi)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi)
+        canvas = fig.canvas
+        assert isinstance(canvas, FigureCanvasAgg)
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+    opaque = bool((rgba[..., 3] == 255).all())  # the figure's white background: RGB is enough
+    image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else rgba)
+    buf = io.BytesIO()
+    image.save(buf, format="png", compress_level=PNG_COMPRESS_LEVEL, dpi=(dpi, dpi))
     return buf.getvalue()
 
 
@@ -648,8 +1141,9 @@ def compare_figure(
 __all__ = [
     "FIGURE_KINDS",
     "MAX_COMPARE",
-    "MAX_POINTS",
     "MIN_JOINT_SPAN_DEG",
+    "PNG_COMPRESS_LEVEL",
+    "POINTS_PER_COLUMN",
     "FigureError",
     "FigureKind",
     "RunSeries",
@@ -659,4 +1153,5 @@ __all__ = [
     "figure_size_px",
     "render",
     "run_figure",
+    "shown_tick_labels",
 ]

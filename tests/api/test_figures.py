@@ -13,19 +13,23 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from matplotlib.figure import Figure
 from matplotlib.image import imread
+from matplotlib.text import Text
 
 from server.api.routes.figures import router
 from server.figures import (
     _DRAW,
     FIGURE_KINDS,
     MIN_JOINT_SPAN_DEG,
+    POINTS_PER_COLUMN,
     FigureError,
     RunSeries,
+    _envelope,
     compare_figure,
     figure,
     figure_size_px,
     render,
     run_figure,
+    shown_tick_labels,
 )
 from server.sim.config import RunConfig, preset
 from server.sim.run import ServoRun
@@ -249,7 +253,8 @@ def _assert_units(fig: Figure) -> None:
     """Every axis that shows numbers names its unit ([…]); a bar chart's x axis its joints."""
     for ax in fig.axes:
         assert "[" in ax.get_ylabel(), f"y axis without a unit: {ax.get_ylabel()!r}"
-        shown = any(t.get_visible() and t.get_text() for t in ax.get_xticklabels())
+        assert shown_tick_labels(ax, "y"), f"y axis without numbers: {ax.get_ylabel()!r}"
+        shown = bool(shown_tick_labels(ax, "x"))
         label = ax.get_xlabel()
         if label == "active joint":
             continue
@@ -320,3 +325,91 @@ def test_effort_takes_the_shares_from_the_summary(case2: tuple[RunConfig, RunRes
     summary["motion_share"] = {"s2": 0.25, "w1": 0.75}
     fake = RunSeries(result.columns, result.rows, config, summary=summary)
     assert fake.motion_share() == {2: 0.25, 6: 0.75}
+
+
+def test_a_long_series_is_drawn_with_every_peak() -> None:
+    """A run longer than its panel is wide is drawn per pixel column as its first, lowest,
+    highest and last sample: the one-sample spikes a stride would skip are all drawn."""
+    n, columns = 20_000, 300
+    t = np.linspace(0.0, 60.0, n)
+    y = np.sin(t)
+    spikes = [123, 4_567, 9_999, 15_001, 19_998]
+    y[spikes] = [7.0, -9.0, 8.0, -6.5, 9.5]
+    y[12_000:12_010] = np.nan  # a gap in the record stays a gap
+    t_drawn, y_drawn = _envelope(t, y, columns)
+    assert len(y_drawn) <= POINTS_PER_COLUMN * columns + 1
+    assert set(y[spikes]) <= set(y_drawn[np.isfinite(y_drawn)])
+    assert np.nanmax(y_drawn) == np.nanmax(y) and np.nanmin(y_drawn) == np.nanmin(y)
+    assert np.isnan(y_drawn).any()
+    assert t_drawn[0] == t[0] and t_drawn[-1] == t[-1] and np.all(np.diff(t_drawn) > 0)
+    _, short = _envelope(t[:900], y[:900], columns)  # ≤ 4 samples a column: as it is
+    assert len(short) == 900
+
+
+def test_a_figure_of_a_long_run_keeps_its_peaks(case2: tuple[RunConfig, RunResult]) -> None:
+    config, result = case2
+    columns = list(result.columns)
+    rows = np.repeat(np.asarray(result.rows, dtype=np.float64), 150, axis=0)  # ~9,000 rows
+    rows[:, columns.index("t_s")] = np.linspace(0.0, 120.0, rows.shape[0])
+    w1 = columns.index("theta_6_deg")
+    rows[1_001, w1] = 58.25  # one sample out of its range: the joints figure must show it
+    fig = figure("joints", [RunSeries(columns, rows, config)], width_px=640, height_px=360)
+    w1_ax = next(ax for ax in fig.axes if ax.get_ylabel().startswith("W1"))
+    drawn = [
+        ln
+        for ln in w1_ax.get_lines()
+        if ln.get_gid() not in ("range", "tick-marks-x", "tick-marks-y")
+    ]
+    ys = np.concatenate([np.asarray(ln.get_ydata(), dtype=float) for ln in drawn])
+    assert 58.25 in ys and len(ys) < rows.shape[0] / 2
+    assert w1_ax.get_ylim()[1] > 58.25
+
+
+def _text_boxes(fig: Figure) -> list[tuple[str, Any]]:
+    """(text, window extent) of every visible, non-empty text of a drawn figure (its light
+    tick labels once: they are texts of their axes)."""
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    texts = list(fig.texts) + [t for legend in fig.legends for t in legend.get_texts()]
+    for ax in fig.axes:
+        texts += [a for a in ax.get_children() if isinstance(a, Text) and not a.get_gid()]
+        texts += [ax.xaxis.label, ax.yaxis.label, ax.xaxis.offsetText, ax.yaxis.offsetText]
+        texts += shown_tick_labels(ax, "x") + shown_tick_labels(ax, "y")
+        legend = ax.get_legend()
+        texts += list(legend.get_texts()) if legend is not None else []
+    return [
+        (t.get_text(), t.get_window_extent(renderer))
+        for t in texts
+        if t.get_visible() and t.get_text()
+    ]
+
+
+@pytest.mark.parametrize("kind", FIGURE_KINDS)
+def test_no_text_is_clipped_or_overlaps_another(
+    kind: str, case2: tuple[RunConfig, RunResult], pose: tuple[RunConfig, RunResult]
+) -> None:
+    """Titles, axis labels, tick labels and legends stay inside the image and clear of each
+    other, for 1 × 2, 6 × 7 and two runs compared."""
+    one = [RunSeries(case2[1].columns, case2[1].rows, case2[0])]
+    two = [*one, RunSeries(case2[1].columns, case2[1].rows * 1.01, case2[0], label="other")]
+    six_by_seven = [RunSeries(pose[1].columns, pose[1].rows, pose[0])]
+    for runs in (one, two, six_by_seven):
+        fig = figure(kind, runs)
+        fig.canvas.draw()
+        boxes = _text_boxes(fig)
+        width, height = fig.bbox.width, fig.bbox.height
+        for text, box in boxes:
+            assert box.x0 >= -0.5 and box.y0 >= -0.5, (kind, text, box)
+            assert box.x1 <= width + 0.5 and box.y1 <= height + 0.5, (kind, text, box)
+        ext = np.array([box.extents for _, box in boxes])  # (x0, y0, x1, y1)
+        dx = np.minimum(ext[:, None, 2], ext[None, :, 2]) - np.maximum(
+            ext[:, None, 0], ext[None, :, 0]
+        )
+        dy = np.minimum(ext[:, None, 3], ext[None, :, 3]) - np.maximum(
+            ext[:, None, 1], ext[None, :, 1]
+        )
+        overlap = (dx > 0.5) & (dy > 0.5)
+        np.fill_diagonal(overlap, False)
+        pairs = [
+            (boxes[i][0], boxes[j][0]) for i, j in zip(*np.nonzero(overlap), strict=True) if i < j
+        ]
+        assert not pairs, (kind, len(runs), pairs[:5])
