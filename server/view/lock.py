@@ -11,7 +11,9 @@ shared GUI reaches each browser through one broadcast stream, which is rewritten
 locked browser only (`locked_window`: every shared input is created disabled there and no
 update enables it; `server.view.guard.install_stream_filter`). On unlocking, that browser
 is sent each control's real state (enabled where the panel enables it); on locking again,
-every control disabled. Other browsers' streams are untouched.
+every control disabled. Other browsers' streams are untouched. A slider's number box, which
+viser 1.1 does not disable with its track, is made inert by the page style
+`server.view.widgets.DISABLED_SLIDER_BOX_CSS`.
 """
 
 from __future__ import annotations

@@ -31,6 +31,7 @@ from server.view.runs import RunState, button_states
 
 __all__ = [
     "DEFAULT_PRESET",
+    "DISABLED_SLIDER_BOX_CSS",
     "LIVE_HINT",
     "NEXT_RUN_HINT",
     "Widgets",
@@ -72,6 +73,29 @@ J0_MEASURED = (
 )
 
 
+_DISABLED_BOX = (
+    '.mantine-Slider-root:has(> .mantine-Slider-trackContainer[data-disabled="true"])'
+    " + .mantine-NumberInput-root"
+)
+DISABLED_SLIDER_BOX_CSS = (
+    f"<style>{_DISABLED_BOX} {{ interactivity: inert; pointer-events: none; }}"
+    f" {_DISABLED_BOX} input {{ opacity: 0.6; background-color: var(--input-disabled-bg);"
+    " color: var(--input-disabled-color); }</style>"
+)
+"""A page style that makes the number box of a disabled slider inert (not focusable, not
+editable) and greyed as Mantine greys a disabled box, like its track.
+
+viser 1.1 disables only a slider's track: its client (``src/viser/client/src/components/
+Slider.tsx``) hands ``disabled`` to Mantine's ``Slider`` (line 98) but not to the
+``NumberInput`` beside it (lines 100–127), and no other prop or message reaches that box.
+The style (sent once, as viser HTML: ``components/Html.tsx`` puts it into the page) picks
+the box that follows a disabled track (``data-disabled``), so it follows the track's state
+in every browser: the shared sliders of a locked browser (`server.view.lock`), the α
+sliders of a method without α, a replay's own sliders. ``interactivity: inert`` needs a
+browser that has it (Chromium does); elsewhere only the mouse is kept out. What a box sends
+anyway is still refused by the message filter (`server.view.guard`)."""
+
+
 def set_value(handle: Any, value: Any) -> None:
     """Assign a GUI input's value from the server (shown in every browser; no user event)."""
     handle.value = value
@@ -103,6 +127,7 @@ class Widgets:
 
     def __init__(self, gui: viser.GuiApi) -> None:
         self._gui = gui
+        gui.add_html(DISABLED_SLIDER_BOX_CSS)
         with gui.add_folder("Run"):
             self.status_md = gui.add_markdown("**no run** — pick a preset and press Start")
             self.preset = gui.add_dropdown(

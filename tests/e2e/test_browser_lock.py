@@ -1,12 +1,13 @@
 """The live view's control lock in a real headless Chromium, with a token set.
 
 A browser that has not unlocked sees the live run with every shared control disabled
-(greyed, not editable), even one the panel enables meanwhile (Resume once the run is
-paused), and a change of K sent past the page is not applied (no event is stored); a wrong
-token is refused without showing or logging what was typed or the token; after unlocking
-with the right token the controls are enabled as the panel has them (Start stays disabled
-while a run is live), the same change is applied and stored as an event; "Lock again"
-disables them again. Needs Debian's Chromium.
+(greyed, not editable; a slider's number box too: inert, neither focused nor clicked),
+even one the panel enables meanwhile (Resume once the run is paused), and a change of K
+sent past the page is not applied (no event is stored); a wrong token is refused without
+showing or logging what was typed or the token; after unlocking with the right token the
+controls are enabled as the panel has them (Start stays disabled while a run is live),
+the same change is applied and stored as an event; "Lock again" disables them again.
+Needs Debian's Chromium.
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ pytestmark = BROWSER_MARKS
 SHARED = ("K gain [-]", "α3 torque Φ3 [-]", "Target schedule")
 """Shared controls the test finds by label (text boxes and a dropdown)."""
 SLIDERS = ("K slider [-]", "Target A [px]")
-"""Shared sliders: their track is disabled (viser 1.1 leaves a slider's number box editable
-whatever its state; the message filter refuses what is typed there)."""
+"""Shared sliders: their track is disabled, and their number box made inert by the view's
+style (viser 1.1 disables only the track: `server.view.widgets.DISABLED_SLIDER_BOX_CSS`)."""
 
 SLIDER_DISABLED_JS = """(label) => {
   const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
@@ -45,10 +46,33 @@ SLIDER_DISABLED_JS = """(label) => {
 }"""
 
 
+BOX_EDITABLE_JS = """(label) => {
+  const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
+  if (!l) return null;
+  const row = l.parentElement.parentElement.parentElement;
+  const box = row.querySelector('.mantine-NumberInput-input');
+  if (!box) return null;
+  box.focus();
+  const focused = document.activeElement === box;
+  box.blur();
+  const r = box.getBoundingClientRect();
+  const hit = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+  return {focused: focused, clicked: hit === box};
+}"""
+"""Whether a slider's number box takes the keyboard (focus) and the mouse (a click there)."""
+
+
 def slider_disabled(page: Any, label: str) -> bool:
-    """Whether the track of the slider labelled ``label`` is disabled in the page."""
+    """Whether the slider labelled ``label`` is disabled in the page: its track, and its
+    number box neither focused nor clicked (else the box is checked to take both)."""
     state = page.evaluate(SLIDER_DISABLED_JS, label)
     assert state is not None, f"no slider labelled {label!r}"
+    box = page.evaluate(BOX_EDITABLE_JS, label)
+    assert box is not None, f"no number box beside the slider {label!r}"
+    if state:
+        assert box == {"focused": False, "clicked": False}, f"{label}'s box editable: {box}"
+    else:
+        assert box == {"focused": True, "clicked": True}, f"{label}'s box not editable: {box}"
     return bool(state)
 
 
