@@ -1,9 +1,12 @@
 """Run the paper's three cases through the REST API and download their CSVs (httpx only).
 
-Start the server first (``make serve`` or ``pa10-servo serve``), then::
+Start the server first (``make serve`` or ``pa10-servo serve``), then, with the project's
+Python (``.venv/bin/python``, which has httpx)::
 
-    python examples/api_three_cases.py --out results/api
-    python examples/api_three_cases.py --set feature_source='"projection"' --set duration_s=5
+    .venv/bin/python examples/api_three_cases.py --out results/api
+    .venv/bin/python examples/api_three_cases.py --set feature_source=projection --set duration_s=5
+
+A refused override (422) is printed with the field the server names, and the script exits 2.
 """
 
 from __future__ import annotations
@@ -41,6 +44,10 @@ def run_case(
 ) -> dict:
     """Start one preset, wait for its end, download its CSV; return the run's final record."""
     created = client.post("/api/runs", json={"preset": case, "overrides": overrides})
+    if created.status_code == 422:
+        for issue in created.json()["detail"]:
+            print(f"refused: {'.'.join(map(str, issue['loc']))}: {issue['msg']}", file=sys.stderr)
+        raise SystemExit(2)
     created.raise_for_status()
     run_id = created.json()["id"]
     print(f"{case}: run {run_id} {created.json()['status']}", file=sys.stderr)

@@ -1,9 +1,10 @@
 """Run a study through the REST API (httpx only): start it, follow it, fetch its results.
 
-Start the server first (``make serve`` or ``pa10-servo serve``), then::
+Start the server first (``make serve`` or ``pa10-servo serve``), then, with the project's
+Python (``.venv/bin/python``, which has httpx)::
 
-    python examples/studies/drive_study.py examples/studies/alpha2_x_gain.json --out results/a2
-    python examples/studies/drive_study.py SPEC.json --backend ray --token "$PA10_SERVO_TOKEN"
+    .venv/bin/python examples/studies/drive_study.py examples/studies/noise_x_rho.json --out r
+    .venv/bin/python examples/studies/drive_study.py SPEC.json --backend ray --token "$TOKEN"
 
 Writes ``table.csv``, ``table.json`` and one PNG per figure of the spec (default: a heat
 map over the first two swept fields) into ``--out``; prints the study's final record as

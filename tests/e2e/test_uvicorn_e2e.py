@@ -176,3 +176,9 @@ def test_the_httpx_example_runs_the_three_cases(server: Server, tmp_path: Path) 
     for case in ("case1", "case2", "case3"):
         header = (out / f"{case}.csv").read_text().splitlines()[0].split(",")
         assert header == sample_columns(preset(case))
+    refused = subprocess.run(  # a bad override: the field the server names, no traceback
+        [*argv, "--set", "gain=5"], capture_output=True, text=True, timeout=600, check=False
+    )
+    assert refused.returncode == 2, refused.stderr
+    assert "refused: body.overrides.gain:" in refused.stderr
+    assert "Traceback" not in refused.stderr

@@ -233,6 +233,40 @@ def test_the_lock_files_pin_every_dependency_the_same_way(pyproject: dict[str, o
     assert not {"pytest", "ruff", "mypy", "playwright", "ray"} & set(runtime)
 
 
+def test_the_examples_need_only_what_make_serve_installs() -> None:
+    """The README's REST example and examples/ run with `make serve`'s venv (no test tools).
+
+    Every module they import is the standard library's, the project's, or installed by a
+    distribution of requirements.txt (the runtime): before, httpx came with the test
+    extra only, so the examples failed after `make serve` with ModuleNotFoundError.
+    """
+    import ast
+    from importlib.metadata import packages_distributions
+
+    runtime = set(pins(REQUIREMENTS))
+    provided = packages_distributions()
+    sources = {p.relative_to(ROOT).as_posix(): p.read_text() for p in ROOT.glob("examples/**/*.py")}
+    readme = (ROOT / "README.md").read_text()
+    sources |= {
+        f"README.md python block {i}": b
+        for i, b in enumerate(re.findall(r"```python\n(.*?)```", readme, re.S))
+    }
+    assert len(sources) >= 3, sorted(sources)
+    for where, text in sources.items():
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.Import):
+                tops = [alias.name.split(".")[0] for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                tops = [node.module.split(".")[0]]
+            else:
+                continue
+            for top in tops:
+                if top in sys.stdlib_module_names or top in {"core", "server", "__future__"}:
+                    continue
+                dists = {canonicalize_name(d) for d in provided.get(top, [])}
+                assert dists & runtime, f"{where} imports {top}, which requirements.txt lacks"
+
+
 def test_the_cluster_extra_and_the_build_argument_that_adds_it(
     pyproject: dict[str, object], stages: dict[str, Stage]
 ) -> None:
