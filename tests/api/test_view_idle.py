@@ -68,7 +68,8 @@ def test_without_a_browser_nothing_is_drawn_and_one_that_connects_gets_it_all(
     assert view.snapshot_rate.rate_hz(time.monotonic()) > 0
     assert sum(calls.values()) == 0, calls
     assert view.image_points == [] and view.jacobian.text == EMPTY
-    assert all(len(a) == 0 for a in view.plots._handles[0][0].data)
+    t, *series = view.plots._handles[0][0].data  # as made: one point with no value
+    assert len(t) == 1 and np.isnan(np.concatenate(series)).all()
 
     client = watcher(view.server)  # a browser connects while the run goes on
     try:
