@@ -498,9 +498,12 @@ class RunStore:
                 if _is_full(exc):
                     raise self._full_error("opening the database", exc) from exc
                 raise
-            self._local.conn = conn
-            with self._conns_lock:
+            with self._conns_lock:  # close() may have run meanwhile: never outlive it
+                if self._closed:
+                    conn.close()
+                    raise StoreError("run store is closed")
                 self._conns.add(conn)
+            self._local.conn = conn
         return conn
 
     @contextmanager
@@ -540,8 +543,8 @@ class RunStore:
 
     def close(self) -> None:
         """Close all connections; later calls raise StoreError. Stop workers first."""
-        self._closed = True
         with self._conns_lock:
+            self._closed = True
             conns, self._conns = list(self._conns), weakref.WeakSet()
         for conn in conns:
             conn.close()

@@ -419,6 +419,39 @@ def test_closed_store_raises(tmp_path: Path) -> None:
         s.create_run({})
 
 
+def test_a_connection_opened_while_the_store_closes_is_closed_too(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A thread past the closed check when close() runs must not keep a connection open."""
+    import server.store as store_module
+
+    s = RunStore(tmp_path / "runs.db")
+    opened: list[sqlite3.Connection] = []
+    real_connect = sqlite3.connect
+
+    def connect_then_close(*args: Any, **kwargs: Any) -> sqlite3.Connection:
+        conn = real_connect(*args, **kwargs)
+        opened.append(conn)
+        s.close()  # the store closes between the check and the registration
+        return conn
+
+    monkeypatch.setattr(store_module.sqlite3, "connect", connect_then_close)
+    result: list[BaseException] = []
+
+    def new_thread_reads() -> None:
+        try:
+            s.list_runs()
+        except BaseException as exc:
+            result.append(exc)
+
+    t = threading.Thread(target=new_thread_reads)
+    t.start()
+    t.join()
+    assert len(result) == 1 and isinstance(result[0], StoreError), result
+    with pytest.raises(sqlite3.ProgrammingError):  # closed, not left open after close()
+        opened[0].execute("SELECT 1")
+
+
 def test_concurrent_writers_and_readers(store: RunStore) -> None:
     n_writers, n_batches, batch = 4, 25, 40
     run_ids = [_new_run(store) for _ in range(n_writers)]
