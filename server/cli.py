@@ -48,7 +48,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     except ValidationError as exc:
         print(_format_validation(exc), file=sys.stderr)
         return 2
-    except (KeyError, ValueError) as exc:
+    except KeyError as exc:  # str(KeyError) is the repr of its message: print the message
+        print(f"error: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.out and _refused(output_dir_problem(Path(args.out).parent, "write the run into")):
@@ -487,7 +490,12 @@ def make_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one configuration headless")
-    run.add_argument("--preset", default="case3", help="case1 | case2 | case3 (default case3)")
+    run.add_argument(
+        "--preset",
+        default="case3",
+        help="a built-in preset: case1 | case2 | case3 (the paper's) | arm7_point | arm7_pose"
+        " | arm7_limits (all seven joints); default case3",
+    )
     run.add_argument(
         "--set",
         action="append",

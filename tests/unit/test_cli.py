@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from server.sim.columns import sample_columns
-from server.sim.config import preset
+from server.sim.config import PRESETS, preset
 
 
 def pa10(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -55,7 +55,15 @@ def test_bad_override_names_the_field_and_fails(tmp_path: Path) -> None:
     assert "gain" in out.stderr and "alpha.1" in out.stderr
     assert not list(tmp_path.iterdir())
     out = pa10("run", "--preset", "case9", cwd=tmp_path)
-    assert out.returncode == 2 and "case9" in out.stderr
+    assert out.returncode == 2
+    assert out.stderr.startswith("error: unknown preset 'case9': use one of case1,"), out.stderr
+
+
+def test_run_help_names_every_built_in_preset(tmp_path: Path) -> None:
+    out = pa10("run", "--help", cwd=tmp_path)
+    assert out.returncode == 0
+    text = " ".join(out.stdout.split())
+    assert all(name in text for name in PRESETS), text
 
 
 def test_serve_refuses_a_taken_port_and_names_it(tmp_path: Path) -> None:
