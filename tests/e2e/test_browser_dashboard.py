@@ -24,7 +24,7 @@ from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
 from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
-from tests.support.live_server import app_in_thread, free_port
+from tests.support.live_server import app_in_thread, free_port, wait_ended
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
     "pa10-servo-dashboard.png"
@@ -230,5 +230,31 @@ def test_narrow_viewport_and_form_checks(page: Any, base_url: str) -> None:
         assert "bad" in (page.get_attribute("#start-msg", "class") or "")
         assert page.get_attribute("#start-msg", "data-run-id") is None
         assert page.locator("#runs-body tr").count() == n_runs
+    finally:
+        page.set_viewport_size({"width": 1500, "height": 900})
+
+
+def test_a_runs_detail_tables_show_every_column_at_laptop_width(page: Any, base_url: str) -> None:
+    """At 1366 px no column of the joints or features table is scrolled out of sight.
+
+    Before, the two tables sat side by side whenever the viewport was wider than 1100 px,
+    and the joints table's last column (peak |τ|) hid behind a horizontal scroll.
+    """
+    with httpx.Client(base_url=base_url, timeout=30.0) as client:
+        overrides = {"feature_source": "projection", "pace": "fast", "duration_s": 1}
+        created = client.post("/api/runs", json={"preset": "case3", "overrides": overrides})
+        assert created.status_code == 201, created.text
+        run_id = created.json()["id"]
+        assert wait_ended(client, run_id)["status"] == "finished"
+    page.set_viewport_size({"width": 1366, "height": 900})
+    try:
+        page.goto(f"{base_url}/#run={run_id}")
+        page.wait_for_selector("#d-joints-body tr td:nth-child(10)")
+        page.wait_for_selector("#d-features-body tr td:nth-child(4)")
+        widths = page.eval_on_selector_all(
+            ".detail-tables > .table-wrap", "els => els.map(e => [e.scrollWidth, e.clientWidth])"
+        )
+        assert len(widths) == 2
+        assert all(scroll <= client for scroll, client in widths), widths
     finally:
         page.set_viewport_size({"width": 1500, "height": 900})
