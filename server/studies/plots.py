@@ -107,6 +107,12 @@ def _unit(table: StudyTable, name: str) -> str:
     return col.header
 
 
+def line_label(table: StudyTable, field: str, value: Any) -> str:
+    """The legend entry of one line: ``alpha.1 = 2e-05 deg²`` (no unit for ``-``)."""
+    unit = next(c.unit for c in table.columns if c.name == field)
+    return f"{field} = {_label(value)}" + (f" {unit}" if unit not in ("", "-") else "")
+
+
 def render_plot(table: StudyTable, req: PlotRequest) -> bytes:
     """The PNG of ``req`` over ``table``; PlotError if the request does not fit it."""
     check(table, req)
@@ -151,7 +157,7 @@ def render_plot(table: StudyTable, req: PlotRequest) -> bytes:
             sel = [(x, m) for x, y, m in zip(xs, ys, ms, strict=True) if _key(y) == _key(g)]
             pos = [positions[_key(v)] for v in x_cats]
             line = [_combine([m for x, m in sel if _key(x) == _key(v)], req.agg) for v in x_cats]
-            label = f"{req.y} = {_label(g)}" if req.y is not None else req.agg
+            label = line_label(table, req.y, g) if req.y is not None else req.agg
             (drawn,) = ax.plot(pos, line, marker="o", label=label)
             pts = [(positions[_key(x)], m) for x, m in sel if m is not None]
             if pts:
