@@ -40,23 +40,12 @@ from typing import Any
 
 import httpx
 import numpy as np
+from chromium import CHROMIUM, CHROMIUM_FLAGS
 
 import server  # noqa: F401  (picks MUJOCO_GL as the server does, for the machine line)
 from server.sim.types import TERMINAL_STATUSES, RunStatus
 
 ROOT = Path(__file__).resolve().parent.parent
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-]
 ENDED = TERMINAL_STATUSES  # the server's RunStatus values (str enum: compares with JSON text)
 
 

@@ -24,21 +24,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from chromium import CHROMIUM, CHROMIUM_FLAGS
+
 import server  # noqa: F401  (MUJOCO_GL as the server picks it)
 from server.sim.config import preset
-
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-]
 
 
 def wait_for(cond: Any, timeout_s: float, what: str) -> Any:

@@ -1,27 +1,14 @@
-"""Shared set-up of the browser tests: Debian's Chromium, headless, SwiftShader WebGL."""
+"""Shared set-up of the browser tests: Debian's Chromium, headless, SwiftShader WebGL (its
+binary and flags are the benches', ``bench/chromium.py``)."""
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import pytest
 
-CHROMIUM = Path("/usr/bin/chromium")
-"""Debian's Chromium (`make test` installs it as root); never a downloaded browser."""
-
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-]
-"""Flags measured to work on these machines : WebGL on SwiftShader."""
+from bench.chromium import CHROMIUM
+from bench.chromium import CHROMIUM_FLAGS as CHROMIUM_FLAGS  # the browser tests' launch flags
 
 BROWSER_MARKS = [
     pytest.mark.browser,
