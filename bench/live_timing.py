@@ -33,7 +33,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -182,6 +182,17 @@ def temp_data_dir(prefix: str) -> Iterator[Path]:
         yield root / "data"
     finally:
         shutil.rmtree(root, ignore_errors=True)
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    """Poll ``cond`` until it is truthy and return its value; RuntimeError after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise RuntimeError(f"timed out waiting for {what}")
 
 
 def wait_ended(client: httpx.Client, run_id: str, timeout_s: float) -> dict[str, Any]:

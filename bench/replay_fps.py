@@ -25,19 +25,10 @@ from pathlib import Path
 from typing import Any
 
 from chromium import CHROMIUM, CHROMIUM_FLAGS
+from live_timing import wait_for
 
 import server  # noqa: F401  (MUJOCO_GL as the server picks it)
 from server.sim.config import preset
-
-
-def wait_for(cond: Any, timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise RuntimeError(f"timed out waiting for {what}")
 
 
 def measure(view: Any, run_id: str, n_browsers: int, window_s: float) -> dict[str, Any]:

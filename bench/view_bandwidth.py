@@ -31,21 +31,12 @@ from typing import Any
 
 import msgspec
 import viser
+from live_timing import wait_for
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 import server  # noqa: F401  (MUJOCO_GL as the server picks it)
 from server.sim.config import preset
-
-
-def wait_for(cond: Any, timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise RuntimeError(f"timed out waiting for {what}")
 
 
 class Watcher:
