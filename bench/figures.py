@@ -4,7 +4,7 @@ Makes two finished runs in projection mode with the library's own run API (``cas
 feature × 2 joints, ``arm7_pose``: 6 features × 7 joints, each for ``--duration`` s at fast
 pace), then draws every figure kind of each at its default size (``figure_size_px``)
 ``--repeats`` times with :func:`server.figures.render`, the function the server's figure
-processes call. One JSON line per (run, kind): the median wall time [ms] and the median CPU
+processes call. One JSON line per (run, kind): the median (and least) wall time [ms] and CPU
 time of this process [ms] of a render (build the Figure, draw, encode the PNG), the PNG's
 size [px] and bytes, and ``--compare`` adds the comparison figure of the 1×2 run with itself
 shifted (two runs overlaid). The first line is the machine with its load average (a loaded
@@ -84,6 +84,7 @@ def bench(args: argparse.Namespace) -> None:
                 "wall_ms_median": round(1e3 * statistics.median(wall), 1),
                 "wall_ms_min": round(1e3 * min(wall), 1),
                 "cpu_ms_median": round(1e3 * statistics.median(cpu), 1),
+                "cpu_ms_min": round(1e3 * min(cpu), 1),
                 "png_bytes": len(png),
                 "load_average_1": round(os.getloadavg()[0], 2),
             }
