@@ -142,6 +142,7 @@ class StudyService:
         self.ray_cpus = ray_cpus
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
+        self._changes = 0  # runs ended and cancels so far (lock held): a wait looks at it
         self._running: dict[str, _Execution] = {}
         self._closing = False
         self._started = False
@@ -210,7 +211,7 @@ class StudyService:
             ex = self._running.get(study_id)
             if ex is not None:
                 ex.cancel.set()
-                self._wake.notify_all()
+                self._changed_locked()
         if ex is None:
             raise StudyNotActive(
                 f"study {study_id} is {record.status.value}: only a queued or running study "
@@ -405,21 +406,33 @@ class StudyService:
     def _on_run_status(self, run_id: str, status: RunStatus) -> None:
         if status.terminal:
             with self._lock:
-                self._wake.notify_all()
+                self._changed_locked()
 
-    def _wait(self, timeout_s: float = POLL_S) -> None:
+    def _changed_locked(self) -> None:
+        """Something a study thread waits for happened (lock held): wake them."""
+        self._changes += 1
+        self._wake.notify_all()
+
+    def _seen(self) -> int:
+        """The changes so far: read before looking, then :meth:`_wait` for the next."""
         with self._lock:
-            if not self._closing:
-                self._wake.wait(timeout_s)
+            return self._changes
+
+    def _wait(self, seen: int, timeout_s: float | None = None) -> None:
+        """Wait for a change after ``seen``: none since, at most ``timeout_s`` [s] (POLL_S)."""
+        with self._lock:
+            if not self._closing and seen == self._changes:
+                self._wake.wait(POLL_S if timeout_s is None else timeout_s)
 
     def _run_local(self, ex: _Execution) -> None:
         """Feed the points to the run manager, at most ``max_parallel`` at once."""
         pending = deque(ex.todo)
         width = max(1, self._manager.max_parallel)
         preset = ex.spec.base.preset
-        while pending or ex.in_flight:
+        while True:
+            seen = self._seen()  # a run that ends from here on wakes the wait below
             ex.in_flight = {r for r in ex.in_flight if self._manager.is_active(r)}
-            if self._stopping(ex):
+            if self._stopping(ex) or not (pending or ex.in_flight):
                 break
             while pending and len(ex.in_flight) < width and not self._stopping(ex):
                 point = pending[0]
@@ -440,7 +453,7 @@ class StudyService:
                     continue
                 pending.popleft()
                 ex.in_flight.add(run_id)
-            self._wait()
+            self._wait(seen)
         if ex.cancel.is_set():
             for run_id in list(ex.in_flight):
                 with contextlib.suppress(Exception):  # it may have ended meanwhile
@@ -451,8 +464,11 @@ class StudyService:
 
     def _await_runs(self, ex: _Execution, active: Callable[[str], bool]) -> None:
         deadline = time.monotonic() + 30.0
-        while any(active(r) for r in ex.in_flight) and time.monotonic() < deadline:
-            self._wait(0.1)
+        while True:
+            seen = self._seen()
+            if not any(active(r) for r in ex.in_flight) or time.monotonic() >= deadline:
+                return
+            self._wait(seen, timeout_s=0.1)
 
     def _store_failed(self, ex: _Execution, point: StudyPoint, reason: str) -> None:
         run_id = self._store.create_run(

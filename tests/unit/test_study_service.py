@@ -82,6 +82,21 @@ def test_a_local_study_runs_every_point_as_an_ordinary_run(stack: Stack) -> None
     assert "joint_ranges.w1.max_excursion_deg [deg]" in header
 
 
+def test_a_study_moves_on_when_its_runs_end_not_when_it_polls(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from server.studies import service
+
+    monkeypatch.setattr(service, "POLL_S", 3600.0)  # no look that nothing asked for
+    s = Stack(tmp_path / "runs.sqlite3", max_parallel=1)
+    try:
+        study_id, n = s.studies.create(spec(grid={"gain": [0.05, 0.06, 0.07]}))
+        assert s.wait_done(study_id) is StudyStatus.FINISHED  # after its last run, at once
+        assert [r.status for r in s.store.study_runs(study_id)] == [RunStatus.FINISHED] * n
+    finally:
+        s.close()
+
+
 def test_cancel_mid_study_stops_the_runs_under_way(tmp_path: Path) -> None:
     s = Stack(tmp_path / "runs.sqlite3", max_parallel=1)
     try:
