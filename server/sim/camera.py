@@ -338,7 +338,7 @@ class CameraView:
                 out.append((cx + f * x / depth, cy - f * y / depth))
             else:
                 out.append((math.nan, math.nan))
-        return np.array(out).reshape(len(out), 2)
+        return np.array(out) if out else np.empty((0, 2))
 
     def jacobians(
         self, data: mujoco.MjData, sites: Sequence[int], cols: np.ndarray

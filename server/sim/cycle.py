@@ -525,8 +525,12 @@ class Cycle:
         update and Φ2's direction use the motion actually commanded.
         """
         u = rec.u_deg.tolist()
-        sent = [min(max(v, lo), hi) for v, lo, hi in zip(u, *self._caps_deg, strict=True)]
-        if sent == u:  # np.clip's values (np.minimum(np.maximum(u, −cap), cap))
+        # np.clip's values, np.minimum(np.maximum(u, −cap), cap) (a NaN stays NaN)
+        sent = [
+            lo if v < lo else hi if v > hi else v
+            for v, lo, hi in zip(u, *self._caps_deg, strict=True)
+        ]
+        if sent == u:
             return rec.u_deg, sent
         assert self.controller is not None
         self.controller.replace_last_command(sent)

@@ -365,7 +365,8 @@ class _SiteSource:
 
     def _deliver(self, obs: FeatureObservation, truth: np.ndarray) -> FeatureObservation:
         if obs.status == "ok":
-            self._last = obs.points_px.copy()
+            points = obs.points_px  # kept as it is when read-only (no one can change it)
+            self._last = points if not points.flags.writeable else points.copy()
         return self._pipe.push(obs, truth)
 
     def close(self) -> None:

@@ -318,7 +318,8 @@ class Plant:
         is the product with π/180)."""
         ctrl = self.data.ctrl
         for i, qdot, lo, hi in zip(self._active_actuators, qdot_deg_s, *self._limits, strict=True):
-            ctrl[i] = min(max(qdot * _RAD_PER_DEG, lo), hi)
+            q = qdot * _RAD_PER_DEG
+            ctrl[i] = lo if q < lo else hi if q > hi else q
 
     def begin_cycle(self) -> None:
         """Make what a control cycle reads current for the state in ``data``: positions and
