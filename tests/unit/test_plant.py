@@ -205,3 +205,38 @@ def test_warnings_reports_nonzero_counters(plant: Plant) -> None:
     assert plant.warnings() == {"mjWARN_BADQACC": 2}
     plant.reset()
     assert plant.warnings() == {}
+
+
+def test_a_cycle_s_begin_and_finish_give_the_numbers_of_mj_forward_and_mj_step() -> None:
+    # the cycle reads the state after begin_cycle (mj_step1 + mj_fwdActuation) and steps
+    # with finish_cycle (mj_step2 + mj_step): bit for bit what mj_forward, a command and
+    # mj_step give, including the torques read before the command
+    ref, fast = Plant(active_joints=(2, 4, 6)), Plant(active_joints=(2, 4, 6))
+    commands = [[3.0, -70.0, 400.0], [-2.0, 1.5, -500.0], [0.0, 0.0, 0.0]]  # some beyond the caps
+    for qdot in commands * 3:
+        mujoco.mj_forward(ref.model, ref.data)
+        want = ref.state()
+        ref.command_velocity(qdot)
+        mujoco.mj_step(ref.model, ref.data, nstep=34)
+        fast.begin_cycle()
+        got = fast.state()
+        fast._command(qdot)
+        fast.finish_cycle(34)
+        assert got == want
+        assert fast.data.ctrl.tolist() == ref.data.ctrl.tolist()
+        for name in ("qpos", "qvel", "act", "qacc_warmstart"):
+            np.testing.assert_array_equal(getattr(fast.data, name), getattr(ref.data, name))
+        assert fast.data.time == ref.data.time
+    assert fast.warnings() == ref.warnings() == {}
+    fast.begin_cycle()
+    fast.finish_cycle(1)  # one step: mj_step2 alone
+    assert fast.data.time == pytest.approx(ref.data.time + 0.001)
+
+
+def test_the_state_as_floats_is_theta_tau_and_qpos(plant: Plant) -> None:
+    plant.command_velocity([4.0, -6.0])
+    plant.advance(0.3)
+    theta, tau, qpos = plant.state()
+    assert theta == plant.theta_deg().tolist()
+    assert tau == plant.tau_Nm().tolist()
+    assert qpos == plant.data.qpos.tolist()

@@ -289,3 +289,40 @@ def test_a_run_without_memory_for_its_rows_fails_with_a_reason(
     assert f"{cfg.n_cycles} cycles" in res.reason
     assert closed
     assert res.rows.shape == (0, width)
+
+
+class _Record:
+    """The part of a StepRecord that Cycle._sent reads."""
+
+    def __init__(self, u_deg: np.ndarray) -> None:
+        self.u_deg = u_deg
+
+
+def test_the_servo_caps_clip_a_command_as_np_clip_and_tell_the_controller() -> None:
+    cfg = quick("case3")
+    plant = run_module.Plant(timestep_s=cfg.physics_timestep_s, active_joints=cfg.active_joints)
+    source = cycle_module.make_feature_source(cfg)
+    source.reset(plant.model, plant.data)
+    told: list[list[float]] = []
+
+    class Controller:
+        def replace_last_command(self, sent: list[float]) -> None:
+            told.append(list(sent))
+
+    cycle = cycle_module.Cycle(config=cfg, plant=plant, controller=None, source=source)
+    cycle.controller = Controller()  # type: ignore[assignment]
+    cap = plant.velocity_limit_deg_s()[cycle.active_idx] * cfg.control_period_s
+    for u in ([0.5 * cap[0], -0.5 * cap[1]], [3.0 * cap[0], -0.2], [-0.1, -7.0 * cap[1]]):
+        u_deg = np.array(u)
+        u_deg.setflags(write=False)
+        sent, sent_list = cycle._sent(_Record(u_deg))  # type: ignore[arg-type]
+        expected = np.minimum(np.maximum(u_deg, -cap), cap)  # np.clip's values
+        np.testing.assert_array_equal(sent, expected)
+        assert sent_list == expected.tolist()
+        assert not sent.flags.writeable
+        if np.array_equal(expected, u_deg):
+            assert sent is u_deg  # nothing clipped: the record's own array
+        else:
+            assert told[-1] == expected.tolist()
+    assert len(told) == 2
+    source.close()
