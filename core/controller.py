@@ -266,22 +266,27 @@ class ServoController:
         a1, a2, a3 = self.weighted.alpha.tolist()
         if a1 != 0.0:
             return None
-        parts = (obs.features_px, obs.target_px, obs.theta_deg, obs.tau_Nm)
-        for part, size in zip(parts, (1, 1, n, n), strict=True):
-            if type(part) is not np.ndarray or part.dtype is not _F64 or part.shape != (size,):
-                return None
-        x, xd = float(obs.features_px[0]), float(obs.target_px[0])
-        theta, tau = obs.theta_deg.tolist(), obs.tau_Nm.tolist()
+        fx, fxd, th, ta = obs.features_px, obs.target_px, obs.theta_deg, obs.tau_Nm
+        if not (
+            type(fx) is type(fxd) is type(th) is type(ta) is np.ndarray
+            and fx.dtype is fxd.dtype is th.dtype is ta.dtype is _F64
+            and (fx.shape, fxd.shape, th.shape, ta.shape) == ((1,), (1,), (n,), (n,))
+        ):
+            return None
+        x, xd = fx.item(), fxd.item()
+        theta, tau = th.tolist(), ta.tolist()
         xn = 0.0
         if self.feedforward:
             nxt = obs.next_target_px
             if type(nxt) is not np.ndarray or nxt.dtype is not _F64 or nxt.shape != (1,):
                 return None
-            xn = float(nxt[0])
+            xn = nxt.item()
         isfinite = math.isfinite
         if not (isfinite(x + xd + xn) and all(map(isfinite, theta)) and all(map(isfinite, tau))):
             return None
-        period = positive_scalar(obs.period_s, "period_s")
+        period = obs.period_s
+        if type(period) is not float or not 0.0 < period < math.inf:
+            period = positive_scalar(period, "period_s")
         est = self.estimator
         prev_u = self._prev_u.tolist()
         if self._prev_x is not None:  # eq. (3)
@@ -338,7 +343,7 @@ class ServoController:
                 inv = 1.0 / sigma
             j_pinv = [si * ((a / sigma) * inv) for si, a in zip(s, A, strict=True)]
         e = x - xd
-        v = -(float(self._K[0, 0]) * e)
+        v = -(self._K.item(0) * e)
         if self.feedforward:
             v = v + (xn - xd)
             u_ff = [p * (xn - xd) for p in j_pinv]

@@ -142,7 +142,7 @@ class JacobianEstimator:
         """
         J = self._J[0].tolist()
         ju = sum(j * v for j, v in zip(J, u, strict=True))
-        r = (dx - ju) / (float(self._rho[0]) + sum(v * v for v in u))
+        r = (dx - ju) / (self._rho.item(0) + sum(v * v for v in u))
         return [j + r * v for j, v in zip(J, u, strict=True)]
 
     def _update(self, dx: FloatArray, u: FloatArray) -> FloatArray:
