@@ -11,7 +11,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -227,6 +227,47 @@ def target_path(target: Target, initial_px: list[float]) -> Callable[[float], np
     return lambda t_s: frozen(np.array(target.value_px(t_s, initial_px), dtype=float))
 
 
+def _slices(sizes: list[int]) -> list[slice]:
+    """Consecutive slices of the given sizes from 0."""
+    out, start = [], 0
+    for size in sizes:
+        out.append(slice(start, start + size))
+        start += size
+    return out
+
+
+class SnapshotParts(NamedTuple):
+    """What a cycle's :class:`Snapshot` is made of (:meth:`Cycle.snapshot`), kept until
+    someone asks for it: lists the cycle never changes again and read-only arrays.
+
+    Attributes:
+        k, t_s: the cycle and its time [s].
+        theta, tau, qpos: all 7 angles [deg] and torques [N·m], MuJoCo's qpos.
+        x, xd: the features and their targets (m,) [px]; e: x − x_d (m floats) [px].
+        observation: the feature source's observation (its points, truth and score).
+        jhat, phi: Ĵ (m, n) and Φ (n, n), or None (the controller did not step).
+        jtrue: the true Jacobian (m·n floats, row-major) [px/deg].
+        sent: the command sent (n,) [deg]; image: the hand image, or None.
+        fixed: the snapshot's fields the run fixes (config, method).
+    """
+
+    k: int
+    t_s: float
+    theta: list[float]
+    tau: list[float]
+    qpos: list[float]
+    x: np.ndarray
+    xd: np.ndarray
+    e: list[float]
+    observation: FeatureObservation
+    jhat: np.ndarray | None
+    jtrue: list[float]
+    phi: np.ndarray | None
+    sent: np.ndarray
+    image: np.ndarray | None
+    fixed: dict[str, Any]
+
+
 class Cycle:
     """The per-cycle work, owned by the run's thread.
 
@@ -284,10 +325,10 @@ class Cycle:
         ]
         self._row_axis = list(zip(self.rows.tolist(), self.axes.tolist(), strict=True))
         self._active_list = self.active_idx.tolist()
-        # step's one array: x, e (m), θ, τ (7), the active θ, τ (n), J (m·n), qpos
-        sizes = [m, m, len(JOINT_NAMES), len(JOINT_NAMES), n, n, m * n, plant.model.nq]
-        ends = np.cumsum(sizes).tolist()
-        self._buf_parts = [slice(end - size, end) for size, end in zip(sizes, ends, strict=True)]
+        # step's one array: x (m), the active θ, τ (n); a snapshot's: θ, τ (7), qpos, e, J
+        self._buf_parts = _slices([m, n, n])
+        joints = len(JOINT_NAMES)
+        self._snap_parts = _slices([joints, joints, plant.model.nq, m, m * n])
         self._cols = np.asarray(self.dofs, dtype=int)
         if self._cols.size and (self._cols.min() < 0 or self._cols.max() >= model.nv):
             raise ValueError(f"dofs must lie in [0, {model.nv}), got {self.dofs}")
@@ -352,9 +393,12 @@ class Cycle:
             out += nan_row if J is None else J[axis]
         return out
 
-    def step(self, k: int, row: np.ndarray, *, want_image: bool) -> tuple[Snapshot, str | None]:
+    def step(
+        self, k: int, row: np.ndarray, *, want_image: bool
+    ) -> tuple[SnapshotParts, str | None]:
         """Run cycle ``k``: writes its sample into ``row`` (float64, the layout's width) and
-        returns its snapshot and why the target was lost (or None).
+        returns what its snapshot is made of (:meth:`snapshot`) and why the target was lost
+        (or None).
 
         While the features are missing (a dropped frame, an occlusion, the tracker lost) the
         arm holds still and Ĵ is not updated; the target counts as lost only once they have
@@ -388,23 +432,11 @@ class Cycle:
         e_list = [a - b for a, b in zip(x_list, xd_list, strict=True)]
         theta_list, tau_list, qpos_list = plant.state()
         jtrue_list = self._jtrue(d)
-        # this cycle's arrays: read-only views of one array (the snapshot shares them)
+        # the controller's arrays: read-only views of one array (the snapshot shares x)
         idx = self._active_list
-        buf = np.array(
-            [
-                *x_list,
-                *e_list,
-                *theta_list,
-                *tau_list,
-                *[theta_list[i] for i in idx],
-                *[tau_list[i] for i in idx],
-                *jtrue_list,
-                *qpos_list,
-            ]
-        )
+        buf = np.array([*x_list, *[theta_list[i] for i in idx], *[tau_list[i] for i in idx]])
         buf.setflags(write=False)
-        x, e, theta, tau, theta_active, tau_active, jtrue, qpos = [buf[s] for s in self._buf_parts]
-        jtrue = jtrue.reshape(self.m, self.n)
+        x, theta_active, tau_active = [buf[s] for s in self._buf_parts]
         isfinite = math.isfinite
         if fo.points_px is fo.truth_px:  # measured = projected: x − x is 0, or NaN
             finite = all(isfinite(u) and isfinite(v) for u, v in points)
@@ -431,7 +463,7 @@ class Cycle:
         else:
             self.missing_since_s = None
         if self.explore is not None:
-            sent = frozen(self._explore_step(x if measured else None, theta))
+            sent = frozen(self._explore_step(x if measured else None, theta_active))
             sent_list = sent.tolist()
         elif measured:
             obs = assemble(
@@ -447,8 +479,11 @@ class Cycle:
             )
             controller = self.controller
             assert controller is not None
-            # ground truth goes to an oracle, and only to it
-            rec = controller.step(obs, true_jacobian=jtrue) if self.oracle else controller.step(obs)
+            if self.oracle:  # ground truth goes to an oracle, and only to it
+                jtrue = frozen(np.array(jtrue_list).reshape(self.m, self.n))
+                rec = controller.step(obs, true_jacobian=jtrue)
+            else:
+                rec = controller.step(obs)
             sent, sent_list = self._sent(rec)
         jhat = self._jhat() if rec is None else rec.jhat
         self.layout.fill(
@@ -468,35 +503,63 @@ class Cycle:
             track_err_px=track_err,
             feature_status=FEATURE_STATUS_CODES[status],
         )
-        # every array of the snapshot is read-only, so no reader can write into a later
-        # cycle's input (Φ, Ĵ, the target's and the controller's arrays are already)
-        snap = assemble(
+        if jhat is not None and rec is None:
+            jhat.setflags(write=False)  # the estimate's copy: the snapshot shares it
+        parts = SnapshotParts(
+            k,
+            t_s,
+            theta_list,
+            tau_list,
+            qpos_list,
+            x,
+            xd,
+            e_list,
+            fo,
+            jhat,
+            jtrue_list,
+            None if rec is None else rec.phi,
+            sent,
+            fo.image if want_image else None,
+            self._snap_fixed,
+        )
+        plant._command([u / period for u in sent_list])
+        plant.finish_cycle(self._steps)
+        return parts, lost
+
+    def snapshot(self, parts: SnapshotParts) -> Snapshot:
+        """The :class:`Snapshot` of a cycle (any thread: it reads only ``parts`` and what
+        the run fixes). Every array is read-only, so no reader can write into a later
+        cycle's input (the observation's, the target's and the controller's arrays are
+        already)."""
+        p = parts
+        buf = np.array([*p.theta, *p.tau, *p.qpos, *p.e, *p.jtrue])
+        buf.setflags(write=False)
+        theta, tau, qpos, e, jtrue = [buf[s] for s in self._snap_parts]
+        fo = p.observation
+        return assemble(
             Snapshot,
             {
-                "k": k,
-                "t_s": t_s,
+                "k": p.k,
+                "t_s": p.t_s,
                 "theta_deg": theta,
                 "tau_Nm": tau,
                 "qpos": qpos,
-                "x_px": x,
-                "xd_px": xd,
+                "x_px": p.x,
+                "xd_px": p.xd,
                 "e_px": e,
                 "tracked_xy_px": fo.points_px[0],
                 "truth_xy_px": fo.truth_px[0],
                 "tracked_points_px": fo.points_px,
                 "truth_points_px": fo.truth_px,
-                "jhat": jhat if jhat is not None else self._nan_jhat,
-                "jtrue": jtrue,
-                "phi": rec.phi if rec is not None else self._nan_phi,
-                "u_deg": sent,
+                "jhat": self._nan_jhat if p.jhat is None else p.jhat,
+                "jtrue": jtrue.reshape(self.m, self.n),
+                "phi": self._nan_phi if p.phi is None else p.phi,
+                "u_deg": p.sent,
                 "track_score": fo.score,
-                "image": fo.image if want_image else None,
-                **self._snap_fixed,
+                "image": p.image,
+                **p.fixed,
             },
         )
-        plant._command([u / period for u in sent_list])
-        plant.finish_cycle(self._steps)
-        return snap, lost
 
     def _jhat(self) -> np.ndarray | None:
         """The current Ĵ (m, n) [px/deg] when not stepping (None while exploring, or for an
@@ -505,12 +568,13 @@ class Cycle:
             return None
         return self.controller.estimate
 
-    def _explore_step(self, x: np.ndarray | None, theta: np.ndarray) -> np.ndarray:
-        """One cycle of the Ĵ(0) exploration; makes the controller when it is complete."""
+    def _explore_step(self, x: np.ndarray | None, theta_active: np.ndarray) -> np.ndarray:
+        """One cycle of the Ĵ(0) exploration (the active joints' angles ``theta_active``);
+        makes the controller when it is complete."""
         ex = self.explore
         assert ex is not None
         self.explore_cycles += 1
-        u = ex.step(x, theta[self.active_idx])
+        u = ex.step(x, theta_active)
         if ex.J is not None:
             self.J0_measured = ex.J.copy()
             self.controller = make_controller(self.config, J0=ex.J)

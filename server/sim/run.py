@@ -17,7 +17,14 @@ import numpy as np
 from core import CoreError
 from server.sim.columns import sample_columns
 from server.sim.config import RunConfig
-from server.sim.cycle import CAMERA, TARGET_SITE, Cycle, make_controller, make_feature_source
+from server.sim.cycle import (
+    CAMERA,
+    TARGET_SITE,
+    Cycle,
+    SnapshotParts,
+    make_controller,
+    make_feature_source,
+)
 from server.sim.features import FeatureSource
 from server.sim.live import LIVE_FIELDS, jsonable_change, validate_live_change
 from server.sim.plant import Plant
@@ -106,7 +113,9 @@ class ServoRun:
         self._flush_every_s = flush_every_s
         self._progress = progress
         self._inbox: queue.SimpleQueue[Command] = queue.SimpleQueue()
-        self._snapshot: Snapshot | None = None
+        # the latest cycle's snapshot parts, and the last snapshot made (of which parts)
+        self._latest: SnapshotParts | None = None
+        self._made: tuple[SnapshotParts, Snapshot] | None = None
         self._paused = False
         self.wall_time_s = 0.0
         self.started = threading.Event()
@@ -125,8 +134,20 @@ class ServoRun:
 
     @property
     def snapshot(self) -> Snapshot | None:
-        """The latest published snapshot (any thread)."""
-        return self._snapshot
+        """The latest cycle's snapshot (any thread; None before the first cycle).
+
+        Made when first asked for (or for ``on_snapshot``), not every cycle: a fast run
+        without the hook makes only the snapshots someone reads.
+        """
+        parts = self._latest
+        if parts is None:
+            return None
+        made = self._made
+        if made is not None and made[0] is parts:
+            return made[1]
+        snap = self._cycle.snapshot(parts)
+        self._made = (parts, snap)
+        return snap
 
     @property
     def paused(self) -> bool:
@@ -177,6 +198,7 @@ class ServoRun:
         # fixed for the run (a live change alters none of them): looked up once
         n_cycles, period_s, realtime = cfg.n_cycles, cfg.control_period_s, cfg.pace == "realtime"
         inbox, image_every, progress = self._inbox, self._image_every, self._progress
+        on_snapshot = self._on_snapshot
         period_times, busy_times = self._period_s, self._busy_s
         try:
             while k < n_cycles:
@@ -194,10 +216,12 @@ class ServoRun:
                     period_times.append(start - last_start)
                 last_start = start
                 want_image = image_every > 0 and k % image_every == 0
-                snap, lost = cycle.step(k, rows[k], want_image=want_image)
-                self._snapshot = snap
-                if self._on_snapshot is not None:
-                    self._on_snapshot(snap)
+                parts, lost = cycle.step(k, rows[k], want_image=want_image)
+                self._latest = parts
+                if on_snapshot is not None:
+                    snap = cycle.snapshot(parts)
+                    self._made = (parts, snap)
+                    on_snapshot(snap)
                 k += 1  # the row of cycle k - 1 is written
                 if lost is not None:
                     status, reason = RunStatus.FAILED, lost

@@ -91,11 +91,12 @@ def build_run(
         if on_snapshot is not None:
             on_snapshot(snap)
 
+    # with neither hook, the run makes only the snapshots someone reads (ServoRun.snapshot)
     return ServoRun(
         config,
         on_samples=hooks.on_samples,
         on_event=hooks.on_event,
-        on_snapshot=snapshot,
+        on_snapshot=None if on_start is None and on_snapshot is None else snapshot,
         image_every=image_every,
         flush_every_s=flush_every_s,
         progress=hooks.on_progress,

@@ -326,3 +326,38 @@ def test_the_servo_caps_clip_a_command_as_np_clip_and_tell_the_controller() -> N
             assert told[-1] == expected.tolist()
     assert len(told) == 2
     source.close()
+
+
+def _same_snapshot(a: object, b: object) -> None:
+    fields_a, fields_b = vars(a), vars(b)
+    assert fields_a.keys() == fields_b.keys()
+    for name, value in fields_a.items():
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(value, fields_b[name], err_msg=name)
+            assert not value.flags.writeable, name
+        else:
+            assert value == fields_b[name], name
+
+
+def test_a_run_without_a_snapshot_hook_makes_the_snapshot_it_is_asked_for() -> None:
+    # the snapshot is made from the latest cycle when read: the one a hook is handed
+    cfg = quick("case2", duration_s=0.5, noise_px=0.3, latency_frames=1)
+    handed: list = []
+    hooked = ServoRun(cfg, on_snapshot=handed.append, image_every=0)
+    assert hooked.snapshot is None
+    hooked.execute()
+    seen: list = []
+
+    def progress(k: int, n: int) -> None:
+        if k in (1, 7):
+            seen.append(plain.snapshot)
+
+    plain = ServoRun(cfg, image_every=0, progress=progress)
+    plain.execute()
+    assert [s.k for s in seen] == [0, 6]
+    _same_snapshot(seen[0], handed[0])
+    _same_snapshot(seen[1], handed[6])
+    last = plain.snapshot
+    assert last is plain.snapshot  # made once per cycle however often it is read
+    _same_snapshot(last, hooked.snapshot)
+    assert last.k == len(handed) - 1
