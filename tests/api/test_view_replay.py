@@ -7,8 +7,7 @@ manager are never touched; Back to live gives the browser the live arm again.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,19 +19,13 @@ from server.store import RunStore
 from server.view import LiveView, ViewSettings, create_live_view
 from server.view.geoms import body_poses
 from server.view.replay import ReplaySession
+from tests.support.live_server import wait_for
 from tests.support.stored_runs import store_run, swing_deg
 from tests.support.view_fakes import FakeManager
 from tests.support.viser_client import RawViserClient
 
-
-def wait_for(cond: Callable[[], Any], timeout_s: float = 20.0, what: str = "") -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what or cond}")
+TIMEOUT_S = 20.0
+"""The safety timeout of the waits: only a hang reaches it, never a busy machine."""
 
 
 @pytest.fixture
@@ -53,7 +46,7 @@ def browser(view: LiveView) -> tuple[RawViserClient, ReplaySession]:
     before = set(view.replay.sessions)
     client = RawViserClient(view.port)
     client.hello()
-    new = wait_for(lambda: set(view.replay.sessions) - before, what="a replay session")
+    new = wait_for(lambda: set(view.replay.sessions) - before, TIMEOUT_S, "a replay session")
     return client, view.replay.sessions[next(iter(new))]
 
 
@@ -88,11 +81,13 @@ def test_two_browsers_replay_two_runs_posed_from_their_stored_angles(
                 lambda who=who, want=want: np.allclose(
                     end_position(view, who.overlay.frames), want, atol=1e-6
                 ),
-                what=f"the replayed pose at t = {t} s",
+                TIMEOUT_S,
+                f"the replayed pose at t = {t} s",
             )
             wait_for(
                 lambda who=who, i=i: who.plots.cursor_of() == pytest.approx(who.run.t_s[i]),
-                what="the plot cursor",
+                TIMEOUT_S,
+                "the plot cursor",
             )
         # the two replays differ from each other as their stored angles do
         a = end_position(view, one.overlay.frames)
@@ -107,16 +102,17 @@ def test_two_browsers_replay_two_runs_posed_from_their_stored_angles(
         one.set_speed(8.0)
         assert one.speed_box.value == "8×"
         one.toggle()
-        wait_for(lambda: not one.playing, what="the replay to reach its end")
+        wait_for(lambda: not one.playing, TIMEOUT_S, "the replay to reach its end")
         assert one.t_s == pytest.approx(one.run.duration_s)
         last = expected_end(view, swing_deg(one.run.t_s[[-1]], 1.0)[0])
         wait_for(
             lambda: np.allclose(end_position(view, one.overlay.frames), last, atol=1e-6),
-            what="the last stored pose",
+            TIMEOUT_S,
+            "the last stored pose",
         )
         assert one.frames_total > frames  # frames are drawn while it plays (how many: the
         # view loop's rate; bench/replay_fps.py measures it)
-        wait_for(lambda: view.replay.renderer.rendered > 0, what="a rendered hand image")
+        wait_for(lambda: view.replay.renderer.rendered > 0, TIMEOUT_S, "a rendered hand image")
 
         one.stop()
         assert one.overlay is None and one.run is None
@@ -124,7 +120,7 @@ def test_two_browsers_replay_two_runs_posed_from_their_stored_angles(
     finally:
         client_1.close()
         client_2.close()
-    wait_for(lambda: not view.replay.sessions, what="the sessions to end with their browsers")
+    wait_for(lambda: not view.replay.sessions, TIMEOUT_S, "the sessions to end with their browsers")
 
 
 def test_with_a_read_token_a_locked_browser_cannot_replay_until_unlocked(
@@ -170,12 +166,14 @@ def test_a_stored_6_by_7_run_replays_with_its_table_plots_and_every_point(
         assert len(joints) == 7 and joints[0] == "S1 angle and its range [deg]"
         text = wait_for(
             lambda: "(6 × 7)" in session.jacobian.text and session.jacobian.text,
-            what="the replay's 6 × 7 table",
+            TIMEOUT_S,
+            "the replay's 6 × 7 table",
         )
         assert text.count("<td ") == 42 and "c2.v" in text and "W2" in text
         drawn = wait_for(
             lambda: view.replay.renderer.drawn.get(session.client_id),
-            what="a rendered hand image",
+            TIMEOUT_S,
+            "a rendered hand image",
         )
         assert [p.name for p in drawn] == ["c0", "c1", "c2"]
         assert all(np.all(np.isfinite(p.tracked_px)) for p in drawn)

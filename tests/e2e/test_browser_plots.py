@@ -9,8 +9,7 @@ Needs Debian's Chromium.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -19,22 +18,15 @@ import pytest
 from server.sim.config import preset
 from server.view import LiveView, ViewSettings, create_live_view
 from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
 
 pytestmark = BROWSER_MARKS
 
 S2_RGB = (31, 119, 180)  # the plots' first colour (server/view/plots.py PALETTE)
 W1_RGB = (214, 39, 40)
-
-
-def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.2)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+SCREENSHOT_POLL_S = 0.2
+"""How often a wait that takes a screenshot looks again [s]."""
 
 
 @pytest.fixture
@@ -95,6 +87,7 @@ def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeM
                 ),
                 120,
                 "the S2 and W1 curves drawn in the page",
+                poll_s=SCREENSHOT_POLL_S,
             )
         finally:
             browser.close()
@@ -126,7 +119,9 @@ def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> N
             wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
             manager.submit(config, "case3")
             wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")
-            wait_for(curves, 120, "the first run's curves drawn in the page")
+            wait_for(
+                curves, 120, "the first run's curves drawn in the page", poll_s=SCREENSHOT_POLL_S
+            )
             page.get_by_role("button", name="Reset").click()
             wait_for(
                 lambda: manager.live_run_id() is None and len(live.history) == 0,
@@ -137,9 +132,12 @@ def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> N
                 lambda: colour_pixels(page, S2_RGB, 0) < 20,
                 60,
                 "the S2 curve gone from the page",
+                poll_s=SCREENSHOT_POLL_S,
             )
             manager.submit(config, "case3")
             wait_for(lambda: len(live.history) > 60, 180, "two seconds of the second run")
-            wait_for(curves, 60, "the second run's curves drawn in the page")
+            wait_for(
+                curves, 60, "the second run's curves drawn in the page", poll_s=SCREENSHOT_POLL_S
+            )
         finally:
             browser.close()

@@ -4,13 +4,14 @@ neither that browser nor a second one (real Chromium) runs it."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
 
 from server.view import LiveView, ViewSettings, create_live_view
 from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS, input_box
+from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
 
 pytestmark = BROWSER_MARKS
@@ -23,16 +24,6 @@ PAYLOADS = (
 
 TIMEOUT_S = 90.0
 """Safety timeout of the waits: only a hang reaches it, never a busy machine."""
-
-
-def wait_for(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 @pytest.fixture

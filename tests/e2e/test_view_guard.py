@@ -6,8 +6,7 @@ Each test starts the view on a free port and talks to it with a raw websocket cl
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import httpx
@@ -15,20 +14,15 @@ import pytest
 
 from server.view import LiveView, ViewSettings, create_live_view
 from server.view.lock import UNLOCKED_NOTE
+from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
 from tests.support.viser_client import RawViserClient, handshake_status
 
 TOKEN = "s3cret-token-for-tests"
 
 
-def wait_for(cond: Callable[[], Any], timeout_s: float = 15.0, what: str = "") -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what or cond}")
+TIMEOUT_S = 15.0
+"""The safety timeout of the waits: only a hang reaches it, never a busy machine."""
 
 
 @pytest.fixture
@@ -61,7 +55,7 @@ def connected(view: LiveView) -> RawViserClient:
     before = set(view.server.get_clients())
     client = RawViserClient(view.port)
     client.hello()
-    wait_for(lambda: set(view.server.get_clients()) - before, what="the client to register")
+    wait_for(lambda: set(view.server.get_clients()) - before, TIMEOUT_S, "the client to register")
     return client
 
 
@@ -127,10 +121,10 @@ def test_a_gui_update_cannot_remove_callbacks_or_change_other_props(
         client.update(panel.preset, value="no such preset")
         client.update(panel.period, value=float("nan"))
         client.send("ShareUrlRequest")  # would publish the view through viser's tunnel
-        wait_for(lambda: view.message_filter.dropped >= dropped + 6, what="the drops")
+        wait_for(lambda: view.message_filter.dropped >= dropped + 6, TIMEOUT_S, "the drops")
         # a legitimate change afterwards goes through: the earlier ones were processed
         client.update(panel.gain, value="0.08")
-        wait_for(lambda: panel.gain.value == "0.08", what="the legitimate change")
+        wait_for(lambda: panel.gain.value == "0.08", TIMEOUT_S, "the legitimate change")
         assert panel.stop._impl.update_cb == callbacks
         assert panel.start._impl.is_button is True
         assert panel.gain._impl.sync_cb is not None
@@ -154,24 +148,24 @@ def test_with_a_token_a_browser_cannot_change_anything_until_it_unlocks(
         dropped = view.message_filter.dropped
         client.update(panel.gain, value="0.5")
         client.update(panel.start, value=True)
-        wait_for(lambda: view.message_filter.dropped >= dropped + 2, what="the refusals")
+        wait_for(lambda: view.message_filter.dropped >= dropped + 2, TIMEOUT_S, "the refusals")
         assert panel.gain.value == old_gain
         assert not [c for c in manager.calls if c[0] == "submit"]
 
-        box, unlock, _relock = wait_for(lambda: view.lock.controls.get(cid), what="lock box")
+        box, unlock, _relock = wait_for(lambda: view.lock.controls.get(cid), TIMEOUT_S, "lock box")
         client.update(box, value="wrong")
         client.update(unlock, value=True)
-        wait_for(lambda: "Wrong token" in view.lock.notes[cid].content, what="the refusal")
+        wait_for(lambda: "Wrong token" in view.lock.notes[cid].content, TIMEOUT_S, "the refusal")
         assert view.access.locked(cid)
         assert "wrong" not in view.lock.notes[cid].content.replace("Wrong", "")
 
         client.update(box, value=TOKEN)
         client.update(unlock, value=True)
-        wait_for(lambda: not view.access.locked(cid), what="the unlock")
+        wait_for(lambda: not view.access.locked(cid), TIMEOUT_S, "the unlock")
         assert view.lock.notes[cid].content == UNLOCKED_NOTE
         assert box.value == ""  # the token is not kept in the box
         client.update(panel.gain, value="0.5")
-        wait_for(lambda: panel.gain.value == "0.5", what="the change once unlocked")
+        wait_for(lambda: panel.gain.value == "0.5", TIMEOUT_S, "the change once unlocked")
     finally:
         client.close()
 
@@ -184,14 +178,14 @@ def test_an_unlock_is_per_browser(locked_view: LiveView) -> None:
     second = connected(view)
     b = client_id(view, before | {a})
     try:
-        box, unlock, _ = wait_for(lambda: view.lock.controls.get(a), what="lock box")
+        box, unlock, _ = wait_for(lambda: view.lock.controls.get(a), TIMEOUT_S, "lock box")
         first.update(box, value=TOKEN)
         first.update(unlock, value=True)
-        wait_for(lambda: not view.access.locked(a), what="the unlock")
+        wait_for(lambda: not view.access.locked(a), TIMEOUT_S, "the unlock")
         assert view.access.locked(b)
         dropped = view.message_filter.dropped
         second.update(panel.gain, value="0.3")
-        wait_for(lambda: view.message_filter.dropped > dropped, what="the refusal")
+        wait_for(lambda: view.message_filter.dropped > dropped, TIMEOUT_S, "the refusal")
         assert panel.gain.value != "0.3"
     finally:
         first.close()

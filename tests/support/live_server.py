@@ -27,10 +27,18 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def wait_for(cond: Callable[[], Any], timeout_s: float = 60.0, what: str = "a condition") -> Any:
-    """Poll ``cond`` until it is truthy and return its value; fail after ``timeout_s``.
+def wait_for(
+    cond: Callable[[], Any],
+    timeout_s: float = 60.0,
+    what: str = "a condition",
+    *,
+    poll_s: float = 0.05,
+) -> Any:
+    """Poll ``cond`` every ``poll_s`` until it is truthy and return its value; fail after
+    ``timeout_s``.
 
-    Give a timeout that only a hang reaches (a busy machine is slower, never wrong).
+    Give a timeout that only a hang reaches (a busy machine is slower, never wrong), and a
+    longer ``poll_s`` to a ``cond`` that costs (a screenshot).
     """
     deadline = time.monotonic() + timeout_s
     while True:
@@ -38,7 +46,7 @@ def wait_for(cond: Callable[[], Any], timeout_s: float = 60.0, what: str = "a co
         if value or time.monotonic() > deadline:
             assert value, f"timed out after {timeout_s} s waiting for {what}"
             return value
-        time.sleep(0.05)
+        time.sleep(poll_s)
 
 
 @contextmanager

@@ -8,7 +8,7 @@ import random
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,7 @@ from server.sim.config import RunConfig, preset
 from server.sim.types import TERMINAL_STATUSES, RunStatus
 from server.store import RunStore, StoreFullError
 from server.workers.inline import InlinePool
+from tests.support.live_server import wait_for
 
 ENDED = TERMINAL_STATUSES
 
@@ -66,14 +67,6 @@ def wait_all(manager: RunManager, ids: list[str], timeout_s: float = 120.0) -> N
     """Wait for the runs to end; the timeout only catches a hang."""
     for run_id in ids:
         assert manager.wait(run_id, timeout_s), f"run {run_id} did not end"
-
-
-def wait_until(cond: Callable[[], object], what: str, timeout_s: float = 60.0) -> None:
-    """Poll ``cond`` until true; the timeout only catches a hang, never a slow machine."""
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
 
 
 def test_a_run_is_stored_with_the_columns_of_the_cli(manager: RunManager, store: RunStore) -> None:
@@ -184,7 +177,9 @@ def test_one_realtime_run_at_a_time_and_fast_runs_up_to_max_parallel(store: RunS
         manager.stop(fast[0])
         wait_all(manager, fast[:1])
         # the freed slot goes to it
-        wait_until(lambda: manager.current_config(fast[2]) is not None, "the queued run to start")
+        wait_for(
+            lambda: manager.current_config(fast[2]) is not None, 60.0, "the queued run to start"
+        )
         for run_id in fast[1:]:
             manager.stop(run_id)
         wait_all(manager, fast)
@@ -213,7 +208,7 @@ def test_status_changes_reach_subscribers_in_order(manager: RunManager) -> None:
     ids = [manager.submit(quick(0.5)) for _ in range(3)]
     wait_all(manager, ids)
     # the run's thread delivers its end to the subscribers just after ``wait`` returns
-    wait_until(lambda: sum(s == "finished" for _, s in seen) == 3, "three ends delivered")
+    wait_for(lambda: sum(s == "finished" for _, s in seen) == 3, 60.0, "three ends delivered")
     for run_id in ids:
         assert [s for r, s in seen if r == run_id] == ["queued", "running", "finished"]
 
@@ -329,7 +324,7 @@ def test_run_threads_release_their_store_connections(manager: RunManager) -> Non
         ids = [manager.submit(quick(0.2)) for _ in range(4)]
         wait_all(manager, ids)
     # a run thread closes its connection just after its run ends: wait for that, not a time
-    wait_until(lambda: len(os.listdir("/proc/self/fd")) <= before + 2, "the descriptors freed")
+    wait_for(lambda: len(os.listdir("/proc/self/fd")) <= before + 2, 60.0, "the descriptors freed")
 
 
 def test_concurrent_submit_patch_stop_leave_consistent_state(store: RunStore) -> None:
@@ -591,10 +586,8 @@ def test_a_killed_worker_fails_its_run_with_the_reason_and_the_manager_goes_on(
     manager: RunManager, store: RunStore
 ) -> None:
     run_id = manager.submit(quick(3600.0))
-    deadline = time.monotonic() + 60.0
-    while manager.snapshot(run_id) is None:  # it runs: its worker has published a cycle
-        assert time.monotonic() < deadline, "the run did not start"
-        time.sleep(0.01)
+    # it runs: its worker has published a cycle
+    wait_for(lambda: manager.snapshot(run_id) is not None, 60.0, "the run to start")
     entry = manager._active[run_id]
     pid = entry.run.pid
     assert pid is not None and pid != os.getpid()  # the loop is in another process

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -17,16 +16,11 @@ from server.sim.types import RunStatus
 from server.store import RunStore, StudyStatus
 from server.studies.service import StudyNotActive, StudyService, StudyStillActive
 from server.studies.spec import StudySpec
+from tests.support.live_server import wait_for
 
 BASE = {"preset": "case3", "overrides": {"feature_source": "projection", "duration_s": 0.34}}
-
-
-def wait_for(cond: Callable[[], Any], timeout_s: float = 120.0, what: str = "it") -> Any:
-    deadline = time.monotonic() + timeout_s
-    while not (value := cond()):
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.02)
-    return value
+TIMEOUT_S = 120.0
+"""The safety timeout of the waits: only a hang reaches it, never a busy machine."""
 
 
 class Stack:
@@ -45,7 +39,7 @@ class Stack:
         self.store.close()
 
     def wait_done(self, study_id: str) -> StudyStatus:
-        wait_for(lambda: not self.studies.is_active(study_id), what=f"study {study_id}")
+        wait_for(lambda: not self.studies.is_active(study_id), TIMEOUT_S, f"study {study_id}")
         return self.studies.get(study_id).status
 
 
@@ -103,7 +97,7 @@ def test_cancel_mid_study_stops_the_runs_under_way(tmp_path: Path) -> None:
         long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
         raw = {"name": "t", "base": long, "grid": {"gain": [0.05, 0.06, 0.07]}}
         study_id, _ = s.studies.create(StudySpec.model_validate(raw))
-        wait_for(lambda: s.studies.progress(study_id)["running"] == 1, what="a running run")
+        wait_for(lambda: s.studies.progress(study_id)["running"] == 1, TIMEOUT_S, "a running run")
         assert s.studies.cancel(study_id) is StudyStatus.CANCELLED
         record = s.studies.get(study_id)
         assert record.reason == "cancelled by request"
@@ -120,7 +114,7 @@ def test_shutdown_mid_study_then_resume_runs_only_what_is_missing(tmp_path: Path
     db = tmp_path / "runs.sqlite3"
     first = Stack(db, max_parallel=1)
     study_id, n = first.studies.create(spec(grid={"gain": [0.04, 0.05, 0.06, 0.07, 0.08]}))
-    wait_for(lambda: first.studies.progress(study_id)["finished"] >= 2, what="two runs")
+    wait_for(lambda: first.studies.progress(study_id)["finished"] >= 2, TIMEOUT_S, "two runs")
     first.close()  # the server stops mid-study
     second = Stack(db, max_parallel=1)
     try:
@@ -170,8 +164,8 @@ def test_a_killed_worker_fails_its_run_and_the_study_goes_on(stack: Stack) -> No
         runs = stack.store.study_runs(study_id)
         return next((r.id for r in runs if (r.study_point or {}).get("index") == 0), None)
 
-    first = wait_for(long_run, what="the long run")
-    wait_for(lambda: stack.manager.snapshot(first) is not None, what="the long run to cycle")
+    first = wait_for(long_run, TIMEOUT_S, "the long run")
+    wait_for(lambda: stack.manager.snapshot(first) is not None, TIMEOUT_S, "the long run to cycle")
     pid = stack.manager._active[first].run.pid
     assert pid is not None and pid != os.getpid()
     os.kill(pid, signal.SIGKILL)
@@ -184,7 +178,7 @@ def test_a_killed_worker_fails_its_run_and_the_study_goes_on(stack: Stack) -> No
     # resume does not repeat a failed run unless asked to
     assert stack.studies.resume(study_id) == 0
     assert stack.studies.resume(study_id, retry_failed=True) == 1
-    wait_for(lambda: stack.studies.progress(study_id)["running"] == 1, what="the retried run")
+    wait_for(lambda: stack.studies.progress(study_id)["running"] == 1, TIMEOUT_S, "the retried run")
     stack.studies.cancel(study_id)
 
 
