@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -13,8 +12,11 @@ from fastapi.testclient import TestClient
 from core import method_names
 from server.app import create_app
 from server.settings import Settings
+from tests.support.live_server import wait_ended
 
 FAST = {"feature_source": "projection", "pace": "fast"}
+TIMEOUT_S = 60.0
+"""The safety timeout of the waits for a run's end: only a hang reaches it."""
 
 
 @pytest.fixture
@@ -22,16 +24,6 @@ def client(tmp_path: Path) -> Iterator[TestClient]:
     cfg = Settings(data_dir=tmp_path, web_dir=None, max_duration_s=600.0, flush_every_s=0.1)
     with TestClient(create_app(cfg)) as c:
         yield c
-
-
-def wait_ended(client: TestClient, run_id: str, timeout_s: float = 60.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()
-        if run["status"] in {"finished", "stopped", "failed", "interrupted"}:
-            return run
-        time.sleep(0.02)
-    raise AssertionError(f"run {run_id} did not end")
 
 
 def test_methods_are_listed_the_papers_first_with_the_oracle_marked(client: TestClient) -> None:
@@ -53,7 +45,7 @@ def test_a_run_with_a_baseline_says_which_method_ran(client: TestClient) -> None
     }
     r = client.post("/api/runs", json=body)
     assert r.status_code == 201, r.text
-    run = wait_ended(client, r.json()["id"])
+    run = wait_ended(client, r.json()["id"], TIMEOUT_S)
     assert run["status"] == "finished", run
     assert run["config"]["method"] == "adaptive_wln" and run["config"]["feedforward"] is True
     assert run["summary"]["method"] == "adaptive_wln" and run["summary"]["oracle"] is False
@@ -89,5 +81,5 @@ def test_the_method_is_locked_while_a_run_runs(client: TestClient) -> None:
     assert "has no (α1, α2, α3)" in r.json()["detail"][0]["msg"]
     assert client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.1}).status_code == 200
     client.post(f"/api/runs/{run_id}/stop")
-    run = wait_ended(client, run_id)
+    run = wait_ended(client, run_id, TIMEOUT_S)
     assert run["config"]["method"] == "adaptive_pinv"

@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import json
 import sqlite3
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -23,11 +22,12 @@ from server.export import to_csv_bytes
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from server.sim.types import TERMINAL_STATUSES
+from tests.support.live_server import wait_ended, wait_for
 
-ENDED = TERMINAL_STATUSES
 FAST = {"feature_source": "projection", "pace": "fast"}
 UNKNOWN = "0" * 32
+TIMEOUT_S = 120.0
+"""The safety timeout of the waits for a run's end: only a hang reaches it."""
 
 
 def settings(tmp_path: Path, **kw: Any) -> Settings:
@@ -54,17 +54,6 @@ def start(client: TestClient, duration_s: float = 1.0, **overrides: Any) -> str:
     return str(r.json()["id"])
 
 
-def wait_ended(client: TestClient, run_id: str, timeout_s: float = 120.0) -> dict[str, Any]:
-    """The run once ended; the timeout only catches a hang."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()
-        if run["status"] in ENDED:
-            return run
-        time.sleep(0.02)
-    raise AssertionError(f"run {run_id} did not end")
-
-
 def test_a_preset_run_finishes_and_its_csv_equals_the_clis(
     client: TestClient, tmp_path: Path
 ) -> None:
@@ -73,7 +62,7 @@ def test_a_preset_run_finishes_and_its_csv_equals_the_clis(
     run_id = r.json()["id"]
     assert r.headers["location"] == f"/api/runs/{run_id}"
     assert r.json()["status"] in {"queued", "running"}
-    run = wait_ended(client, run_id)
+    run = wait_ended(client, run_id, TIMEOUT_S)
     config = preset("case3", FAST | {"duration_s": 1})
     assert run["status"] == "finished" and run["reason"] is None
     assert run["columns"] == sample_columns(config)
@@ -94,7 +83,7 @@ def test_a_preset_run_finishes_and_its_csv_equals_the_clis(
 
 def test_samples_pages_follow_the_csv_columns(client: TestClient) -> None:
     run_id = start(client, 1.0)
-    wait_ended(client, run_id)
+    wait_ended(client, run_id, TIMEOUT_S)
     page = client.get(f"/api/runs/{run_id}/samples", params={"offset": 5, "limit": 10}).json()
     assert page["offset"] == 5 and page["total"] == 29 and len(page["rows"]) == 10
     assert page["units"]["Jhat_1_2"] == "px/deg"
@@ -109,7 +98,7 @@ def test_samples_pages_follow_the_csv_columns(client: TestClient) -> None:
 
 def test_json_and_npz_exports_carry_config_events_and_summary(client: TestClient) -> None:
     run_id = start(client, 0.5)
-    wait_ended(client, run_id)
+    wait_ended(client, run_id, TIMEOUT_S)
     doc = client.get(f"/api/runs/{run_id}/export", params={"format": "json"}).json()
     assert doc["id"] == run_id and doc["status"] == "finished"
     assert doc["config"]["duration_s"] == 0.5 and doc["summary"]["n_samples"] == 15
@@ -194,7 +183,7 @@ def test_live_changes_pause_resume_and_stop_are_recorded_in_order(client: TestCl
     assert client.post(f"/api/runs/{run_id}/resume").status_code == 202
     r = client.post(f"/api/runs/{run_id}/stop")
     assert r.status_code == 202 and r.json()["status"] in {"running", "stopped"}
-    run = wait_ended(client, run_id)
+    run = wait_ended(client, run_id, TIMEOUT_S)
     assert (run["status"], run["reason"]) == ("stopped", "stopped by request")
     events = [(e["kind"], e["payload"]) for e in run["events"]]
     assert events == [
@@ -242,7 +231,7 @@ def test_invalid_live_changes_are_422_and_change_nothing(client: TestClient) -> 
         assert r.json()["detail"][0]["loc"][: len(loc)] == loc, (raw, r.json())
     assert client.get(f"/api/runs/{run_id}").json()["status"] == "running"
     client.post(f"/api/runs/{run_id}/stop")
-    run = wait_ended(client, run_id)
+    run = wait_ended(client, run_id, TIMEOUT_S)
     assert [e["kind"] for e in run["events"]] == ["stop"]
 
 
@@ -258,7 +247,7 @@ def test_wrong_states_are_409(client: TestClient) -> None:
     assert r.status_code == 409
     assert (r.json()["problem"], r.json()["status"]) == ("run_already_paused", "running")
     client.post(f"/api/runs/{run_id}/stop")
-    wait_ended(client, run_id)
+    wait_ended(client, run_id, TIMEOUT_S)
     for method, path, body in [
         ("PATCH", "/params", {"gain": 0.1}),
         ("POST", "/stop", None),
@@ -297,13 +286,13 @@ def test_a_full_queue_is_429_and_queued_runs_stop_at_once(tmp_path: Path) -> Non
         assert queued == []
         assert client.get("/api/health").json()["running"] == 1
         client.post(f"/api/runs/{first}/stop")
-        wait_ended(client, first)
+        wait_ended(client, first, TIMEOUT_S)
 
 
 def test_runs_are_listed_newest_first_and_filtered(client: TestClient) -> None:
     ids = [start(client, 0.2) for _ in range(3)]
     for run_id in ids:
-        wait_ended(client, run_id)
+        wait_ended(client, run_id, TIMEOUT_S)
     listed = client.get("/api/runs").json()
     assert [r["id"] for r in listed["runs"]] == ids[::-1]
     assert (
@@ -317,29 +306,32 @@ def test_runs_are_listed_newest_first_and_filtered(client: TestClient) -> None:
 
 def test_camera_png_shows_the_live_hand_image(client: TestClient) -> None:
     run_id = start(client, 300.0, feature_source="vision")
-    deadline = time.monotonic() + 120.0
-    r = client.get(f"/api/runs/{run_id}/camera.png")
-    while r.status_code == 409 and time.monotonic() < deadline:
-        assert "no image yet" in r.json()["detail"]
-        time.sleep(0.05)
+
+    def image() -> Any:
         r = client.get(f"/api/runs/{run_id}/camera.png")
+        if r.status_code == 409:
+            assert "no image yet" in r.json()["detail"]
+            return None
+        return r
+
+    r = wait_for(image, TIMEOUT_S, "the first hand image")
     assert r.status_code == 200 and r.headers["content-type"] == "image/png"
     image = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
     assert image is not None and image.shape == (240, 320, 3)
     client.post(f"/api/runs/{run_id}/stop")
-    wait_ended(client, run_id)
+    wait_ended(client, run_id, TIMEOUT_S)
     projection = start(client, 300.0)
     r = client.get(f"/api/runs/{projection}/camera.png")
     assert r.status_code == 409 and "projection" in r.json()["detail"]
     client.post(f"/api/runs/{projection}/stop")
-    wait_ended(client, projection)
+    wait_ended(client, projection, TIMEOUT_S)
 
 
 def test_a_failing_run_ends_failed_with_its_reason_and_data(client: TestClient) -> None:
     # the target is far outside the image: the marker leaves the view, the target is lost
     target = {"schedule": {"kind": "constant", "offset_px": [400.0]}}
     run_id = start(client, 60.0, target=target)
-    run = wait_ended(client, run_id)
+    run = wait_ended(client, run_id, TIMEOUT_S)
     assert run["status"] == "failed" and "target lost" in run["reason"]
     assert run["n_samples"] > 0
     assert client.get(f"/api/runs/{run_id}/export").text.count("\n") == run["n_samples"] + 1
@@ -374,14 +366,15 @@ def test_run_bodies_are_the_response_models_bodies(client: TestClient) -> None:
     store = client.app.state.store  # type: ignore[attr-defined]
     old = preset("case2").model_dump(mode="json") | {"gain": 5.0}  # no longer validates
     store.finish_run(store.create_run(old, preset="case2", status="running"), "finished")
-    deadline = time.monotonic() + 120.0  # the 'set' event is stored once the run applied it
-    while not (live := client.get(f"/api/runs/{run_id}")).json()["events"]:
-        assert time.monotonic() < deadline, "the change was never recorded"
-        time.sleep(0.02)
+    live = wait_for(  # the 'set' event is stored once the run applied it
+        lambda: (r := client.get(f"/api/runs/{run_id}")).json()["events"] and r,
+        TIMEOUT_S,
+        "the change to be recorded",
+    )
     assert live.json()["live"]["config"]["gain"] == 0.1
     assert live.content == _canonical(RunDetail, live.content)
     assert client.post(f"/api/runs/{run_id}/stop").status_code == 202
-    ended = wait_ended(client, run_id)
+    ended = wait_ended(client, run_id, TIMEOUT_S)
     assert ended["summary"] is not None and ended["live"] is None
     for path, model in (
         (f"/api/runs/{run_id}", RunDetail),
@@ -424,7 +417,7 @@ def test_a_list_body_is_the_one_the_records_give_from_a_cold_and_a_warm_cache(
     from server.api.schemas import RunInfo
 
     ended = start(client)
-    wait_ended(client, ended)
+    wait_ended(client, ended, TIMEOUT_S)
     store = client.app.state.store  # type: ignore[attr-defined]
     old = preset("case2").model_dump(mode="json") | {"gain": 5.0}  # no longer validates
     store.finish_run(store.create_run(old, preset="case2", status="running"), "stopped", "x")
@@ -475,7 +468,7 @@ def test_a_delete_cut_short_leaves_nothing_of_the_run_in_the_caches(
     # fails (the next start-up finishes it), the run's cached figures must not outlive it
     with TestClient(create_app(settings(tmp_path)), raise_server_exceptions=False) as c:
         run_id = start(c)
-        wait_ended(c, run_id)
+        wait_ended(c, run_id, TIMEOUT_S)
         figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
         _cache_both(c, run_id)
         store = c.app.state.store  # type: ignore[attr-defined]
@@ -496,7 +489,7 @@ def test_a_run_being_deleted_has_no_figure_in_the_cache(
     # from the delete's first write on the run is hidden, while its samples go in chunks
     # (seconds for a long run): its cached figures must be gone by then, not only after
     run_id = start(client)
-    wait_ended(client, run_id)
+    wait_ended(client, run_id, TIMEOUT_S)
     figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
     _cache_both(client, run_id)
     store = client.app.state.store  # type: ignore[attr-defined]
@@ -521,7 +514,7 @@ def test_a_delete_the_next_start_up_finishes_leaves_nothing_in_the_caches(
     # outlive an app) must not outlive it
     with TestClient(create_app(settings(tmp_path))) as c:
         run_id = start(c)
-        wait_ended(c, run_id)
+        wait_ended(c, run_id, TIMEOUT_S)
         _cache_both(c, run_id)
     with sqlite3.connect(settings(tmp_path).db_path) as db:  # what the crashed delete wrote
         db.execute("UPDATE runs SET deleting_at = '2025-01-01T00:00:00.000000Z'")
@@ -559,7 +552,7 @@ def test_a_deleted_run_leaves_nothing_in_the_caches(client: TestClient) -> None:
     # the per-process caches are bounded, but a deleted run's entries must go with it (a
     # soak of create-and-delete would otherwise grow them)
     run_id = start(client)
-    wait_ended(client, run_id)
+    wait_ended(client, run_id, TIMEOUT_S)
     _cache_both(client, run_id)
     assert client.delete(f"/api/runs/{run_id}").status_code == 204
     assert _cached(client, run_id) == NOTHING
