@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -80,3 +81,16 @@ def test_a_public_live_view_needs_a_token() -> None:
     assert Settings(view_host="0.0.0.0", view_enabled=False).bind_problem() is None
     forced = Settings(view_host="0.0.0.0", allow_remote_without_token=True)
     assert forced.bind_problem() is None
+
+
+def test_the_readme_names_every_setting() -> None:
+    """README.md's Configuration section lists every setting (it said "every" and lacked ten).
+
+    The data directory is named by its environment name, ``DATA``; the web directory with
+    the models directory, a line below.
+    """
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Configuration", 1)[1].split("\n## ", 1)[0]
+    named = set(re.findall(r"`(?:PA10_SERVO_)?([A-Z][A-Z0-9_]+)`", section))
+    env_names = {"DATA" if n == "data_dir" else n.upper() for n in Settings.model_fields}
+    assert sorted(env_names - named) == []
