@@ -61,6 +61,13 @@ def _message(status_code: int, exc: Exception, headers: dict[str, str] | None = 
     return JSONResponse(body, status_code=status_code, headers=headers)
 
 
+def _body_model(request: Request) -> Any:
+    """The body model of the route a request matched (None without one)."""
+    field = getattr(request.scope.get("route"), "body_field", None)
+    info = getattr(field, "field_info", None)
+    return getattr(info, "annotation", None)
+
+
 def install_error_handlers(app: FastAPI) -> None:
     """Map the manager's and store's exceptions to status codes with a ``detail`` message."""
 
@@ -89,7 +96,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
     async def invalid_request(request: Request, exc: Exception) -> Any:
         errors = exc.errors() if isinstance(exc, RequestValidationError) else []
-        return JSONResponse({"detail": request_errors(errors)}, status_code=422)
+        return JSONResponse({"detail": request_errors(errors, _body_model(request))}, 422)
 
     async def internal(request: Request, exc: Exception) -> Any:
         # the exception itself goes to the server log (Starlette re-raises it after this)

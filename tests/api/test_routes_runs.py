@@ -26,6 +26,7 @@ from tests.support.live_server import wait_ended, wait_for
 
 FAST = {"feature_source": "projection", "pace": "fast"}
 UNKNOWN = "0" * 32
+BAD_SINE = {"kind": "sine", "amplitude_px": [5.0], "period_s": -1.0}
 TIMEOUT_S = 120.0
 """The safety timeout of the waits for a run's end: only a hang reaches it."""
 
@@ -140,6 +141,15 @@ def test_json_and_npz_exports_carry_config_events_and_summary(client: TestClient
         ({"config": {"pace": "slow"}}, ["body", "config", "pace"]),
         ({"preset": "case3", "config": {}}, ["body"]),
         ({}, ["body"]),
+        # the location the client typed, without the union tag pydantic inserts ("sine")
+        (
+            {"preset": "case3", "overrides": {"target": {"schedule": BAD_SINE}}},
+            ["body", "overrides", "target", "schedule", "period_s"],
+        ),
+        (
+            {"config": {"target": {"schedule": BAD_SINE}}},
+            ["body", "config", "target", "schedule", "period_s"],
+        ),
     ],
 )
 def test_invalid_runs_are_refused_with_422_naming_the_field(

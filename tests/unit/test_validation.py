@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Annotated, Literal
+
 import pytest
-from pydantic import ValidationError
+from pydantic import BaseModel, Field, ValidationError
 
 from server.sim.config import RunConfig, preset
 from server.validation import MAX_MSG_CHARS, error_lines, excerpt, issues, one_line
@@ -34,3 +36,44 @@ def test_the_cli_and_the_view_use_the_same_lines() -> None:
     exc = _error(gain=5.0, seed="1")
     assert one_line(exc) == "; ".join(error_lines(exc))
     assert any(line.startswith("gain: ") for line in error_lines(exc))
+
+
+class _Wave(BaseModel):
+    kind: Literal["sine"] = "sine"
+    sine: int  # a field called like the tag
+
+
+class _Flat(BaseModel):
+    kind: Literal["flat"] = "flat"
+
+
+class _Outer(BaseModel):
+    shape: Annotated[_Wave | _Flat, Field(discriminator="kind")]
+    waves: list[Annotated[_Wave | _Flat, Field(discriminator="kind")]] = []
+    named: dict[str, int] = {}
+
+
+def test_union_tags_leave_the_location_and_fields_called_like_them_stay() -> None:
+    with pytest.raises(ValidationError) as info:
+        RunConfig.model_validate(
+            {"target": {"schedule": {"kind": "sine", "amplitude_px": [1.0], "period_s": 0}}}
+        )
+    assert [i["loc"] for i in issues(info.value, ["body"])] == [
+        ["body", "target", "schedule", "period_s"]
+    ]
+    assert error_lines(info.value)[0].startswith("target.schedule.period_s: ")
+    with pytest.raises(ValidationError) as info:
+        _Outer.model_validate(
+            {
+                "shape": {"kind": "sine", "sine": "x"},
+                "waves": [{"kind": "sine", "sine": "y"}],
+                "named": {"sine": "z"},
+            }
+        )
+    raw = sorted(tuple(e["loc"]) for e in info.value.errors())
+    assert ("shape", "sine", "sine") in raw and ("named", "sine") in raw
+    assert sorted(tuple(i["loc"]) for i in issues(info.value, model=_Outer)) == [
+        ("named", "sine"),
+        ("shape", "sine"),
+        ("waves", 0, "sine"),
+    ]
