@@ -47,6 +47,7 @@ __all__ = [
     "RunStateError",
     "RunStillActive",
     "StatusCallback",
+    "waiting_reason",
 ]
 
 log = logging.getLogger(__name__)
@@ -61,6 +62,19 @@ STOP_REASON = "stopped by request"
 SHUTDOWN_REASON = "stopped: the server shut down"
 QUEUED_STOP_REASON = "stopped before it started"
 QUEUED_SHUTDOWN_REASON = "stopped: the server shut down before the run started"
+
+
+def waiting_reason(live_run_id: str | None = None, fast_slots: int = 0) -> str:
+    """What a queued run waits for, in words (GET /api/runs shows it as its ``reason``).
+
+    ``live_run_id``: the realtime run a realtime run waits behind; else ``fast_slots``:
+    how many fast runs hold every fast slot.
+    """
+    if live_run_id is not None:
+        return f"waits for the live run {live_run_id[:8]} to end"
+    if fast_slots:
+        return f"waits for one of the {fast_slots} running fast runs to end"
+    return "waits for a free slot"
 
 
 class RunStateError(RuntimeError):
@@ -483,6 +497,18 @@ class RunManager:
         """True while the run is queued or running (until the store holds its end)."""
         with self._lock:
             return self._is_active_locked(run_id)
+
+    def queued_reason(self, run_id: str) -> str | None:
+        """What a queued run waits for (`waiting_reason`), or None when it is not queued."""
+        with self._lock:
+            pending = self._find_pending(run_id)
+            if pending is None:
+                return None
+            if pending.config.pace == "realtime":
+                live = next((e.run_id for e in self._active.values() if e.realtime), None)
+                return waiting_reason(live_run_id=live)
+            fast = sum(not e.realtime for e in self._active.values())
+            return waiting_reason(fast_slots=fast if fast >= self.max_parallel else 0)
 
     def counts(self) -> dict[str, int]:
         """``{"queued": n, "running": n, "running_realtime": n}`` right now."""

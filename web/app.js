@@ -1016,7 +1016,7 @@ async function refreshDetail() {
     `created ${fmtTime(run.created_at)}`,
     run.started_at ? `started ${fmtTime(run.started_at)}` : null,
     run.ended_at ? `ended ${fmtTime(run.ended_at)}` : null,
-    run.reason ? `reason: ${run.reason}` : null,
+    run.reason ? (run.status === "queued" ? run.reason : `reason: ${run.reason}`) : null,
   ].filter(Boolean).join(" · ");
   $("d-exports").replaceChildren(exportLinks(run.id));
   $("d-stop").classList.toggle("hidden", !active);

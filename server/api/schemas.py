@@ -139,7 +139,9 @@ class RunInfo(BaseModel):
     created_at: str = Field(description=f"Submission time: {_TIME}")
     started_at: str | None = Field(description=f"Start time: {_TIME}")
     ended_at: str | None = Field(description=f"End time: {_TIME}")
-    reason: str | None = Field(description="Why the run ended, in words")
+    reason: str | None = Field(
+        description="Why the run ended, in words; while queued, what it waits for"
+    )
     n_samples: int = Field(description="Stored sample rows, one per control cycle [-]")
     config: RunConfig | dict[str, Any] = Field(
         description="Configuration as submitted (units per field); a plain object when a run "

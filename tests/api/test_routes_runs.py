@@ -299,6 +299,24 @@ def test_a_full_queue_is_429_and_queued_runs_stop_at_once(tmp_path: Path) -> Non
         wait_ended(client, first, TIMEOUT_S)
 
 
+def test_a_realtime_run_queued_behind_the_live_one_says_what_it_waits_for(
+    client: TestClient,
+) -> None:
+    live = start(client, 300.0, pace="realtime")
+    wait_for(lambda: client.get(f"/api/runs/{live}").json()["status"] == "running", TIMEOUT_S)
+    second = start(client, 300.0, pace="realtime")
+    detail = client.get(f"/api/runs/{second}").json()
+    assert detail["status"] == "queued"
+    assert detail["reason"] == f"waits for the live run {live[:8]} to end"
+    listed = {r["id"]: r for r in client.get("/api/runs").json()["runs"]}
+    assert listed[second]["reason"] == detail["reason"]
+    client.post(f"/api/runs/{live}/stop")
+    wait_for(lambda: client.get(f"/api/runs/{second}").json()["status"] != "queued", TIMEOUT_S)
+    assert client.get(f"/api/runs/{second}").json()["reason"] is None  # cleared once it runs
+    client.post(f"/api/runs/{second}/stop")
+    wait_ended(client, second, TIMEOUT_S)
+
+
 def test_runs_are_listed_newest_first_and_filtered(client: TestClient) -> None:
     ids = [start(client, 0.2) for _ in range(3)]
     for run_id in ids:

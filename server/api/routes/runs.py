@@ -226,6 +226,8 @@ def _status(rec: RunRecord, manager: RunManager) -> tuple[RunStatus, str | None]
         stored = manager.store.get_run(rec.id)  # the retry may have just stored the end
         if stored is not None:
             return stored.status, stored.reason
+    if rec.status is RunStatus.QUEUED:
+        return rec.status, manager.queued_reason(rec.id) or rec.reason
     return rec.status, rec.reason
 
 
