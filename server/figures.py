@@ -25,6 +25,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, cast, get_args
 
+import matplotlib
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.axis import Axis
@@ -593,10 +594,37 @@ def _run_legend(
     fig.legend(
         handles=handles,
         loc="lower center",
-        ncol=min(len(handles), 5),
+        ncol=_legend_columns(fig, [str(h.get_label()) for h in handles], "small"),
         fontsize="small",
         frameon=False,
     )
+
+
+MAX_LEGEND_COLUMNS = 5
+"""Most entries side by side in a figure's legend (more wrap to further rows)."""
+
+
+def _legend_columns(fig: Figure, labels: Sequence[str], fontsize: str) -> int:
+    """The most legend columns (≤ MAX_LEGEND_COLUMNS) whose rows fit the figure's width.
+
+    Each entry is its handle, the pad and its label (measured as it is drawn:
+    :func:`_text_size`); the legend fills its columns as ``np.array_split`` splits the
+    entries, each column as wide as its widest entry, ``columnspacing`` between them.
+    """
+    if len(labels) <= 1:
+        return 1
+    prop = FontProperties(size=fontsize)
+    dpi = fig.dpi
+    em = prop.get_size_in_points() * dpi / 72
+    rc = matplotlib.rcParams
+    handle = (rc["legend.handlelength"] + rc["legend.handletextpad"]) * em
+    widths = [handle + _text_size(text, prop.copy(), dpi)[0] for text in labels]
+    room = fig.bbox.width - 2 * (rc["legend.borderpad"] * em + _PAD_PT * dpi / 72)
+    for ncol in range(min(len(labels), MAX_LEGEND_COLUMNS), 1, -1):
+        columns = [c for c in np.array_split(np.asarray(widths), ncol) if len(c)]
+        if sum(c.max() for c in columns) + (ncol - 1) * rc["legend.columnspacing"] * em <= room:
+            return ncol
+    return 1
 
 
 _PAD_PT = 3.0

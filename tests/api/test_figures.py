@@ -388,11 +388,20 @@ def test_no_text_is_clipped_or_overlaps_another(
     kind: str, case2: tuple[RunConfig, RunResult], pose: tuple[RunConfig, RunResult]
 ) -> None:
     """Titles, axis labels, tick labels and legends stay inside the image and clear of each
-    other, for 1 × 2, 6 × 7 and two runs compared."""
+    other, for 1 × 2, 6 × 7 and two, three and five runs compared (the legend wraps to
+    more rows when the labels are long)."""
     one = [RunSeries(case2[1].columns, case2[1].rows, case2[0])]
     two = [*one, RunSeries(case2[1].columns, case2[1].rows * 1.01, case2[0], label="other")]
     six_by_seven = [RunSeries(pose[1].columns, pose[1].rows, pose[0])]
-    for runs in (one, two, six_by_seven):
+
+    def compared(n: int) -> list[RunSeries]:
+        label = "{:08x} custom α=(0, 2e-05→4e-05, 1) K=0.5→0.8"
+        return [
+            RunSeries(case2[1].columns, case2[1].rows * (1 + i / 100), case2[0], label.format(i))
+            for i in range(n)
+        ]
+
+    for runs in (one, two, six_by_seven, compared(3), compared(5)):
         fig = figure(kind, runs)
         fig.canvas.draw()
         boxes = _text_boxes(fig)
