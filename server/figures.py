@@ -583,6 +583,40 @@ def _draw_effort(fig: Figure, runs: Sequence[RunSeries]) -> None:
         ax.grid(True, alpha=0.3)
 
 
+def _changed(start: float, end: float) -> str:
+    return f"{start:g}" if end == start else f"{start:g}→{end:g}"
+
+
+def run_label(
+    run_id: str,
+    preset: str | None,
+    config: Mapping[str, Any],
+    changes: Sequence[Mapping[str, Any]] = (),
+) -> str:
+    """Legend text of a stored run: short id, preset, α and K.
+
+    ``changes``: the payloads of the run's ``set`` events in order (the fields a live
+    change set, RunConfig units; the stored config is the one submitted). A value the
+    run ended with other than it started with reads ``start→end``, per α component
+    (e.g. ``α=(0, 2e-05→4e-05, 1) K=0.05``).
+    """
+    alpha0 = [float(a) for a in config.get("alpha", ())]
+    alpha = list(alpha0)
+    gain0 = None if config.get("gain") is None else float(config["gain"])
+    gain = gain0
+    for change in changes:
+        if change.get("alpha") is not None:
+            alpha = [float(a) for a in change["alpha"]]
+        if change.get("gain") is not None:
+            gain = float(change["gain"])
+    if len(alpha) == len(alpha0):
+        a_text = ", ".join(_changed(a, b) for a, b in zip(alpha0, alpha, strict=True))
+    else:
+        a_text = ", ".join(f"{a:g}" for a in alpha)
+    k_text = "?" if gain0 is None or gain is None else _changed(gain0, gain)
+    return f"{run_id[:8]} {preset or 'custom'} α=({a_text}) K={k_text}"
+
+
 def _run_legend(
     fig: Figure, runs: Sequence[RunSeries], extra: Sequence[tuple[str, str]] = ()
 ) -> None:
@@ -1181,5 +1215,6 @@ __all__ = [
     "figure_size_px",
     "render",
     "run_figure",
+    "run_label",
     "shown_tick_labels",
 ]

@@ -29,6 +29,7 @@ from server.figures import (
     figure_size_px,
     render,
     run_figure,
+    run_label,
     shown_tick_labels,
 )
 from server.sim.config import RunConfig, preset
@@ -422,3 +423,20 @@ def test_no_text_is_clipped_or_overlaps_another(
             (boxes[i][0], boxes[j][0]) for i, j in zip(*np.nonzero(overlap), strict=True) if i < j
         ]
         assert not pairs, (kind, len(runs), pairs[:5])
+
+
+def test_a_run_label_shows_the_values_a_live_change_set() -> None:
+    """α and K as the run ended with them: start→end where a 'set' event changed them."""
+    config = preset("case3").model_dump()
+    rid = "a1b2c3d4" + "0" * 24
+    assert run_label(rid, "case3", config) == "a1b2c3d4 case3 α=(0, 2e-05, 1) K=0.05"
+    changes = [
+        {"alpha": [0.0, 3e-5, 1.0]},
+        {"target": {}},
+        {"alpha": [0.0, 4e-5, 1.0], "gain": 0.1},
+    ]
+    assert (
+        run_label(rid, None, config, changes) == "a1b2c3d4 custom α=(0, 2e-05→4e-05, 1) K=0.05→0.1"
+    )
+    back = [{"gain": 0.2}, {"gain": 0.05}]  # changed and set back: it ended as it started
+    assert run_label(rid, "case3", config, back).endswith("K=0.05")
