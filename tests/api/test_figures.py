@@ -430,7 +430,7 @@ def test_a_run_label_shows_the_values_a_live_change_set() -> None:
     config = preset("case3").model_dump()
     rid = "a1b2c3d4" + "0" * 24
     assert run_label(rid, "case3", config) == "a1b2c3d4 case3 α=(0, 2e-05, 1) K=0.05"
-    changes = [
+    changes: list[dict[str, Any]] = [
         {"alpha": [0.0, 3e-5, 1.0]},
         {"target": {}},
         {"alpha": [0.0, 4e-5, 1.0], "gain": 0.1},
