@@ -49,6 +49,7 @@ from matplotlib.transforms import Bbox, ScaledTranslation
 from PIL import Image
 from pydantic import BaseModel
 
+from server.figure_rows import RowTotals
 from server.sim.columns import SampleTable
 from server.sim.config import JOINT_NAMES
 
@@ -108,6 +109,10 @@ class RunSeries:
         label: Legend text of the run (e.g. its short id and preset).
         summary: The run's stored summary (``RunSummary`` as a dict) once it has ended,
             else None: the ``effort`` figure then computes the shares from ``rows``.
+        totals: Exact sums over every cycle when ``rows`` are a long run reduced per
+            bucket of cycles (:func:`server.figure_rows.reduce_batches`: its rows keep
+            every peak but no longer sum to the run's Σ|u| or RMS τ); None: ``rows`` are
+            the run's rows.
     """
 
     columns: Sequence[str]
@@ -115,6 +120,7 @@ class RunSeries:
     config: Mapping[str, Any] | BaseModel
     label: str = ""
     summary: Mapping[str, Any] | None = None
+    totals: RowTotals | None = None
 
     def config_dict(self) -> dict[str, Any]:
         """The configuration as a plain dict."""
@@ -167,21 +173,41 @@ class RunSeries:
         moves = {}
         for j in joints:
             u = self.column(f"u_{j}_deg")
-            moves[j] = float(np.nansum(np.abs(u))) if u is not None else 0.0
+            i = self.totals.index(f"u_{j}_deg") if self.totals is not None else None
+            if u is None:
+                moves[j] = 0.0
+            elif self.totals is not None and i is not None:  # reduced rows: the exact sum
+                moves[j] = float(self.totals.abs_cumsum[-1, i])
+            else:
+                moves[j] = float(np.nansum(np.abs(u)))
         total = sum(moves.values())
         return {j: (v / total if total > 0 else None) for j, v in moves.items()}
 
+    def motion_so_far_deg(self, joint: int) -> np.ndarray | None:
+        """Commanded motion Σ|u| of active joint ``joint`` from the first cycle up to each
+        row's, shape (N,) [deg] (NaN counted as 0), or None (no rows, no such column)."""
+        name = f"u_{joint}_deg"
+        u = self.column(name)
+        if u is None:
+            return None
+        i = self.totals.index(name) if self.totals is not None else None
+        if self.totals is not None and i is not None:
+            return self.totals.abs_cumsum[:, i]
+        return np.cumsum(np.nan_to_num(np.abs(u)))
+
     def torque_Nm(self) -> dict[int, tuple[float, float] | None]:
-        """(RMS, peak |τ|) of each active joint over the run [N·m], None without samples."""
+        """(RMS, peak |τ|) of each active joint over the run [N·m], None without samples.
+
+        Reduced rows keep every bucket's extremes (the peak) and :attr:`totals` the RMS.
+        """
         out: dict[int, tuple[float, float] | None] = {}
         for j in self.active_joints():
             tau = self.column(f"tau_{j}_Nm")
             finite = tau[np.isfinite(tau)] if tau is not None else np.empty(0)
-            out[j] = (
-                (float(np.sqrt(np.mean(finite**2))), float(np.abs(finite).max()))
-                if finite.size
-                else None
-            )
+            rms = self.totals.rms(f"tau_{j}_Nm") if self.totals is not None else None
+            if rms is None and finite.size:
+                rms = float(np.sqrt(np.mean(finite**2)))
+            out[j] = (rms, float(np.abs(finite).max())) if rms is not None and finite.size else None
         return out
 
 
@@ -561,10 +587,9 @@ def _draw_effort(fig: Figure, runs: Sequence[RunSeries]) -> None:
     columns = _columns(fig, 2)
     for j in joints:
         color = _JOINT_COLORS[(j - 1) % len(_JOINT_COLORS)]
-        u, tau_t = run.column(f"u_{j}_deg"), run.column(f"tau_{j}_Nm")
+        motion, tau_t = run.motion_so_far_deg(j), run.column(f"tau_{j}_Nm")
         name = JOINT_NAMES[j - 1].upper()
-        if t is not None and u is not None:
-            motion = np.cumsum(np.nan_to_num(np.abs(u)))
+        if t is not None and motion is not None:
             _plot(motion_ax, t, motion, columns, color=color, label=name)
         if t is not None and tau_t is not None:
             _plot(tau_t_ax, t, tau_t, columns, color=color, lw=1.0, label=name)

@@ -16,6 +16,7 @@ from matplotlib.image import imread
 from matplotlib.text import Text
 
 from server.api.routes.figures import router
+from server.figure_rows import MAX_FIGURE_ROWS
 from server.figures import (
     _DRAW,
     FIGURE_KINDS,
@@ -220,27 +221,166 @@ def test_a_run_deleted_while_its_figure_is_stored_leaves_it_out_of_the_cache(
     assert c.get(f"/api/runs/{ids[0]}/figures/joints.png").status_code == 200
 
 
-def test_route_decimates_long_runs_in_the_store(
-    client: tuple[TestClient, list[str]], monkeypatch: pytest.MonkeyPatch
+def _long_rows(result: RunResult, n: int) -> tuple[list[str], np.ndarray]:
+    """``n`` synthetic rows: the run's rows over and over, k and t = 34 ms · k continuous."""
+    columns = list(result.columns)
+    base = np.asarray(result.rows, dtype=np.float64)
+    rows = np.resize(base, (n, base.shape[1]))
+    rows[:, columns.index("k")] = np.arange(n)
+    rows[:, columns.index("t_s")] = 0.034 * np.arange(n)
+    return columns, rows
+
+
+TAU_SPIKE_K, E_SPIKE_K = 12_345, 31_007
+"""Cycles of the one-cycle peaks of the long run: 5 and 3 cycles from a multiple of the
+stride (10) that every-n-th-row loading used."""
+
+
+@pytest.fixture()
+def long_run(
+    client: tuple[TestClient, list[str]], case2: tuple[RunConfig, RunResult]
+) -> tuple[str, list[str], np.ndarray]:
+    """A stored, ended 40,000-cycle 1 × 2 run with a torque peak of W1 at one cycle and an
+    error peak at another: (id, columns, rows)."""
+    c, _ = client
+    store: RunStore = c.app.state.store  # type: ignore[attr-defined]
+    config, result = case2
+    columns, rows = _long_rows(result, 40_000)
+    rows[TAU_SPIKE_K, columns.index("tau_6_Nm")] = 412.5
+    rows[E_SPIKE_K, columns.index("e_1_px")] = -97.25
+    run_id = store.create_run(config.model_dump(mode="json"), preset="case2", status="running")
+    store.set_columns(run_id, columns)
+    store.append_samples(run_id, 0, rows)
+    store.finish_run(run_id, "finished", summary=result.summary)
+    return run_id, columns, rows
+
+
+def _drawn_ys(ax: Any) -> np.ndarray:
+    lines = [
+        ln for ln in ax.get_lines() if not str(ln.get_gid() or "").startswith(("range", "tick"))
+    ]
+    return np.concatenate([np.asarray(ln.get_ydata(), dtype=float) for ln in lines])
+
+
+def test_a_long_runs_one_cycle_peaks_reach_its_figures(
+    client: tuple[TestClient, list[str]],
+    long_run: tuple[str, list[str], np.ndarray],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    """A 40,000-cycle run is streamed in batches into MAX_FIGURE_ROWS rows that keep its
+    one-cycle torque and error peaks (every 10th row would have dropped both)."""
+    import server.api.routes.figures as figures_route
+
+    c, _ = client
+    store: RunStore = c.app.state.store  # type: ignore[attr-defined]
+    run_id, columns, rows = long_run
+    assert TAU_SPIKE_K % 10 and E_SPIKE_K % 10
+    batches: list[int] = []
+    iterate = store.iter_sample_batches
+
+    def spy(run: str, batch: int = 2000) -> Any:
+        for part in iterate(run, batch):
+            batches.append(part.shape[0])
+            yield part
+
+    def whole(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a long run's rows were loaded at once")
+
+    monkeypatch.setattr(store, "iter_sample_batches", spy)
+    monkeypatch.setattr(store, "samples", whole)
+    series = figures_route._series(store, run_id)  # what the figure processes receive
+    assert sum(batches) == rows.shape[0] and max(batches) <= 2000
+    assert series.rows.shape == (MAX_FIGURE_ROWS, len(columns)) and series.totals is not None
+    tau = series.column("tau_6_Nm")
+    e = series.column("e_1_px")
+    assert tau is not None and e is not None
+    assert tau.max() == 412.5 and e.min() == -97.25
+    rms, peak = series.torque_Nm()[6] or (0.0, 0.0)
+    assert peak == 412.5
+    w1 = rows[:, columns.index("tau_6_Nm")]
+    assert rms == pytest.approx(np.sqrt(np.mean(w1**2)), rel=1e-12)  # over every cycle
+
+    effort = figure("effort", [series])
+    torque_ax = next(ax for ax in effort.axes if ax.get_title() == "servo torque per joint")
+    assert 412.5 in _drawn_ys(torque_ax)
+    motion_ax = next(ax for ax in effort.axes if ax.get_title() == "cumulative motion per joint")
+    u = rows[:, columns.index("u_6_deg")]
+    assert _drawn_ys(motion_ax).max() == pytest.approx(np.nansum(np.abs(u)), rel=1e-9)
+    error = figure("error", [series])
+    e_ax = next(ax for ax in error.axes if ax.get_ylabel().startswith("e "))
+    assert -97.25 in _drawn_ys(e_ax) and e_ax.get_ylim()[0] < -97.25
+
+    r = c.get(f"/api/runs/{run_id}/figures/effort.png")  # the route draws the same series
+    assert r.status_code == 200
+    _assert_drawn(r.content, *figure_size_px("effort", 1, 2))
+
+
+def test_a_running_long_runs_motion_shares_sum_every_cycle(
+    client: tuple[TestClient, list[str]], case2: tuple[RunConfig, RunResult]
+) -> None:
+    """Without a summary (the run goes on) the effort figure's shares come from the rows:
+    a reduced run's are its exact totals, not its extremes' sums."""
+    import server.api.routes.figures as figures_route
+
+    c, _ = client
+    store: RunStore = c.app.state.store  # type: ignore[attr-defined]
+    config, result = case2
+    columns, rows = _long_rows(result, 9_000)
+    rows[::7, columns.index("u_2_deg")] *= 5.0  # spread the extremes unlike the sums
+    run_id = store.create_run(config.model_dump(mode="json"), preset="case2", status="running")
+    store.set_columns(run_id, columns)
+    store.append_samples(run_id, 0, rows)
+    series = figures_route._series(store, run_id)
+    assert series.summary is None and series.rows.shape[0] == MAX_FIGURE_ROWS
+    moves = {j: np.nansum(np.abs(rows[:, columns.index(f"u_{j}_deg")])) for j in (2, 6)}
+    total = sum(moves.values())
+    shares = series.motion_share()
+    assert shares == {j: pytest.approx(v / total, rel=1e-12) for j, v in moves.items()}
+
+
+def test_a_short_runs_figure_is_drawn_from_its_rows_as_stored(
+    client: tuple[TestClient, list[str]], case2: tuple[RunConfig, RunResult]
+) -> None:
+    """A run of at most MAX_FIGURE_ROWS rows passes through: the route's PNG is the very
+    figure of the stored rows (the same bytes), for every kind."""
     import server.api.routes.figures as figures_route
 
     c, ids = client
-    store = c.app.state.store  # type: ignore[attr-defined]
-    loaded: list[int] = []
-    original = store.samples
+    store: RunStore = c.app.state.store  # type: ignore[attr-defined]
+    config, result = case2
+    series = figures_route._series(store, ids[0])
+    assert series.totals is None
+    assert series.rows.tobytes() == np.asarray(result.rows, dtype=np.float64).tobytes()
+    for kind in FIGURE_KINDS:
+        png = c.get(f"/api/runs/{ids[0]}/figures/{kind}.png").content
+        expected = RunSeries(
+            list(result.columns),
+            np.asarray(result.rows, dtype=np.float64),
+            config.model_dump(mode="json"),
+            label=series.label,
+            summary=series.summary,
+        )
+        drawn = figures_route._draw(kind, figures_route.RUN_TITLES[kind], None, None, [expected])
+        assert png == drawn, kind
 
-    def spy(*args: object, **kwargs: object) -> tuple[list[str], np.ndarray]:
-        cols, rows = original(*args, **kwargs)
-        loaded.append(rows.shape[0])
-        return cols, rows
 
-    monkeypatch.setattr(store, "samples", spy)
-    monkeypatch.setattr(figures_route, "MAX_FIGURE_ROWS", 10)
-    r = c.get(f"/api/runs/{ids[0]}/figures/joints.png")
-    assert r.status_code == 200
-    assert loaded and max(loaded) <= 10
-    _assert_drawn(r.content, *figure_size_px("joints", 1, 2))
+def test_a_long_runs_figure_is_cached_once_it_has_ended(
+    client: tuple[TestClient, list[str]], long_run: tuple[str, list[str], np.ndarray]
+) -> None:
+    """The reduction is the same on every read: the cached PNG of an ended long run is the
+    one drawn again, and the key still tells sizes apart."""
+    c, _ = client
+    run_id, _, _ = long_run
+    url = f"/api/runs/{run_id}/figures/joints.png"
+    first = c.get(url, params={"width_px": 640, "height_px": 360}).content
+    service = c.app.state.figures  # type: ignore[attr-defined]
+    hits = service.cache.hits
+    assert c.get(url, params={"width_px": 640, "height_px": 360}).content == first
+    assert service.cache.hits == hits + 1
+    service.cache.drop_run(run_id)
+    assert c.get(url, params={"width_px": 640, "height_px": 360}).content == first  # redrawn
+    other = c.get(url, params={"width_px": 800, "height_px": 360})
+    _assert_drawn(other.content, 800, 360)
 
 
 @pytest.fixture(scope="module")

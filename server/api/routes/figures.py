@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import functools
-import math
 import re
 from collections.abc import Callable
 from typing import Annotated, Any
@@ -14,6 +13,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Res
 from server.api.deps import RunId, StoreDep
 from server.api.figure_service import FigureService
 from server.api.schemas import RUN_ID_PATTERN
+from server.figure_rows import figure_rows
 from server.figures import MAX_COMPARE, MAX_SIZE_PX, FigureKind, RunSeries, render
 from server.store import RunRecord, RunStore
 
@@ -53,8 +53,13 @@ HeightQuery = Annotated[
 ]
 
 
-MAX_FIGURE_ROWS = 4000
-"""Rows a figure loads at most per run: longer runs are decimated in SQL (memory bound)."""
+RUN_TITLES: dict[str, str] = {
+    "joints": "Joint angles θ [deg]",
+    "error": "Image feature x, target x_d, error e = x − x_d [px]",
+    "jacobian": "Ĵ (estimate) vs J (true) [px/deg]",
+    "effort": "Motion share [%] and servo torque [N·m] per joint",
+}
+"""Title of a run's figure by kind (after the run's label)."""
 
 
 def _label(run: RunRecord) -> str:
@@ -69,11 +74,17 @@ def _series(store: RunStore, run_id: str) -> RunSeries:
     run = store.get_run(run_id)
     if run is None:
         raise HTTPException(status_code=404, detail=f"unknown run id {run_id!r}")
-    stride = max(1, math.ceil(run.n_samples / MAX_FIGURE_ROWS))
-    columns, rows = store.samples(run_id, stride=stride)
+    # a long run streamed into buckets of cycles, each bucket's extremes kept: at most
+    # MAX_FIGURE_ROWS rows and one batch held, and no one-cycle peak lost before drawing
+    found = figure_rows(store, run_id, run.columns, run.n_samples)
     summary = run.summary if not run.status.active else None
     return RunSeries(
-        columns=columns, rows=rows, config=run.config, label=_label(run), summary=summary
+        columns=found.columns,
+        rows=found.rows,
+        config=run.config,
+        label=_label(run),
+        summary=summary,
+        totals=found.totals,
     )
 
 
@@ -164,13 +175,7 @@ async def run_figure_png(
     most ``max_figure_renders`` figures are rendered at once (429 beyond); figures of
     ended runs are cached.
     """
-    title = {
-        "joints": "Joint angles θ [deg]",
-        "error": "Image feature x, target x_d, error e = x − x_d [px]",
-        "jacobian": "Ĵ (estimate) vs J (true) [px/deg]",
-        "effort": "Motion share [%] and servo torque [N·m] per joint",
-    }[kind]
-
+    title = RUN_TITLES[kind]
     key = ("run", kind, run_id, width_px, height_px)
     draw = functools.partial(_draw, kind, title, width_px, height_px)
     return await _png(figures, store, [run_id], key, draw)
