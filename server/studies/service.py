@@ -4,8 +4,17 @@ Backends (each study runs in one thread of this service, which only hands out ru
 waits; the runs themselves execute elsewhere):
 
 - ``local``: every run is an ordinary fast run submitted to the :class:`RunManager` with
-  the study's id and its point, so it runs in the manager's workers like any other run;
-  at most ``manager.max_parallel`` runs of a study are in the manager at once.
+  the study's id and its point, so it runs in the manager's workers like any other run.
+  A study keeps up to ``manager.max_parallel + QUEUE_AHEAD`` of its runs in the manager:
+  one waits in the manager's queue, so it starts the moment a worker frees (the manager
+  starts it as it stores the end of the run before), not after the study's thread has
+  woken and submitted it. The manager's FIFO queue orders the runs of several studies
+  (and anyone else's) by submission, so studies take turns, and a run submitted meanwhile
+  waits for at most one more run of each study than it would without the queued one; a
+  realtime run has its own slot and passes them. A full queue (``QueueFull``) makes the
+  study wait for a run's end.
+  Cancel stops its queued run at once, then the running ones; at shutdown the manager
+  stops the queued run too (``stopped``, so ``resume`` runs its point again).
 - ``ray``: every run is a Ray task calling the same run function the workers call
   (:mod:`server.studies.ray_backend`); this service stores its rows, events and end.
 
@@ -57,6 +66,9 @@ CANCELLED_RUN_REASON = "stopped: its study was cancelled"
 SHUTDOWN_REASON = "server stopped before the study ended"
 POLL_S = 0.5
 """How often a study's thread looks again when nothing told it to [s]."""
+
+QUEUE_AHEAD = 1
+"""Runs of a local study kept queued in the run manager beyond ``max_parallel`` [-]."""
 
 RERUN_STATUSES = frozenset({RunStatus.STOPPED, RunStatus.INTERRUPTED})
 """A point whose run ended so is run again by ``resume`` (``failed`` too on request)."""
@@ -110,7 +122,7 @@ class _Execution:
     cancel: threading.Event = field(default_factory=threading.Event)
     done: threading.Event = field(default_factory=threading.Event)
     thread: threading.Thread | None = None
-    in_flight: set[str] = field(default_factory=set)
+    in_flight: list[str] = field(default_factory=list)  #: in the manager, oldest first
 
 
 class StudyService:
@@ -425,13 +437,13 @@ class StudyService:
                 self._wake.wait(POLL_S if timeout_s is None else timeout_s)
 
     def _run_local(self, ex: _Execution) -> None:
-        """Feed the points to the run manager, at most ``max_parallel`` at once."""
+        """Feed the points to the run manager, ``max_parallel + QUEUE_AHEAD`` at most at once."""
         pending = deque(ex.todo)
-        width = max(1, self._manager.max_parallel)
+        width = max(1, self._manager.max_parallel) + QUEUE_AHEAD
         preset = ex.spec.base.preset
         while True:
             seen = self._seen()  # a run that ends from here on wakes the wait below
-            ex.in_flight = {r for r in ex.in_flight if self._manager.is_active(r)}
+            ex.in_flight = [r for r in ex.in_flight if self._manager.is_active(r)]
             if self._stopping(ex) or not (pending or ex.in_flight):
                 break
             while pending and len(ex.in_flight) < width and not self._stopping(ex):
@@ -452,10 +464,10 @@ class StudyService:
                     pending.popleft()
                     continue
                 pending.popleft()
-                ex.in_flight.add(run_id)
+                ex.in_flight.append(run_id)
             self._wait(seen)
-        if ex.cancel.is_set():
-            for run_id in list(ex.in_flight):
+        if ex.cancel.is_set():  # newest first: a queued run ends before a slot frees for it
+            for run_id in reversed(ex.in_flight):
                 with contextlib.suppress(Exception):  # it may have ended meanwhile
                     self._manager.stop(run_id)
             self._await_runs(ex, lambda r: self._manager.is_active(r))

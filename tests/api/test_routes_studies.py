@@ -134,7 +134,8 @@ def test_cancel_then_resume(client: TestClient) -> None:
     r = client.post(f"/api/studies/{study_id}/cancel")
     assert r.status_code == 202 and r.json()["status"] == "cancelled"
     study = client.get(f"/api/studies/{study_id}").json()
-    assert study["progress"]["pending"] >= 2
+    # at most max_parallel + 1 (2 + 1) runs were handed to the manager before the cancel
+    assert study["progress"]["pending"] >= 1
     assert {r["status"] for r in study["runs"]} <= {"stopped", "pending"}
 
 

@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from server.manager import RunManager
+from server.sim.config import RunConfig
 from server.sim.types import RunStatus
 from server.store import RunStore, StudyStatus
 from server.studies.service import StudyNotActive, StudyService, StudyStillActive
@@ -21,6 +22,7 @@ from tests.support.live_server import wait_for
 BASE = {"preset": "case3", "overrides": {"feature_source": "projection", "duration_s": 0.34}}
 TIMEOUT_S = 120.0
 """The safety timeout of the waits: only a hang reaches it, never a busy machine."""
+LONG_S = 3600.0  # fast runs of ~10^5 cycles: still running while a test looks and acts
 
 
 class Stack:
@@ -52,6 +54,32 @@ def stack(tmp_path: Path) -> Iterator[Stack]:
 
 def spec(**kw: Any) -> StudySpec:
     return StudySpec.model_validate({"name": "t", "base": BASE, **kw})
+
+
+class Recorder:
+    """Every status change the manager reports, in order: ``(run_id, status)``."""
+
+    def __init__(self, manager: RunManager) -> None:
+        self.changes: list[tuple[str, RunStatus]] = []
+        manager.subscribe(lambda run_id, status: self.changes.append((run_id, status)))
+
+    def queued(self) -> list[str]:
+        """The runs submitted (stored ``queued``) since this recorder was made."""
+        return [run_id for run_id, status in self.changes if status is RunStatus.QUEUED]
+
+
+def save_preset(store: RunStore, name: str, duration_s: float) -> None:
+    """(Re)save a projection CASE 3 preset of this duration."""
+    from server.sim.config import PRESETS
+
+    config = PRESETS["case3"][1].model_dump(mode="json")
+    config |= {"feature_source": "projection", "duration_s": duration_s}
+    store.delete_preset(name)
+    store.save_preset(name, "case3 by projection", config)
+
+
+def by_index(store: RunStore, study_id: str) -> dict[int, Any]:
+    return {(r.study_point or {})["index"]: r for r in store.study_runs(study_id)}
 
 
 def test_a_local_study_runs_every_point_as_an_ordinary_run(stack: Stack) -> None:
@@ -91,6 +119,94 @@ def test_a_study_moves_on_when_its_runs_end_not_when_it_polls(
         s.close()
 
 
+def test_a_study_keeps_one_run_queued_behind_its_workers(tmp_path: Path) -> None:
+    from server.sim.config import PRESETS
+
+    s = Stack(tmp_path / "runs.sqlite3", max_parallel=1)
+    try:
+        save_preset(s.store, "p", LONG_S)
+        raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
+        study_id, n = s.studies.create(StudySpec.model_validate(raw))
+        # one run on the one worker, the next waiting in the manager's queue, no third
+        wait_for(
+            lambda: s.studies.progress(study_id)["queued"] == 1,
+            TIMEOUT_S,
+            "a queued run of the study",
+        )
+        assert s.manager.counts() == {"queued": 1, "running": 1, "running_realtime": 0}
+        runs = by_index(s.store, study_id)
+        assert runs[0].status is RunStatus.RUNNING and runs[1].status is RunStatus.QUEUED
+        assert 2 not in runs and s.studies.progress(study_id)["pending"] == 1
+        # a realtime run has a worker of its own: the study's queued run does not hold it up
+        live = PRESETS["case3"][1].model_dump(mode="json") | {
+            "pace": "realtime",
+            "feature_source": "projection",
+        }
+        live_id = s.manager.submit(RunConfig.model_validate(live))
+        wait_for(lambda: s.manager.counts()["running_realtime"] == 1, TIMEOUT_S, "the realtime run")
+        assert s.manager.counts()["queued"] == 1 and s.manager.is_active(runs[1].id)
+        s.manager.stop(live_id)
+        wait_for(lambda: not s.manager.is_active(live_id), TIMEOUT_S, "the realtime run's end")
+
+        # cancel: the queued run is stopped as well as the running one, nothing stays active
+        assert s.studies.cancel(study_id) is StudyStatus.CANCELLED
+        assert s.manager.counts() == {"queued": 0, "running": 0, "running_realtime": 0}
+        runs = by_index(s.store, study_id)
+        assert not any(s.manager.is_active(r.id) for r in runs.values())
+        assert (runs[0].status, runs[0].reason) == (RunStatus.STOPPED, "stopped by request")
+        assert (runs[1].status, runs[1].reason) == (RunStatus.STOPPED, "stopped before it started")
+        progress = s.studies.progress(study_id)
+        assert (progress["stopped"], progress["pending"], progress["total"]) == (2, 1, n)
+        assert progress["done"] + progress["pending"] == n
+
+        # resume (the preset is made short: resume expands the spec again) runs every
+        # point once: the two stopped and the one never submitted
+        save_preset(s.store, "p", 0.34)
+        recorder = Recorder(s.manager)
+        assert s.studies.resume(study_id) == n
+        assert s.wait_done(study_id) is StudyStatus.FINISHED
+        runs = by_index(s.store, study_id)
+        assert sorted(runs) == [0, 1, 2] and len(s.store.study_runs(study_id)) == n
+        assert all(r.status is RunStatus.FINISHED for r in runs.values())
+        assert sorted(recorder.queued()) == sorted(r.id for r in runs.values())
+    finally:
+        s.close()
+
+
+def test_two_studies_take_turns_at_the_queue(tmp_path: Path) -> None:
+    s = Stack(tmp_path / "runs.sqlite3", max_parallel=1)
+    try:
+        save_preset(s.store, "p", LONG_S)
+        raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
+        first, _ = s.studies.create(StudySpec.model_validate(raw))
+        wait_for(lambda: s.studies.progress(first)["queued"] == 1, TIMEOUT_S, "the first study fed")
+        second, _ = s.studies.create(StudySpec.model_validate(raw))
+        wait_for(
+            lambda: s.studies.progress(second)["queued"] == 2, TIMEOUT_S, "the second study fed"
+        )
+        assert s.manager.counts() == {"queued": 3, "running": 1, "running_realtime": 0}
+        a, b = by_index(s.store, first), by_index(s.store, second)
+        assert sorted(a) == sorted(b) == [0, 1]  # at most max_parallel + 1 each
+        s.manager.stop(a[0].id)  # the first study's queued run was first in the queue
+
+        def fed_again() -> bool:  # its second run took the worker, its third is queued
+            runs = by_index(s.store, first)
+            return runs[1].status is RunStatus.RUNNING and 2 in runs
+
+        wait_for(fed_again, TIMEOUT_S, "the first study's second run and third")
+        a = by_index(s.store, first)
+        assert a[2].status is RunStatus.QUEUED  # behind the second study's two
+        s.manager.stop(a[1].id)  # now the second study's run goes, before the first's third
+        wait_for(lambda: s.studies.progress(second)["running"] == 1, TIMEOUT_S, "the second's run")
+        assert by_index(s.store, second)[0].status is RunStatus.RUNNING
+        assert by_index(s.store, first)[2].status is RunStatus.QUEUED
+        assert s.studies.cancel(first) is StudyStatus.CANCELLED
+        assert s.studies.cancel(second) is StudyStatus.CANCELLED
+        assert s.manager.counts() == {"queued": 0, "running": 0, "running_realtime": 0}
+    finally:
+        s.close()
+
+
 def test_cancel_mid_study_stops_the_runs_under_way(tmp_path: Path) -> None:
     s = Stack(tmp_path / "runs.sqlite3", max_parallel=1)
     try:
@@ -98,12 +214,13 @@ def test_cancel_mid_study_stops_the_runs_under_way(tmp_path: Path) -> None:
         raw = {"name": "t", "base": long, "grid": {"gain": [0.05, 0.06, 0.07]}}
         study_id, _ = s.studies.create(StudySpec.model_validate(raw))
         wait_for(lambda: s.studies.progress(study_id)["running"] == 1, TIMEOUT_S, "a running run")
+        wait_for(lambda: s.studies.progress(study_id)["queued"] == 1, TIMEOUT_S, "a queued run")
         assert s.studies.cancel(study_id) is StudyStatus.CANCELLED
         record = s.studies.get(study_id)
         assert record.reason == "cancelled by request"
         runs = s.store.study_runs(study_id)
-        assert [r.status for r in runs] == [RunStatus.STOPPED]  # the others never started
-        assert s.studies.progress(study_id)["pending"] == 2
+        assert [r.status for r in runs] == [RunStatus.STOPPED] * 2  # running and queued
+        assert s.studies.progress(study_id)["pending"] == 1  # the third never submitted
         with pytest.raises(StudyNotActive):
             s.studies.cancel(study_id)
     finally:
@@ -126,6 +243,7 @@ def test_shutdown_mid_study_then_resume_runs_only_what_is_missing(tmp_path: Path
             if r.status is RunStatus.FINISHED
         }
         assert 2 <= len(before) < n
+        recorder = Recorder(second.manager)
         again = second.studies.resume(study_id)
         assert again == n - len(before)
         assert second.wait_done(study_id) is StudyStatus.FINISHED
@@ -133,7 +251,40 @@ def test_shutdown_mid_study_then_resume_runs_only_what_is_missing(tmp_path: Path
         assert len(runs) == n and all(r.status is RunStatus.FINISHED for r in runs)
         after = {r.study_point["index"]: r.id for r in runs}  # type: ignore[index]
         assert all(after[i] == rid for i, rid in before.items())  # finished runs kept as they were
+        resumed = {i: rid for i, rid in after.items() if i not in before}
+        assert sorted(recorder.queued()) == sorted(resumed.values())  # each point run once
         assert second.studies.resume(study_id) == 0  # nothing is missing now
+    finally:
+        second.close()
+
+
+def test_shutdown_stops_the_queued_run_too_and_resume_runs_its_point(tmp_path: Path) -> None:
+    db = tmp_path / "runs.sqlite3"
+    first = Stack(db, max_parallel=1)
+    save_preset(first.store, "p", LONG_S)
+    raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
+    study_id, n = first.studies.create(StudySpec.model_validate(raw))
+    wait_for(lambda: first.studies.progress(study_id)["queued"] == 1, TIMEOUT_S, "a queued run")
+    first.close()
+    second = Stack(db, max_parallel=1)
+    try:
+        assert second.studies.get(study_id).status is StudyStatus.INTERRUPTED
+        runs = by_index(second.store, study_id)
+        assert (runs[0].status, runs[0].reason) == (
+            RunStatus.STOPPED,
+            "stopped: the server shut down",
+        )
+        assert (runs[1].status, runs[1].reason) == (
+            RunStatus.STOPPED,
+            "stopped: the server shut down before the run started",
+        )
+        save_preset(second.store, "p", 0.34)  # resume expands the spec again: short runs
+        recorder = Recorder(second.manager)
+        assert second.studies.resume(study_id) == n
+        assert second.wait_done(study_id) is StudyStatus.FINISHED
+        runs = by_index(second.store, study_id)
+        assert sorted(runs) == [0, 1, 2] and len(second.store.study_runs(study_id)) == n
+        assert sorted(recorder.queued()) == sorted(r.id for r in runs.values())
     finally:
         second.close()
 
