@@ -115,7 +115,7 @@ def test_saving_and_deleting_need_the_token_when_the_server_has_one(tmp_path: Pa
         ({"gain": 0.0}, ["body", "config", "gain"], "greater than 0"),
         (
             {"target": {"schedule": {"kind": "sine", "amplitude_px": [5.0], "period_s": -1.0}}},
-            ["body", "config", "target", "schedule", "sine", "period_s"],
+            ["body", "config", "target", "schedule", "period_s"],  # as typed: no union tag
             "greater than 0",
         ),
         ({"J0": [[1.0, 2.0, 3.0]]}, ["body", "config", "J0"], "expected 1 row(s) × 2"),
