@@ -6,6 +6,12 @@ every feature, ‖Ĵ − J‖ / ‖J‖, Ĵ's entries against J's while there ar
 What a refresh sends is bounded: at most `MAX_PLOT_POINTS` points per series (every k-th
 cycle, k fixed by the cycle's number so the curves do not shimmer) and at most
 `PLOT_BUDGET_BYTES_S` a second (a large layout is refreshed less often).
+
+A joint's angle plot follows the joint's motion as `server.figures`' joint panels do
+(`joint_view`): its y range spans at least `MIN_JOINT_SPAN_DEG`, and a limit of the joint's
+range is drawn only when it is within `NEAR_LIMIT_SPANS` times that span of the motion; a
+far limit is not drawn (its value stays in the legend, marked "far"), so a joint moving a
+few degrees in a ±172° range is not a flat line.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import numpy as np
 import viser
 from viser import uplot
 
+from server.figures import MIN_JOINT_SPAN_DEG, NEAR_LIMIT_SPANS
 from server.sim.config import JOINT_NAMES
 from server.sim.types import Snapshot
 from server.view.jacobian import relative_error
@@ -30,6 +37,7 @@ __all__ = [
     "LivePlots",
     "PlotLayout",
     "PlotSpec",
+    "joint_view",
     "plot_specs",
     "range_label",
     "series_labels",
@@ -47,6 +55,11 @@ PLOT_BUDGET_BYTES_S = 150_000
 COMPACT_JOINTS = 3
 """With more active joints than this, their angle plots are `COMPACT_HEIGHT_PX` high."""
 COMPACT_HEIGHT_PX = 130
+VIEW_HEADROOM = 0.25
+"""A joint plot's y range, when it is set anew, reaches this share of the wanted span past
+the data on each side, so a moving joint does not make its plot anew at every refresh [-]."""
+VIEW_SHRINK = 3.0
+"""A joint plot's y range is set anew when it is more than this many times the wanted span."""
 
 
 def _joint_label(j: int) -> str:
@@ -280,19 +293,63 @@ def plot_specs(layout: PlotLayout) -> list[PlotSpec]:
     return specs
 
 
-def range_label(label: str, value: float) -> str:
-    """A range line's legend label with its value: ``W1 min`` → ``W1 min 47°``."""
+def range_label(label: str, value: float, far: bool = False) -> str:
+    """A range line's legend label with its value: ``W1 min`` → ``W1 min 47°``; a limit
+    far from the motion (not drawn) → ``S1 min -167° (far)``."""
     if not np.isfinite(value):
         return label
-    return f"{label} {value:.4g}°"
+    return f"{label} {value:.4g}°" + (" (far)" if far else "")
 
 
-def series_labels(spec: PlotSpec, cols: dict[str, int], row: np.ndarray | None) -> list[str]:
-    """The legend labels of a plot's series, the range lines with their values from ``row``."""
+@dataclass(frozen=True)
+class JointView:
+    """What a joint's angle plot shows: its y range and which range limits it draws."""
+
+    lo: float
+    hi: float
+    near_lo: bool
+    near_hi: bool
+
+
+def joint_view(theta: np.ndarray, r_lo: float, r_hi: float) -> JointView | None:
+    """The y range [deg] of a joint's angle plot over ``theta`` [deg] and whether each limit
+    of its range (``r_lo``, ``r_hi``; NaN when none) is near enough to be drawn.
+
+    As `server.figures` draws a joint: the span is the motion's, at least
+    `MIN_JOINT_SPAN_DEG`, centred on it; a limit within `NEAR_LIMIT_SPANS` spans of the
+    motion is in view, a farther one is not; 6 % padding. None without a finite angle.
+    """
+    data = np.asarray(theta, dtype=float)
+    data = data[np.isfinite(data)]
+    if not data.size:
+        return None
+    d_lo, d_hi = float(data.min()), float(data.max())
+    span = max(d_hi - d_lo, MIN_JOINT_SPAN_DEG)
+    mid = 0.5 * (d_lo + d_hi)
+    lo, hi = min(d_lo, mid - 0.5 * span), max(d_hi, mid + 0.5 * span)
+    near_lo = bool(np.isfinite(r_lo) and d_lo - r_lo <= NEAR_LIMIT_SPANS * span)
+    near_hi = bool(np.isfinite(r_hi) and r_hi - d_hi <= NEAR_LIMIT_SPANS * span)
+    if near_lo:
+        lo = min(lo, r_lo)
+    if near_hi:
+        hi = max(hi, r_hi)
+    pad = 0.06 * (hi - lo)
+    return JointView(lo - pad, hi + pad, near_lo, near_hi)
+
+
+def series_labels(
+    spec: PlotSpec,
+    cols: dict[str, int],
+    row: np.ndarray | None,
+    view: JointView | None = None,
+) -> list[str]:
+    """The legend labels of a plot's series, the range lines with their values from ``row``
+    (marked far when ``view`` does not draw them)."""
     labels = []
     for col, label, _, _ in spec.series:
         if row is not None and col.startswith(("lo_", "hi_")):
-            label = range_label(label, float(row[cols[col]]))
+            far = view is not None and not (view.near_lo if col[:3] == "lo_" else view.near_hi)
+            label = range_label(label, float(row[cols[col]]), far)
         labels.append(label)
     return labels
 
@@ -345,6 +402,8 @@ class LivePlots:
         self._handles: list[tuple[viser.GuiUplotHandle, list[int]]] = []
         self._specs: list[PlotSpec] = []
         self._labels: list[list[str]] = []
+        self._y: list[tuple[float, float] | None] = []
+        """Each plot's fixed y range [lo, hi] (a joint's angle plot with data), else None."""
         self.last_bytes = 0
         """Plot data the last refresh sent [bytes]."""
         self.bytes_sent = 0
@@ -359,11 +418,12 @@ class LivePlots:
         self._handles = []
         self._specs = plot_specs(layout)
         self._labels = [series_labels(spec, {}, None) for spec in self._specs]
+        self._y = [None] * len(self._specs)
         self.layout = layout  # before the plots are made: their heights depend on it
         self.last_bytes = 0
         cols = layout.columns()
         for k, spec in enumerate(self._specs):
-            handle = self._make(spec, _no_data(len(spec.series)), self._labels[k], None)
+            handle = self._make(spec, _no_data(len(spec.series)), self._labels[k], None, None)
             self._handles.append((handle, [cols[c] for c, _, _, _ in spec.series]))
         return True
 
@@ -387,27 +447,33 @@ class LivePlots:
         data: tuple[np.ndarray, ...],
         labels: Sequence[str],
         order: float | None,
+        y_range: tuple[float, float] | None,
     ) -> viser.GuiUplotHandle:
         scales: dict[str, uplot.Scale] = {"x": uplot.Scale(time=False, auto=True)}
+        y_axis = uplot.Axis(label=spec.y_label, space=self._tick_space_px)
         if spec.log_y:
             scales["y"] = uplot.Scale(distr=3, log=10)
+        elif y_range is not None:
+            scales["y"] = uplot.Scale(auto=True, range=y_range)
         with self._container:
             return self._gui.add_uplot(
                 data,
                 _series(spec, labels),
                 title=spec.title,
                 scales=scales,
-                axes=(
-                    uplot.Axis(label="t [s]"),
-                    uplot.Axis(label=spec.y_label, space=self._tick_space_px),
-                ),
+                axes=(uplot.Axis(label="t [s]"), y_axis),
                 legend=uplot.Legend(show=True),
                 height=self.height_of(spec),
                 order=order,
             )
 
     def update(self, history: History) -> None:
-        """Send the history's data (at most `MAX_PLOT_POINTS` per series) to every plot."""
+        """Send the history's data (at most `MAX_PLOT_POINTS` per series) to every plot.
+
+        A joint's angle plot gets its y range from `joint_view` (set anew only when the
+        motion leaves it or it is `VIEW_SHRINK` times too wide) and its far range lines as
+        NaN (not drawn).
+        """
         if self.layout is None:
             return
         t, rows = history.arrays(self.layout.width, MAX_PLOT_POINTS)
@@ -416,17 +482,45 @@ class LivePlots:
         cols = self.layout.columns()
         last = rows[-1] if len(rows) else None
         for k, (handle, idx) in enumerate(self._handles):
+            spec = self._specs[k]
+            view = None
             if len(t):
-                data = (t, *(np.ascontiguousarray(rows[:, i]) for i in idx))
+                series = [np.ascontiguousarray(rows[:, i]) for i in idx]
+                if spec.joint and last is not None:
+                    ranged = len(idx) == 3  # θ, min, max
+                    r_lo, r_hi = (float(last[i]) for i in idx[1:]) if ranged else (np.nan,) * 2
+                    view = joint_view(series[0], r_lo, r_hi)
+                    if view is not None and ranged:
+                        for s_i, near in ((1, view.near_lo), (2, view.near_hi)):
+                            if not near:  # far: not drawn (its value is in the legend)
+                                series[s_i] = np.full(len(t), np.nan)
+                data: tuple[np.ndarray, ...] = (t, *series)
             else:
                 data = _no_data(len(idx))
-            labels = series_labels(self._specs[k], cols, last)
-            if labels != self._labels[k]:  # a range line's value (changed live, or first seen)
-                # made anew in its place: a browser that sees a plot's series change stops
-                # drawing every plot (viser 1.1), so `series` is never assigned
+            labels = series_labels(spec, cols, last, view)
+            y_range = self._y_range(self._y[k], view)
+            if labels != self._labels[k] or y_range != self._y[k]:
+                # a range line's value or nearness (changed live, or first seen) or the y
+                # range: made anew in its place, since a browser that sees a plot's series
+                # change stops drawing every plot (viser 1.1), so `series` is never assigned
                 self._labels[k] = labels
+                self._y[k] = y_range
                 order = handle.order
                 handle.remove()
-                self._handles[k] = (self._make(self._specs[k], data, labels, order), idx)
+                self._handles[k] = (self._make(spec, data, labels, order, y_range), idx)
                 continue
             handle.data = data
+
+    @staticmethod
+    def _y_range(
+        shown: tuple[float, float] | None, view: JointView | None
+    ) -> tuple[float, float] | None:
+        """The y range a joint plot keeps (``shown``) or is made anew with, for ``view``."""
+        if view is None:
+            return shown
+        span = view.hi - view.lo
+        if shown is not None:
+            lo, hi = shown
+            if lo <= view.lo and view.hi <= hi and hi - lo <= VIEW_SHRINK * span:
+                return shown
+        return (view.lo - VIEW_HEADROOM * span, view.hi + VIEW_HEADROOM * span)

@@ -174,13 +174,13 @@ def test_live_plots_label_the_range_and_have_dense_y_ticks(server: Any) -> None:
     handle, _ = plots._handles[1]
     assert [s["label"] for s in handle.series[1:]] == ["θ W1", "W1 min 47°", "W1 max 53°"]
     order = handle.order
-    h.append(0.1, layout.row(snap(0.1, joint_ranges_deg={"w1": (45.0, 55.0)})))  # live
+    h.append(0.1, layout.row(snap(0.1, joint_ranges_deg={"w1": (46.0, 54.0)})))  # live
     plots.update(h)
     # a new label makes the plot anew in its place (a browser that sees a plot's series
     # change stops drawing every plot), with the data so far
     new, _ = plots._handles[1]
     assert new is not handle and new.order == order
-    assert [s["label"] for s in new.series[2:]] == ["W1 min 45°", "W1 max 55°"]
+    assert [s["label"] for s in new.series[2:]] == ["W1 min 46°", "W1 max 54°"]
     assert len(new.data[0]) == 2
     assert new.axes is not None and new.axes[1]["space"] < 30  # uPlot's default: 30
 
@@ -337,3 +337,50 @@ def test_the_view_keeps_its_plot_data_within_the_budget_on_a_fake_clock() -> Non
     finally:
         client.close()
         view.close()
+
+
+def test_a_joint_view_follows_the_motion_and_draws_only_near_limits() -> None:
+    from server.figures import MIN_JOINT_SPAN_DEG, NEAR_LIMIT_SPANS
+    from server.view.plots import joint_view
+
+    # S1 moving 3° in its ±167° range: the y range is the motion's, the limits far
+    far = joint_view(np.array([10.0, 11.5, 13.0]), -167.0, 167.0)
+    assert far is not None and not far.near_lo and not far.near_hi
+    assert 8.0 < far.lo < 10.0 and 13.0 < far.hi < 15.0
+    # a limit within NEAR_LIMIT_SPANS spans of the motion is in view
+    near = joint_view(np.array([10.0, 13.0]), 10.0 - NEAR_LIMIT_SPANS * 3.0, 167.0)
+    assert near is not None and near.near_lo and not near.near_hi
+    assert near.lo < 10.0 - NEAR_LIMIT_SPANS * 3.0
+    # a joint that hardly moves gets at least the minimum span, centred on it
+    still = joint_view(np.array([30.0, 30.00001]), np.nan, np.nan)
+    assert still is not None and still.hi - still.lo >= MIN_JOINT_SPAN_DEG
+    assert still.lo < 30.0 < still.hi
+    assert joint_view(np.array([np.nan]), 0.0, 1.0) is None
+
+
+def test_a_7_joint_run_plots_its_motion_not_its_far_range(server: Any) -> None:
+    plots = LivePlots(server.gui, server.gui.add_folder("plots"))
+    layout = PlotLayout.of(arm7_pose_snap())
+    plots.ensure(layout)
+    h = History()
+    for k in range(20):
+        theta = np.array([5.0 + 0.1 * k, -20.0, 3.0, 80.0, 0.0, 40.0, 0.0])
+        h.append(k * 0.1, layout.row(arm7_pose_snap(k * 0.1, theta_deg=theta)))
+    plots.update(h)
+    s1, _ = plots._handles[0]
+    labels = [s["label"] for s in s1.series[1:]]
+    assert labels[1].startswith("S1 min") and labels[1].endswith("(far)")
+    _, theta, lo, hi = s1.data
+    assert np.isfinite(theta).all() and np.isnan(lo).all() and np.isnan(hi).all()
+    assert s1.scales is not None
+    y_lo, y_hi = s1.scales["y"]["range"]
+    assert y_lo < 5.0 and y_hi > 6.9 and y_hi - y_lo < 10.0  # not ±167°
+    # more motion inside the range: the same plot; motion out of it: made anew
+    h.append(2.0, layout.row(arm7_pose_snap(2.0, theta_deg=np.r_[6.0, np.zeros(6)])))
+    plots.update(h)
+    assert plots._handles[0][0] is s1
+    h.append(2.1, layout.row(arm7_pose_snap(2.1, theta_deg=np.r_[30.0, np.zeros(6)])))
+    plots.update(h)
+    moved, _ = plots._handles[0]
+    assert moved is not s1 and moved.order == s1.order
+    assert moved.scales is not None and moved.scales["y"]["range"][1] > 30.0
