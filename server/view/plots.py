@@ -33,6 +33,7 @@ __all__ = [
     "JAC_PLOT_MAX_ENTRIES",
     "MAX_PLOT_POINTS",
     "PLOT_BUDGET_BYTES_S",
+    "Y_INCRS",
     "History",
     "LivePlots",
     "PlotLayout",
@@ -55,6 +56,11 @@ PLOT_BUDGET_BYTES_S = 150_000
 COMPACT_JOINTS = 3
 """With more active joints than this, their angle plots are `COMPACT_HEIGHT_PX` high."""
 COMPACT_HEIGHT_PX = 130
+Y_INCRS: tuple[float, ...] = tuple(
+    round(f * 10.0**e, 12) for e in range(-3, 10) for f in (1.0, 2.0, 5.0)
+)
+"""Tick steps of a linear y axis: none finer than 0.001, the finest uPlot's default label
+format shows (3 decimals), so a small span is not labelled "30 30 30 30"."""
 VIEW_HEADROOM = 0.25
 """A joint plot's y range, when it is set anew, reaches this share of the wanted span past
 the data on each side, so a moving joint does not make its plot anew at every refresh [-]."""
@@ -453,8 +459,10 @@ class LivePlots:
         y_axis = uplot.Axis(label=spec.y_label, space=self._tick_space_px)
         if spec.log_y:
             scales["y"] = uplot.Scale(distr=3, log=10)
-        elif y_range is not None:
-            scales["y"] = uplot.Scale(auto=True, range=y_range)
+        else:
+            y_axis["incrs"] = Y_INCRS
+            if y_range is not None:
+                scales["y"] = uplot.Scale(auto=True, range=y_range)
         with self._container:
             return self._gui.add_uplot(
                 data,

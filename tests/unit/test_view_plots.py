@@ -384,3 +384,18 @@ def test_a_7_joint_run_plots_its_motion_not_its_far_range(server: Any) -> None:
     moved, _ = plots._handles[0]
     assert moved is not s1 and moved.order == s1.order
     assert moved.scales is not None and moved.scales["y"]["range"][1] > 30.0
+
+
+def test_linear_y_axes_have_no_tick_finer_than_their_labels_show(server: Any) -> None:
+    from server.view.plots import Y_INCRS
+
+    plots = LivePlots(server.gui, server.gui.add_folder("plots"))
+    plots.ensure(PlotLayout.of(snap()))
+    for spec, (handle, _) in zip(plots._specs, plots._handles, strict=True):
+        assert handle.axes is not None
+        y = handle.axes[1]
+        if spec.log_y:
+            assert "incrs" not in y
+        else:
+            assert tuple(y["incrs"]) == Y_INCRS
+    assert min(Y_INCRS) == 0.001 and list(Y_INCRS) == sorted(Y_INCRS)
