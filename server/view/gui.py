@@ -23,6 +23,7 @@ from typing import Any, cast
 import viser
 
 from server.sim.config import PRESETS, RunConfig
+from server.sim.types import RunStatus
 from server.view.fields import (
     ALPHA_LOG_MAX,
     ALPHA_LOG_OFF,
@@ -45,7 +46,7 @@ from server.view.fields import (
 )
 from server.view.markup import Md, md_escape, md_text
 from server.view.protocol import RunManagerLike
-from server.view.runs import RunCatalog, RunState
+from server.view.runs import PAUSED, RunCatalog, RunState
 from server.view.widgets import (
     DEFAULT_PRESET,
     Widgets,
@@ -53,6 +54,11 @@ from server.view.widgets import (
     preset_of_choice,
     set_value,
 )
+
+_PAUSING = "pausing at the next cycle"
+_RESUMING = "resuming at the next cycle"
+_ARRIVED: dict[str, str] = {_PAUSING: PAUSED, _RESUMING: RunStatus.RUNNING}
+"""A message about a status to come → the status that ends it (`ControlPanel.sync`)."""
 
 __all__ = ["DEFAULT_PRESET", "ControlPanel"]
 
@@ -398,12 +404,12 @@ class ControlPanel(Widgets):
     def _do_pause(self) -> str:
         run_id = self._live_id()
         self._manager.pause(run_id)
-        return "pausing at the next cycle"
+        return _PAUSING
 
     def _do_resume(self) -> str:
         run_id = self._live_id()
         self._manager.resume(run_id)
-        return "resuming at the next cycle"
+        return _RESUMING
 
     def _do_stop(self) -> str:
         self._manager.stop(self._live_id())
@@ -520,6 +526,8 @@ class ControlPanel(Widgets):
                 self._adopt_live(state)
             if previous.live and not state.live and self._message_is_run:
                 self._say("")  # "applied … at the next cycle" is over with the run
+            elif _ARRIVED.get(self.message_text) == state.status:
+                self._say("")  # "pausing at the next cycle" once the status says paused
             self.show_status(state)
 
     def _adopt_run(self, state: RunState) -> None:

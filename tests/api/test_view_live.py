@@ -429,6 +429,31 @@ def test_a_panel_adopts_gain_changed_elsewhere() -> None:
         m.shutdown()
 
 
+def test_pausing_at_the_next_cycle_is_cleared_once_the_status_says_paused() -> None:
+    m = FakeManager()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        panel = ControlPanel(server.gui, m, RunCatalog(m))
+        run_id = m.submit(quick_config(feature_source="projection", duration_s=30.0))
+        snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
+        panel.sync(RunState(run_id, "running", snap))
+        user_clicks(panel.pause)
+        assert panel.message_text == "pausing at the next cycle"
+        panel.sync(RunState(run_id, "running", snap))  # not yet paused: still said
+        assert panel.message_text == "pausing at the next cycle"
+        panel.sync(RunState(run_id, "paused", snap))
+        assert panel.message_text == ""
+        user_clicks(panel.resume)
+        assert panel.message_text == "resuming at the next cycle"
+        panel.sync(RunState(run_id, "paused", snap))
+        assert panel.message_text == "resuming at the next cycle"
+        panel.sync(RunState(run_id, "running", snap))
+        assert panel.message_text == ""
+    finally:
+        server.stop()
+        m.shutdown()
+
+
 # --- with the real run manager and app --------------------------------------------------
 def test_with_the_real_manager_gui_changes_are_stored_as_events(tmp_path: Any) -> None:
     from server.manager import RunManager
