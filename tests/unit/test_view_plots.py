@@ -399,3 +399,45 @@ def test_linear_y_axes_have_no_tick_finer_than_their_labels_show(server: Any) ->
         else:
             assert tuple(y["incrs"]) == Y_INCRS
     assert min(Y_INCRS) == 0.001 and list(Y_INCRS) == sorted(Y_INCRS)
+
+
+def test_a_paused_run_shows_its_last_cycle_in_every_plot_on_a_fake_clock() -> None:
+    # the plots lagging a paused run would be the server's fault if this failed: the view
+    # sends the newest cycle within a refresh (at least 1 Hz whatever the budget)
+    from server.view import ViewSettings, create_live_view
+    from tests.support.viser_client import watcher
+
+    class Pausing(_Feed):
+        paused = False
+        last: Any = None
+
+        def snapshot(self, run_id: str | None = None):  # type: ignore[no-untyped-def]
+            if not self.paused or self.last is None:
+                self.last = super().snapshot(run_id)
+            return self.last
+
+        def is_paused(self, run_id: str) -> bool:
+            return self.paused
+
+    feed = Pausing()
+    view = create_live_view(feed, ViewSettings(port=0))  # type: ignore[arg-type]
+    client = watcher(view.server)
+    try:
+        view._stop.set()
+        view._thread.join(60.0)
+        assert not view._thread.is_alive()
+        hz = view.settings.rate_hz
+        start = time.monotonic() + 100.0
+        k = 0
+        for k in range(int(45.0 * hz)):  # 45 s: past the history's 30 s window
+            view._tick(start + k / hz)
+        feed.paused = True
+        for j in range(1, int(2.0 * hz)):  # 2 s paused
+            view._tick(start + (k + j) / hz)
+        last_t = feed.last.t_s
+        assert last_t > 40.0
+        for handle, _ in view.plots._handles:
+            assert handle.data[0][-1] == pytest.approx(last_t)
+    finally:
+        client.close()
+        view.close()
