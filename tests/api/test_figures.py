@@ -580,3 +580,24 @@ def test_a_run_label_shows_the_values_a_live_change_set() -> None:
     )
     back = [{"gain": 0.2}, {"gain": 0.05}]  # changed and set back: it ended as it started
     assert run_label(rid, "case3", config, back).endswith("K=0.05")
+
+
+def test_a_run_figure_is_labelled_with_its_live_changes(
+    tmp_path: Path, case3: tuple[RunConfig, RunResult]
+) -> None:
+    """The route labels a run from its stored 'set' events, not only its submitted config."""
+    from server.api.routes.figures import _series
+
+    config, result = case3
+    store = RunStore(tmp_path / "runs.sqlite3")
+    try:
+        run_id = store.create_run(config.model_dump(mode="json"), preset="case3", status="running")
+        store.set_columns(run_id, result.columns)
+        store.append_samples(run_id, 0, result.rows)
+        store.append_event(run_id, 0.5, "set", {"gain": 0.1})
+        store.append_event(run_id, 0.6, "pause", {})
+        store.finish_run(run_id, "finished", summary=result.summary)
+        label = _series(store, run_id).label
+        assert label == f"{run_id[:8]} case3 α=(0, 2e-05, 1) K=0.05→0.1"
+    finally:
+        store.close()

@@ -14,8 +14,8 @@ from server.api.deps import RunId, StoreDep
 from server.api.figure_service import FigureService
 from server.api.schemas import RUN_ID_PATTERN
 from server.figure_rows import figure_rows
-from server.figures import MAX_COMPARE, MAX_SIZE_PX, FigureKind, RunSeries, render
-from server.store import RunRecord, RunStore
+from server.figures import MAX_COMPARE, MAX_SIZE_PX, FigureKind, RunSeries, render, run_label
+from server.store import RunStore
 
 router = APIRouter(prefix="/api", tags=["figures"])
 
@@ -62,18 +62,13 @@ RUN_TITLES: dict[str, str] = {
 """Title of a run's figure by kind (after the run's label)."""
 
 
-def _label(run: RunRecord) -> str:
-    """Legend text of a run: short id, preset, α and K."""
-    cfg = run.config
-    alpha = ", ".join(f"{float(a):g}" for a in cfg.get("alpha", ()))
-    return f"{run.id[:8]} {run.preset or 'custom'} α=({alpha}) K={cfg.get('gain', '?')}"
-
-
 def _series(store: RunStore, run_id: str) -> RunSeries:
     """The stored samples of ``run_id``; HTTP 404 if no run has this id."""
-    run = store.get_run(run_id)
-    if run is None:
+    found_run = store.run_with_events(run_id)
+    if found_run is None:
         raise HTTPException(status_code=404, detail=f"unknown run id {run_id!r}")
+    run, events = found_run
+    changes = [e.payload for e in events if e.kind == "set"]  # live changes of α, K, …
     # a long run streamed into buckets of cycles, each bucket's extremes kept: at most
     # MAX_FIGURE_ROWS rows and one batch held, and no one-cycle peak lost before drawing
     found = figure_rows(store, run_id, run.columns, run.n_samples)
@@ -82,7 +77,7 @@ def _series(store: RunStore, run_id: str) -> RunSeries:
         columns=found.columns,
         rows=found.rows,
         config=run.config,
-        label=_label(run),
+        label=run_label(run.id, run.preset, run.config, changes),
         summary=summary,
         totals=found.totals,
     )
