@@ -210,8 +210,9 @@ class _Buckets:
         starts = np.flatnonzero(np.r_[True, bucket[1:] != bucket[:-1]])
         ends = np.r_[starts[1:], m] - 1
         ub = bucket[starts]  # the buckets in this batch, in order
-        self.lo[ub] = np.fmin(self.lo[ub], np.fmin.reduceat(batch, starts, axis=0))
-        self.hi[ub] = np.fmax(self.hi[ub], np.fmax.reduceat(batch, starts, axis=0))
+        by_column = np.ascontiguousarray(batch.T)  # reduceat along rows: ~3x faster
+        self.lo[ub] = np.fmin(self.lo[ub], np.fmin.reduceat(by_column, starts, axis=1).T)
+        self.hi[ub] = np.fmax(self.hi[ub], np.fmax.reduceat(by_column, starts, axis=1).T)
         begins = idx[starts] == self.bounds[ub]  # the bucket's first row is in this batch
         self.first[ub[begins]] = batch[starts[begins]]
         self.last[ub] = batch[ends]
