@@ -8,7 +8,7 @@ from urllib.parse import urlsplit
 
 import pytest
 
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, chromium
 from tests.support.live_server import Server
 
 pytestmark = BROWSER_MARKS
@@ -22,7 +22,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 
 
 def test_the_docs_render_offline(server: Server) -> None:
-    from playwright.sync_api import Route, sync_playwright
+    from playwright.sync_api import Route
 
     own = urlsplit(server.url).netloc
     blocked: list[str] = []
@@ -35,16 +35,12 @@ def test_the_docs_render_offline(server: Server) -> None:
             blocked.append(url)
             route.abort()
 
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            tab = browser.new_page()
-            tab.route("**/*", only_the_server)
-            tab.goto(server.url + "/docs")
-            tab.wait_for_selector(".opblock-summary-path:has-text('/api/runs')", timeout=60_000)
-            tab.get_by_text("Start a run").first.click()  # expands the operation
-            tab.wait_for_selector("text=Try it out", timeout=30_000)
-            tab.screenshot(path=str(Path(server.data).parent / "docs.png"), full_page=True)
-        finally:
-            browser.close()
+    with chromium() as browser:
+        tab = browser.new_page()
+        tab.route("**/*", only_the_server)
+        tab.goto(server.url + "/docs")
+        tab.wait_for_selector(".opblock-summary-path:has-text('/api/runs')", timeout=60_000)
+        tab.get_by_text("Start a run").first.click()  # expands the operation
+        tab.wait_for_selector("text=Try it out", timeout=30_000)
+        tab.screenshot(path=str(Path(server.data).parent / "docs.png"), full_page=True)
     assert blocked == [], f"/docs asked for outside URLs: {blocked}"

@@ -18,7 +18,7 @@ import httpx
 import pytest
 
 from server.sim.config import RunConfig
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, chromium
 from tests.support.live_server import Server, wait_ended
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
@@ -30,14 +30,8 @@ pytestmark = BROWSER_MARKS
 
 @pytest.fixture
 def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            yield b
-        finally:
-            b.close()
+    with chromium() as b:
+        yield b
 
 
 def _open(browser: Any, url: str) -> Any:

@@ -21,7 +21,7 @@ import pytest
 
 from server.sim.config import preset
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, chromium
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
 from tests.support.viser_client import RawViserClient
@@ -99,86 +99,80 @@ def gain_events(manager: FakeManager, run_id: str) -> list[Any]:
 def test_a_locked_browser_changes_nothing_until_it_unlocks(
     locked: tuple[LiveView, FakeManager, str], caplog: pytest.LogCaptureFixture
 ) -> None:
-    from playwright.sync_api import sync_playwright
-
     view, manager, run_id = locked
     caplog.set_level(logging.DEBUG)
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+    with chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        page.goto(view.url)
+        page.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
+        page.get_by_text("Read-only in this browser").first.wait_for(timeout=20_000)
+        text = page.evaluate("document.body.innerText")
+        assert "Torque" in text or "Live plots" in text  # it sees the live run
+
+        # every shared control is shown disabled in the locked browser
+        wait_for(lambda: field(page, "K gain [-]")["disabled"], 30, "K shown disabled")
+        for label in SHARED:
+            assert field(page, label)["disabled"], f"{label} is enabled while locked"
+        for label in SLIDERS:
+            assert slider_disabled(page, label), f"{label} is enabled while locked"
+        for name in ("Pause", "Stop", "Reset"):
+            assert page.get_by_role("button", name=name, exact=True).is_disabled(), name
+        # the panel enables Resume for everyone when the run pauses: not here
+        manager.pause(run_id)
+        wait_for(lambda: not view.panel.resume.disabled, 30, "Resume enabled by the panel")
+        # a mark sent after that change: once the page shows it, it has the change too
+        mark = view.server.gui.add_markdown("lock-test: after Resume was enabled")
+        page.get_by_text("lock-test: after Resume was enabled").wait_for(timeout=30_000)
+        assert page.get_by_role("button", name="Resume", exact=True).is_disabled()
+        mark.remove()
+        manager.resume(run_id)
+        wait_for(lambda: view.panel.resume.disabled, 30, "Resume disabled again")
+
+        # a change of K sent past the disabled box (a script on the page): dropped, no event
+        raw = RawViserClient(view.port)
         try:
-            page = browser.new_page(viewport={"width": 1280, "height": 900})
-            page.goto(view.url)
-            page.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
-            page.get_by_text("Read-only in this browser").first.wait_for(timeout=20_000)
-            text = page.evaluate("document.body.innerText")
-            assert "Torque" in text or "Live plots" in text  # it sees the live run
-
-            # every shared control is shown disabled in the locked browser
-            wait_for(lambda: field(page, "K gain [-]")["disabled"], 30, "K shown disabled")
-            for label in SHARED:
-                assert field(page, label)["disabled"], f"{label} is enabled while locked"
-            for label in SLIDERS:
-                assert slider_disabled(page, label), f"{label} is enabled while locked"
-            for name in ("Pause", "Stop", "Reset"):
-                assert page.get_by_role("button", name=name, exact=True).is_disabled(), name
-            # the panel enables Resume for everyone when the run pauses: not here
-            manager.pause(run_id)
-            wait_for(lambda: not view.panel.resume.disabled, 30, "Resume enabled by the panel")
-            # a mark sent after that change: once the page shows it, it has the change too
-            mark = view.server.gui.add_markdown("lock-test: after Resume was enabled")
-            page.get_by_text("lock-test: after Resume was enabled").wait_for(timeout=30_000)
-            assert page.get_by_role("button", name="Resume", exact=True).is_disabled()
-            mark.remove()
-            manager.resume(run_id)
-            wait_for(lambda: view.panel.resume.disabled, 30, "Resume disabled again")
-
-            # a change of K sent past the disabled box (a script on the page): dropped, no event
-            raw = RawViserClient(view.port)
-            try:
-                raw.hello()
-                dropped = view.message_filter.dropped
-                raw.update(view.panel.gain, value="0.12")
-                wait_for(lambda: view.message_filter.dropped > dropped, 30, "the refusal")
-            finally:
-                raw.close()
-            time.sleep(1.0)  # a change would be applied at the next cycle (34 ms)
-            assert gain_events(manager, run_id) == []
-            assert manager.snapshot(run_id).gain == 0.05
-
-            # a wrong token: refused, nothing of it (or of the token) shown anywhere
-            number_box(page, "API token").fill(WRONG, force=True)
-            page.get_by_role("button", name="Unlock controls").click()
-            page.get_by_text("Wrong token").first.wait_for(timeout=15_000)
-            html = page.content()
-            assert WRONG not in html and TOKEN not in html
-            assert field(page, "API token")["value"] == ""
-            assert view.access.locked(next(iter(view.server.get_clients())))
-
-            # the right token: unlocked; the same change is applied and stored
-            number_box(page, "API token").fill(TOKEN, force=True)
-            page.get_by_role("button", name="Unlock controls").click()
-            page.get_by_text("Unlocked").first.wait_for(timeout=15_000)
-            assert TOKEN not in page.content()
-            wait_for(lambda: not field(page, "K gain [-]")["disabled"], 30, "K enabled")
-            for label in SHARED:
-                assert not field(page, label)["disabled"], f"{label} still disabled"
-            for label in SLIDERS:
-                assert not slider_disabled(page, label), f"{label} still disabled"
-            assert page.get_by_role("button", name="Stop", exact=True).is_enabled()
-            assert page.get_by_role("button", name="Start", exact=True).is_disabled()  # live run
-            box = number_box(page, "K gain [-]")
-            box.fill("0.12", force=True)
-            box.press("Enter")
-            wait_for(lambda: gain_events(manager, run_id), 15, "the change stored as an event")
-            assert gain_events(manager, run_id)[0].payload == {"gain": 0.12}
-
-            # locked again: disabled again
-            page.get_by_role("button", name="Lock again").click()
-            page.get_by_text("Read-only in this browser").first.wait_for(timeout=15_000)
-            wait_for(lambda: field(page, "K gain [-]")["disabled"], 30, "K disabled again")
-            assert slider_disabled(page, "K slider [-]")
-            assert page.get_by_role("button", name="Stop", exact=True).is_disabled()
+            raw.hello()
+            dropped = view.message_filter.dropped
+            raw.update(view.panel.gain, value="0.12")
+            wait_for(lambda: view.message_filter.dropped > dropped, 30, "the refusal")
         finally:
-            browser.close()
+            raw.close()
+        time.sleep(1.0)  # a change would be applied at the next cycle (34 ms)
+        assert gain_events(manager, run_id) == []
+        assert manager.snapshot(run_id).gain == 0.05
+
+        # a wrong token: refused, nothing of it (or of the token) shown anywhere
+        number_box(page, "API token").fill(WRONG, force=True)
+        page.get_by_role("button", name="Unlock controls").click()
+        page.get_by_text("Wrong token").first.wait_for(timeout=15_000)
+        html = page.content()
+        assert WRONG not in html and TOKEN not in html
+        assert field(page, "API token")["value"] == ""
+        assert view.access.locked(next(iter(view.server.get_clients())))
+
+        # the right token: unlocked; the same change is applied and stored
+        number_box(page, "API token").fill(TOKEN, force=True)
+        page.get_by_role("button", name="Unlock controls").click()
+        page.get_by_text("Unlocked").first.wait_for(timeout=15_000)
+        assert TOKEN not in page.content()
+        wait_for(lambda: not field(page, "K gain [-]")["disabled"], 30, "K enabled")
+        for label in SHARED:
+            assert not field(page, label)["disabled"], f"{label} still disabled"
+        for label in SLIDERS:
+            assert not slider_disabled(page, label), f"{label} still disabled"
+        assert page.get_by_role("button", name="Stop", exact=True).is_enabled()
+        assert page.get_by_role("button", name="Start", exact=True).is_disabled()  # live run
+        box = number_box(page, "K gain [-]")
+        box.fill("0.12", force=True)
+        box.press("Enter")
+        wait_for(lambda: gain_events(manager, run_id), 15, "the change stored as an event")
+        assert gain_events(manager, run_id)[0].payload == {"gain": 0.12}
+
+        # locked again: disabled again
+        page.get_by_role("button", name="Lock again").click()
+        page.get_by_text("Read-only in this browser").first.wait_for(timeout=15_000)
+        wait_for(lambda: field(page, "K gain [-]")["disabled"], 30, "K disabled again")
+        assert slider_disabled(page, "K slider [-]")
+        assert page.get_by_role("button", name="Stop", exact=True).is_disabled()
     logged = "\n".join(r.getMessage() for r in caplog.records)
     assert WRONG not in logged and TOKEN not in logged

@@ -15,7 +15,7 @@ import httpx
 import pytest
 
 from core import method_names
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, chromium
 from tests.support.live_server import Server, wait_ended
 
 pytestmark = BROWSER_MARKS
@@ -23,14 +23,8 @@ pytestmark = BROWSER_MARKS
 
 @pytest.fixture
 def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            yield b
-        finally:
-            b.close()
+    with chromium() as b:
+        yield b
 
 
 def test_the_method_is_chosen_in_the_form_and_shown_with_the_run(

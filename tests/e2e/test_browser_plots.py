@@ -17,7 +17,7 @@ import pytest
 
 from server.sim.config import preset
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, chromium
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
 
@@ -63,34 +63,26 @@ def colour_pixels(page: Any, rgb: tuple[int, int, int], k: int) -> int:
 
 
 def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeManager]) -> None:
-    from playwright.sync_api import sync_playwright
-
     live, manager = view
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(live.url)
-            page.get_by_text("K gain [-]").first.wait_for(timeout=90_000)
-            wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
-            manager.submit(
-                preset(
-                    "case3",
-                    {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"},
-                ),
+    with chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(live.url)
+        page.get_by_text("K gain [-]").first.wait_for(timeout=90_000)
+        wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
+        manager.submit(
+            preset(
                 "case3",
-            )
-            wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")
-            wait_for(
-                lambda: (
-                    colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100
-                ),
-                120,
-                "the S2 and W1 curves drawn in the page",
-                poll_s=SCREENSHOT_POLL_S,
-            )
-        finally:
-            browser.close()
+                {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"},
+            ),
+            "case3",
+        )
+        wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")
+        wait_for(
+            lambda: colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100,
+            120,
+            "the S2 and W1 curves drawn in the page",
+            poll_s=SCREENSHOT_POLL_S,
+        )
 
 
 def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> None:
@@ -100,44 +92,34 @@ def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> N
     that was shown with no data at all got a NaN span (min +inf, max -inf) it never left,
     so nothing it received afterwards was drawn. The plots are never sent empty.
     """
-    from playwright.sync_api import sync_playwright
-
     live, manager = view
     config = preset(
         "case3", {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"}
     )
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
+    with chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
 
-            def curves() -> bool:
-                return colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100
+        def curves() -> bool:
+            return colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100
 
-            page.goto(live.url)
-            page.get_by_text("K gain [-]").first.wait_for(timeout=90_000)
-            wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
-            manager.submit(config, "case3")
-            wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")
-            wait_for(
-                curves, 120, "the first run's curves drawn in the page", poll_s=SCREENSHOT_POLL_S
-            )
-            page.get_by_role("button", name="Reset").click()
-            wait_for(
-                lambda: manager.live_run_id() is None and len(live.history) == 0,
-                90,
-                "the reset: no live run, the plots emptied",
-            )
-            wait_for(
-                lambda: colour_pixels(page, S2_RGB, 0) < 20,
-                60,
-                "the S2 curve gone from the page",
-                poll_s=SCREENSHOT_POLL_S,
-            )
-            manager.submit(config, "case3")
-            wait_for(lambda: len(live.history) > 60, 180, "two seconds of the second run")
-            wait_for(
-                curves, 60, "the second run's curves drawn in the page", poll_s=SCREENSHOT_POLL_S
-            )
-        finally:
-            browser.close()
+        page.goto(live.url)
+        page.get_by_text("K gain [-]").first.wait_for(timeout=90_000)
+        wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
+        manager.submit(config, "case3")
+        wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")
+        wait_for(curves, 120, "the first run's curves drawn in the page", poll_s=SCREENSHOT_POLL_S)
+        page.get_by_role("button", name="Reset").click()
+        wait_for(
+            lambda: manager.live_run_id() is None and len(live.history) == 0,
+            90,
+            "the reset: no live run, the plots emptied",
+        )
+        wait_for(
+            lambda: colour_pixels(page, S2_RGB, 0) < 20,
+            60,
+            "the S2 curve gone from the page",
+            poll_s=SCREENSHOT_POLL_S,
+        )
+        manager.submit(config, "case3")
+        wait_for(lambda: len(live.history) > 60, 180, "two seconds of the second run")
+        wait_for(curves, 60, "the second run's curves drawn in the page", poll_s=SCREENSHOT_POLL_S)

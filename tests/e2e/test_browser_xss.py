@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS, input_box
+from tests.support.browser import BROWSER_MARKS, chromium, input_box
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
 
@@ -45,36 +45,28 @@ def _frames(page: Any) -> int:
 
 @pytest.mark.parametrize("payload", PAYLOADS, ids=["img-onerror", "iframe-srcdoc"])
 def test_typed_html_is_shown_as_text_and_never_runs(view: LiveView, payload: str) -> None:
-    from playwright.sync_api import sync_playwright
+    with chromium() as browser:
+        typist = browser.new_page(viewport={"width": 1280, "height": 900})
+        typist.set_default_timeout(TIMEOUT_S * 1000)
+        typist.goto(view.url)
+        typist.get_by_text("K gain [-]").first.wait_for()
+        box: Any = input_box(typist, "K gain [-]")
+        box.fill(payload, force=True)
+        box.press("Enter")
+        wait_for(lambda: "gain" in view.panel._errors, TIMEOUT_S, "the refusal of the typed text")
 
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            typist = browser.new_page(viewport={"width": 1280, "height": 900})
-            typist.set_default_timeout(TIMEOUT_S * 1000)
-            typist.goto(view.url)
-            typist.get_by_text("K gain [-]").first.wait_for()
-            box: Any = input_box(typist, "K gain [-]")
-            box.fill(payload, force=True)
-            box.press("Enter")
+        viewer = browser.new_page(viewport={"width": 1280, "height": 900})
+        viewer.set_default_timeout(TIMEOUT_S * 1000)
+        viewer.goto(view.url)
+        viewer.get_by_text("K gain [-]").first.wait_for()
+        shown = "K [-]: " + repr(payload)
+        for page in (viewer, typist):
             wait_for(
-                lambda: "gain" in view.panel._errors, TIMEOUT_S, "the refusal of the typed text"
+                lambda page=page: shown in page.evaluate("document.body.innerText"),
+                TIMEOUT_S,
+                "the typed text shown literally",
             )
-
-            viewer = browser.new_page(viewport={"width": 1280, "height": 900})
-            viewer.set_default_timeout(TIMEOUT_S * 1000)
-            viewer.goto(view.url)
-            viewer.get_by_text("K gain [-]").first.wait_for()
-            shown = "K [-]: " + repr(payload)
-            for page in (viewer, typist):
-                wait_for(
-                    lambda page=page: shown in page.evaluate("document.body.innerText"),
-                    TIMEOUT_S,
-                    "the typed text shown literally",
-                )
-            time.sleep(1.0)  # an onerror / srcdoc script would have run by now
-            for page in (viewer, typist):
-                assert _pwned(page) is None
-                assert _frames(page) == 0
-        finally:
-            browser.close()
+        time.sleep(1.0)  # an onerror / srcdoc script would have run by now
+        for page in (viewer, typist):
+            assert _pwned(page) is None
+            assert _frames(page) == 0

@@ -3,12 +3,14 @@ binary and flags are the benches', ``bench/chromium.py``)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
-from bench.chromium import CHROMIUM
-from bench.chromium import CHROMIUM_FLAGS as CHROMIUM_FLAGS  # the browser tests' launch flags
+from bench.chromium import CHROMIUM, CHROMIUM_FLAGS
 
 BROWSER_MARKS = [
     pytest.mark.browser,
@@ -19,6 +21,21 @@ BROWSER_MARKS = [
         reason="needs Debian chromium at /usr/bin/chromium (make test installs it as root)",
     ),
 ]
+
+
+@contextlib.contextmanager
+def chromium() -> Iterator[Any]:
+    """Debian's headless Chromium (a playwright ``Browser``; each page it opens has a browser
+    context of its own), closed at the end of the block."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        try:
+            yield browser
+        finally:
+            browser.close()
+
 
 TAG_INPUT_JS = """(label) => {
   const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));

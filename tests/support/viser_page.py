@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from tests.support.browser import CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import chromium
 
 FIELD_JS = """(label) => {
   const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
@@ -74,18 +74,12 @@ def chromium_page(
     timeout_s: float = PAGE_TIMEOUT_S,
 ) -> Iterator[Any]:
     """A page of ``url`` in Debian's headless Chromium, once ``ready_text`` shows in it."""
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        try:
-            page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
-            page.set_default_timeout(timeout_s * 1000.0)
-            page.goto(url)
-            page.get_by_text(ready_text).first.wait_for(timeout=timeout_s * 1000.0)
-            yield page
-        finally:
-            browser.close()
+    with chromium() as browser:
+        page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
+        page.set_default_timeout(timeout_s * 1000.0)
+        page.goto(url)
+        page.get_by_text(ready_text).first.wait_for(timeout=timeout_s * 1000.0)
+        yield page
 
 
 def screenshot_grey(page: Any, box: dict[str, float] | None = None) -> np.ndarray:
