@@ -21,11 +21,11 @@ import pytest
 
 from server.sim.config import preset
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.support.browser import BROWSER_MARKS, chromium
+from tests.support.browser import BROWSER_MARKS
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
 from tests.support.viser_client import RawViserClient
-from tests.support.viser_page import field, number_box
+from tests.support.viser_page import chromium_page, field, number_box
 
 TOKEN = "lock-test-t0ken-9f2"
 WRONG = "not-the-token-55"
@@ -101,10 +101,7 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
 ) -> None:
     view, manager, run_id = locked
     caplog.set_level(logging.DEBUG)
-    with chromium() as browser:
-        page = browser.new_page(viewport={"width": 1280, "height": 900})
-        page.goto(view.url)
-        page.get_by_text("K gain [-]").first.wait_for(timeout=30_000)
+    with chromium_page(view.url, viewport=(1280, 900), timeout_s=30.0) as page:
         page.get_by_text("Read-only in this browser").first.wait_for(timeout=20_000)
         text = page.evaluate("document.body.innerText")
         assert "Torque" in text or "Live plots" in text  # it sees the live run

@@ -17,9 +17,10 @@ import pytest
 
 from server.sim.config import preset
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.support.browser import BROWSER_MARKS, chromium
+from tests.support.browser import BROWSER_MARKS
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
+from tests.support.viser_page import chromium_page
 
 pytestmark = BROWSER_MARKS
 
@@ -64,10 +65,7 @@ def colour_pixels(page: Any, rgb: tuple[int, int, int], k: int) -> int:
 
 def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeManager]) -> None:
     live, manager = view
-    with chromium() as browser:
-        page = browser.new_page(viewport={"width": 1280, "height": 800})
-        page.goto(live.url)
-        page.get_by_text("K gain [-]").first.wait_for(timeout=90_000)
+    with chromium_page(live.url, timeout_s=90.0) as page:
         wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
         manager.submit(
             preset(
@@ -96,14 +94,11 @@ def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> N
     config = preset(
         "case3", {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"}
     )
-    with chromium() as browser:
-        page = browser.new_page(viewport={"width": 1280, "height": 800})
+    with chromium_page(live.url, timeout_s=90.0) as page:
 
         def curves() -> bool:
             return colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100
 
-        page.goto(live.url)
-        page.get_by_text("K gain [-]").first.wait_for(timeout=90_000)
         wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
         manager.submit(config, "case3")
         wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")

@@ -13,6 +13,7 @@ from server.view import LiveView, ViewSettings, create_live_view
 from tests.support.browser import BROWSER_MARKS, chromium, input_box
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
+from tests.support.viser_page import open_view
 
 pytestmark = BROWSER_MARKS
 
@@ -46,19 +47,13 @@ def _frames(page: Any) -> int:
 @pytest.mark.parametrize("payload", PAYLOADS, ids=["img-onerror", "iframe-srcdoc"])
 def test_typed_html_is_shown_as_text_and_never_runs(view: LiveView, payload: str) -> None:
     with chromium() as browser:
-        typist = browser.new_page(viewport={"width": 1280, "height": 900})
-        typist.set_default_timeout(TIMEOUT_S * 1000)
-        typist.goto(view.url)
-        typist.get_by_text("K gain [-]").first.wait_for()
+        typist = open_view(browser, view.url, viewport=(1280, 900), timeout_s=TIMEOUT_S)
         box: Any = input_box(typist, "K gain [-]")
         box.fill(payload, force=True)
         box.press("Enter")
         wait_for(lambda: "gain" in view.panel._errors, TIMEOUT_S, "the refusal of the typed text")
 
-        viewer = browser.new_page(viewport={"width": 1280, "height": 900})
-        viewer.set_default_timeout(TIMEOUT_S * 1000)
-        viewer.goto(view.url)
-        viewer.get_by_text("K gain [-]").first.wait_for()
+        viewer = open_view(browser, view.url, viewport=(1280, 900), timeout_s=TIMEOUT_S)
         shown = "K [-]: " + repr(payload)
         for page in (viewer, typist):
             wait_for(

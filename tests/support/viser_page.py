@@ -65,6 +65,23 @@ PAGE_TIMEOUT_S = 90.0
 hang reaches, not a speed test."""
 
 
+def open_view(
+    browser: Any,
+    url: str,
+    *,
+    ready_text: str = "K gain [-]",
+    viewport: tuple[int, int] = (1280, 800),
+    timeout_s: float = PAGE_TIMEOUT_S,
+) -> Any:
+    """A new page of the view at ``url`` in ``browser``, once ``ready_text`` shows in it;
+    ``timeout_s`` is playwright's default timeout in the page."""
+    page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
+    page.set_default_timeout(timeout_s * 1000.0)
+    page.goto(url)
+    page.get_by_text(ready_text).first.wait_for()
+    return page
+
+
 @contextlib.contextmanager
 def chromium_page(
     url: str,
@@ -75,11 +92,7 @@ def chromium_page(
 ) -> Iterator[Any]:
     """A page of ``url`` in Debian's headless Chromium, once ``ready_text`` shows in it."""
     with chromium() as browser:
-        page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
-        page.set_default_timeout(timeout_s * 1000.0)
-        page.goto(url)
-        page.get_by_text(ready_text).first.wait_for(timeout=timeout_s * 1000.0)
-        yield page
+        yield open_view(browser, url, ready_text=ready_text, viewport=viewport, timeout_s=timeout_s)
 
 
 def screenshot_grey(page: Any, box: dict[str, float] | None = None) -> np.ndarray:
