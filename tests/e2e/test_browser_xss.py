@@ -10,10 +10,10 @@ from typing import Any
 import pytest
 
 from server.view import LiveView, ViewSettings, create_live_view
-from tests.support.browser import BROWSER_MARKS, chromium, input_box
+from tests.support.browser import BROWSER_MARKS, chromium
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager
-from tests.support.viser_page import open_view
+from tests.support.viser_page import number_box, open_view
 
 pytestmark = BROWSER_MARKS
 
@@ -48,7 +48,7 @@ def _frames(page: Any) -> int:
 def test_typed_html_is_shown_as_text_and_never_runs(view: LiveView, payload: str) -> None:
     with chromium() as browser:
         typist = open_view(browser, view.url, viewport=(1280, 900), timeout_s=TIMEOUT_S)
-        box: Any = input_box(typist, "K gain [-]")
+        box = number_box(typist, "K gain [-]")
         box.fill(payload, force=True)
         box.press("Enter")
         wait_for(lambda: "gain" in view.panel._errors, TIMEOUT_S, "the refusal of the typed text")

@@ -35,25 +35,3 @@ def chromium() -> Iterator[Any]:
             yield browser
         finally:
             browser.close()
-
-
-TAG_INPUT_JS = """(label) => {
-  const l = [...document.querySelectorAll('label')].find(e => e.textContent.includes(label));
-  if (!l) return false;
-  let el = document.getElementById(l.htmlFor);
-  if (!el || el.tagName !== 'INPUT') {
-    const row = l.parentElement.parentElement.parentElement;
-    el = row.querySelector('input:not([type=hidden])');
-  }
-  if (!el) return false;
-  el.setAttribute('data-field', label);
-  return true;
-}"""
-"""Marks the box of a viser input by its label (a text input has no id; a slider's box sits
-beside it) with ``data-field``."""
-
-
-def input_box(page: object, label: str) -> object:
-    """A playwright locator of the box of the viser input labelled ``label``."""
-    assert page.evaluate(TAG_INPUT_JS, label), f"no input labelled {label!r}"  # type: ignore[attr-defined]
-    return page.locator(f'input[data-field="{label}"]').first  # type: ignore[attr-defined]
