@@ -18,7 +18,7 @@ import httpx
 import pytest
 
 from server.sim.config import RunConfig
-from tests.support.browser import BROWSER_MARKS, chromium
+from tests.support.browser import BROWSER_MARKS, chromium, form_page
 from tests.support.live_server import Server, wait_ended
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
@@ -32,18 +32,6 @@ pytestmark = BROWSER_MARKS
 def browser() -> Iterator[Any]:
     with chromium() as b:
         yield b
-
-
-def _open(browser: Any, url: str) -> Any:
-    page = browser.new_page(viewport={"width": 1500, "height": 950})
-    page.set_default_timeout(20_000)
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    page.errors = errors
-    page.goto(url)
-    page.wait_for_selector("#f-gain")
-    page.wait_for_selector("#f-preset option[value=case3]", state="attached")
-    return page
 
 
 def _started_id(page: Any, previous: str | None) -> str:
@@ -60,7 +48,7 @@ def _started_id(page: Any, previous: str | None) -> str:
 def test_every_runconfig_field_has_a_widget(tmp_path: Path, browser: Any) -> None:
     srv = Server(tmp_path / "data")
     try:
-        page = _open(browser, srv.url)
+        page = form_page(browser, srv.url)
         paths = set(
             page.eval_on_selector_all("#config-form [data-path]", "e => e.map(x => x.dataset.path)")
         )
@@ -78,7 +66,7 @@ def test_every_runconfig_field_has_a_widget(tmp_path: Path, browser: Any) -> Non
 def test_a_run_from_the_form_gets_its_j0_and_sine_target(tmp_path: Path, browser: Any) -> None:
     srv = Server(tmp_path / "data")
     try:
-        page = _open(browser, srv.url)
+        page = form_page(browser, srv.url)
         page.select_option("#f-preset", "case3")
         page.select_option("#f-target-schedule-kind", "sine")
         page.fill("#f-target-schedule-amplitude_px", "15")
@@ -135,7 +123,7 @@ def test_a_saved_preset_survives_a_server_restart(tmp_path: Path, browser: Any) 
     data = tmp_path / "data"
     srv = Server(data)
     try:
-        page = _open(browser, srv.url)
+        page = form_page(browser, srv.url)
         page.fill("#f-J0-0-0", "-4")
         page.fill("#f-gain", "0.08")
         page.click("#save-preset summary")
@@ -149,7 +137,7 @@ def test_a_saved_preset_survives_a_server_restart(tmp_path: Path, browser: Any) 
         assert srv.terminate() == 0
     srv = Server(data)  # a new server process on the same data directory
     try:
-        page = _open(browser, srv.url)
+        page = form_page(browser, srv.url)
         options = page.eval_on_selector_all("#f-preset option", "e => e.map(o => o.value)")
         assert "slow J0" in options
         page.select_option("#f-preset", "slow J0")

@@ -15,7 +15,7 @@ import httpx
 import pytest
 
 from core import method_names
-from tests.support.browser import BROWSER_MARKS, chromium
+from tests.support.browser import BROWSER_MARKS, chromium, form_page
 from tests.support.live_server import Server, wait_ended
 
 pytestmark = BROWSER_MARKS
@@ -32,12 +32,7 @@ def test_the_method_is_chosen_in_the_form_and_shown_with_the_run(
 ) -> None:
     srv = Server(tmp_path / "data")
     try:
-        page = browser.new_page(viewport={"width": 1500, "height": 950})
-        page.set_default_timeout(20_000)
-        errors: list[str] = []
-        page.on("pageerror", lambda exc: errors.append(str(exc)))
-        page.goto(srv.url)
-        page.wait_for_selector("#f-preset option[value=case3]", state="attached")
+        page = form_page(browser, srv.url)
         page.wait_for_selector("#f-method")
         options = page.eval_on_selector_all("#f-method option", "e => e.map(o => o.value)")
         assert [o for o in options if o] == list(method_names())
@@ -76,6 +71,6 @@ def test_the_method_is_chosen_in_the_form_and_shown_with_the_run(
         page.goto(f"{srv.url}/#run={run_id}")
         page.locator("#d-config", has_text="adaptive_wln").wait_for()
         page.locator("#d-config", has_text="WLN weight cap").wait_for()
-        assert not errors, errors
+        assert not page.errors, page.errors
     finally:
         srv.kill()

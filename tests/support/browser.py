@@ -1,5 +1,5 @@
 """Shared set-up of the browser tests: Debian's Chromium, headless, SwiftShader WebGL (its
-binary and flags are the benches', ``bench/chromium.py``)."""
+binary and flags are the benches', ``bench/chromium.py``), and the dashboard's pages in it."""
 
 from __future__ import annotations
 
@@ -35,3 +35,23 @@ def chromium() -> Iterator[Any]:
             yield browser
         finally:
             browser.close()
+
+
+def gather_errors(page: Any) -> Any:
+    """``page``, with ``page.errors``: the JavaScript errors it throws from now on."""
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.errors = errors
+    return page
+
+
+def form_page(browser: Any, url: str) -> Any:
+    """A new page of the dashboard at ``url`` once its start form is built and lists the
+    presets; ``page.errors`` gathers its JavaScript errors."""
+    page = browser.new_page(viewport={"width": 1500, "height": 950})
+    page.set_default_timeout(20_000)
+    gather_errors(page)
+    page.goto(url)
+    page.wait_for_selector("#f-gain")
+    page.wait_for_selector("#f-preset option[value=case3]", state="attached")
+    return page
