@@ -23,7 +23,7 @@ import server.app
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, profile_page
 from tests.support.live_server import app_in_thread, free_port, wait_ended
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
@@ -54,26 +54,11 @@ def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 
 @pytest.fixture(scope="module")
 def page(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    """A Chromium page (Debian's binary, the field-notes flags, a fresh profile)."""
-    from playwright import sync_api
-
+    """A Chromium page (Debian's binary, the shared flags, a fresh profile)."""
     profile = tmp_path_factory.mktemp("chromium-profile")
-    with sync_api.sync_playwright() as p:
-        context = p.chromium.launch_persistent_context(
-            str(profile),  # a fresh --user-data-dir
-            executable_path=str(CHROMIUM),
-            args=CHROMIUM_FLAGS,
-            accept_downloads=True,
-            viewport={"width": 1500, "height": 900},
-        )
-        pg = context.new_page()
-        pg.set_default_timeout(TIMEOUT_MS)
-        errors: list[str] = []
-        pg.on("pageerror", lambda exc: errors.append(str(exc)))
+    with profile_page(profile, viewport=(1500, 900), timeout_ms=TIMEOUT_MS) as pg:
         pg.goto(base_url)
         yield pg
-        context.close()
-        assert not errors, f"JavaScript errors on the page: {errors}"
 
 
 def _start(page: Any, *, preset_name: str, source: str, pace: str, duration_s: float) -> str:

@@ -28,7 +28,7 @@ from server.figures import figure_size_px
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, profile_page
 from tests.support.live_server import app_in_thread, free_port
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
@@ -67,27 +67,14 @@ def base_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 @pytest.fixture(scope="module")
 def page(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     """A Chromium page whose browser holds the token (as after the Token button)."""
-    from playwright import sync_api
-
     profile = tmp_path_factory.mktemp("chromium-profile")
-    with sync_api.sync_playwright() as p:
-        context = p.chromium.launch_persistent_context(
-            str(profile),
-            executable_path=str(CHROMIUM),
-            args=CHROMIUM_FLAGS,
-            accept_downloads=True,
-            viewport={"width": 1500, "height": 1000},
+    with profile_page(profile, viewport=(1500, 1000), timeout_ms=TIMEOUT_MS) as pg:
+        pg.add_init_script(f"localStorage.setItem('pa10-servo-token', {json.dumps(TOKEN)})")
+        pg.on(
+            "dialog", lambda d: pg.errors.append(f"unexpected dialog: {d.message}") or d.dismiss()
         )
-        context.add_init_script(f"localStorage.setItem('pa10-servo-token', {json.dumps(TOKEN)})")
-        pg = context.new_page()
-        pg.set_default_timeout(TIMEOUT_MS)
-        errors: list[str] = []
-        pg.on("pageerror", lambda exc: errors.append(str(exc)))
-        pg.on("dialog", lambda d: errors.append(f"unexpected dialog: {d.message}") or d.dismiss())
         pg.goto(base_url)
         yield pg
-        context.close()
-        assert not errors, f"JavaScript errors on the page: {errors}"
 
 
 def _row(page: Any, run_id: str) -> Any:

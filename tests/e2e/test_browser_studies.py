@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from tests.support.browser import BROWSER_MARKS, CHROMIUM, CHROMIUM_FLAGS
+from tests.support.browser import BROWSER_MARKS, profile_page
 from tests.support.live_server import Server
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
@@ -37,24 +37,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 
 @pytest.fixture(scope="module")
 def page(server: Server, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    from playwright import sync_api
-
     profile = tmp_path_factory.mktemp("chromium-profile")
-    with sync_api.sync_playwright() as p:
-        context = p.chromium.launch_persistent_context(
-            str(profile),
-            executable_path=str(CHROMIUM),
-            args=CHROMIUM_FLAGS,
-            viewport={"width": 1500, "height": 1000},
-        )
-        pg = context.new_page()
-        pg.set_default_timeout(TIMEOUT_MS)
-        errors: list[str] = []
-        pg.on("pageerror", lambda exc: errors.append(str(exc)))
+    with profile_page(profile, viewport=(1500, 1000), timeout_ms=TIMEOUT_MS) as pg:
         pg.goto(server.url)
         yield pg
-        context.close()
-        assert not errors, f"JavaScript errors on the page: {errors}"
 
 
 def fill_study(page: Any, field1: str, values1: str, field2: str, values2: str) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -55,3 +56,26 @@ def form_page(browser: Any, url: str) -> Any:
     page.wait_for_selector("#f-gain")
     page.wait_for_selector("#f-preset option[value=case3]", state="attached")
     return page
+
+
+@contextlib.contextmanager
+def profile_page(profile: Path, *, viewport: tuple[int, int], timeout_ms: float) -> Iterator[Any]:
+    """A blank page in Debian's headless Chromium on the fresh profile folder ``profile``
+    (its --user-data-dir; downloads accepted), with playwright's safety timeout
+    ``timeout_ms``. ``page.errors`` gathers its JavaScript errors: there must be none when
+    the block ends."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        context = p.chromium.launch_persistent_context(
+            str(profile),
+            executable_path=str(CHROMIUM),
+            args=CHROMIUM_FLAGS,
+            accept_downloads=True,
+            viewport={"width": viewport[0], "height": viewport[1]},
+        )
+        page = gather_errors(context.new_page())
+        page.set_default_timeout(timeout_ms)
+        yield page
+        context.close()
+        assert not page.errors, f"JavaScript errors on the page: {page.errors}"
