@@ -20,6 +20,7 @@ from core import (
     MethodSettings,
     Observation,
     ServoController,
+    StepRecord,
     make_method,
 )
 
@@ -124,25 +125,9 @@ def run_case(
         joint_ranges_deg=[None, (47.0, 53.0)],
         strict_limits=strict_limits,
     )
-    x0 = arm.feature_px()
-    thetas, us, es, js = [arm.theta_deg.copy()], [], [], []
-    seg = steps // len(schedule)
-    for k in range(steps):
-        xd = x0 + schedule[min(k // seg, len(schedule) - 1)]
-        obs = Observation(
-            features_px=np.array([arm.feature_px()]),
-            target_px=np.array([xd]),
-            theta_deg=arm.theta_deg.copy(),
-            tau_Nm=arm.torque_Nm(),
-            period_s=period_s,
-        )
-        rec = ctl.step(obs)
-        arm.theta_deg = arm.theta_deg + rec.u_deg
-        thetas.append(arm.theta_deg.copy())
-        us.append(rec.u_deg.copy())
-        es.append(rec.e_px[0])
-        js.append(rec.jhat[0].copy())
-    return ClosedLoopResult(np.array(thetas), np.array(us), np.array(es), np.array(js))
+    return _close_loop(
+        arm, ctl.step, step_offsets(schedule, steps), steps, period_s, next_target=False
+    )
 
 
 def step_offsets(schedule: tuple[float, ...], steps: int) -> Callable[[int], float]:
@@ -196,6 +181,24 @@ def run_method(
     arm = PlanarArm() if arm is None else arm
     aim_target_at_camera(arm)
     offsets = step_offsets((-60.0, 60.0, -60.0), steps) if offsets is None else offsets
+
+    def step(obs: Observation) -> StepRecord:
+        return method.step(obs, true_jacobian=arm.true_jacobian() if method.oracle else None)
+
+    return _close_loop(arm, step, offsets, steps, period_s, next_target=True)
+
+
+def _close_loop(
+    arm: PlanarArm,
+    step: Callable[[Observation], StepRecord],
+    offsets: Callable[[int], float],
+    steps: int,
+    period_s: float,
+    *,
+    next_target: bool,
+) -> ClosedLoopResult:
+    """``steps`` samples of the kinematic loop θ += u on ``arm``, target x(0) + offsets(k)
+    [px]; with ``next_target`` every observation carries x_d(k+1)."""
     x0 = arm.feature_px()
     thetas, us, es, js = [arm.theta_deg.copy()], [], [], []
     for k in range(steps):
@@ -205,10 +208,9 @@ def run_method(
             theta_deg=arm.theta_deg.copy(),
             tau_Nm=arm.torque_Nm(),
             period_s=period_s,
-            next_target_px=np.array([x0 + offsets(k + 1)]),
+            next_target_px=np.array([x0 + offsets(k + 1)]) if next_target else None,
         )
-        J = arm.true_jacobian() if method.oracle else None
-        rec = method.step(obs, true_jacobian=J)
+        rec = step(obs)
         arm.theta_deg = arm.theta_deg + rec.u_deg
         thetas.append(arm.theta_deg.copy())
         us.append(rec.u_deg.copy())
