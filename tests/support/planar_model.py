@@ -105,6 +105,24 @@ class ClosedLoopResult:
         return total / total.sum()
 
 
+def planar_observation(
+    x: float = 110.0,
+    xd: float = 100.0,
+    theta: tuple[float, float] = (30.0, 50.0),
+    **fields: Any,
+) -> Observation:
+    """One observation of the 1 × 2 case: feature ``x`` against ``xd`` [px], θ = (S2, W1)
+    [deg], torques (40, 0.5) [N·m], T = 34 ms; ``fields``: other Observation fields."""
+    return Observation(
+        features_px=np.array([x]),
+        target_px=np.array([xd]),
+        theta_deg=np.array(theta),
+        tau_Nm=np.array([40.0, 0.5]),
+        period_s=0.034,
+        **fields,
+    )
+
+
 def run_case(
     alpha: tuple[float, float, float],
     J0: tuple[float, float] = (-10.0, -1.0),

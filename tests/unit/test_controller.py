@@ -20,21 +20,12 @@ from core import (
     ShapeError,
     StepRecord,
 )
+from tests.support.planar_model import planar_observation as obs
 from tests.support.planar_model import run_case
 
 CASE1 = (1.0, 0.0, 0.0)
 CASE2 = (0.0, 0.0, 1.0)
 CASE3 = (0.0, 2.0e-5, 1.0)
-
-
-def obs(x: float, xd: float = 100.0, theta: tuple[float, float] = (30.0, 50.0)) -> Observation:
-    return Observation(
-        features_px=np.array([x]),
-        target_px=np.array([xd]),
-        theta_deg=np.array(theta),
-        tau_Nm=np.array([40.0, 0.5]),
-        period_s=0.034,
-    )
 
 
 def controller(**kw: object) -> ServoController:

@@ -21,6 +21,7 @@ from core import (
     method_class,
     method_names,
 )
+from tests.support.planar_model import planar_observation as obs
 
 NAMES = (
     "adaptive_wpinv",
@@ -35,17 +36,6 @@ TRUE_J = np.array([[-8.9, -5.5]])
 def build(name: str, **kw: object) -> Method:
     kw.setdefault("joint_ranges_deg", [None, (47.0, 53.0)])
     return make_method(name, MethodSettings(J0=np.array([[-10.0, -1.0]]), **kw))  # type: ignore[arg-type]
-
-
-def obs(x: float = 110.0, xd: float = 100.0, theta: tuple = (30.0, 50.0), **kw: object):
-    return Observation(
-        features_px=np.array([x]),
-        target_px=np.array([xd]),
-        theta_deg=np.array(theta),
-        tau_Nm=np.array([40.0, 0.5]),
-        period_s=0.034,
-        **kw,  # type: ignore[arg-type]
-    )
 
 
 def step(method: Method, o: Observation):
