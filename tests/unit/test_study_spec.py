@@ -103,20 +103,8 @@ def test_expansion_matches_the_spec(raw: dict[str, Any]) -> None:
 
 
 def test_the_documented_example_has_nine_runs() -> None:
-    s = StudySpec.model_validate(
-        {
-            "name": "alpha2-x-gain",
-            "base": {
-                "preset": "case3",
-                "overrides": {"feature_source": "projection", "duration_s": 10},
-            },
-            "grid": {
-                "alpha": [[0, 2e-6, 1], [0, 2e-5, 1], [0, 2e-4, 1]],
-                "gain": [0.03, 0.05, 0.1],
-            },
-            "repeats": 1,
-        }
-    )
+    (example,) = StudySpec.model_json_schema()["examples"]  # the one the API docs show
+    s = StudySpec.model_validate(example)
     points = expand(s)
     assert len(points) == 9
     assert points[1].config.alpha == (0.0, 2e-6, 1.0)
