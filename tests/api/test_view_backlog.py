@@ -14,18 +14,14 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from server.view import create_live_view
-from server.view.view import LiveView, ViewSettings
-from tests.support.view_fakes import FakeManager
+from server.view.view import LiveView
+from tests.support.view_fakes import fake_live_view
 
 
 @pytest.fixture
 def view() -> Iterator[LiveView]:
-    manager = FakeManager()
-    v = create_live_view(manager, ViewSettings(port=0))
-    yield v
-    v.close()
-    manager.shutdown()
+    with fake_live_view() as (v, _):
+        yield v
 
 
 def _pending(view: LiveView) -> int:

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 import server.view.view as view_module
-from server.view import LiveView, ViewSettings, create_live_view
+from server.view import LiveView
 from server.view.geoms import body_poses
 from server.view.jacobian import EMPTY
 from tests.support.live_server import wait_for
-from tests.support.view_fakes import FakeManager, quick_config
+from tests.support.view_fakes import FakeManager, fake_live_view, quick_config
 from tests.support.viser_client import watcher
 
 
@@ -29,30 +29,25 @@ from tests.support.viser_client import watcher
 def counted(
     monkeypatch: pytest.MonkeyPatch,
 ) -> Iterator[tuple[LiveView, FakeManager, Counter[str]]]:
-    manager = FakeManager()
-    view = create_live_view(manager, ViewSettings(port=0))
-    calls: Counter[str] = Counter()
+    with fake_live_view() as (view, manager):
+        calls: Counter[str] = Counter()
 
-    def counting(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        def wrapper(*args: Any, **kwargs: Any) -> Any:
-            calls[name] += 1
-            return fn(*args, **kwargs)
+        def counting(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+            def wrapper(*args: Any, **kwargs: Any) -> Any:
+                calls[name] += 1
+                return fn(*args, **kwargs)
 
-        return wrapper
+            return wrapper
 
-    monkeypatch.setattr(view_module, "annotate", counting("annotate", view_module.annotate))
-    monkeypatch.setattr(view_module, "body_poses", counting("poses", view_module.body_poses))
-    monkeypatch.setattr(view.scene, "set_poses", counting("set_poses", view.scene.set_poses))
-    monkeypatch.setattr(
-        view.scene, "set_camera_image", counting("frustum", view.scene.set_camera_image)
-    )
-    monkeypatch.setattr(view.plots, "update", counting("plots", view.plots.update))
-    monkeypatch.setattr(view.jacobian, "show", counting("table", view.jacobian.show))
-    try:
+        monkeypatch.setattr(view_module, "annotate", counting("annotate", view_module.annotate))
+        monkeypatch.setattr(view_module, "body_poses", counting("poses", view_module.body_poses))
+        monkeypatch.setattr(view.scene, "set_poses", counting("set_poses", view.scene.set_poses))
+        monkeypatch.setattr(
+            view.scene, "set_camera_image", counting("frustum", view.scene.set_camera_image)
+        )
+        monkeypatch.setattr(view.plots, "update", counting("plots", view.plots.update))
+        monkeypatch.setattr(view.jacobian, "show", counting("table", view.jacobian.show))
         yield view, manager, calls
-    finally:
-        view.close()
-        manager.shutdown()
 
 
 def test_without_a_browser_nothing_is_drawn_and_one_that_connects_gets_it_all(

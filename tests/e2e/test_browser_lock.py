@@ -20,10 +20,10 @@ from typing import Any
 import pytest
 
 from server.sim.config import preset
-from server.view import LiveView, ViewSettings, create_live_view
+from server.view import LiveView
 from tests.support.browser import BROWSER_MARKS
 from tests.support.live_server import wait_for
-from tests.support.view_fakes import FakeManager
+from tests.support.view_fakes import FakeManager, fake_live_view
 from tests.support.viser_client import RawViserClient
 from tests.support.viser_page import chromium_page, field, number_box
 
@@ -78,18 +78,15 @@ def slider_disabled(page: Any, label: str) -> bool:
 
 @pytest.fixture
 def locked() -> Iterator[tuple[LiveView, FakeManager, str]]:
-    manager = FakeManager()
-    view = create_live_view(manager, ViewSettings(port=0, token=TOKEN))
-    run_id = manager.submit(
-        preset("case3", {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"}),
-        "case3",
-    )
-    try:
+    with fake_live_view(token=TOKEN) as (view, manager):
+        run_id = manager.submit(
+            preset(
+                "case3", {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"}
+            ),
+            "case3",
+        )
         wait_for(lambda: view.state.status == "running", 30, "the run to be live")
         yield view, manager, run_id
-    finally:
-        view.close()
-        manager.shutdown()
 
 
 def gain_events(manager: FakeManager, run_id: str) -> list[Any]:

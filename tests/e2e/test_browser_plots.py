@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from server.sim.config import preset
-from server.view import LiveView, ViewSettings, create_live_view
+from server.view import LiveView
 from tests.support.browser import BROWSER_MARKS
 from tests.support.live_server import wait_for
-from tests.support.view_fakes import FakeManager
+from tests.support.view_fakes import FakeManager, fake_live_view
 from tests.support.viser_page import chromium_page
 
 pytestmark = BROWSER_MARKS
@@ -32,13 +32,8 @@ SCREENSHOT_POLL_S = 0.2
 
 @pytest.fixture
 def view() -> Iterator[tuple[LiveView, FakeManager]]:
-    manager = FakeManager()
-    v = create_live_view(manager, ViewSettings(port=0))
-    try:
-        yield v, manager
-    finally:
-        v.close()
-        manager.shutdown()
+    with fake_live_view() as pair:
+        yield pair
 
 
 PLOT_CANVAS_JS = """(k) => {

@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from server.view import LiveView, ViewSettings, create_live_view
+from server.view import LiveView
 from tests.support.browser import BROWSER_MARKS
 from tests.support.live_server import wait_for
-from tests.support.view_fakes import FakeManager
+from tests.support.view_fakes import fake_live_view
 from tests.support.viser_page import SCREENSHOT_DIR, chromium_page, screenshot_grey
 
 SCENE_NUMBERS = SCREENSHOT_DIR / "pa10-servo-scene.json"
@@ -36,13 +36,8 @@ pytestmark = BROWSER_MARKS
 
 @pytest.fixture
 def view() -> Iterator[LiveView]:
-    manager = FakeManager()
-    view = create_live_view(manager, ViewSettings(port=0))
-    try:
+    with fake_live_view() as (view, _):
         yield view
-    finally:
-        view.close()
-        manager.shutdown()
 
 
 def still_canvas(page: Any) -> np.ndarray:

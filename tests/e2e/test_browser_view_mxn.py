@@ -23,11 +23,11 @@ import numpy as np
 import pytest
 
 from server.sim.config import preset
-from server.view import LiveView, ViewSettings, create_live_view
+from server.view import LiveView
 from server.view.images import DESIRED_RGB, TRACKED_RGB
 from tests.support.browser import BROWSER_MARKS
 from tests.support.live_server import wait_for
-from tests.support.view_fakes import FakeManager
+from tests.support.view_fakes import FakeManager, fake_live_view
 from tests.support.viser_page import SCREENSHOT_DIR, chromium_page, screenshot_rgb
 
 pytestmark = BROWSER_MARKS
@@ -65,15 +65,9 @@ HAND_IMAGE_JS = """() => {
 
 @pytest.fixture
 def pose_run() -> Iterator[tuple[LiveView, FakeManager, str]]:
-    manager = FakeManager()
-    view = create_live_view(manager, ViewSettings(port=0))
-    config = preset("arm7_pose", {"pace": "realtime", "duration_s": 600.0})
-    run_id = manager.submit(config, "arm7_pose")
-    try:
-        yield view, manager, run_id
-    finally:
-        view.close()
-        manager.shutdown()
+    with fake_live_view() as (view, manager):
+        config = preset("arm7_pose", {"pace": "realtime", "duration_s": 600.0})
+        yield view, manager, manager.submit(config, "arm7_pose")
 
 
 def marks_shown(page: Any, view: LiveView) -> dict[str, Any] | None:

@@ -9,10 +9,10 @@ from typing import Any
 
 import pytest
 
-from server.view import LiveView, ViewSettings, create_live_view
+from server.view import LiveView
 from tests.support.browser import BROWSER_MARKS, chromium
 from tests.support.live_server import wait_for
-from tests.support.view_fakes import FakeManager
+from tests.support.view_fakes import fake_live_view
 from tests.support.viser_page import number_box, open_view
 
 pytestmark = BROWSER_MARKS
@@ -29,11 +29,8 @@ TIMEOUT_S = 90.0
 
 @pytest.fixture
 def view() -> Iterator[LiveView]:
-    manager = FakeManager()
-    v = create_live_view(manager, ViewSettings(port=0))
-    yield v
-    v.close()
-    manager.shutdown()
+    with fake_live_view() as (v, _):
+        yield v
 
 
 def _pwned(page: Any) -> Any:

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from server.sim.config import RunConfig, preset
 from server.sim.live import validate_live_change
 from server.sim.run import ServoRun
 from server.sim.types import Command, Event, Snapshot
+
+if TYPE_CHECKING:
+    from server.view import LiveView
 
 
 class FakeRunNotRunningError(RuntimeError):
@@ -155,3 +159,18 @@ def quick_config(**overrides: object) -> RunConfig:
     base: dict[str, object] = {"pace": "realtime", "duration_s": 60.0}
     base.update(overrides)
     return preset("case3", base)
+
+
+@contextlib.contextmanager
+def fake_live_view(**settings: Any) -> Iterator[tuple[LiveView, FakeManager]]:
+    """A live view on a free loopback port over a new FakeManager (``settings``: more
+    ViewSettings); the view, then the manager, shut down at the end of the block."""
+    from server.view import ViewSettings, create_live_view
+
+    manager = FakeManager()
+    view = create_live_view(manager, ViewSettings(port=0, **settings))
+    try:
+        yield view, manager
+    finally:
+        view.close()
+        manager.shutdown()
