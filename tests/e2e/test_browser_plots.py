@@ -3,7 +3,7 @@ again after a reset.
 
 Regression: a plot whose series changed (its range lines' legend gets their values with
 the first data) made viser 1.1's page stop drawing every plot; a browser that connected
-later never saw it. The S2 and W1 curves must show in a screenshot, in their colours.
+later never saw it. The S2 and W1 curves must be drawn in their plots' canvases, in their colours.
 Needs Debian's Chromium.
 """
 
@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any
 
-import numpy as np
 import pytest
 
 from server.sim.config import preset
@@ -26,8 +25,8 @@ pytestmark = BROWSER_MARKS
 
 S2_RGB = (31, 119, 180)  # the plots' first colour (server/view/plots.py PALETTE)
 W1_RGB = (214, 39, 40)
-SCREENSHOT_POLL_S = 0.2
-"""How often a wait that takes a screenshot looks again [s]."""
+PIXELS_POLL_S = 0.2
+"""How often a wait that counts a plot's pixels looks again [s]."""
 
 
 @pytest.fixture
@@ -36,26 +35,32 @@ def view() -> Iterator[tuple[LiveView, FakeManager]]:
         yield pair
 
 
-PLOT_CANVAS_JS = """(k) => {
-  const c = [...document.querySelectorAll('.u-wrap canvas')]
-    .map(e => e.getBoundingClientRect()).filter(r => r.width > 0 && r.x < 400);
-  if (c.length <= k) return null;
-  return {x: c[k].x, y: c[k].y, width: c[k].width, height: c[k].height};
+COLOUR_PIXELS_JS = """([k, r, g, b]) => {
+  const c = [...document.querySelectorAll('.u-wrap canvas')].filter(e => {
+    const q = e.getBoundingClientRect();
+    return q.width > 0 && q.x < 400;
+  });
+  if (c.length <= k) return 0;
+  const d = c[k].getContext('2d').getImageData(0, 0, c[k].width, c[k].height).data;
+  let n = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    if (d[i + 3] > 200 && Math.abs(d[i] - r) < 40 && Math.abs(d[i + 1] - g) < 40
+        && Math.abs(d[i + 2] - b) < 40) n++;
+  }
+  return n;
 }"""
-"""The drawing area (canvas, without the HTML legend) of the k-th plot of the left panel."""
+"""Pixels within 40 of (r, g, b) drawn in the k-th plot's canvas of the left panel (its
+drawing area, without the HTML legend; 0 if it is not there)."""
 
 
 def colour_pixels(page: Any, rgb: tuple[int, int, int], k: int) -> int:
-    """Pixels within 40 of ``rgb`` drawn in the k-th plot's canvas (0 if it is not there)."""
-    import cv2
+    """Pixels of colour ``rgb`` drawn in the k-th plot.
 
-    box = page.evaluate(PLOT_CANVAS_JS, k)
-    if box is None:
-        return 0
-    img = cv2.imdecode(np.frombuffer(page.screenshot(), np.uint8), cv2.IMREAD_COLOR)
-    x, y, w, h = (int(box[n]) for n in ("x", "y", "width", "height"))
-    area = img[y : y + h, x : x + w, ::-1].astype(int)  # BGR → RGB
-    return int((np.abs(area - np.array(rgb)).max(axis=2) < 40).sum())
+    Read from the plot's own 2-D canvas, not from a screenshot: a screenshot composites
+    the software-rendered 3-D scene too, which took over playwright's 30 s on a busy
+    machine.
+    """
+    return int(page.evaluate(COLOUR_PIXELS_JS, [k, *rgb]))
 
 
 def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeManager]) -> None:
@@ -74,7 +79,7 @@ def test_plots_draw_in_a_browser_open_before_the_run(view: tuple[LiveView, FakeM
             lambda: colour_pixels(page, S2_RGB, 0) > 100 and colour_pixels(page, W1_RGB, 1) > 100,
             120,
             "the S2 and W1 curves drawn in the page",
-            poll_s=SCREENSHOT_POLL_S,
+            poll_s=PIXELS_POLL_S,
         )
 
 
@@ -97,8 +102,8 @@ def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> N
         wait_for(lambda: live.stats()["clients"] >= 1, 90, "the browser")
         manager.submit(config, "case3")
         wait_for(lambda: len(live.history) > 60, 180, "two seconds of plotted cycles")
-        wait_for(curves, 120, "the first run's curves drawn in the page", poll_s=SCREENSHOT_POLL_S)
-        page.get_by_role("button", name="Reset").click()
+        wait_for(curves, 120, "the first run's curves drawn in the page", poll_s=PIXELS_POLL_S)
+        page.get_by_role("button", name="Reset").click(timeout=90_000)
         wait_for(
             lambda: manager.live_run_id() is None and len(live.history) == 0,
             90,
@@ -108,8 +113,8 @@ def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> N
             lambda: colour_pixels(page, S2_RGB, 0) < 20,
             60,
             "the S2 curve gone from the page",
-            poll_s=SCREENSHOT_POLL_S,
+            poll_s=PIXELS_POLL_S,
         )
         manager.submit(config, "case3")
         wait_for(lambda: len(live.history) > 60, 180, "two seconds of the second run")
-        wait_for(curves, 60, "the second run's curves drawn in the page", poll_s=SCREENSHOT_POLL_S)
+        wait_for(curves, 60, "the second run's curves drawn in the page", poll_s=PIXELS_POLL_S)
