@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 
 from core import method_names
 from server.app import create_app
-from server.settings import Settings
+from tests.support.app import app_settings
 from tests.support.live_server import wait_ended
 
 FAST = {"feature_source": "projection", "pace": "fast"}
@@ -21,8 +21,7 @@ TIMEOUT_S = 60.0
 
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
-    cfg = Settings(data_dir=tmp_path, web_dir=None, max_duration_s=600.0, flush_every_s=0.1)
-    with TestClient(create_app(cfg)) as c:
+    with TestClient(create_app(app_settings(tmp_path))) as c:
         yield c
 
 

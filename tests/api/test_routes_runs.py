@@ -22,6 +22,7 @@ from server.export import to_csv_bytes
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
+from tests.support.app import app_settings
 from tests.support.live_server import wait_ended, wait_for
 
 FAST = {"feature_source": "projection", "pace": "fast"}
@@ -32,14 +33,8 @@ TIMEOUT_S = 120.0
 
 
 def settings(tmp_path: Path, **kw: Any) -> Settings:
-    base: dict[str, Any] = {
-        "data_dir": tmp_path,
-        "web_dir": None,
-        "max_duration_s": 600.0,
-        "max_queue": 2,
-        "flush_every_s": 0.1,
-    }
-    return Settings(**(base | kw))
+    """The API tests' settings with a queue of two runs."""
+    return app_settings(tmp_path, **({"max_queue": 2} | kw))
 
 
 @pytest.fixture

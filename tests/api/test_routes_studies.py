@@ -16,25 +16,15 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from server.settings import Settings
+from tests.support.app import app_settings
 
 UNKNOWN = "0" * 32
 BASE = {"preset": "case3", "overrides": {"feature_source": "projection", "duration_s": 0.34}}
 
 
-def settings(tmp_path: Path, **kw: Any) -> Settings:
-    base: dict[str, Any] = {
-        "data_dir": tmp_path,
-        "web_dir": None,
-        "max_duration_s": 600.0,
-        "flush_every_s": 0.1,
-    }
-    return Settings(**(base | kw))
-
-
 @pytest.fixture
 def client(tmp_path: Path) -> Iterator[TestClient]:
-    with TestClient(create_app(settings(tmp_path))) as c:
+    with TestClient(create_app(app_settings(tmp_path))) as c:
         yield c
 
 
@@ -177,7 +167,7 @@ def test_unknown_ids(client: TestClient) -> None:
 
 
 def test_the_token_guards_every_change(tmp_path: Path) -> None:
-    with TestClient(create_app(settings(tmp_path, token="s3cret"))) as c:
+    with TestClient(create_app(app_settings(tmp_path, token="s3cret"))) as c:
         body = {"name": "t", "base": BASE, "grid": {"gain": [0.05]}}
         assert c.post("/api/studies", json=body).status_code == 401
         for path in (f"/api/studies/{UNKNOWN}/cancel", f"/api/studies/{UNKNOWN}/resume"):
