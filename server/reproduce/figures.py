@@ -138,20 +138,14 @@ def _share_bars(ax: Axes, series: Sequence[Series], shares: dict[str, float | No
     x[len(j0s) :] += 0.6  # a gap between the cases
     r2 = ax.bar(x, s2, 0.7, color=JOINT_COLORS[0], label="S2 (joint 2)")
     rw = ax.bar(x, w1, 0.7, bottom=s2, color=JOINT_COLORS[1], label="W1 (joint 6)")
-    ax.bar_label(
-        r2,
-        labels=[f"{v:.2f}" if v > 0.04 else "" for v in s2],
-        label_type="center",
-        color="white",
-        fontsize=8,
-    )
-    ax.bar_label(
-        rw,
-        labels=[f"{v:.2f}" if v > 0.04 else "" for v in w1],
-        label_type="center",
-        color="white",
-        fontsize=8,
-    )
+    for bars, values in ((r2, s2), (rw, w1)):  # each share written in its bar, if it fits
+        ax.bar_label(
+            bars,
+            labels=[f"{v:.2f}" if v > 0.04 else "" for v in values],
+            label_type="center",
+            color="white",
+            fontsize=8,
+        )
     ax.set_xticks(x, [lab.split(": ")[1] for lab in labels], fontsize=8)
     for i, case in enumerate(("case1", "case2")):
         mid = float(np.mean(x[i * len(j0s) : (i + 1) * len(j0s)]))
