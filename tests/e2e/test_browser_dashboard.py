@@ -23,7 +23,7 @@ import server.app
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from tests.support.browser import BROWSER_MARKS, profile_page
+from tests.support.browser import BROWSER_MARKS, profile_page, start_from_form
 from tests.support.live_server import app_in_thread, free_port, wait_ended
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
@@ -68,15 +68,8 @@ def _start(page: Any, *, preset_name: str, source: str, pace: str, duration_s: f
     page.select_option("#f-feature_source", source)
     page.select_option("#f-pace", pace)
     page.fill("#f-duration_s", str(duration_s))
-    previous = page.get_attribute("#start-msg", "data-run-id")
-    page.click("#start-button")
-    page.wait_for_function(
-        "prev => { const m = document.getElementById('start-msg');"
-        " return m.dataset.runId && m.dataset.runId !== prev; }",
-        arg=previous,
-    )
-    run_id = page.get_attribute("#start-msg", "data-run-id")
-    assert run_id and re.fullmatch(r"[0-9a-f]{32}", run_id)
+    run_id = start_from_form(page)
+    assert re.fullmatch(r"[0-9a-f]{32}", run_id)
     return run_id
 
 

@@ -28,7 +28,7 @@ from server.figures import figure_size_px
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from tests.support.browser import BROWSER_MARKS, profile_page
+from tests.support.browser import BROWSER_MARKS, profile_page, start_from_form
 from tests.support.live_server import app_in_thread, free_port
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
@@ -96,10 +96,7 @@ def pose_run(page: Any) -> str:
     page.select_option("#f-preset", "arm7_pose")
     page.select_option("#f-feature_source", "projection")
     page.select_option("#f-pace", "fast")
-    page.click("#start-button")
-    page.wait_for_function("() => document.getElementById('start-msg').dataset.runId")
-    run_id = page.get_attribute("#start-msg", "data-run-id")
-    assert run_id
+    run_id = start_from_form(page)
     _row(page, run_id).locator(".badge.finished").wait_for()
     return run_id
 

@@ -18,7 +18,7 @@ import httpx
 import pytest
 
 from server.sim.config import RunConfig
-from tests.support.browser import BROWSER_MARKS, chromium, form_page
+from tests.support.browser import BROWSER_MARKS, chromium, form_page, start_from_form
 from tests.support.live_server import Server, wait_ended
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
@@ -32,17 +32,6 @@ pytestmark = BROWSER_MARKS
 def browser() -> Iterator[Any]:
     with chromium() as b:
         yield b
-
-
-def _started_id(page: Any, previous: str | None) -> str:
-    page.wait_for_function(
-        "prev => { const m = document.getElementById('start-msg');"
-        " return (m.dataset.runId && m.dataset.runId !== prev) || m.classList.contains('bad'); }",
-        arg=previous,
-    )
-    run_id = page.get_attribute("#start-msg", "data-run-id")
-    assert run_id, page.inner_text("#start-msg")
-    return str(run_id)
 
 
 def test_every_runconfig_field_has_a_widget(tmp_path: Path, browser: Any) -> None:
@@ -90,8 +79,7 @@ def test_a_run_from_the_form_gets_its_j0_and_sine_target(tmp_path: Path, browser
         preview = page.get_attribute("#target-preview", "data-points")
         assert preview and "15" in preview  # a quarter period into the sine: its amplitude
         page.screenshot(path=str(SCREENSHOT), full_page=True)
-        page.click("#start-button")
-        run_id = _started_id(page, None)
+        run_id = start_from_form(page)
         with httpx.Client(base_url=srv.url, timeout=10.0) as client:
             run = wait_ended(client, run_id)
         assert run["status"] == "finished", run

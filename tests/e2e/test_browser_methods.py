@@ -15,7 +15,7 @@ import httpx
 import pytest
 
 from core import method_names
-from tests.support.browser import BROWSER_MARKS, chromium, form_page
+from tests.support.browser import BROWSER_MARKS, chromium, form_page, start_from_form
 from tests.support.live_server import Server, wait_ended
 
 pytestmark = BROWSER_MARKS
@@ -43,10 +43,7 @@ def test_the_method_is_chosen_in_the_form_and_shown_with_the_run(
         page.select_option("#f-pace", "fast")
         page.select_option("#f-feature_source", "projection")
         page.fill("#f-duration_s", "1")
-        page.click("#start-button")
-        page.wait_for_function("() => document.getElementById('start-msg').dataset.runId")
-        run_id = page.get_attribute("#start-msg", "data-run-id")
-        assert run_id
+        run_id = start_from_form(page)
         with httpx.Client(base_url=srv.url, timeout=10.0) as client:
             run = wait_ended(client, run_id)
             assert run["status"] == "finished", run

@@ -58,6 +58,22 @@ def form_page(browser: Any, url: str) -> Any:
     return page
 
 
+STARTED_JS = """prev => { const m = document.getElementById('start-msg');
+  return (m.dataset.runId && m.dataset.runId !== prev) || m.classList.contains('bad'); }"""
+"""True once the start form's message names a new run, or says the server refused it."""
+
+
+def start_from_form(page: Any) -> str:
+    """Click the dashboard's Start and return the new run's id; fails with the form's
+    message when the server refuses the run."""
+    previous = page.get_attribute("#start-msg", "data-run-id")
+    page.click("#start-button")
+    page.wait_for_function(STARTED_JS, arg=previous)
+    run_id = page.get_attribute("#start-msg", "data-run-id")
+    assert run_id and run_id != previous, page.inner_text("#start-msg")
+    return str(run_id)
+
+
 @contextlib.contextmanager
 def profile_page(profile: Path, *, viewport: tuple[int, int], timeout_ms: float) -> Iterator[Any]:
     """A blank page in Debian's headless Chromium on the fresh profile folder ``profile``
