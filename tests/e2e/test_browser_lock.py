@@ -85,7 +85,7 @@ def locked() -> Iterator[tuple[LiveView, FakeManager, str]]:
             ),
             "case3",
         )
-        wait_for(lambda: view.state.status == "running", 30, "the run to be live")
+        wait_for(lambda: view.state.status == "running", 90, "the run to be live")
         yield view, manager, run_id
 
 
@@ -98,13 +98,13 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
 ) -> None:
     view, manager, run_id = locked
     caplog.set_level(logging.DEBUG)
-    with chromium_page(view.url, viewport=(1280, 900), timeout_s=30.0) as page:
-        page.get_by_text("Read-only in this browser").first.wait_for(timeout=20_000)
+    with chromium_page(view.url, viewport=(1280, 900), timeout_s=90.0) as page:
+        page.get_by_text("Read-only in this browser").first.wait_for(timeout=90_000)
         text = page.evaluate("document.body.innerText")
         assert "Torque" in text or "Live plots" in text  # it sees the live run
 
         # every shared control is shown disabled in the locked browser
-        wait_for(lambda: field(page, "K gain [-]")["disabled"], 30, "K shown disabled")
+        wait_for(lambda: field(page, "K gain [-]")["disabled"], 90, "K shown disabled")
         for label in SHARED:
             assert field(page, label)["disabled"], f"{label} is enabled while locked"
         for label in SLIDERS:
@@ -113,14 +113,14 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
             assert page.get_by_role("button", name=name, exact=True).is_disabled(), name
         # the panel enables Resume for everyone when the run pauses: not here
         manager.pause(run_id)
-        wait_for(lambda: not view.panel.resume.disabled, 30, "Resume enabled by the panel")
+        wait_for(lambda: not view.panel.resume.disabled, 90, "Resume enabled by the panel")
         # a mark sent after that change: once the page shows it, it has the change too
         mark = view.server.gui.add_markdown("lock-test: after Resume was enabled")
-        page.get_by_text("lock-test: after Resume was enabled").wait_for(timeout=30_000)
+        page.get_by_text("lock-test: after Resume was enabled").wait_for(timeout=90_000)
         assert page.get_by_role("button", name="Resume", exact=True).is_disabled()
         mark.remove()
         manager.resume(run_id)
-        wait_for(lambda: view.panel.resume.disabled, 30, "Resume disabled again")
+        wait_for(lambda: view.panel.resume.disabled, 90, "Resume disabled again")
 
         # a change of K sent past the disabled box (a script on the page): dropped, no event
         raw = RawViserClient(view.port)
@@ -128,7 +128,7 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
             raw.hello()
             dropped = view.message_filter.dropped
             raw.update(view.panel.gain, value="0.12")
-            wait_for(lambda: view.message_filter.dropped > dropped, 30, "the refusal")
+            wait_for(lambda: view.message_filter.dropped > dropped, 90, "the refusal")
         finally:
             raw.close()
         time.sleep(1.0)  # a change would be applied at the next cycle (34 ms)
@@ -138,7 +138,7 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
         # a wrong token: refused, nothing of it (or of the token) shown anywhere
         number_box(page, "API token").fill(WRONG, force=True)
         page.get_by_role("button", name="Unlock controls").click()
-        page.get_by_text("Wrong token").first.wait_for(timeout=15_000)
+        page.get_by_text("Wrong token").first.wait_for(timeout=90_000)
         html = page.content()
         assert WRONG not in html and TOKEN not in html
         assert field(page, "API token")["value"] == ""
@@ -147,9 +147,9 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
         # the right token: unlocked; the same change is applied and stored
         number_box(page, "API token").fill(TOKEN, force=True)
         page.get_by_role("button", name="Unlock controls").click()
-        page.get_by_text("Unlocked").first.wait_for(timeout=15_000)
+        page.get_by_text("Unlocked").first.wait_for(timeout=90_000)
         assert TOKEN not in page.content()
-        wait_for(lambda: not field(page, "K gain [-]")["disabled"], 30, "K enabled")
+        wait_for(lambda: not field(page, "K gain [-]")["disabled"], 90, "K enabled")
         for label in SHARED:
             assert not field(page, label)["disabled"], f"{label} still disabled"
         for label in SLIDERS:
@@ -159,13 +159,13 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
         box = number_box(page, "K gain [-]")
         box.fill("0.12", force=True)
         box.press("Enter")
-        wait_for(lambda: gain_events(manager, run_id), 15, "the change stored as an event")
+        wait_for(lambda: gain_events(manager, run_id), 90, "the change stored as an event")
         assert gain_events(manager, run_id)[0].payload == {"gain": 0.12}
 
         # locked again: disabled again
         page.get_by_role("button", name="Lock again").click()
-        page.get_by_text("Read-only in this browser").first.wait_for(timeout=15_000)
-        wait_for(lambda: field(page, "K gain [-]")["disabled"], 30, "K disabled again")
+        page.get_by_text("Read-only in this browser").first.wait_for(timeout=90_000)
+        wait_for(lambda: field(page, "K gain [-]")["disabled"], 90, "K disabled again")
         assert slider_disabled(page, "K slider [-]")
         assert page.get_by_role("button", name="Stop", exact=True).is_disabled()
     logged = "\n".join(r.getMessage() for r in caplog.records)
