@@ -63,12 +63,17 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1
 
 # GL libraries for MuJoCo's offscreen rendering: the script `make setup` runs, same argument.
+# The user pa10 (uid 10001) with a HOME any uid may write (1777, like /tmp): `docker run --user
+# "$(id -u):$(id -g)"` (README.md, "Docker") keeps HOME=/home/pa10, and Ray writes its token
+# there (~/.ray) when the server starts a local Ray instance; a HOME only uid 10001 could write
+# made every such study fail at once ("Failed to create /home/pa10/.ray: Permission denied").
 COPY scripts/install-system-deps.sh /tmp/install-system-deps.sh
 RUN bash /tmp/install-system-deps.sh runtime \
     && apt-get clean \
     && rm -rf /var/lib/apt/lists/* /tmp/install-system-deps.sh \
     && groupadd --gid 10001 pa10 \
     && useradd --create-home --uid 10001 --gid 10001 --shell /usr/sbin/nologin pa10 \
+    && chmod 1777 /home/pa10 \
     && mkdir -p /data \
     && chown 10001:10001 /data
 
@@ -77,6 +82,8 @@ COPY models /app/models
 COPY web /app/web
 WORKDIR /app
 
+# RAY_USAGE_STATS_ENABLED=0: `ray start` (the cluster image) would otherwise report usage to
+# Ray's developers without asking, since a container is not an interactive terminal.
 # Inside the container only, bind every interface: the published ports decide who can connect
 # (publish on 127.0.0.1 as above), hence --allow-remote-without-token below. PA10_SERVO_TOKEN
 # (docker run -e) guards the REST API's changes; the live view on 8080 has no authentication,
@@ -90,7 +97,8 @@ ENV PATH=/opt/venv/bin:$PATH \
     PA10_SERVO_VIEW_PORT=8080 \
     PA10_SERVO_DATA=/data \
     PA10_SERVO_MODELS_DIR=/app/models \
-    PA10_SERVO_WEB_DIR=/app/web
+    PA10_SERVO_WEB_DIR=/app/web \
+    RAY_USAGE_STATS_ENABLED=0
 
 USER 10001:10001
 VOLUME ["/data"]

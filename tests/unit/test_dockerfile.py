@@ -332,6 +332,23 @@ def test_the_runtime_stage_copies_the_venv_and_installs_only_the_gl_libraries(
         assert (ROOT / src).exists(), f"COPY of a missing file {src}"
 
 
+def test_home_is_writable_by_any_uid_and_ray_reports_no_usage(stages: dict[str, Stage]) -> None:
+    """`docker run --user "$(id -u):$(id -g)"` (README.md) keeps HOME=/home/pa10: Ray writes
+    ~/.ray there when the server starts a local instance for a study, which failed at once
+    ("Failed to create /home/pa10/.ray: Permission denied") while only uid 10001 could write it.
+    And `ray start` in a container would report usage to Ray's developers unless told not to."""
+    runtime = stages["runtime"]
+    env = _image_env(runtime)
+    steps = [s for _, cmds in run_steps(runtime) for s in cmds]
+    (useradd,) = [s for s in steps if s.startswith("useradd ")]
+    assert "--create-home" in useradd and useradd.split()[-1] == Path(env["HOME"]).name
+    assert f"chmod 1777 {env['HOME']}" in steps
+    assert steps.index(f"chmod 1777 {env['HOME']}") > steps.index(useradd)
+    assert env["RAY_USAGE_STATS_ENABLED"] == "0"
+    users = [a for w, a in runtime if w == "USER"]
+    assert users[-1].split(":")[0] == useradd.split("--uid ")[1].split()[0]
+
+
 def test_base_image_user_ports_volume(
     instructions: list[tuple[str, str]], stages: dict[str, Stage]
 ) -> None:
