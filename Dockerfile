@@ -2,7 +2,8 @@
 # in the volume /data. Build and run (README.md, "Docker"; or `docker compose up`, compose.yaml):
 #   docker build -t pa10-servo .                 podman/buildah: add --format docker (health check)
 #   docker run --rm -p 127.0.0.1:8000:8000 -p 127.0.0.1:8080:8080 -v pa10-data:/data pa10-servo
-# Build arguments: EXTRAS=cluster adds Ray, for an image that also runs as a Ray worker.
+# Build arguments: EXTRAS=cluster adds Ray, for an image that also runs as a Ray head or worker
+# (`ray start ... --block` as the command; compose.cluster.yaml: a head, workers and the server).
 # Behind a TLS-intercepting proxy, hand pip the CA bundle to trust as a build secret:
 #   docker build --secret id=ca,src=/etc/ssl/certs/ca-certificates.crt -t pa10-servo .
 ARG PYTHON_IMAGE=python:3.11-slim-bookworm
@@ -102,6 +103,9 @@ ENV PATH=/opt/venv/bin:$PATH \
 
 USER 10001:10001
 VOLUME ["/data"]
+# The server's ports. A Ray node of the cluster image uses more (6379 GCS, 10001 Ray Client and
+# ports it picks): containers on one network reach each other on all of them
+# (compose.cluster.yaml); Ray nodes on several machines run with --network host (README.md).
 EXPOSE 8000 8080
 
 # Kept by Docker; podman and buildah keep it only when building with --format docker.

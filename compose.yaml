@@ -6,7 +6,8 @@
 # `Authorization: Bearer <token>` for every change through the REST API.
 services:
   pa10-servo:
-    build: .  # `docker compose build --build-arg EXTRAS=cluster` adds Ray
+    build:  # a mapping, so that compose.cluster.yaml's build args merge into it (podman-compose)
+      context: .  # `docker compose build --build-arg EXTRAS=cluster` adds Ray
     image: pa10-servo
     ports:
       - "127.0.0.1:8000:8000"

@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "Dockerfile"
 MAKEFILE = ROOT / "Makefile"
 COMPOSE = ROOT / "compose.yaml"
+COMPOSE_CLUSTER = ROOT / "compose.cluster.yaml"
 CONSTRAINTS = ROOT / "constraints.txt"
 REQUIREMENTS = ROOT / "requirements.txt"
 _INSTALLERS = {"apt-get", "apt", "dpkg", "pip", "pip3", "uv", "conda", "make", "curl", "wget"}
@@ -459,7 +460,9 @@ def test_compose_publishes_on_loopback_keeps_data_in_a_volume_and_checks_health(
 ) -> None:
     compose = yaml.safe_load(COMPOSE.read_text())
     (service,) = compose["services"].values()
-    assert service["build"] == "."
+    # A mapping (not `build: .`): podman-compose merges compose.cluster.yaml's build args only
+    # into a mapping ("can't merge value of build of type str and dict").
+    assert service["build"] == {"context": "."}
     for port in service["ports"]:
         host, published, inner = port.split(":")
         assert host == "127.0.0.1" and published == inner, port
@@ -495,3 +498,72 @@ def test_parsers_on_small_inputs(tmp_path: Path) -> None:
         "numpy==2.5.5 ; python_full_version >= '3.12'\n    # via x\n"
     )
     assert pins(path) == {"numpy": {"2.4.6", "2.5.5"}}
+
+
+def _size_bytes(text: str) -> int:
+    """A compose size (``1gb``, ``512m``, bytes) in bytes."""
+    m = re.fullmatch(r"(\d+)\s*([kmg]?)b?", str(text).strip().lower())
+    assert m, text
+    return int(m.group(1)) * 1024 ** "_kmg".index(m.group(2) or "_")
+
+
+def _flag(command: list[str], name: str) -> str:
+    (value,) = [c.split("=", 1)[1] for c in command if c.startswith(f"{name}=")]
+    return value
+
+
+def _env_list(service: dict[str, object]) -> dict[str, str]:
+    env = service.get("environment", [])
+    assert isinstance(env, list), "environment as a list of NAME=value"
+    return dict(str(e).split("=", 1) for e in env)
+
+
+def test_compose_cluster_runs_ray_nodes_from_the_image_and_points_the_server_at_the_head(
+    stages: dict[str, Stage], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """compose.cluster.yaml (added to compose.yaml): a Ray head and workers from the cluster
+    image, the server's `ray` backend connected through Ray Client. The settings a container
+    showed were needed: the same token everywhere (Ray 2.5x refuses to start or connect
+    without one), a Ray Client address (a GCS address works only on a Ray node), a /dev/shm
+    that holds the object store, a health check a Ray node passes (not /api/health)."""
+    base = yaml.safe_load(COMPOSE.read_text())["services"]
+    services = yaml.safe_load(COMPOSE_CLUSTER.read_text())["services"]
+    (server_name,) = base
+    server = services[server_name]
+    assert server["build"] == {"context": ".", "args": {"EXTRAS": "cluster"}}
+    assert ("ARG", 'EXTRAS=""') in stages["builder"]
+    image = server["image"]
+    assert image != base[server_name].get("image"), "the cluster image gets a tag of its own"
+    nodes = {name: s for name, s in services.items() if name != server_name}
+    heads = [n for n, s in nodes.items() if "--head" in s["command"]]
+    assert len(heads) == 1 and len(nodes) >= 2, sorted(nodes)
+    head = nodes[heads[0]]
+    gcs_port = _flag(head["command"], "--port")
+    client_port = _flag(head["command"], "--ray-client-server-port")
+    for name, node in nodes.items():
+        assert node["image"] == image and "build" not in node, f"{name}: the server builds it"
+        command = node["command"]
+        assert command[:2] == ["ray", "start"] and "--block" in command, (name, command)
+        if name != heads[0]:
+            assert _flag(command, "--address") == f"{heads[0]}:{gcs_port}", (name, command)
+            assert node["depends_on"][heads[0]]["condition"] == "service_healthy"
+        store = int(_flag(command, "--object-store-memory"))
+        assert store < _size_bytes(node["shm_size"]), f"{name}: the object store fits /dev/shm"
+        test = node["healthcheck"]["test"]
+        assert test[:3] == ["CMD", "ray", "health-check"] and "/api/health" not in str(test)
+        assert _env_list(node)["RAY_AUTH_TOKEN"].startswith("${RAY_AUTH_TOKEN:?"), name
+        assert "ports" not in node, f"{name}: Ray's ports stay inside the compose network"
+    env = _env_list(server)
+    assert env["RAY_AUTH_TOKEN"].startswith("${RAY_AUTH_TOKEN:?")
+    address = env["PA10_SERVO_RAY_ADDRESS"]
+    assert address == f"ray://{heads[0]}:{client_port}"
+    assert server["depends_on"][heads[0]]["condition"] == "service_healthy"
+    from server.settings import Settings
+
+    monkeypatch.setenv("PA10_SERVO_RAY_ADDRESS", address)
+    assert Settings().ray_address == address  # the variable is the server's setting
+    readme = (ROOT / "README.md").read_text()
+    assert "docker compose -f compose.yaml -f compose.cluster.yaml up" in readme
+    assert (
+        "docker compose -f compose.yaml -f compose.cluster.yaml up" in COMPOSE_CLUSTER.read_text()
+    )
