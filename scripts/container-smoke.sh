@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Build the image and use it as a person would: start it with a named volume, wait until its
-# health check passes, run a short vision-mode run over REST, export the run's CSV, restart
+# health check passes, run a short vision-mode run over REST, export the run's CSV (with
+# EXTRAS=cluster: run a two-run study on the ray backend too), restart
 # the container and find the run again, check that a host directory it may not write is
 # refused with the fix, then stop and remove what it started (the image stays).
 #
@@ -129,6 +130,24 @@ if curl -s "$URL/docs" | grep -Eqi 'https?://'; then
   echo "container-smoke: /docs names an outside URL" >&2; exit 1
 fi
 say "/docs refers to no outside URL"
+
+# 3b. The cluster image: a study of two short projection runs on the ray backend (a Ray
+# instance the server starts inside the container) finishes, both runs stored.
+if [ "${EXTRAS:-}" = cluster ]; then
+  spec='{"name": "smoke-ray", "backend": "ray", "grid": {"gain": [0.05, 0.1]},
+    "base": {"preset": "case3", "overrides": {"feature_source": "projection", "duration_s": 2}}}'
+  sid=$(api POST /api/studies "$spec" | field "['id']")
+  start=$(now_ms)
+  for _ in $(seq 1 300); do
+    status=$(api GET "/api/studies/$sid" | field "['status']")
+    case $status in queued|running) sleep 1 ;; *) break ;; esac
+  done
+  done_runs=$(api GET "/api/studies/$sid" | field "['progress']['finished']")
+  if ! { [ "$status" = finished ] && [ "$done_runs" = 2 ]; }; then
+    api GET "/api/studies/$sid" >&2; echo "container-smoke: ray study $status" >&2; exit 1
+  fi
+  say "ray study: $done_runs runs finished in $(( $(now_ms) - start )) ms (Ray started inside)"
+fi
 
 # 4. Restart: the run and its samples are still there.
 e restart "$NAME" >/dev/null
