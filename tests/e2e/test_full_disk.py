@@ -8,7 +8,6 @@ Needs root to mount the tmpfs (CI runs as root); elsewhere it is skipped.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -44,6 +43,22 @@ def start(client: httpx.Client, duration_s: float) -> str:
     return str(r.json()["id"])
 
 
+def assert_a_new_run_is_refused(client: httpx.Client) -> None:
+    """On a full disk a new run is refused with a 507 saying what is needed; or, where
+    SQLite still found room in its own files (its WAL), accepted and failed at once the
+    same clear way (and deleted)."""
+    refused = client.post("/api/runs", json={"preset": "case1", "overrides": FAST})
+    if refused.status_code == 201:
+        other = wait_ended(client, refused.json()["id"], 120)
+        assert other["status"] == "failed" and "is full" in other["reason"], other
+        assert client.delete(f"/api/runs/{other['id']}").status_code == 204
+        return
+    assert refused.status_code == 507, refused.text
+    body: dict[str, Any] = refused.json()
+    assert body["needed_bytes"] > body["free_bytes"]
+    assert "needs" in body["detail"] and "delete runs" in body["detail"]
+
+
 def test_delete_and_restart_work_on_a_full_disk(disk: Path, tmp_path: Path) -> None:
     data, log = disk / "data", tmp_path / "server.log"
     first = Server(data, log, env=ENV)
@@ -77,18 +92,7 @@ def test_delete_and_restart_work_on_a_full_disk(disk: Path, tmp_path: Path) -> N
             assert ended["status"] == "failed" and "is full" in ended["reason"], ended
             fill(disk, "filler3")  # whatever the failed run's end gave back
 
-            # a new run is refused with 507 saying what is needed, or (SQLite found room
-            # in its WAL) accepted and failed at once the same clear way
-            refused = c.post("/api/runs", json={"preset": "case1", "overrides": FAST})
-            if refused.status_code == 201:
-                other = wait_ended(c, refused.json()["id"], 120)
-                assert other["status"] == "failed" and "is full" in other["reason"], other
-                assert c.delete(f"/api/runs/{other['id']}").status_code == 204
-            else:
-                assert refused.status_code == 507, refused.text
-                body: dict[str, Any] = refused.json()
-                assert body["needed_bytes"] > body["free_bytes"]
-                assert "needs" in body["detail"] and "delete runs" in body["detail"]
+            assert_a_new_run_is_refused(c)
 
             for run_id in (live, done, stuck):  # the big one first
                 gone = c.delete(f"/api/runs/{run_id}")
@@ -119,9 +123,9 @@ def test_a_run_that_fills_the_disk_ends_stored_and_its_delete_works(
             fill(disk)
             run = wait_ended(c, run_id, 120)
             assert run["status"] == "failed" and "is full" in run["reason"], run
-            time.sleep(0.2)
-            refused = c.post("/api/runs", json={"preset": "case1", "overrides": FAST})
-            assert refused.status_code == 507, refused.text
+            filler2 = fill(disk, "filler2")  # whatever the failed run's end gave back
+            assert_a_new_run_is_refused(c)
+            filler2.unlink()
             assert c.delete(f"/api/runs/{run_id}").status_code == 204
         assert server.terminate() == 0
     finally:

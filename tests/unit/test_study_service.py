@@ -45,6 +45,18 @@ class Stack:
         return self.studies.get(study_id).status
 
 
+def wait_fed(s: Stack, study_id: str, *, running: int, queued: int) -> None:
+    """Wait until the store holds ``running`` running and ``queued`` queued runs of the
+    study (a run is queued in the store from its submission until a worker takes it, so
+    "one queued" alone can still be the first run, before it starts)."""
+
+    def fed() -> bool:
+        progress = s.studies.progress(study_id)
+        return (progress["running"], progress["queued"]) == (running, queued)
+
+    wait_for(fed, TIMEOUT_S, f"{running} running and {queued} queued runs of {study_id}")
+
+
 @pytest.fixture
 def stack(tmp_path: Path) -> Iterator[Stack]:
     s = Stack(tmp_path / "runs.sqlite3")
@@ -128,11 +140,7 @@ def test_a_study_keeps_one_run_queued_behind_its_workers(tmp_path: Path) -> None
         raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
         study_id, n = s.studies.create(StudySpec.model_validate(raw))
         # one run on the one worker, the next waiting in the manager's queue, no third
-        wait_for(
-            lambda: s.studies.progress(study_id)["queued"] == 1,
-            TIMEOUT_S,
-            "a queued run of the study",
-        )
+        wait_fed(s, study_id, running=1, queued=1)
         assert s.manager.counts() == {"queued": 1, "running": 1, "running_realtime": 0}
         runs = by_index(s.store, study_id)
         assert runs[0].status is RunStatus.RUNNING and runs[1].status is RunStatus.QUEUED
@@ -179,11 +187,9 @@ def test_two_studies_take_turns_at_the_queue(tmp_path: Path) -> None:
         save_preset(s.store, "p", LONG_S)
         raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
         first, _ = s.studies.create(StudySpec.model_validate(raw))
-        wait_for(lambda: s.studies.progress(first)["queued"] == 1, TIMEOUT_S, "the first study fed")
+        wait_fed(s, first, running=1, queued=1)
         second, _ = s.studies.create(StudySpec.model_validate(raw))
-        wait_for(
-            lambda: s.studies.progress(second)["queued"] == 2, TIMEOUT_S, "the second study fed"
-        )
+        wait_fed(s, second, running=0, queued=2)
         assert s.manager.counts() == {"queued": 3, "running": 1, "running_realtime": 0}
         a, b = by_index(s.store, first), by_index(s.store, second)
         assert sorted(a) == sorted(b) == [0, 1]  # at most max_parallel + 1 each
@@ -213,8 +219,7 @@ def test_cancel_mid_study_stops_the_runs_under_way(tmp_path: Path) -> None:
         long = {**BASE, "overrides": {"feature_source": "projection", "duration_s": 600.0}}
         raw = {"name": "t", "base": long, "grid": {"gain": [0.05, 0.06, 0.07]}}
         study_id, _ = s.studies.create(StudySpec.model_validate(raw))
-        wait_for(lambda: s.studies.progress(study_id)["running"] == 1, TIMEOUT_S, "a running run")
-        wait_for(lambda: s.studies.progress(study_id)["queued"] == 1, TIMEOUT_S, "a queued run")
+        wait_fed(s, study_id, running=1, queued=1)
         assert s.studies.cancel(study_id) is StudyStatus.CANCELLED
         record = s.studies.get(study_id)
         assert record.reason == "cancelled by request"
@@ -264,7 +269,7 @@ def test_shutdown_stops_the_queued_run_too_and_resume_runs_its_point(tmp_path: P
     save_preset(first.store, "p", LONG_S)
     raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
     study_id, n = first.studies.create(StudySpec.model_validate(raw))
-    wait_for(lambda: first.studies.progress(study_id)["queued"] == 1, TIMEOUT_S, "a queued run")
+    wait_fed(first, study_id, running=1, queued=1)
     first.close()
     second = Stack(db, max_parallel=1)
     try:
