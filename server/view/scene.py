@@ -204,8 +204,13 @@ class BodyFrames:
     def set_poses(self, poses: BodyPoses) -> int:
         """Move the body frames to ``poses``; send only the bodies that moved.
 
-        A pose counts as moved with viser's own rule (``np.allclose`` to the last
-        one sent: rtol 1e-5, atol 1e-8); viser does not send the others either.
+        A pose counts as moved with viser's own rule (``np.allclose`` to what the frame
+        holds: rtol 1e-5, atol 1e-8); viser does not send the others either. What is kept
+        for the next comparison is what viser holds after the assignment, not the pose
+        given: viser keeps a position (or orientation) within the tolerance of its own
+        and sends only the other part, and a comparison with the pose given would then
+        let the frame drift from the poses by more than the tolerance, two small steps
+        each within it.
 
         Returns:
             The number of bodies whose pose was sent.
@@ -217,8 +222,8 @@ class BodyFrames:
                 continue
             frame.position = pos
             frame.wxyz = wxyz
-            self._sent_pos[b] = pos
-            self._sent_wxyz[b] = wxyz
+            self._sent_pos[b] = frame.position
+            self._sent_wxyz[b] = frame.wxyz
             moved += 1
         return moved
 

@@ -12,16 +12,14 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import mujoco
 import numpy as np
 import pytest
 
 import server.view.view as view_module
 from server.view import LiveView
-from server.view.geoms import body_poses
 from server.view.jacobian import EMPTY
 from tests.support.live_server import wait_for
-from tests.support.view_fakes import FakeManager, fake_live_view, quick_config
+from tests.support.view_fakes import FakeManager, fake_live_view, pose_drawn, quick_config
 from tests.support.viser_client import watcher
 
 
@@ -78,14 +76,7 @@ def test_without_a_browser_nothing_is_drawn_and_one_that_connects_gets_it_all(
         wait_for(lambda: view.state.status == "paused", what="paused")
         snap = manager.snapshot(run_id)
         assert snap is not None
-        poses = body_poses(view.model, mujoco.MjData(view.model), snap.qpos)
-        wait_for(
-            lambda: all(
-                np.allclose(f.position, poses.pos_m[b]) and np.allclose(f.wxyz, poses.wxyz[b])
-                for b, f in enumerate(view.scene.frames.handles)
-            ),
-            what="the current pose drawn",
-        )
+        wait_for(lambda: pose_drawn(view, snap.qpos), what="the current pose drawn")
         # a paused run sends no new snapshot: the same pose is not posed again
         wait_for(lambda: view.state.snapshot is snap, what="the paused snapshot followed")
         posed = calls["poses"]

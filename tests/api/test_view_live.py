@@ -8,7 +8,6 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import mujoco
 import numpy as np
 import pytest
 import viser
@@ -16,13 +15,12 @@ import viser
 from server.sim.config import PRESETS, preset
 from server.view import LiveView, ViewError, ViewPortInUse, ViewSettings, create_live_view
 from server.view.fields import ALPHA_LOG_OFF, slider_to_alpha
-from server.view.geoms import body_poses
 from server.view.gui import ControlPanel
 from server.view.runs import RunCatalog, RunState, button_states
 from server.view.server import port_is_free, start_viser
 from server.view.view import RateMeter
 from tests.support.live_server import wait_for
-from tests.support.view_fakes import FakeManager, quick_config
+from tests.support.view_fakes import FakeManager, pose_drawn, quick_config
 from tests.support.viser_client import watcher
 
 
@@ -145,20 +143,8 @@ def test_the_view_follows_the_live_run_and_draws_its_poses(
     wait_for(lambda: view.state.status == "paused", what="paused")
     snap = manager.snapshot(run_id)
     assert snap is not None
-    poses = body_poses(view.model, mujoco.MjData(view.model), snap.qpos)
-
-    def drawn() -> bool:
-        return all(
-            np.allclose(f.position, poses.pos_m[b], rtol=1e-5, atol=1e-8)
-            and np.allclose(f.wxyz, poses.wxyz[b], rtol=1e-5, atol=1e-8)
-            for b, f in enumerate(view.scene.frames.handles)
-        )
-
-    wait_for(drawn, what="the paused pose drawn")  # the view thread draws at its own rate
-    for b, frame in enumerate(view.scene.frames.handles):
-        # viser (and the view) skip changes within np.allclose of the last pose sent
-        np.testing.assert_allclose(frame.position, poses.pos_m[b], rtol=1e-5, atol=1e-8)
-        np.testing.assert_allclose(frame.wxyz, poses.wxyz[b], rtol=1e-5, atol=1e-8)
+    # the view thread draws at its own rate
+    wait_for(lambda: pose_drawn(view, snap.qpos), what="the paused pose drawn")
     assert view.plots.layout is not None
     wait_for(  # the panel follows at the GUI rate
         lambda: view.panel.pause.disabled and not view.panel.resume.disabled, what="Resume"
@@ -337,9 +323,7 @@ def test_reset_stops_the_run_and_restores_the_preset(manager: FakeManager, view:
     wait_for(lambda: view.state.run_id is None, what="the view to let go of the run")
     wait_for(lambda: manager.status[run_id] == "stopped", what="stopped")
     assert float(view.panel.gain.value) == PRESETS["case3"][1].gain
-    home = view.model.key("home").qpos
-    poses = body_poses(view.model, mujoco.MjData(view.model), home)
-    np.testing.assert_allclose(view.scene.frames.handles[-2].position, poses.pos_m[-2], atol=1e-6)
+    assert pose_drawn(view, view.model.key("home").qpos)
     assert len(view.history) == 0
 
 

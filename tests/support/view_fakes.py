@@ -9,10 +9,14 @@ from collections.abc import Callable, Iterator
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
+import mujoco
+import numpy as np
+
 from server.sim.config import RunConfig, preset
 from server.sim.live import validate_live_change
 from server.sim.run import ServoRun
 from server.sim.types import Command, Event, Snapshot
+from server.view.geoms import body_poses
 
 if TYPE_CHECKING:
     from server.view import LiveView
@@ -159,6 +163,21 @@ def quick_config(**overrides: object) -> RunConfig:
     base: dict[str, object] = {"pace": "realtime", "duration_s": 60.0}
     base.update(overrides)
     return preset("case3", base)
+
+
+def pose_drawn(view: LiveView, qpos: np.ndarray) -> bool:
+    """Whether the view's body frames hold the pose of ``qpos``, by viser's own rule.
+
+    Viser keeps a frame's position (orientation) when the new one is within
+    ``np.allclose(new, held)`` of it (rtol 1e-5, atol 1e-8), and the view sends nothing
+    for a body within that of what it holds: that is how near the frames come, in that
+    order of the arguments (the tolerance scales with the second).
+    """
+    poses = body_poses(view.model, mujoco.MjData(view.model), qpos)
+    return all(
+        np.allclose(poses.pos_m[b], frame.position) and np.allclose(poses.wxyz[b], frame.wxyz)
+        for b, frame in enumerate(view.scene.frames.handles)
+    )
 
 
 @contextlib.contextmanager

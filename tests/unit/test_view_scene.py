@@ -11,6 +11,7 @@ from server.sim.camera import project_point
 from server.sim.plant import DEFAULT_SCENE, MODELS_DIR, Plant
 from server.view.geoms import (
     VISIBLE_GROUPS,
+    BodyPoses,
     body_poses,
     camera_spec,
     geom_world_pose,
@@ -159,6 +160,33 @@ def test_every_primitive_kind_is_drawn() -> None:
         poses2 = body_poses(m, d, np.array([0.4]))
         assert scene.set_poses(poses2) == 1
         scene.set_camera_image(np.zeros((48, 64, 3), dtype=np.uint8))
+    finally:
+        server.stop()
+
+
+def test_frames_hold_every_pose_within_visers_rule_however_it_creeps(
+    model: mujoco.MjModel,
+) -> None:
+    # viser keeps a frame's position (or orientation) when the new one is within
+    # np.allclose of it and sends only the other part: the frames must compare the next
+    # pose with what viser holds, or two small steps, each within the tolerance, leave
+    # the frame more than the tolerance away from the pose drawn last (a paused run then
+    # shows a pose it never reaches)
+    viser = pytest.importorskip("viser")
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = ArmScene(server, model)
+        poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos.copy())
+        scene.set_poses(poses)
+        step = 0.7e-5 * np.abs(poses.pos_m) + 1e-9  # within viser's tolerance each
+        turn = np.zeros_like(poses.wxyz)
+        turn[:, 0] = 3e-5  # beyond it: the body is sent, its position kept by viser
+        for i, q in enumerate((poses.wxyz + turn, poses.wxyz + turn), start=1):
+            target = BodyPoses(poses.pos_m + i * step, q)
+            scene.set_poses(target)
+            for b, frame in enumerate(scene.frames.handles):
+                assert np.allclose(target.pos_m[b], frame.position), (i, b)
+                assert np.allclose(target.wxyz[b], frame.wxyz), (i, b)
     finally:
         server.stop()
 
