@@ -10,7 +10,10 @@ From one process in one run:
 - ``run``: pa10-servo's CASE 3 at fast pace, ``projection`` and ``vision``, on kept
   resources (the compiled model and renderer, as in a worker), from the end of its first
   cycle to the end of its last, each with its ratio to its bound (projection to
-  ``physics``, vision to ``physics+render+track``);
+  ``physics``, vision to ``physics+render+track``); ``wiring`` ``bare`` (no hook, no
+  image, as a study's or the CLI's run) and ``worker`` (wired as a worker wires a
+  server's run: its messages, its snapshots published every 10 ms, the hand image every
+  2nd cycle);
 - ``controller``: the time of one ``Method.step`` of each control method (estimator
   update, Φ, weighted pseudo-inverse: what core/ does per cycle) for a 1×2 and a 6×7
   problem [µs];
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import platform
 import time
@@ -52,6 +56,9 @@ from server.sim.render import HandCameraRenderer
 from server.sim.resources import SimResources
 from server.sim.run import ServoRun
 from server.sim.tracker import TemplateTracker
+from server.workers.pool import DEFAULT_SLOT_CAPACITY
+from server.workers.process import RunJob, prepare_job
+from server.workers.slot import SlotPair
 
 PERIOD_S = 0.034
 """Control period of CASE 3 [s]: 34 physics steps of 1 ms."""
@@ -117,9 +124,16 @@ def bound_rates(cycles: int, *, render: bool, track: bool) -> dict[str, float]:
     return _rates(cycles, start, end)
 
 
-def run_rates(source: str, cycles: int, resources: SimResources) -> dict[str, object]:
+def run_rates(
+    source: str, cycles: int, resources: SimResources, *, worker: bool = False
+) -> dict[str, object]:
     """A fast CASE 3 run on kept resources (as in a worker): cycles per second of wall and
-    of CPU time, from the end of its first cycle to the end of its last."""
+    of CPU time, from the end of its first cycle to the end of its last.
+
+    ``worker``: wired as a worker wires a server's run (``prepare_job``: its messages, its
+    snapshots published to shared slots every 10 ms, the hand image every 2nd
+    cycle as the server's default ``image_every``); else bare (no hook, no image).
+    """
     cfg = preset(
         "case3", {"feature_source": source, "pace": "fast", "duration_s": (cycles + 1) * PERIOD_S}
     )
@@ -129,7 +143,22 @@ def run_rates(source: str, cycles: int, resources: SimResources) -> dict[str, ob
         if k == 1 or k == n:
             marks[k] = _clocks()
 
-    result = ServoRun(cfg, image_every=0, progress=progress, resources=resources).execute()
+    if worker:
+        n_cycles = cfg.n_cycles
+
+        def put(message: tuple[object, ...]) -> None:  # the worker's messages to the parent
+            if message[0] == "started":  # after the first cycle
+                marks[1] = _clocks()
+            elif message[0] == "progress" and message[2] == n_cycles:
+                marks[n_cycles] = _clocks()
+
+        slots = SlotPair.create(multiprocessing.get_context(), DEFAULT_SLOT_CAPACITY)
+        job = RunJob(1, "bench", cfg, image_every=2, flush_every_s=0.5)
+        run, publisher = prepare_job(job, put, slots, resources)
+        result = run.execute()
+        publisher.flush()
+    else:
+        result = ServoRun(cfg, image_every=0, progress=progress, resources=resources).execute()
     n = int(result.rows.shape[0])
     out: dict[str, object] = {"status": str(result.status), "cycles": n - 1}
     out.update(_rates(n - 1, marks[1], marks[n]))
@@ -217,8 +246,15 @@ def main() -> None:
         )
     resources = SimResources()
     resources.warm_up(CAMERA)
-    for source, bound in (("projection", "physics"), ("vision", "physics+render+track")):
-        runs = [run_rates(source, args.cycles, resources) for _ in range(args.repeats)]
+    for source, bound, worker in (
+        ("projection", "physics", False),
+        ("vision", "physics+render+track", False),
+        ("projection", "physics", True),
+        ("vision", "physics+render+track", True),
+    ):
+        runs = [
+            run_rates(source, args.cycles, resources, worker=worker) for _ in range(args.repeats)
+        ]
         best_run = {
             key: max(float(r[key]) for r in runs)  # type: ignore[arg-type]
             for key in ("cycles_per_s", "cycles_per_cpu_s")
@@ -228,6 +264,7 @@ def main() -> None:
             preset="case3",
             feature_source=source,
             pace="fast",
+            wiring="worker" if worker else "bare",
             status=[r["status"] for r in runs],
             cycles=runs[0]["cycles"],
             cycle_wall_ms_p50=min(float(r["cycle_wall_ms_p50"] or 0.0) for r in runs),  # type: ignore[arg-type]

@@ -27,6 +27,7 @@ import queue
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
@@ -42,7 +43,7 @@ from server.sim.types import Event, RunResult, RunStatus, Snapshot
 from server.workers.execute import RunHooks, build_run
 from server.workers.slot import SlotPair
 
-__all__ = ["RunJob", "worker_main"]
+__all__ = ["RunJob", "prepare_job", "worker_main"]
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +140,49 @@ class _Publisher:
             self._last_image = now
 
 
+def prepare_job(
+    job: RunJob,
+    put: Callable[[tuple[Any, ...]], None],
+    slots: SlotPair,
+    resources: SimResources | None,
+) -> tuple[ServoRun, _Publisher]:
+    """The job's run, wired as a worker wires it, and its snapshot publisher.
+
+    ``put`` takes the messages for the parent (``started``, ``samples``, ``event``,
+    ``progress``), ``slots`` the snapshots; ``resources`` are the executing thread's.
+    After ``run.execute()`` call ``publisher.flush()`` (the last cycle is published).
+    """
+    publisher = _Publisher(slots, job.job, job.snapshot_interval_s)
+    tag = job.job
+    progress_at = [0.0]
+
+    def on_event(event: Event) -> None:
+        publisher.flush()
+        put(("event", tag, event))
+
+    def on_progress(k: int, n: int) -> None:
+        now = time.perf_counter()
+        if now - progress_at[0] >= PROGRESS_EVERY_S or k >= n:
+            progress_at[0] = now
+            put(("progress", tag, k, n))
+
+    hooks = RunHooks(
+        on_start=lambda: put(("started", tag)),
+        on_samples=lambda first_k, rows: put(("samples", tag, first_k, rows)),
+        on_event=on_event,
+        on_snapshot=publisher.offer,
+        on_progress=on_progress,
+    )
+    run = build_run(
+        job.config,
+        hooks,
+        image_every=job.image_every,
+        flush_every_s=job.flush_every_s,
+        resources=resources,
+    )
+    return run, publisher
+
+
 class _Worker:
     """The child side: builds runs from jobs, executes them, reports."""
 
@@ -179,34 +223,8 @@ class _Worker:
         self._jobs.put(None)
 
     def _accept(self, job: RunJob) -> None:
-        publisher = _Publisher(self._slots, job.job, job.snapshot_interval_s)
-        out, tag = self._out, job.job
-        progress_at = [0.0]
-
-        def on_event(event: Event) -> None:
-            publisher.flush()
-            out.put(("event", tag, event))
-
-        def on_progress(k: int, n: int) -> None:
-            now = time.perf_counter()
-            if now - progress_at[0] >= PROGRESS_EVERY_S or k >= n:
-                progress_at[0] = now
-                out.put(("progress", tag, k, n))
-
-        hooks = RunHooks(
-            on_start=lambda: out.put(("started", tag)),
-            on_samples=lambda first_k, rows: out.put(("samples", tag, first_k, rows)),
-            on_event=on_event,
-            on_snapshot=publisher.offer,
-            on_progress=on_progress,
-        )
-        run = build_run(
-            job.config,
-            hooks,
-            image_every=job.image_every,
-            flush_every_s=job.flush_every_s,
-            resources=self._resources,  # used by the main thread, which executes the run
-        )
+        # the resources are the main thread's, which executes the run
+        run, publisher = prepare_job(job, self._out.put, self._slots, self._resources)
         with self._runs_lock:
             self._runs[job.job] = run
         self._jobs.put((job, run, publisher))
