@@ -55,12 +55,19 @@ def _key(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"))
 
 
+def plain_text(text: str) -> str:
+    """``text`` drawn by matplotlib as it reads: its dollar signs escaped, since a pair of
+    them would start mathtext (a study's name such as ``cost $\\foo$`` failed the figure:
+    an unknown symbol)."""
+    return text.replace("$", r"\$")
+
+
 def _label(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.4g}"
     if isinstance(value, list):
         return "[" + ", ".join(_label(v) for v in value) + "]"
-    return str(value)
+    return plain_text(str(value))
 
 
 def _categories(values: Sequence[Any]) -> list[Any]:
@@ -174,7 +181,9 @@ def render_plot(table: StudyTable, req: PlotRequest) -> bytes:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     ax.set_xlabel(_unit(table, req.x))
-    ax.set_title(req.title or f"{req.metric} over {req.x}" + (f" × {req.y}" if req.y else ""))
+    ax.set_title(
+        plain_text(req.title or f"{req.metric} over {req.x}" + (f" × {req.y}" if req.y else ""))
+    )
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     return buf.getvalue()
