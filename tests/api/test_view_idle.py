@@ -22,20 +22,33 @@ from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager, fake_live_view, pose_drawn, quick_config
 from tests.support.viser_client import watcher
 
+Counted = tuple[LiveView, FakeManager, Counter[str], Counter[str]]
+"""The view, its manager, the drawing calls made so far and the view thread's ticks
+(``ticks["done"]``: ticks ended)."""
+
 
 @pytest.fixture
-def counted(
-    monkeypatch: pytest.MonkeyPatch,
-) -> Iterator[tuple[LiveView, FakeManager, Counter[str]]]:
+def counted(monkeypatch: pytest.MonkeyPatch) -> Iterator[Counted]:
     with fake_live_view() as (view, manager):
         calls: Counter[str] = Counter()
+        ticks: Counter[str] = Counter()
 
         def counting(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
             def wrapper(*args: Any, **kwargs: Any) -> Any:
-                calls[name] += 1
-                return fn(*args, **kwargs)
+                out = fn(*args, **kwargs)
+                calls[name] += 1  # once it is done: what it drew is there to look at
+                return out
 
             return wrapper
+
+        def tick(now: float) -> None:
+            try:
+                tick_of_the_view(now)
+            finally:
+                ticks["done"] += 1
+
+        tick_of_the_view = view._tick
+        monkeypatch.setattr(view, "_tick", tick)  # the thread looks it up every tick
 
         monkeypatch.setattr(view_module, "annotate", counting("annotate", view_module.annotate))
         monkeypatch.setattr(view_module, "body_poses", counting("poses", view_module.body_poses))
@@ -45,20 +58,27 @@ def counted(
         )
         monkeypatch.setattr(view.plots, "update", counting("plots", view.plots.update))
         monkeypatch.setattr(view.jacobian, "show", counting("table", view.jacobian.show))
-        yield view, manager, calls
+        yield view, manager, calls, ticks
+
+
+def later_ticks(ticks: Counter[str], n: int) -> None:
+    """Wait for ``n`` ticks of the view thread that start after this call (the one under
+    way, if any, is not counted)."""
+    seen = ticks["done"]
+    wait_for(lambda: ticks["done"] > seen + n, what=f"{n} more ticks of the view")
 
 
 def test_without_a_browser_nothing_is_drawn_and_one_that_connects_gets_it_all(
-    counted: tuple[LiveView, FakeManager, Counter[str]],
+    counted: Counted,
 ) -> None:
-    view, manager, calls = counted
+    view, manager, calls, ticks = counted
     assert not view.server.get_clients()
-    run_id = manager.submit(quick_config(duration_s=60.0), preset="case3")
+    run_id = manager.submit(quick_config(duration_s=600.0), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
     wait_for(lambda: manager.image_snapshot(run_id) is not None, what="a hand image")
     # the view thread follows the run (its history fills) but draws none of it
     wait_for(lambda: len(view.history) > 30, what="thirty plotted cycles")
-    assert view.snapshot_rate.rate_hz(time.monotonic()) > 0
+    wait_for(lambda: view.snapshot_rate.rate_hz(time.monotonic()) > 0, what="snapshots counted")
     assert sum(calls.values()) == 0, calls
     assert view.image_points == [] and view.jacobian.text == EMPTY
     t, *series = view.plots._handles[0][0].data  # as made: one point with no value
@@ -77,11 +97,12 @@ def test_without_a_browser_nothing_is_drawn_and_one_that_connects_gets_it_all(
         snap = manager.snapshot(run_id)
         assert snap is not None
         wait_for(lambda: pose_drawn(view, snap.qpos), what="the current pose drawn")
-        # a paused run sends no new snapshot: the same pose is not posed again
+        # a paused run sends no new snapshot: the same pose is not posed again (the tick
+        # that found it may still be posing it: counted from the next one on)
         wait_for(lambda: view.state.snapshot is snap, what="the paused snapshot followed")
+        later_ticks(ticks, 1)
         posed = calls["poses"]
-        for _ in range(20):
-            time.sleep(0.02)
+        later_ticks(ticks, 20)
         assert view.state.snapshot is snap and calls["poses"] == posed
     finally:
         client.close()
