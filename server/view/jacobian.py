@@ -26,6 +26,7 @@ __all__ = [
     "format_entry",
     "jacobian_table",
     "relative_error",
+    "relative_errors",
 ]
 
 PANEL_HZ = 2.0
@@ -38,10 +39,21 @@ EMPTY = "_Ĵ against the true J: no run yet._"
 def relative_error(jhat: np.ndarray, jtrue: np.ndarray) -> float:
     """‖Ĵ − J‖_F / ‖J‖_F [-]; NaN when either is not finite, J is zero or the shapes differ."""
     a, b = np.asarray(jhat, dtype=float), np.asarray(jtrue, dtype=float)
-    if a.shape != b.shape or a.size == 0 or not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+    if a.shape != b.shape or a.size == 0:
         return math.nan
-    norm = float(np.linalg.norm(b))
-    return float(np.linalg.norm(a - b)) / norm if norm > 0.0 else math.nan
+    return float(relative_errors(a.reshape(1, -1), b.reshape(1, -1))[0])
+
+
+def relative_errors(jhat: np.ndarray, jtrue: np.ndarray) -> np.ndarray:
+    """`relative_error` of many cycles at once: Ĵ and J flattened, one cycle a row, shape
+    (N, m·n) each; returns shape (N,) [-], NaN where a row is not finite or J is zero."""
+    a, b = np.asarray(jhat, dtype=float), np.asarray(jtrue, dtype=float)
+    finite = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+    a, b = np.where(finite[:, None], a, 0.0), np.where(finite[:, None], b, 0.0)
+    norm = np.sqrt(np.square(b).sum(axis=1))
+    diff = np.sqrt(np.square(a - b).sum(axis=1))
+    ok = finite & (norm > 0.0)
+    return np.where(ok, diff / np.where(ok, norm, 1.0), np.nan)
 
 
 def format_entry(value: float) -> str:

@@ -6,7 +6,12 @@ the speed (0.25× … 8×) or drag the timeline over simulated time; the run's e
 marks on the timeline. While a browser replays, its arm, joint marks, rays and camera
 frustum are its own nodes shadowing the live ones (`ArmOverlay`), posed from the stored
 joint angles; the hand image is rendered for that instant from the stored posture; the
-plots show the whole run with a cursor at that time. Nothing here touches a run or the
+plots show the whole run with a cursor at that time.
+
+The posture comes from the *posture track* (`load_stored_run`: every stored cycle, every
+k-th of a long run), one stored row per held cycle, posed from memory at every frame; the
+plots from *every* stored row reduced to at most `PLOT_POINTS` (`replay_plot_rows`), so no
+peak is lost between the held cycles. Nothing here touches a run or the
 run manager: replays read the run store only, so the live run and every other browser
 (live or replaying another run) go on unchanged.
 """
@@ -17,7 +22,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -27,13 +32,15 @@ import viser
 from viser import uplot
 
 from server.camera_image import ImagePoint, annotate, image_points, placeholder_image
+from server.figure_rows import BATCH_ROWS, ROWS_PER_BUCKET, TIME_COLUMNS, reduce_batches
+from server.sim.columns import SampleTable
 from server.sim.config import parse_feature
 from server.sim.fiducial import MARKER_SITES
 from server.sim.plant import DEFAULT_SCENE
 from server.sim.types import Snapshot
 from server.view.decor import pixel_of
 from server.view.geoms import BodyPoses, body_poses, camera_pose
-from server.view.jacobian import JacobianPanel
+from server.view.jacobian import JacobianPanel, relative_errors
 from server.view.plots import PlotLayout, PlotSpec, plot_specs, series_labels
 from server.view.scene import ArmOverlay, MarkInput, SceneLayout, ray_points
 from server.view.stored import (
@@ -53,6 +60,8 @@ __all__ = [
     "ReplaySession",
     "complete_points",
     "cursor_data",
+    "plot_columns",
+    "replay_plot_rows",
     "speed_of",
 ]
 
@@ -61,7 +70,9 @@ log = logging.getLogger(__name__)
 SPEEDS: tuple[str, ...] = ("0.25×", "0.5×", "1×", "2×", "4×", "8×")
 """Replay speeds offered (simulated time per wall-clock time)."""
 PLOT_POINTS = 600
-"""Most points per replay plot (the whole run, evenly decimated) [-]."""
+"""Most points per replay plot [-]: a longer run is drawn from `PLOT_POINTS` / 4 = 150
+buckets of consecutive cycles, each its first, lowest, highest and last value
+(`replay_plot_rows`), so no one-cycle peak is lost."""
 IMAGE_HZ = 10.0
 """Most hand images rendered per second for one replaying browser [Hz]."""
 SLIDER_HZ = 8.0
@@ -161,6 +172,74 @@ def cursor_data(
     cursor[k + 1] = 1.0
     out.append(cursor)
     return tuple(out)
+
+
+def plot_columns(run: StoredRun, layout: PlotLayout, rows: np.ndarray) -> np.ndarray:
+    """The plotted values of stored rows of ``run`` at once: row i is ``layout.row`` of the
+    snapshot of ``rows[i]`` (`StoredRun.snapshot`), without making the snapshot.
+
+    Args:
+        run: the stored run (its columns, and its events for the ranges in force).
+        layout: the plot layout of the run (`PlotLayout.of` one of its snapshots).
+        rows: stored rows in the run's columns, shape (N, C).
+
+    Returns:
+        Shape (N, layout.width) (see `PlotLayout.row`).
+    """
+    tab = SampleTable(run.table.columns, rows)
+    joints, feats = layout.joints, range(1, layout.n_features + 1)
+    jhat = tab.block([f"Jhat_{f}_{j}" for f in feats for j in joints])
+    jtrue = tab.block([f"Jtrue_{f}_{j}" for f in feats for j in joints])
+    parts = [
+        tab.block([f"theta_{j}_deg" for j in joints]),
+        run.ranges_at(tab["t_s"], joints),
+        tab.block([f"e_{f}_px" for f in feats]),
+        jhat,
+        jtrue,
+        tab.block([f"Phi_{j}_{j}" for j in joints]),
+        tab.block([f"tau_{j}_Nm" for j in joints]),
+        relative_errors(jhat, jtrue)[:, None],
+    ]
+    return np.hstack(parts)
+
+
+def replay_plot_rows(
+    store: ReplayStore,
+    run: StoredRun,
+    model: mujoco.MjModel,
+    home_qpos: np.ndarray,
+    points: int = PLOT_POINTS,
+) -> tuple[PlotLayout, np.ndarray, np.ndarray]:
+    """The plots' layout, times (R,) [s] and rows (R, layout.width) of a whole stored run.
+
+    Every stored row counts, not only the replay's posture track (every ``run.stride``-th
+    cycle): a run of at most ``points`` rows is plotted as stored; a longer one is
+    streamed from the store (`ReplayStore.iter_sample_batches`, or read from the track
+    when that holds every row) into ``points`` / 4 buckets of consecutive cycles by
+    `server.figure_rows.reduce_batches` (the figures' M4 reduction): each bucket its
+    first row, every plotted value's lowest and its highest (timed at the bucket's middle
+    cycle: they are no cycle of the run) and its last row. So a one-cycle peak of τ, e or
+    ‖Ĵ−J‖/‖J‖ is drawn at its value; the posture is never read from these rows.
+    """
+    layout = PlotLayout.of(run.snapshot(0, model, home_qpos))
+    time_idx = [run.table.columns.index(c) for c in TIME_COLUMNS]
+    names = [*layout.columns(), *TIME_COLUMNS]
+
+    def plotted(rows: np.ndarray) -> np.ndarray:
+        return np.hstack([plot_columns(run, layout, rows), rows[:, time_idx]])
+
+    stored: Iterable[np.ndarray]
+    if run.stride == 1:  # the track holds every stored row
+        n_rows = run.n
+        stored = (run.table.rows[k : k + BATCH_ROWS] for k in range(0, n_rows, BATCH_ROWS))
+    else:
+        n_rows = run.n_stored
+        stored = store.iter_sample_batches(run.run_id, BATCH_ROWS)
+    batches = map(plotted, stored)
+    reduced = reduce_batches(names, batches, n_rows, buckets=max(1, points // ROWS_PER_BUCKET))
+    rows = reduced.rows
+    t = np.ascontiguousarray(rows[:, names.index("t_s")])
+    return layout, t, np.ascontiguousarray(rows[:, : layout.width])
 
 
 CURSOR_SCALE = "cursor"
@@ -503,10 +582,10 @@ class ReplaySession:
             return
         try:
             run = load_stored_run(store, run_id)
-        except (KeyError, ValueError) as exc:
+            layout, t, rows = self.desk.plot_rows(store, run)
+        except (KeyError, ValueError) as exc:  # RunNotFound (deleted meanwhile) is a KeyError
             self._say(f"⚠ {exc.args[0] if exc.args else exc}")
             return
-        layout, t, rows = self.desk.plot_rows(run)
         with self._lock:
             self._clear()
             self.run = run
@@ -695,7 +774,7 @@ class ReplaySession:
         text = (
             f"**REPLAY** of run `{run.run_id[:8]}` ({run.preset or 'custom'}, {run.status}) · "
             f"t = {run.t_s[i]:.2f} of {run.duration_s:.2f} s · {state} at {speed}"
-            + (f" · every {run.stride}th cycle" if run.stride > 1 else "")
+            + (f" · posed every {run.stride}th cycle" if run.stride > 1 else "")
             + "<br/><sub>Only this browser replays; the live run goes on (Back to live).</sub>"
         )
         if self.message:
@@ -798,19 +877,16 @@ class ReplayDesk:
         with self._lock:
             return self.sessions.get(client_id)
 
-    def plot_rows(self, run: StoredRun) -> tuple[PlotLayout, np.ndarray, np.ndarray]:
-        """The plots' layout, times and rows of a run (at most `PLOT_POINTS`, cached)."""
+    def plot_rows(
+        self, store: ReplayStore, run: StoredRun
+    ) -> tuple[PlotLayout, np.ndarray, np.ndarray]:
+        """The plots' layout, times and rows of a run (`replay_plot_rows`: at most
+        `PLOT_POINTS` rows, every peak kept; cached by run id)."""
         with self._lock:
             cached = self._plot_cache.get(run.run_id)
         if cached is not None:
             return cached
-        idx = np.unique(np.linspace(0, run.n - 1, min(run.n, PLOT_POINTS)).round().astype(int))
-        first = run.snapshot(0, self.model, self.home_qpos)
-        layout = PlotLayout.of(first)
-        rows = np.vstack(
-            [layout.row(run.snapshot(int(i), self.model, self.home_qpos)) for i in idx]
-        )
-        out = (layout, run.t_s[idx].copy(), rows)
+        out = replay_plot_rows(store, run, self.model, self.home_qpos)
         with self._lock:
             if len(self._plot_cache) > 16:
                 self._plot_cache.clear()

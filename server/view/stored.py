@@ -9,7 +9,7 @@ events had set them by then.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -51,6 +51,10 @@ class ReplayStore(Protocol):
         self, run_id: str, offset: int = 0, limit: int | None = None, stride: int = 1
     ) -> tuple[list[str], np.ndarray]:
         """(columns, rows) of a run."""
+        ...
+
+    def iter_sample_batches(self, run_id: str, batch: int = 2000) -> Iterator[np.ndarray]:
+        """Every row of a run in k order, in batches of shape (<= batch, C)."""
         ...
 
     def events(self, run_id: str) -> list[Any]:
@@ -117,6 +121,7 @@ class StoredRun:
         events: its events, in order of time.
         stride: 1 = every cycle stored is held.
         features: the feature names (rows of x, x_d, e).
+        n_stored: rows the store holds of the run (``n`` when ``stride`` is 1).
     """
 
     run_id: str
@@ -128,6 +133,7 @@ class StoredRun:
     events: list[EventMark]
     stride: int = 1
     features: tuple[str, ...] = ("v",)
+    n_stored: int = 0
     _changes: list[tuple[float, dict[str, Any]]] = field(default_factory=list, repr=False)
 
     @property
@@ -176,6 +182,23 @@ class StoredRun:
         out["joint_ranges_deg"] = {
             str(k): (float(v[0]), float(v[1])) for k, v in dict(out["joint_ranges_deg"]).items()
         }
+        return out
+
+    def ranges_at(self, t_s: np.ndarray, joints: Sequence[int]) -> np.ndarray:
+        """The Φ2 range of each of ``joints`` (1-based) in force at each time of ``t_s``
+        [s] (`in_force`), shape (N, 2 · len(joints)): (min, max) [deg] per joint, NaN
+        where it has none."""
+        t = np.asarray(t_s, dtype=float)
+        out = np.full((t.size, 2 * len(joints)), np.nan)
+        whens = np.array([when for when, _ in self._changes], dtype=float)
+        era = np.searchsorted(whens, t + 1e-9, side="right")  # changes in force at each t
+        for e in np.unique(era):
+            at = era == e
+            ranges = self.in_force(float(t[at][0]))["joint_ranges_deg"]
+            for i, j in enumerate(joints):
+                rng = ranges.get(JOINT_NAMES[j - 1])
+                if rng is not None:
+                    out[at, 2 * i : 2 * i + 2] = rng
         return out
 
     def snapshot(self, i: int, model: mujoco.MjModel, base_qpos: np.ndarray) -> Snapshot:
@@ -285,6 +308,7 @@ def load_stored_run(store: ReplayStore, run_id: str, max_rows: int = MAX_REPLAY_
         events=marks,
         stride=stride,
         features=features,
+        n_stored=n,
         _changes=changes,
     )
 

@@ -32,8 +32,10 @@ def store_run(
     events: Sequence[tuple[float, str, dict[str, Any]]] = (),
     preset_name: str | None = "case3",
     scale: float = 1.0,
+    peaks: dict[tuple[int, str], float] | None = None,
 ) -> str:
-    """A run with ``swing_deg(t, scale)`` angles, e = x − xd = 2 sin t px and the events."""
+    """A run with ``swing_deg(t, scale)`` angles, e = x − xd = 2 sin t px and the events;
+    ``peaks``: (cycle k, column) → a value that one cycle has instead."""
     cfg = config if config is not None else preset("case3", {"duration_s": 4.0})
     columns = sample_columns(cfg)
     n = cfg.n_cycles
@@ -56,6 +58,8 @@ def store_run(
         if name.startswith("Phi_") and name.split("_")[1] == name.split("_")[2]:
             rows[:, col[name]] = 1.0 + t
     rows[:, col["track_score"]] = 1.0
+    for (k, name), value in (peaks or {}).items():
+        rows[k, col[name]] = value
     run_id = store.create_run(cfg.model_dump(mode="json"), preset=preset_name, status="running")
     store.set_columns(run_id, columns)
     store.append_samples(run_id, 0, rows)

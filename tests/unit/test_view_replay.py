@@ -1,0 +1,117 @@
+"""The replay's plots of a whole stored run: every peak kept; the posture is the stored row."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import pytest
+
+from server.sim.config import preset
+from server.sim.plant import DEFAULT_SCENE
+from server.store import RunStore
+from server.view.plots import PlotLayout
+from server.view.replay import plot_columns, replay_plot_rows
+from server.view.stored import load_stored_run
+from tests.support.stored_runs import store_run
+
+PEAK_K = 37
+"""The cycle of the runs' one-cycle peaks: no multiple of the strides here (2, 3)."""
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> Iterator[RunStore]:
+    s = RunStore(tmp_path / "runs.sqlite3")
+    yield s
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def model() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(DEFAULT_SCENE))
+
+
+@pytest.fixture
+def server() -> Iterator[Any]:
+    """A viser server on a free port (the plots' GUI)."""
+    viser = pytest.importorskip("viser")
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        yield s
+    finally:
+        s.stop()
+
+
+def peaked_run(store: RunStore, name: str) -> str:
+    """A stored ``name`` run whose W1 torque is 99 N·m at cycle `PEAK_K` alone and whose
+    image error is −50 px there; W1's range becomes [40°, 60°] at t = 1 s."""
+    cfg = preset(name, {"duration_s": 4.0 if name == "case3" else 2.0})
+    ranges = {**{k: list(v) for k, v in cfg.joint_ranges_deg.items()}, "w1": [40.0, 60.0]}
+    peaks = {(PEAK_K, "tau_6_Nm"): 99.0, (PEAK_K, "e_1_px"): -50.0}
+    events = [(1.0, "set", {"joint_ranges_deg": ranges})]
+    return store_run(store, cfg, preset_name=name, events=events, peaks=peaks)
+
+
+@pytest.mark.parametrize("name", ["case3", "arm7_pose"])
+def test_the_plotted_values_of_stored_rows_are_the_live_rows_of_their_snapshots(
+    store: RunStore, model: mujoco.MjModel, name: str
+) -> None:
+    run = load_stored_run(store, peaked_run(store, name))
+    home = model.key("home").qpos
+    layout = PlotLayout.of(run.snapshot(0, model, home))
+    got = plot_columns(run, layout, run.table.rows)
+    want = np.vstack([layout.row(run.snapshot(i, model, home)) for i in range(run.n)])
+    np.testing.assert_array_equal(got, want)  # NaN where the live row has NaN
+    cols = layout.columns()
+    late = run.t_s >= 1.0
+    assert (got[late, cols["lo_W1"]] == 40.0).all() and (got[~late, cols["lo_W1"]] != 40.0).all()
+
+
+@pytest.mark.parametrize("name", ["case3", "arm7_pose"])
+def test_a_one_cycle_peak_of_a_long_run_is_in_the_replay_plots(
+    store: RunStore, model: mujoco.MjModel, name: str
+) -> None:
+    run_id = peaked_run(store, name)
+    run = load_stored_run(store, run_id, max_rows=40)  # every 2nd or 3rd cycle
+    assert run.stride > 1 and PEAK_K % run.stride != 0
+    assert 99.0 not in run.table.tau_Nm(6)  # the posture track misses the peak cycle
+    layout, t, rows = replay_plot_rows(store, run, model, model.key("home").qpos, points=40)
+    cols = layout.columns()
+    assert rows.shape == (40, layout.width) and t.shape == (40,)
+    assert np.all(np.diff(t) >= 0.0)  # uPlot's x ascends
+    assert rows[:, cols["tau_W1"]].max() == 99.0
+    e = cols[f"e_{layout.feature_names()[0]}"]
+    assert rows[:, e].min() == -50.0
+    # the peak is drawn within its bucket of cycles
+    at = t[rows[:, cols["tau_W1"]] == 99.0]
+    period = run.config.control_period_s if run.config is not None else 0.034
+    assert np.all(np.abs(at - PEAK_K * period) <= run.n_stored / 10 * period)
+    # a short run is plotted as stored, row for row
+    _, t_all, all_rows = replay_plot_rows(
+        store, load_stored_run(store, run_id), model, model.key("home").qpos, points=100_000
+    )
+    assert all_rows.shape[0] == run.n_stored
+    np.testing.assert_array_equal(t_all, np.arange(run.n_stored) * period)
+
+
+def test_the_replayed_posture_is_the_stored_row_of_its_cycle(
+    store: RunStore, model: mujoco.MjModel
+) -> None:
+    run_id = peaked_run(store, "case3")
+    columns, stored = store.samples(run_id)
+    theta = [columns.index(f"theta_{j}_deg") for j in range(1, 8)]
+    home = model.key("home").qpos
+    for max_rows in (100_000, 40):  # every cycle held; a posture track of every k-th
+        run = load_stored_run(store, run_id, max_rows=max_rows)
+        for t in (0.0, 0.5, 1.0 + 1e-4, PEAK_K * 0.034, run.duration_s):
+            i = run.index_at(t)
+            k = int(run.table["k"][i])
+            assert k == round(run.t_s[i] / 0.034) and run.t_s[i] <= t + 1e-9
+            assert t - run.t_s[i] < run.stride * 0.034  # the held cycle at or before t
+            snap = run.snapshot(i, model, home)
+            row = stored[k]  # the store's row of that cycle
+            np.testing.assert_array_equal(snap.theta_deg, row[theta])
+            np.testing.assert_array_equal(snap.qpos[:7], np.radians(row[theta]))
