@@ -13,14 +13,14 @@ machine stretches the wall clock; the CPU time is what compares there).
 ``--out DIR`` also writes each PNG (``<run>_<kind>.png``) to look at.
 
 ``--route`` instead times GET /api/runs/{id}/figures/{kind}.png (a bare app with the figures
-router, its draw process warmed up, the figure cache dropped before each request) for each
-run stretched to ``--cycles`` stored cycles (its rows over and over, k and t continuous, one
-torque peak at a cycle no stride reaches; stored with the store API in a temporary
-database), with the route's loader as it is (``reduce``: the batches streamed into buckets,
-``server.figure_rows``) and as it was (``stride``: every n-th row in SQL): per run and
-loader the load time [ms] and the rows and bytes it holds, whether the torque peak reached
-the figure, then per kind the route's wall time [ms] (load, draw in the figure process,
-PNG).
+router, its draw process warmed up, the figure and rows caches dropped before each request)
+for each run stretched to ``--cycles`` stored cycles (its rows over and over, k and t
+continuous, one torque peak at a cycle no stride reaches; stored with the store API in a
+temporary database), with the route's loader as it is (``reduce``: the batches streamed
+into buckets, ``server.figure_rows``) and as it was (``stride``: every n-th row in SQL): per
+run and loader the load time [ms] and the rows and bytes it holds, whether the torque peak
+reached the figure, then per kind the route's wall time [ms] (load, draw in the figure
+process, PNG).
 
 Usage: ``python bench/figures.py [--repeats 5] [--duration 12] [--out DIR]``,
 ``python bench/figures.py --route [--cycles 200000] [--repeats 3]``.
@@ -134,8 +134,9 @@ def _store_long(store: RunStore, series: RunSeries, cycles: int) -> tuple[str, s
     return run_id, peaked
 
 
-def _stride_series(store: RunStore, run_id: str) -> RunSeries:
-    """The route's loader before: every n-th row in SQL, at most MAX_FIGURE_ROWS of them."""
+def _stride_series(store: RunStore, run_id: str, kept: Any = None) -> RunSeries:
+    """The route's loader before: every n-th row in SQL, at most MAX_FIGURE_ROWS of them
+    (read for every figure: ``kept`` is not used)."""
     run = store.get_run(run_id)
     assert run is not None
     stride = max(1, math.ceil(run.n_samples / MAX_FIGURE_ROWS))
@@ -144,7 +145,7 @@ def _stride_series(store: RunStore, run_id: str) -> RunSeries:
     return RunSeries(columns, rows, run.config, label, run.summary)
 
 
-LOADERS: dict[str, Callable[[RunStore, str], RunSeries]] = {
+LOADERS: dict[str, Callable[..., RunSeries]] = {
     "reduce": figures_route._series,
     "stride": _stride_series,
 }
@@ -202,7 +203,7 @@ def _loads(args: argparse.Namespace, store: RunStore, label: str, run_id: str, p
 def _routes(
     args: argparse.Namespace, client: TestClient, service: Any, label: str, run_id: str
 ) -> None:
-    """Each kind's route time of one run with either loader, interleaved, cache dropped."""
+    """Each kind's route time of one run with either loader, interleaved, caches dropped."""
     original = figures_route._series
     try:
         for kind in args.kinds:
@@ -211,7 +212,7 @@ def _routes(
             for _ in range(args.repeats):
                 for name, load in LOADERS.items():
                     figures_route._series = load  # the route's loader for this request
-                    service.cache.drop_run(run_id)
+                    service.forget(run_id)  # its PNGs and rows: each request reads the run
                     w0 = time.perf_counter()
                     r = client.get(f"/api/runs/{run_id}/figures/{kind}.png")
                     times[name].append(time.perf_counter() - w0)

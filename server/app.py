@@ -74,7 +74,7 @@ def create_app(
         store = RunStore(
             settings.db_path,
             reserve_bytes=int(settings.store_reserve_mb * 1e6),
-            forget_hooks=(figure_service.cache.drop_run, runs.forget_stored_models),
+            forget_hooks=(figure_service.forget, runs.forget_stored_models),
         )
         manager = RunManager(
             store,

@@ -9,6 +9,8 @@ wait for their turn (on the event loop: no thread each), and a further request g
 at once (no queue to pile up). Figures of ended runs never change: they are cached
 (LRU within a byte budget) under the run ids, kind and size, and dropped when the store
 forgets one of their runs (deleted, ended) or their study (`server.store.ForgetHook`).
+So are an ended run's rows as reduced for its figures (:class:`FigureRowsCache`): a run
+page's four figures (each a kind or size of its own) read and reduce the run once.
 """
 
 from __future__ import annotations
@@ -21,9 +23,18 @@ from collections.abc import Callable, Hashable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import TypeVar
 
+import numpy as np
 from fastapi import HTTPException, status
 
-__all__ = ["FigureCache", "FigureService"]
+from server.figure_rows import FigureRows
+
+__all__ = [
+    "ROWS_CACHE_BYTES",
+    "ROWS_CACHE_ENTRIES",
+    "FigureCache",
+    "FigureRowsCache",
+    "FigureService",
+]
 
 T = TypeVar("T")
 L = TypeVar("L")
@@ -86,6 +97,163 @@ class FigureCache:
         return self._bytes
 
 
+ROWS_CACHE_ENTRIES = 8
+"""Ended runs whose figure rows are kept (a page's one run, a comparison's up to 8) [-]."""
+
+ROWS_CACHE_BYTES = 50_000_000
+"""Budget of the kept figure rows [bytes]: a run's reduced rows are at most
+:data:`server.figure_rows.MAX_FIGURE_ROWS` (4000) × its columns float64, e.g. 5.7 MB at
+177 columns (6 × 7) plus 0.4 MB of exact sums, 0.1 MB at 32 columns (1 × 2)."""
+
+
+def _rows_bytes(found: FigureRows) -> int:
+    """Bytes of the arrays ``found`` holds."""
+    totals = found.totals
+    extra = 0
+    if totals is not None:
+        extra = totals.abs_cumsum.nbytes + totals.sum_sq.nbytes + totals.n_finite.nbytes
+    return int(found.rows.nbytes) + extra
+
+
+def _frozen(found: FigureRows) -> FigureRows:
+    """``found`` with its arrays read-only: shared by requests, never changed."""
+    arrays = [found.rows]
+    if found.totals is not None:
+        arrays += [found.totals.abs_cumsum, found.totals.sum_sq, found.totals.n_finite]
+    for array in arrays:
+        if isinstance(array, np.ndarray):
+            array.setflags(write=False)
+    return found
+
+
+class FigureRowsCache:
+    """Ended runs' figure rows (:class:`~server.figure_rows.FigureRows`) by run id, least
+    recently used out first, at most ``max_entries`` of them within ``max_bytes``.
+
+    An entry holds the ``version`` of the record it was read for (the run's ``ended_at``
+    and stored rows) and is used only for a record with the same. A run that is still
+    queued or running is read anew on every request (its rows grow) and never kept. The
+    store's forget hook (:meth:`drop_run`) removes a run's entry when it is deleted or
+    ends; rows read from a record taken before the run was forgotten are not kept
+    (:meth:`mark` before the record is read, then ``load(..., since=mark)``). Requests
+    for a run being read wait for that read instead of reading the run again. The rows
+    are shared between requests: their arrays are made read-only.
+    """
+
+    def __init__(
+        self,
+        max_entries: int = ROWS_CACHE_ENTRIES,
+        max_bytes: int = ROWS_CACHE_BYTES,
+        forgotten: int = 4096,
+    ) -> None:
+        self.max_entries = max(0, int(max_entries))
+        self.max_bytes = max(0, int(max_bytes))
+        self._lock = threading.Lock()
+        self._items: OrderedDict[str, tuple[Hashable, FigureRows, int]] = OrderedDict()
+        self._bytes = 0
+        self._reading: dict[str, tuple[threading.Lock, list[int]]] = {}  # run id -> (lock, users)
+        self._forgets = 0  # drops so far
+        # the latest drops (run id -> the drop's number) and the newest drop no longer listed
+        self._forgotten: OrderedDict[str, int] = OrderedDict()
+        self._forgotten_size = forgotten
+        self._unlisted = 0
+        self.hits = 0
+        self.misses = 0
+
+    def mark(self) -> int:
+        """The drops so far: take it before reading the record whose rows :meth:`load` reads."""
+        with self._lock:
+            return self._forgets
+
+    def _hit(self, run_id: str, version: Hashable) -> FigureRows | None:
+        item = self._items.get(run_id)  # under self._lock
+        if item is None or item[0] != version:
+            return None
+        self._items.move_to_end(run_id)
+        self.hits += 1
+        return item[1]
+
+    def load(
+        self,
+        run_id: str,
+        version: Hashable,
+        read: Callable[[], FigureRows],
+        *,
+        ended: bool,
+        since: int,
+    ) -> FigureRows:
+        """Run ``run_id``'s figure rows: kept ones of the same ``version``, else ``read()``
+        (kept when ``ended`` and the run was not forgotten after ``since``)."""
+        if not ended:
+            return read()
+        with self._lock:
+            hit = self._hit(run_id, version)
+            if hit is not None:
+                return hit
+            gate = self._reading.setdefault(run_id, (threading.Lock(), [0]))
+            gate[1][0] += 1
+        try:
+            with gate[0]:  # one read of a run at a time: the others wait and find it kept
+                with self._lock:
+                    hit = self._hit(run_id, version)
+                    if hit is None:
+                        self.misses += 1
+                if hit is not None:
+                    return hit
+                found = _frozen(read())
+                self._put(run_id, version, found, since)
+                return found
+        finally:
+            with self._lock:
+                gate[1][0] -= 1
+                if not gate[1][0]:
+                    del self._reading[run_id]
+
+    def _put(self, run_id: str, version: Hashable, found: FigureRows, since: int) -> None:
+        size = _rows_bytes(found)
+        with self._lock:
+            if since < self._unlisted or self._forgotten.get(run_id, 0) > since:
+                return  # forgotten since its record was read: not kept
+            if size > self.max_bytes or not self.max_entries:
+                return
+            old = self._items.pop(run_id, None)
+            if old is not None:
+                self._bytes -= old[2]
+            self._items[run_id] = (version, found, size)
+            self._bytes += size
+            while self._items and (
+                self._bytes > self.max_bytes or len(self._items) > self.max_entries
+            ):
+                _, (_, _, dropped) = self._items.popitem(last=False)
+                self._bytes -= dropped
+
+    def drop_run(self, run_id: str) -> None:
+        """Forget run ``run_id``'s rows (the store's forget hook: deleted, or ended)."""
+        with self._lock:
+            old = self._items.pop(run_id, None)
+            if old is not None:
+                self._bytes -= old[2]
+            self._forgets += 1
+            self._forgotten[run_id] = self._forgets
+            self._forgotten.move_to_end(run_id)
+            while len(self._forgotten) > self._forgotten_size:
+                _, self._unlisted = self._forgotten.popitem(last=False)
+
+    def __contains__(self, run_id: object) -> bool:
+        """Whether rows of run ``run_id`` are kept."""
+        with self._lock:
+            return run_id in self._items
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._items)
+
+    @property
+    def size_bytes(self) -> int:
+        """Bytes held now."""
+        return self._bytes
+
+
 class FigureService:
     """Renders figures in ``max_renders`` threads of its own; 429 beyond that.
 
@@ -95,6 +263,10 @@ class FigureService:
         max_waiting: requests that wait for a render slot (e.g. a page's three figures)
             before further ones get 429 [-].
         processes: draw in worker processes (False: in the figure threads).
+
+    Attributes:
+        cache: ended runs' and studies' PNGs (:class:`FigureCache`).
+        rows: ended runs' figure rows (:class:`FigureRowsCache`, its default bounds).
     """
 
     def __init__(
@@ -114,6 +286,12 @@ class FigureService:
         self._draw_pool: ProcessPoolExecutor | None = None
         self._draw_lock = threading.Lock()
         self.cache = FigureCache(cache_bytes)
+        self.rows = FigureRowsCache()
+
+    def forget(self, run_id: str) -> None:
+        """Drop what both caches keep of a run or study (the store's forget hook)."""
+        self.cache.drop_run(run_id)
+        self.rows.drop_run(run_id)
 
     def _drawer(self) -> Executor:
         if not self._processes:

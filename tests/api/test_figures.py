@@ -383,6 +383,100 @@ def test_a_long_runs_figure_is_cached_once_it_has_ended(
     _assert_drawn(other.content, 800, 360)
 
 
+class _CountingStore(RunStore):
+    """A real store that lists each read of a run's samples (by run id)."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        self.sample_reads: list[str] = []
+
+    def iter_sample_batches(self, run_id: str, batch: int = 2000) -> Iterator[np.ndarray]:
+        self.sample_reads.append(run_id)
+        return super().iter_sample_batches(run_id, batch)
+
+
+@pytest.fixture()
+def counted(tmp_path: Path) -> Iterator[tuple[TestClient, _CountingStore]]:
+    """A bare app with only the figures router over a store that counts its sample reads."""
+    store = _CountingStore(tmp_path / "runs.sqlite3")
+    app = FastAPI()
+    app.state.store = store
+    app.include_router(router)
+    with TestClient(app) as c:
+        yield c, store
+    store.close()
+
+
+def _store_long(
+    store: RunStore, case2: tuple[RunConfig, RunResult], n: int, *, ended: bool = True
+) -> tuple[str, list[str], np.ndarray]:
+    config, result = case2
+    columns, rows = _long_rows(result, n)
+    run_id = store.create_run(config.model_dump(mode="json"), preset="case2", status="running")
+    store.set_columns(run_id, columns)
+    store.append_samples(run_id, 0, rows)
+    if ended:
+        store.finish_run(run_id, "finished", summary=result.summary)
+    return run_id, columns, rows
+
+
+def test_a_run_pages_figures_read_the_ended_run_once(
+    counted: tuple[TestClient, _CountingStore], case2: tuple[RunConfig, RunResult]
+) -> None:
+    """The four figures of an ended long run read its samples from the store once; each is
+    the figure of a fresh read (the same PNG), and a delete drops the kept rows."""
+    import server.api.routes.figures as figures_route
+
+    c, store = counted
+    run_id, _, _ = _store_long(store, case2, 9_000)
+    pngs = {}
+    for kind in FIGURE_KINDS:
+        r = c.get(f"/api/runs/{run_id}/figures/{kind}.png")
+        assert r.status_code == 200
+        pngs[kind] = r.content
+    assert store.sample_reads == [run_id]
+    service = c.app.state.figures  # type: ignore[attr-defined]
+    assert run_id in service.rows
+    fresh = figures_route._series(store, run_id)  # read again, not kept
+    assert store.sample_reads == [run_id, run_id]
+    for kind in FIGURE_KINDS:
+        drawn = figures_route._draw(kind, figures_route.RUN_TITLES[kind], None, None, [fresh])
+        assert pngs[kind] == drawn, kind
+    assert c.get(f"/api/runs/{run_id}/figures/joints.png?width_px=640").status_code == 200
+    assert len(store.sample_reads) == 2  # another size: drawn again from the kept rows
+    assert store.delete_run(run_id)
+    assert run_id not in service.rows
+    assert c.get(f"/api/runs/{run_id}/figures/error.png").status_code == 404
+
+
+def test_a_running_runs_figures_read_it_every_time_until_it_ends(
+    counted: tuple[TestClient, _CountingStore], case2: tuple[RunConfig, RunResult]
+) -> None:
+    """A run that goes on is read for each figure (its rows grow) and its rows are not
+    kept; once it has ended they are read once more and kept."""
+    import server.api.routes.figures as figures_route
+
+    c, store = counted
+    run_id, columns, rows = _store_long(store, case2, 6_000, ended=False)
+    assert c.get(f"/api/runs/{run_id}/figures/joints.png").status_code == 200
+    service = c.app.state.figures  # type: ignore[attr-defined]
+    more = rows[:3_000].copy()
+    more[:, columns.index("k")] += 6_000
+    more[:, columns.index("t_s")] += 0.034 * 6_000
+    store.append_samples(run_id, 6_000, more)
+    assert c.get(f"/api/runs/{run_id}/figures/error.png").status_code == 200
+    assert store.sample_reads == [run_id, run_id] and run_id not in service.rows
+    series = figures_route._series(store, run_id, service.rows)
+    t = series.column("t_s")
+    assert t is not None and t.max() == pytest.approx(0.034 * 8_999)  # the grown run
+    assert run_id not in service.rows
+    _, result = case2
+    store.finish_run(run_id, "finished", summary=result.summary)
+    for kind in ("effort", "jacobian"):
+        assert c.get(f"/api/runs/{run_id}/figures/{kind}.png").status_code == 200
+    assert store.sample_reads == [run_id] * 4 and run_id in service.rows
+
+
 @pytest.fixture(scope="module")
 def pose() -> tuple[RunConfig, RunResult]:
     """A short arm7_pose run (6 features × 7 joints, projection source)."""

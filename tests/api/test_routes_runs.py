@@ -412,22 +412,27 @@ def test_run_bodies_are_the_response_models_bodies(client: TestClient) -> None:
 
 
 def _cached(client: TestClient, run_id: str) -> dict[str, bool]:
-    """Which of the process's caches of stored runs hold something of ``run_id``."""
+    """Which of the process's caches of stored runs hold something of ``run_id`` (the
+    figures' PNGs and rows, the validated models)."""
     from server.api.routes import runs as runs_routes
 
-    figures = client.app.state.figures.cache  # type: ignore[attr-defined]
-    return {"figure": run_id in figures, "models": run_id in runs_routes._MODELS}
+    figures = client.app.state.figures  # type: ignore[attr-defined]
+    return {
+        "figure": run_id in figures.cache,
+        "rows": run_id in figures.rows,
+        "models": run_id in runs_routes._MODELS,
+    }
 
 
-NOTHING = {"figure": False, "models": False}
+NOTHING = {"figure": False, "rows": False, "models": False}
 
 
 def _cache_both(client: TestClient, run_id: str) -> None:
-    """Draw a figure of the ended run and read it: both caches hold it."""
+    """Draw a figure of the ended run and read it: every cache holds it."""
     figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
     assert client.get(figure).status_code == 200
     assert client.get(f"/api/runs/{run_id}").status_code == 200
-    assert _cached(client, run_id) == {"figure": True, "models": True}
+    assert _cached(client, run_id) == {"figure": True, "rows": True, "models": True}
 
 
 def test_a_list_body_is_the_one_the_records_give_from_a_cold_and_a_warm_cache(

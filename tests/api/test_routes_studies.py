@@ -180,14 +180,19 @@ def test_the_token_guards_every_change(tmp_path: Path) -> None:
 
 
 def _cached(client: TestClient, run_id: str) -> dict[str, bool]:
-    """Which of the process's caches of stored runs hold something of ``run_id``."""
+    """Which of the process's caches of stored runs hold something of ``run_id`` (the
+    figures' PNGs and rows, the validated models)."""
     from server.api.routes import runs as runs_routes
 
-    figures = client.app.state.figures.cache  # type: ignore[attr-defined]
-    return {"figure": run_id in figures, "models": run_id in runs_routes._MODELS}
+    figures = client.app.state.figures  # type: ignore[attr-defined]
+    return {
+        "figure": run_id in figures.cache,
+        "rows": run_id in figures.rows,
+        "models": run_id in runs_routes._MODELS,
+    }
 
 
-NOTHING = {"figure": False, "models": False}
+NOTHING = {"figure": False, "rows": False, "models": False}
 
 
 def test_a_deleted_study_leaves_nothing_of_it_or_its_runs_in_the_caches(
@@ -200,7 +205,7 @@ def test_a_deleted_study_leaves_nothing_of_it_or_its_runs_in_the_caches(
         figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
         assert client.get(figure).status_code == 200
         assert client.get(f"/api/runs/{run_id}").status_code == 200
-        assert _cached(client, run_id) == {"figure": True, "models": True}
+        assert _cached(client, run_id) == {"figure": True, "rows": True, "models": True}
     assert client.get(f"/api/studies/{study_id}/figures/lines.png").status_code == 200
     assert _cached(client, study_id)["figure"]
     assert client.delete(f"/api/studies/{study_id}").status_code == 204
@@ -229,7 +234,7 @@ def test_a_resume_leaves_nothing_of_the_runs_it_deleted_in_the_caches(client: Te
     assert client.get(figure).status_code == 200  # drawn and cached (the run has ended)
     lines = client.get(f"/api/studies/{study_id}/figures/lines.png")
     assert lines.status_code == 200  # cached too (the study has ended)
-    assert _cached(client, run_id) == {"figure": True, "models": True}
+    assert _cached(client, run_id) == {"figure": True, "rows": True, "models": True}
     assert client.post(f"/api/studies/{study_id}/resume").status_code == 202
     assert _cached(client, run_id) == NOTHING
     assert not _cached(client, study_id)["figure"]

@@ -11,9 +11,9 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Response
 
 from server.api.deps import RunId, StoreDep
-from server.api.figure_service import FigureService
+from server.api.figure_service import FigureRowsCache, FigureService
 from server.api.schemas import RUN_ID_PATTERN
-from server.figure_rows import figure_rows
+from server.figure_rows import FigureRows, figure_rows
 from server.figures import MAX_COMPARE, MAX_SIZE_PX, FigureKind, RunSeries, render, run_label
 from server.store import RunStore
 
@@ -62,16 +62,28 @@ RUN_TITLES: dict[str, str] = {
 """Title of a run's figure by kind (after the run's label)."""
 
 
-def _series(store: RunStore, run_id: str) -> RunSeries:
-    """The stored samples of ``run_id``; HTTP 404 if no run has this id."""
+def _series(store: RunStore, run_id: str, kept: FigureRowsCache | None = None) -> RunSeries:
+    """The stored samples of ``run_id``; HTTP 404 if no run has this id.
+
+    ``kept``: where an ended run's rows are kept once read from the store, for its other
+    figures (None: read them every time)."""
+    since = kept.mark() if kept is not None else 0  # before the record: a forget after it
     found_run = store.run_with_events(run_id)
     if found_run is None:
         raise HTTPException(status_code=404, detail=f"unknown run id {run_id!r}")
     run, events = found_run
     changes = [e.payload for e in events if e.kind == "set"]  # live changes of α, K, …
-    # a long run streamed into buckets of cycles, each bucket's extremes kept: at most
-    # MAX_FIGURE_ROWS rows and one batch held, and no one-cycle peak lost before drawing
-    found = figure_rows(store, run_id, run.columns, run.n_samples)
+
+    def read() -> FigureRows:
+        # a long run streamed into buckets of cycles, each bucket's extremes kept: at most
+        # MAX_FIGURE_ROWS rows and one batch held, and no one-cycle peak lost before drawing
+        return figure_rows(store, run_id, run.columns, run.n_samples)
+
+    if kept is None:
+        found = read()
+    else:  # a running run's rows grow: read again each time, never kept
+        version = (run.ended_at, run.n_samples, tuple(run.columns or ()))
+        found = kept.load(run_id, version, read, ended=not run.status.active, since=since)
     summary = run.summary if not run.status.active else None
     return RunSeries(
         columns=found.columns,
@@ -92,7 +104,7 @@ async def get_figures(request: Request) -> FigureService:
         service = request.app.state.figures = FigureService(2, 32_000_000)
         store: RunStore | None = getattr(request.app.state, "store", None)
         if store is not None:
-            store.add_forget_hook(service.cache.drop_run)
+            store.add_forget_hook(service.forget)
     return service
 
 
@@ -128,7 +140,7 @@ async def _png(
     def load() -> list[RunSeries]:
         nonlocal ended
         records = [store.get_run(run_id) for run_id in run_ids]
-        series = [_series(store, run_id) for run_id in run_ids]
+        series = [_series(store, run_id, service.rows) for run_id in run_ids]
         ended = all(r is not None and not r.status.active for r in records)
         return series
 
