@@ -76,14 +76,18 @@ class ServoRun:
     The thread that calls ``execute`` alone owns the MuJoCo model, data, the
     renderer and the controller. Other threads talk to it through ``submit``
     (applied at the start of the next cycle, each recorded as an event) and read
-    ``snapshot``.
+    ``snapshot`` and ``image_snapshot``.
 
     Args:
         config: the run configuration.
         on_samples: called with (first_k, rows (N, C)) every ``flush_every_s`` of
             wall time and at the end (e.g. to store them).
         on_event: called with each applied :class:`Event`.
-        on_snapshot: called with each new :class:`Snapshot` (must be quick).
+        on_snapshot: called with each new :class:`Snapshot` (must be quick; the run makes
+            one every cycle for it).
+        on_cycle: called with (k, whether cycle k has the hand image) after every cycle
+            (must be quick): a cheaper hook than ``on_snapshot`` for one that wants only
+            some snapshots (it reads ``snapshot`` and ``image_snapshot`` when it does).
         image_every: attach the hand image to every N-th snapshot (0: never).
         flush_every_s: wall-clock interval of ``on_samples`` [s].
         progress: called with (k, n_cycles) after every cycle.
@@ -102,6 +106,7 @@ class ServoRun:
         flush_every_s: float = 0.5,
         progress: Callable[[int, int], None] | None = None,
         resources: SimResources | None = None,
+        on_cycle: Callable[[int, bool], None] | None = None,
     ) -> None:
         self.config = config
         self._resources = resources
@@ -109,13 +114,17 @@ class ServoRun:
         self._on_samples = on_samples
         self._on_event = on_event
         self._on_snapshot = on_snapshot
+        self._on_cycle = on_cycle
         self._image_every = image_every
         self._flush_every_s = flush_every_s
         self._progress = progress
         self._inbox: queue.SimpleQueue[Command] = queue.SimpleQueue()
-        # the latest cycle's snapshot parts, and the last snapshot made (of which parts)
+        # the latest cycle's snapshot parts and the latest with an image; the last snapshot
+        # made of a cycle without an image and of one with (each with its parts)
         self._latest: SnapshotParts | None = None
+        self._latest_image: SnapshotParts | None = None
         self._made: tuple[SnapshotParts, Snapshot] | None = None
+        self._made_image: tuple[SnapshotParts, Snapshot] | None = None
         self._paused = False
         self.wall_time_s = 0.0
         self.started = threading.Event()
@@ -137,16 +146,29 @@ class ServoRun:
         """The latest cycle's snapshot (any thread; None before the first cycle).
 
         Made when first asked for (or for ``on_snapshot``), not every cycle: a fast run
-        without the hook makes only the snapshots someone reads.
+        without that hook makes only the snapshots someone reads.
         """
         parts = self._latest
-        if parts is None:
-            return None
-        made = self._made
+        return None if parts is None else self._snapshot_of(parts)
+
+    @property
+    def image_snapshot(self) -> Snapshot | None:
+        """The latest snapshot with the hand image (any thread; None before the first
+        image, and with ``image_every`` 0). The same object as ``snapshot`` when the
+        latest cycle has the image; made when first asked for, as ``snapshot``."""
+        parts = self._latest_image
+        return None if parts is None else self._snapshot_of(parts)
+
+    def _snapshot_of(self, parts: SnapshotParts) -> Snapshot:
+        """The snapshot of ``parts``: the one made before, if any, else a new one."""
+        made = self._made_image if parts.image is not None else self._made
         if made is not None and made[0] is parts:
             return made[1]
         snap = self._cycle.snapshot(parts)
-        self._made = (parts, snap)
+        if parts.image is not None:
+            self._made_image = (parts, snap)
+        else:
+            self._made = (parts, snap)
         return snap
 
     @property
@@ -198,7 +220,7 @@ class ServoRun:
         # fixed for the run (a live change alters none of them): looked up once
         n_cycles, period_s, realtime = cfg.n_cycles, cfg.control_period_s, cfg.pace == "realtime"
         inbox, image_every, progress = self._inbox, self._image_every, self._progress
-        on_snapshot = self._on_snapshot
+        on_snapshot, on_cycle = self._on_snapshot, self._on_cycle
         period_times, busy_times = self._period_s, self._busy_s
         try:
             while k < n_cycles:
@@ -217,11 +239,14 @@ class ServoRun:
                 last_start = start
                 want_image = image_every > 0 and k % image_every == 0
                 parts, lost = cycle.step(k, rows[k], want_image=want_image)
+                image = parts.image is not None
+                if image:
+                    self._latest_image = parts
                 self._latest = parts
+                if on_cycle is not None:
+                    on_cycle(k, image)
                 if on_snapshot is not None:
-                    snap = cycle.snapshot(parts)
-                    self._made = (parts, snap)
-                    on_snapshot(snap)
+                    on_snapshot(self._snapshot_of(parts))
                 k += 1  # the row of cycle k - 1 is written
                 if lost is not None:
                     status, reason = RunStatus.FAILED, lost

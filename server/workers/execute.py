@@ -39,7 +39,12 @@ class RunHooks:
         on_samples: ``(first_k, rows (N, C))``: the rows of cycles first_k … first_k+N-1,
             every ``flush_every_s`` of wall time and at the end.
         on_event: each applied command, recorded at the cycle it acts on.
-        on_snapshot: each cycle's snapshot (in-process only).
+        on_snapshot: each cycle's snapshot (in-process only; the run makes one every cycle
+            for it).
+        on_cycle: ``(k, image)`` after every cycle: its index and whether it has the hand
+            image (in-process only). Cheaper than ``on_snapshot`` for a hook that wants only
+            some snapshots: it reads them from the run (``ServoRun.snapshot``,
+            ``ServoRun.image_snapshot``) when it wants one.
         on_progress: ``(k, n_cycles)``: after every cycle in-process; a few times a
             second (and at the end) from a worker.
         on_done: the final result (from a worker only; in-process it is the return value).
@@ -50,6 +55,7 @@ class RunHooks:
     on_event: Callable[[Event], None] | None = None
     on_snapshot: Callable[[Snapshot], None] | None = None
     on_progress: Callable[[int, int], None] | None = None
+    on_cycle: Callable[[int, bool], None] | None = None
     on_done: Callable[[RunResult], None] | None = None
 
 
@@ -80,28 +86,37 @@ def build_run(
     commands (``run.submit``) while it executes. ``resources``: the model and renderers
     to reuse; they belong to the thread that will call ``execute`` (None: fresh ones).
     """
-    started = [False]
-    on_start, on_snapshot = hooks.on_start, hooks.on_snapshot
-
-    def snapshot(snap: Snapshot) -> None:
-        if not started[0]:
-            started[0] = True
-            if on_start is not None:
-                on_start()
-        if on_snapshot is not None:
-            on_snapshot(snap)
-
-    # with neither hook, the run makes only the snapshots someone reads (ServoRun.snapshot)
+    on_start, on_cycle = hooks.on_start, hooks.on_cycle
+    cycled = on_cycle if on_start is None else _starting(on_start, on_cycle)
+    # the run makes a snapshot every cycle only for on_snapshot; else only those read
+    # (ServoRun.snapshot, ServoRun.image_snapshot)
     return ServoRun(
         config,
         on_samples=hooks.on_samples,
         on_event=hooks.on_event,
-        on_snapshot=None if on_start is None and on_snapshot is None else snapshot,
+        on_snapshot=hooks.on_snapshot,
+        on_cycle=cycled,
         image_every=image_every,
         flush_every_s=flush_every_s,
         progress=hooks.on_progress,
         resources=resources,
     )
+
+
+def _starting(
+    on_start: Callable[[], None], on_cycle: Callable[[int, bool], None] | None
+) -> Callable[[int, bool], None]:
+    """An ``on_cycle`` hook that calls ``on_start`` after the first cycle, then ``on_cycle``."""
+    started = [False]
+
+    def cycled(k: int, image: bool) -> None:
+        if not started[0]:
+            started[0] = True
+            on_start()
+        if on_cycle is not None:
+            on_cycle(k, image)
+
+    return cycled
 
 
 def execute_run(

@@ -23,18 +23,13 @@ class _InlineHandle(RunHandle):
     """A :class:`RunHandle` whose run is a :class:`ServoRun` in a thread of this process."""
 
     run: ServoRun
-    _image: Snapshot | None = None
 
     def submit(self, command: Command) -> None:
         if not self.done():
             self.run.submit(command)
 
     def _read(self, which: str) -> Snapshot | None:
-        return self.run.snapshot if which == "latest" else self._image
-
-    def _keep(self, snap: Snapshot) -> None:
-        if snap.image is not None:
-            self._image = snap
+        return self.run.snapshot if which == "latest" else self.run.image_snapshot
 
 
 class InlinePool(PoolBase):
@@ -69,7 +64,6 @@ class InlinePool(PoolBase):
                 on_start=relay("started"),
                 on_samples=relay("samples"),
                 on_event=relay("event"),
-                on_snapshot=handle._keep,
                 on_progress=relay("progress"),
             ),
             image_every=image_every,

@@ -13,7 +13,8 @@ The worker keeps one :class:`SimResources` (the compiled model, the renderer): i
 them up before it reports ready, and every run reuses them.
 
 Snapshots do not go through a pipe: they are written to the worker's shared
-:class:`SlotPair` (latest wins), at most every ``snapshot_interval_s``.
+:class:`SlotPair` (latest wins), at most every ``snapshot_interval_s``; the run makes a
+snapshot only when one is written.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from server.sim.cycle import CAMERA
 from server.sim.resources import SimResources
 from server.sim.run import ServoRun
 from server.sim.summary import RunSummary
-from server.sim.types import Event, RunResult, RunStatus, Snapshot
+from server.sim.types import Event, RunResult, RunStatus
 from server.workers.execute import RunHooks, build_run
 from server.workers.slot import SlotPair
 
@@ -105,30 +106,42 @@ class _Sender:
 class _Publisher:
     """Writes the run's snapshots to the shared slots, at most every ``interval_s``.
 
-    A snapshot skipped by the rate limit is written later: at the next event (so a
-    paused run shows where it paused) and at the end.
+    The run tells it of each cycle (``on_cycle``, cheap); it asks the run for the snapshot
+    (``ServoRun.snapshot``, ``ServoRun.image_snapshot``) only when it writes one, so a
+    snapshot is made at most once per write, not once per cycle. A cycle skipped by the
+    rate limit is written later: at the next event (so a paused run shows where it
+    paused) and at the end; an image skipped so is the one written next to the image slot.
+    Every call comes from the run's thread (its hooks, and the flush after ``execute``).
     """
 
     def __init__(self, slots: SlotPair, job: int, interval_s: float) -> None:
         self._slots, self._job, self._interval_s = slots, job, interval_s
         self._last = self._last_image = -1e9
-        self._pending: Snapshot | None = None
-        self._pending_image: Snapshot | None = None
+        self._run: ServoRun | None = None
+        self._pending = self._pending_image = False
 
-    def offer(self, snap: Snapshot) -> None:
+    def follow(self, run: ServoRun) -> None:
+        """Publish the snapshots of ``run`` (before it executes)."""
+        self._run = run
+
+    def on_cycle(self, k: int, image: bool) -> None:
         now = time.perf_counter()
-        self._pending = snap
-        if snap.image is not None:
-            self._pending_image = snap
+        self._pending = True
+        if image:
+            self._pending_image = True
         if now - self._last >= self._interval_s or (
-            snap.image is not None and now - self._last_image >= self._interval_s
+            image and now - self._last_image >= self._interval_s
         ):
             self.flush(now)
 
     def flush(self, now: float | None = None) -> None:
+        run = self._run
+        if run is None:
+            return
         now = time.perf_counter() if now is None else now
-        latest, image = self._pending, self._pending_image
-        self._pending = self._pending_image = None
+        latest = run.snapshot if self._pending else None
+        image = run.image_snapshot if self._pending_image else None
+        self._pending = self._pending_image = False
         data = pickle.dumps(latest, protocol=5) if latest is not None else None
         if data is not None:
             self._slots.latest.write(self._job, data)
@@ -170,8 +183,8 @@ def prepare_job(
         on_start=lambda: put(("started", tag)),
         on_samples=lambda first_k, rows: put(("samples", tag, first_k, rows)),
         on_event=on_event,
-        on_snapshot=publisher.offer,
         on_progress=on_progress,
+        on_cycle=publisher.on_cycle,
     )
     run = build_run(
         job.config,
@@ -180,6 +193,7 @@ def prepare_job(
         flush_every_s=job.flush_every_s,
         resources=resources,
     )
+    publisher.follow(run)
     return run, publisher
 
 

@@ -361,3 +361,41 @@ def test_a_run_without_a_snapshot_hook_makes_the_snapshot_it_is_asked_for() -> N
     assert last is plain.snapshot  # made once per cycle however often it is read
     _same_snapshot(last, hooked.snapshot)
     assert last.k == len(handed) - 1
+
+
+def test_on_cycle_says_which_cycles_have_an_image_and_makes_no_snapshot(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the cheap hook: (k, has image) every cycle; the snapshots are made only when read
+    cfg = quick("case3", feature_source="vision", duration_s=8 * 0.034)
+    handed: list = []
+    ServoRun(cfg, on_snapshot=handed.append, image_every=3).execute()
+    made: list[int] = []
+    snapshot = cycle_module.Cycle.snapshot
+
+    def counted(self: cycle_module.Cycle, parts: cycle_module.SnapshotParts):
+        made.append(parts.k)
+        return snapshot(self, parts)
+
+    monkeypatch.setattr(cycle_module.Cycle, "snapshot", counted)
+    cycles: list[tuple[int, bool]] = []
+    seen: dict[int, tuple] = {}
+
+    def on_cycle(k: int, image: bool) -> None:
+        cycles.append((k, image))
+        if k in (4, 6):
+            seen[k] = (run.snapshot, run.image_snapshot)
+
+    run = ServoRun(cfg, on_cycle=on_cycle, image_every=3)
+    assert run.image_snapshot is None
+    run.execute()
+    assert cycles == [(k, k % 3 == 0) for k in range(8)]
+    assert [s.image is not None for s in handed] == [image for _, image in cycles]
+    latest, image = seen[4]
+    assert latest.k == 4 and latest.image is None and image.k == 3
+    _same_snapshot(image, handed[3])
+    latest, image = seen[6]
+    assert latest is image and latest.k == 6  # the latest cycle has the image: one object
+    _same_snapshot(latest, handed[6])
+    assert run.snapshot.k == 7 and run.image_snapshot is seen[6][1]
+    assert made == [4, 3, 6, 7]  # each snapshot read, once
