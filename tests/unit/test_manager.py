@@ -36,6 +36,9 @@ from server.workers.inline import InlinePool
 from tests.support.live_server import wait_for
 
 ENDED = TERMINAL_STATUSES
+TIMEOUT_S = 120.0
+"""The safety bound of every wait (and of a shutdown that asserts its runs stopped): only a
+hang reaches it, never a busy machine."""
 
 
 def quick(duration_s: float = 1.0, **overrides: Any) -> RunConfig:
@@ -60,10 +63,10 @@ def manager(store: RunStore) -> Iterator[RunManager]:
     m = RunManager(store, max_parallel=2, max_queue=4, flush_every_s=0.1)
     m.start()
     yield m
-    m.shutdown(timeout_s=60.0)
+    m.shutdown(timeout_s=TIMEOUT_S)
 
 
-def wait_all(manager: RunManager, ids: list[str], timeout_s: float = 120.0) -> None:
+def wait_all(manager: RunManager, ids: list[str], timeout_s: float = TIMEOUT_S) -> None:
     """Wait for the runs to end; the timeout only catches a hang."""
     for run_id in ids:
         assert manager.wait(run_id, timeout_s), f"run {run_id} did not end"
@@ -166,31 +169,39 @@ def test_one_realtime_run_at_a_time_and_fast_runs_up_to_max_parallel(store: RunS
     manager = RunManager(store, max_parallel=2, max_queue=8)
     manager.start()
     try:
-        realtime = [manager.submit(quick(0.3, pace="realtime")) for _ in range(2)]
+        # the first realtime run is paused (a run of 0.3 s could end while the others are
+        # submitted, and the second would take its place): it runs until it is stopped
+        realtime = [manager.submit(quick(60.0, pace="realtime"))]
+        manager.pause(realtime[0])
+        realtime.append(manager.submit(quick(0.3, pace="realtime")))
         fast = [manager.submit(quick(60.0)) for _ in range(3)]
         for run_id in fast[:2]:
             manager.pause(run_id)
         assert manager.counts() == {"queued": 2, "running": 3, "running_realtime": 1}
         assert manager.live_run_id() == realtime[0]
+        assert manager.current_config(realtime[1]) is None  # queued behind it
+        manager.stop(realtime[0])
         wait_all(manager, realtime)
         assert manager.is_active(fast[2]) and manager.current_config(fast[2]) is None
         manager.stop(fast[0])
         wait_all(manager, fast[:1])
         # the freed slot goes to it
         wait_for(
-            lambda: manager.current_config(fast[2]) is not None, 60.0, "the queued run to start"
+            lambda: manager.current_config(fast[2]) is not None,
+            TIMEOUT_S,
+            "the queued run to start",
         )
         for run_id in fast[1:]:
             manager.stop(run_id)
         wait_all(manager, fast)
     finally:
-        manager.shutdown()
+        manager.shutdown(TIMEOUT_S)
     a, b = (store.get_run(r) for r in realtime)
-    assert a is not None and b is not None and a.status == b.status == "finished"
+    assert a is not None and b is not None and (a.status, b.status) == ("stopped", "finished")
     assert a.ended_at is not None and b.started_at is not None and a.ended_at <= b.started_at
     # realtime pacing: 0.3 s of simulated time took at least 0.3 s of wall time (a busy
     # machine only makes it slower; the pacing itself: test_run on a fake clock)
-    assert a.summary is not None and 0.0 < a.summary["realtime_factor"] <= 1.0 + 1e-3
+    assert b.summary is not None and 0.0 < b.summary["realtime_factor"] <= 1.0 + 1e-3
     first, third = store.get_run(fast[0]), store.get_run(fast[2])
     assert first is not None and third is not None and third.status == "stopped"
     assert first.ended_at is not None and third.started_at is not None
@@ -208,7 +219,7 @@ def test_status_changes_reach_subscribers_in_order(manager: RunManager) -> None:
     ids = [manager.submit(quick(0.5)) for _ in range(3)]
     wait_all(manager, ids)
     # the run's thread delivers its end to the subscribers just after ``wait`` returns
-    wait_for(lambda: sum(s == "finished" for _, s in seen) == 3, 60.0, "three ends delivered")
+    wait_for(lambda: sum(s == "finished" for _, s in seen) == 3, TIMEOUT_S, "three ends delivered")
     for run_id in ids:
         assert [s for r, s in seen if r == run_id] == ["queued", "running", "finished"]
 
@@ -219,7 +230,7 @@ def inline_manager(store: RunStore) -> Iterator[RunManager]:
     m = RunManager(store, max_parallel=2, max_queue=4, flush_every_s=0.1, pool=InlinePool())
     m.start()
     yield m
-    m.shutdown(timeout_s=10.0)
+    m.shutdown(timeout_s=TIMEOUT_S)
 
 
 def test_a_crash_inside_a_cycle_fails_the_run_and_keeps_its_data(
@@ -308,7 +319,7 @@ def test_shutdown_stops_running_and_queued_runs(store: RunStore) -> None:
     manager.start()
     running = manager.submit(quick(600.0))
     queued = manager.submit(quick(1.0))
-    manager.shutdown(timeout_s=60.0)
+    manager.shutdown(timeout_s=TIMEOUT_S)
     a, b = store.get_run(running), store.get_run(queued)
     assert a is not None and (a.status, a.reason) == ("stopped", "stopped: the server shut down")
     assert b is not None and b.status == "stopped" and "before the run started" in str(b.reason)
@@ -324,7 +335,9 @@ def test_run_threads_release_their_store_connections(manager: RunManager) -> Non
         ids = [manager.submit(quick(0.2)) for _ in range(4)]
         wait_all(manager, ids)
     # a run thread closes its connection just after its run ends: wait for that, not a time
-    wait_for(lambda: len(os.listdir("/proc/self/fd")) <= before + 2, 60.0, "the descriptors freed")
+    wait_for(
+        lambda: len(os.listdir("/proc/self/fd")) <= before + 2, TIMEOUT_S, "the descriptors freed"
+    )
 
 
 def test_concurrent_submit_patch_stop_leave_consistent_state(store: RunStore) -> None:
@@ -490,7 +503,7 @@ def test_the_manager_never_calls_the_store_under_its_lock(store: RunStore) -> No
         d = manager.submit(quick(60.0))
         e = manager.submit(quick(60.0))  # queued behind d
     finally:
-        manager.shutdown()
+        manager.shutdown(TIMEOUT_S)
     assert watched.calls >= {
         "mark_interrupted", "create_run", "set_columns", "mark_running", "finish_run",
         "get_run", "delete_run", "append_samples", "append_event",
@@ -516,7 +529,7 @@ class _BlockingStore(RunStore):
         if name == self.method and not self.entered.is_set():
             self.args, self.kwargs = args, kwargs
             self.entered.set()
-            assert self.release.wait(60.0), "the test never released the store"
+            assert self.release.wait(TIMEOUT_S), "the test never released the store"
 
     def create_run(self, *args: Any, **kwargs: Any) -> str:
         self._block("create_run", args, kwargs)
@@ -535,7 +548,7 @@ def test_a_slow_submit_blocks_no_other_caller_and_its_run_is_active(tmp_path: Pa
         result: dict[str, str] = {}
         submitter = threading.Thread(target=lambda: result.update(id=manager.submit(quick(0.3))))
         submitter.start()
-        assert store.entered.wait(30.0)
+        assert store.entered.wait(TIMEOUT_S)
         run_id = store.kwargs["run_id"]
         # the state lock is free: these answer while the store write is stuck
         assert manager.counts() == {"queued": 1, "running": 0, "running_realtime": 0}
@@ -544,9 +557,9 @@ def test_a_slow_submit_blocks_no_other_caller_and_its_run_is_active(tmp_path: Pa
             manager.delete(run_id)  # its row is being created: not deletable
         manager.stop(run_id)  # stopped before its row exists: submit ends it once stored
         store.release.set()
-        submitter.join(30.0)
+        submitter.join(TIMEOUT_S)
         assert result["id"] == run_id
-        assert manager.wait(run_id, 30.0)
+        assert manager.wait(run_id, TIMEOUT_S)
         rec = store.get_run(run_id)
         assert rec is not None
         assert (rec.status, rec.reason) == ("stopped", "stopped before it started")
@@ -563,7 +576,7 @@ def test_a_run_whose_end_is_being_stored_cannot_be_deleted(tmp_path: Path) -> No
     try:
         first = manager.submit(quick(0.3))
         queued = manager.submit(quick(0.3))
-        assert store.entered.wait(30.0)  # first's end is being written
+        assert store.entered.wait(TIMEOUT_S)  # first's end is being written
         assert store.args[0] == first
         assert manager.is_active(first) and manager.is_active(queued)
         with pytest.raises(RunStillActive):
@@ -571,7 +584,7 @@ def test_a_run_whose_end_is_being_stored_cannot_be_deleted(tmp_path: Path) -> No
         manager.stop(queued)  # waits for nothing of first's: the lock is free
         assert manager.counts()["queued"] == 0
         store.release.set()
-        assert manager.wait(first, 30.0) and manager.wait(queued, 30.0)
+        assert manager.wait(first, TIMEOUT_S) and manager.wait(queued, TIMEOUT_S)
         manager.delete(first)
         assert store.get_run(first) is None
         rec = store.get_run(queued)
@@ -587,16 +600,16 @@ def test_a_killed_worker_fails_its_run_with_the_reason_and_the_manager_goes_on(
 ) -> None:
     run_id = manager.submit(quick(3600.0))
     # it runs: its worker has published a cycle
-    wait_for(lambda: manager.snapshot(run_id) is not None, 60.0, "the run to start")
+    wait_for(lambda: manager.snapshot(run_id) is not None, TIMEOUT_S, "the run to start")
     entry = manager._active[run_id]
     pid = entry.run.pid
     assert pid is not None and pid != os.getpid()  # the loop is in another process
     os.kill(pid, signal.SIGKILL)
-    wait_all(manager, [run_id], timeout_s=60.0)
+    wait_all(manager, [run_id], timeout_s=TIMEOUT_S)
     rec = store.get_run(run_id)
     assert rec is not None and rec.status == "failed"
     assert rec.reason == "worker process died: signal 9 (SIGKILL)"
     assert rec.summary is None
     again = manager.submit(quick(0.5))  # a new worker took the dead one's place
-    wait_all(manager, [again], timeout_s=60.0)
+    wait_all(manager, [again], timeout_s=TIMEOUT_S)
     assert store.get_run(again).status == "finished"  # type: ignore[union-attr]
