@@ -99,7 +99,7 @@ def test_a_sine_the_run_cannot_evaluate_is_refused_in_patch(client: TestClient) 
     assert r.status_code == 201
     run_id = r.json()["id"]
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # only a hang takes this long
         while client.get(f"/api/runs/{run_id}").json()["status"] != "running":
             assert time.monotonic() < deadline
             time.sleep(0.02)

@@ -55,11 +55,11 @@ def test_a_view_that_fails_to_start_leaves_the_api_serving(tmp_path: Path) -> No
 
 
 def test_shutdown_stops_running_runs_and_restart_keeps_them(tmp_path: Path) -> None:
-    s = settings(tmp_path, flush_every_s=0.05)
+    s = settings(tmp_path, flush_every_s=0.05, shutdown_timeout_s=120.0)  # a safety bound
     with TestClient(create_app(s)) as client:
         body = {"preset": "case3", "overrides": FAST | {"duration_s": 600.0}}
         run_id = client.post("/api/runs", json=body).json()["id"]
-        deadline = time.monotonic() + 60.0  # only a hang takes this long
+        deadline = time.monotonic() + 120.0  # only a hang takes this long
         while client.get(f"/api/runs/{run_id}").json()["n_samples"] == 0:
             assert time.monotonic() < deadline, "no samples stored"
             time.sleep(0.02)

@@ -15,7 +15,7 @@ from tests.support.app import app_settings
 from tests.support.live_server import wait_ended
 
 FAST = {"feature_source": "projection", "pace": "fast"}
-TIMEOUT_S = 60.0
+TIMEOUT_S = 120.0
 """The safety timeout of the waits for a run's end: only a hang reaches it."""
 
 

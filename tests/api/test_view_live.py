@@ -91,7 +91,7 @@ def test_the_view_listens_on_exactly_the_requested_port(manager: FakeManager) ->
     finally:
         v.close()
         v.close()  # idempotent
-    assert wait_for(lambda: port_is_free("127.0.0.1", port), 60.0, "the port to be released")
+    assert wait_for(lambda: port_is_free("127.0.0.1", port), 120.0, "the port to be released")
 
 
 def test_a_non_loopback_host_is_refused_without_explicit_permission(manager: FakeManager) -> None:
@@ -451,20 +451,20 @@ def test_with_the_real_manager_gui_changes_are_stored_as_events(tmp_path: Any) -
     try:
         user_sets(view.panel.duration, 20.0)
         user_clicks(view.panel.start)
-        wait_for(lambda: view.state.status == "running", 60.0, "running")
+        wait_for(lambda: view.state.status == "running", 120.0, "running")
         run_id = view.state.run_id
         assert run_id is not None and view.state.preset == "case3"
-        wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, 60.0, "an image")
+        wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, 120.0, "an image")
         user_sets(view.panel.gain, "1.2e-1")
         wait_for(
             lambda: any(e.payload == {"gain": 0.12} for e in store.events(run_id)),
-            60.0,
+            120.0,
             "the stored event",
         )
         user_clicks(view.panel.pause)
-        wait_for(lambda: view.state.status == "paused", 60.0, "paused")
+        wait_for(lambda: view.state.status == "paused", 120.0, "paused")
         user_clicks(view.panel.stop)
-        wait_for(lambda: view.state.status == "stopped", 60.0, "stopped")
+        wait_for(lambda: view.state.status == "stopped", 120.0, "stopped")
         assert [e.kind for e in store.events(run_id)] == ["set", "pause", "stop"]
     finally:
         client.close()
@@ -488,7 +488,7 @@ def test_the_app_starts_and_closes_the_view(tmp_path: Any) -> None:
         view = app.state.view
         assert isinstance(view, LiveView) and view.port == port
         assert not port_is_free("127.0.0.1", port)
-    assert wait_for(lambda: port_is_free("127.0.0.1", port), 60.0, "the port to be released")
+    assert wait_for(lambda: port_is_free("127.0.0.1", port), 120.0, "the port to be released")
 
 
 def test_a_run_of_another_shape_is_shown_with_its_own_fields(

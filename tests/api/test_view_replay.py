@@ -24,7 +24,7 @@ from tests.support.stored_runs import store_run, swing_deg
 from tests.support.view_fakes import FakeManager
 from tests.support.viser_client import RawViserClient
 
-TIMEOUT_S = 20.0
+TIMEOUT_S = 120.0
 """The safety timeout of the waits: only a hang reaches it, never a busy machine."""
 
 

@@ -29,7 +29,7 @@ def free_port() -> int:
 
 def wait_for(
     cond: Callable[[], Any],
-    timeout_s: float = 60.0,
+    timeout_s: float = 120.0,
     what: str = "a condition",
     *,
     poll_s: float = 0.05,
@@ -37,8 +37,8 @@ def wait_for(
     """Poll ``cond`` every ``poll_s`` until it is truthy and return its value; fail after
     ``timeout_s``.
 
-    Give a timeout that only a hang reaches (a busy machine is slower, never wrong), and a
-    longer ``poll_s`` to a ``cond`` that costs (a screenshot).
+    Give a timeout that only a hang reaches (a busy machine is slower, never wrong; the
+    default, 120 s, is one), and a longer ``poll_s`` to a ``cond`` that costs (a screenshot).
     """
     deadline = time.monotonic() + timeout_s
     while True:

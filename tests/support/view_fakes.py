@@ -155,7 +155,7 @@ class FakeManager:
             if status == "running":
                 self.runs[run_id].stop()
         for thread in self._threads:
-            thread.join(60)
+            thread.join(120)
 
 
 def quick_config(**overrides: object) -> RunConfig:

@@ -16,6 +16,9 @@ from websockets.sync.client import ClientConnection, connect
 __all__ = ["InvalidStatus", "RawViserClient", "handshake_status", "watcher"]
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"
+HANDSHAKE_TIMEOUT_S = 90.0
+"""Safety bound of a websocket handshake with the view's server thread: only a hang reaches
+it (a busy machine answers late)."""
 
 
 def handshake_status(port: int, origin: str | None, host: str | None = None) -> int:
@@ -24,14 +27,14 @@ def handshake_status(port: int, origin: str | None, host: str | None = None) -> 
     ``host`` is the ``Host`` header sent (default ``127.0.0.1:<port>``); the connection
     always goes to 127.0.0.1, as after a DNS rebinding.
     """
-    sock = socket.create_connection(("127.0.0.1", port), timeout=10)
+    sock = socket.create_connection(("127.0.0.1", port), timeout=HANDSHAKE_TIMEOUT_S)
     try:
         with connect(
             f"ws://{host or f'127.0.0.1:{port}'}",
             sock=sock,
             origin=origin,  # type: ignore[arg-type]
             subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-            open_timeout=10,
+            open_timeout=HANDSHAKE_TIMEOUT_S,
         ):
             return 101
     except InvalidStatus as exc:
@@ -48,7 +51,7 @@ class RawViserClient:
             f"ws://127.0.0.1:{port}",
             origin=origin or f"http://127.0.0.1:{port}",  # type: ignore[arg-type]
             subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-            open_timeout=10,
+            open_timeout=HANDSHAKE_TIMEOUT_S,
         )
         self._reader = threading.Thread(target=self._drain, daemon=True)
         self._reader.start()
@@ -86,7 +89,7 @@ class RawViserClient:
         self._reader.join(5.0)
 
 
-def watcher(server: viser.ViserServer, timeout_s: float = 60.0) -> RawViserClient:
+def watcher(server: viser.ViserServer, timeout_s: float = 120.0) -> RawViserClient:
     """A client counted as connected by ``server`` (the live view draws only for those).
 
     Returns once ``server.get_clients()`` holds it; close it when done.

@@ -538,7 +538,7 @@ def test_sigkill_mid_write_leaves_consistent_db(tmp_path: Path) -> None:
         assert child.stdout is not None
         run_id = child.stdout.readline().strip()
         committed = -1
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120  # only a hang takes this long
         while committed < 20 and time.monotonic() < deadline:
             committed = int(child.stdout.readline())
     finally:

@@ -36,8 +36,9 @@ class Stack:
         self.studies.start()
 
     def close(self) -> None:
-        self.studies.shutdown()
-        self.manager.shutdown()
+        # safety bounds: a run left to its worker past them would be stored 'interrupted'
+        self.studies.shutdown(TIMEOUT_S)
+        self.manager.shutdown(TIMEOUT_S)
         self.store.close()
 
     def wait_done(self, study_id: str) -> StudyStatus:

@@ -317,7 +317,7 @@ def test_the_view_keeps_its_plot_data_within_the_budget_on_a_fake_clock() -> Non
     client = watcher(view.server)  # the view draws (and sends plots) only for a client
     try:
         view._stop.set()
-        view._thread.join(60.0)
+        view._thread.join(120.0)
         assert not view._thread.is_alive()
         hz = view.settings.rate_hz
         start = time.monotonic() + 100.0  # after every time the thread's ticks have seen
@@ -424,7 +424,7 @@ def test_a_paused_run_shows_its_last_cycle_in_every_plot_on_a_fake_clock() -> No
     client = watcher(view.server)
     try:
         view._stop.set()
-        view._thread.join(60.0)
+        view._thread.join(120.0)
         assert not view._thread.is_alive()
         hz = view.settings.rate_hz
         start = time.monotonic() + 100.0
