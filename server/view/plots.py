@@ -11,7 +11,8 @@ A joint's angle plot follows the joint's motion as `server.figures`' joint panel
 (`joint_view`): its y range spans at least `MIN_JOINT_SPAN_DEG`, and a limit of the joint's
 range is drawn only when it is within `NEAR_LIMIT_SPANS` times that span of the motion; a
 far limit is not drawn (its value stays in the legend, marked "far"), so a joint moving a
-few degrees in a ±172° range is not a flat line.
+few degrees in a ±172° range is not a flat line. The replay's plots of a whole stored run
+(`server.view.replay`) take their joint views from the same `plot_view` and `plot_axes`.
 """
 
 from __future__ import annotations
@@ -35,11 +36,16 @@ __all__ = [
     "PLOT_BUDGET_BYTES_S",
     "Y_INCRS",
     "History",
+    "JointView",
     "LivePlots",
     "PlotLayout",
     "PlotSpec",
+    "far_series",
     "joint_view",
+    "plot_axes",
+    "plot_series",
     "plot_specs",
+    "plot_view",
     "range_label",
     "series_labels",
 ]
@@ -360,7 +366,42 @@ def series_labels(
     return labels
 
 
-def _series(spec: PlotSpec, labels: Sequence[str] | None = None) -> tuple[uplot.Series, ...]:
+def plot_view(spec: PlotSpec, series: Sequence[np.ndarray]) -> JointView | None:
+    """The view of a joint's angle plot over its ``series`` (θ, then its range's min and
+    max lines when it has one; their last values are the range in force): `joint_view`.
+    None for the other plots and without a finite angle."""
+    if not spec.joint or not len(series) or not len(series[0]):
+        return None
+    ranged = len(series) == 3  # θ, min, max
+    r_lo, r_hi = (float(s[-1]) for s in series[1:]) if ranged else (np.nan, np.nan)
+    return joint_view(series[0], r_lo, r_hi)
+
+
+def far_series(spec: PlotSpec, view: JointView | None) -> list[int]:
+    """Which series of a ranged joint plot (1: min, 2: max) ``view`` does not draw."""
+    if view is None or len(spec.series) != 3:
+        return []
+    return [s_i for s_i, near in ((1, view.near_lo), (2, view.near_hi)) if not near]
+
+
+def plot_axes(
+    spec: PlotSpec, tick_space_px: float, y_range: tuple[float, float] | None
+) -> tuple[dict[str, uplot.Scale], tuple[uplot.Axis, uplot.Axis]]:
+    """A plot's scales and axes: t on x; a log y for Φ, else a linear y with the ticks of
+    `Y_INCRS` and, given ``y_range`` (a joint's angle plot), that fixed range."""
+    scales: dict[str, uplot.Scale] = {"x": uplot.Scale(time=False, auto=True)}
+    y_axis = uplot.Axis(label=spec.y_label, space=tick_space_px)
+    if spec.log_y:
+        scales["y"] = uplot.Scale(distr=3, log=10)
+    else:
+        y_axis["incrs"] = Y_INCRS
+        if y_range is not None:
+            scales["y"] = uplot.Scale(auto=True, range=y_range)
+    return scales, (uplot.Axis(label="t [s]"), y_axis)
+
+
+def plot_series(spec: PlotSpec, labels: Sequence[str] | None = None) -> list[uplot.Series]:
+    """A plot's uPlot series: t, then one per series of ``spec`` (dashed where it says)."""
     out: list[uplot.Series] = [uplot.Series(label="t [s]")]
     names = labels if labels is not None else [label for _, label, _, _ in spec.series]
     for (_, _, color, dashed), label in zip(spec.series, names, strict=True):
@@ -368,7 +409,7 @@ def _series(spec: PlotSpec, labels: Sequence[str] | None = None) -> tuple[uplot.
         if dashed:
             s["dash"] = (6.0, 4.0)
         out.append(s)
-    return tuple(out)
+    return out
 
 
 def _no_data(n_series: int) -> tuple[np.ndarray, ...]:
@@ -455,21 +496,14 @@ class LivePlots:
         order: float | None,
         y_range: tuple[float, float] | None,
     ) -> viser.GuiUplotHandle:
-        scales: dict[str, uplot.Scale] = {"x": uplot.Scale(time=False, auto=True)}
-        y_axis = uplot.Axis(label=spec.y_label, space=self._tick_space_px)
-        if spec.log_y:
-            scales["y"] = uplot.Scale(distr=3, log=10)
-        else:
-            y_axis["incrs"] = Y_INCRS
-            if y_range is not None:
-                scales["y"] = uplot.Scale(auto=True, range=y_range)
+        scales, axes = plot_axes(spec, self._tick_space_px, y_range)
         with self._container:
             return self._gui.add_uplot(
                 data,
-                _series(spec, labels),
+                tuple(plot_series(spec, labels)),
                 title=spec.title,
                 scales=scales,
-                axes=(uplot.Axis(label="t [s]"), y_axis),
+                axes=axes,
                 legend=uplot.Legend(show=True),
                 height=self.height_of(spec),
                 order=order,
@@ -494,14 +528,9 @@ class LivePlots:
             view = None
             if len(t):
                 series = [np.ascontiguousarray(rows[:, i]) for i in idx]
-                if spec.joint and last is not None:
-                    ranged = len(idx) == 3  # θ, min, max
-                    r_lo, r_hi = (float(last[i]) for i in idx[1:]) if ranged else (np.nan,) * 2
-                    view = joint_view(series[0], r_lo, r_hi)
-                    if view is not None and ranged:
-                        for s_i, near in ((1, view.near_lo), (2, view.near_hi)):
-                            if not near:  # far: not drawn (its value is in the legend)
-                                series[s_i] = np.full(len(t), np.nan)
+                view = plot_view(spec, series)
+                for s_i in far_series(spec, view):  # far: not drawn (its value is in the legend)
+                    series[s_i] = np.full(len(t), np.nan)
                 data: tuple[np.ndarray, ...] = (t, *series)
             else:
                 data = _no_data(len(idx))

@@ -41,7 +41,15 @@ from server.sim.types import Snapshot
 from server.view.decor import pixel_of
 from server.view.geoms import BodyPoses, body_poses, camera_pose
 from server.view.jacobian import JacobianPanel, relative_errors
-from server.view.plots import PlotLayout, PlotSpec, plot_specs, series_labels
+from server.view.plots import (
+    PlotLayout,
+    PlotSpec,
+    plot_axes,
+    plot_series,
+    plot_specs,
+    plot_view,
+    series_labels,
+)
 from server.view.scene import ArmOverlay, MarkInput, SceneLayout, ray_points
 from server.view.stored import (
     ReplayStore,
@@ -245,6 +253,8 @@ def replay_plot_rows(
 CURSOR_SCALE = "cursor"
 """The cursor series' own y scale, fixed to 0 … 1 (no axis): bottom to top of the plot."""
 CURSOR_RGB = "#111111"
+TICK_SPACE_PX = 18.0
+"""Least distance between y-axis ticks [px] (the live plots' too)."""
 
 
 class ReplayPlots:
@@ -273,36 +283,35 @@ class ReplayPlots:
         cols = layout.columns()
         self.specs: list[PlotSpec] = plot_specs(layout)
         self.handles: list[tuple[viser.GuiUplotHandle, list[int], PlotSpec]] = []
+        self.y_ranges: list[tuple[float, float] | None] = []
+        """Each plot's fixed y range [lo, hi] (a joint's angle plot), else None."""
         last = rows[-1] if len(rows) else None
         for k, spec in enumerate(self.specs):
             idx = [cols[c] for c, _, _, _ in spec.series]
-            labels = series_labels(spec, cols, last)
-            series: list[uplot.Series] = [uplot.Series(label="t [s]")]
-            for (_, _, color, dashed), label in zip(spec.series, labels, strict=True):
-                s = uplot.Series(label=label, stroke=color, width=1.5)
-                if dashed:
-                    s["dash"] = (6.0, 4.0)
-                series.append(s)
+            # a joint's angle plot as the live one (`plot_view`): its y range follows the
+            # whole run's motion; a far limit is named "(far)" in the legend, and its line
+            # lies outside that range (not drawn)
+            view = plot_view(spec, [rows[:, i] for i in idx])
+            y_range = (view.lo, view.hi) if view is not None else None
+            labels = series_labels(spec, cols, last, view)
+            series = plot_series(spec, labels)
             series.append(
                 uplot.Series(label="now", stroke=CURSOR_RGB, width=2.0, scale=CURSOR_SCALE)
             )
-            scales: dict[str, uplot.Scale] = {
-                "x": uplot.Scale(time=False, auto=True),
-                CURSOR_SCALE: uplot.Scale(auto=False, range=(0.0, 1.0)),
-            }
-            if spec.log_y:
-                scales["y"] = uplot.Scale(distr=3, log=10)
+            scales, axes = plot_axes(spec, TICK_SPACE_PX, y_range)
+            scales[CURSOR_SCALE] = uplot.Scale(auto=False, range=(0.0, 1.0))
             handle = gui.add_uplot(
                 self._data(idx, spec, 0.0),
                 tuple(series),
                 title=spec.title,
                 scales=scales,
-                axes=(uplot.Axis(label="t [s]"), uplot.Axis(label=spec.y_label, space=18.0)),
+                axes=axes,
                 legend=uplot.Legend(show=True),
                 height=height_px,
                 order=(JOINT_PLOTS_ORDER if k < layout.n else PLOTS_ORDER) + k,
             )
             self.handles.append((handle, idx, spec))
+            self.y_ranges.append(y_range)
 
     def _data(self, idx: list[int], spec: PlotSpec, cursor_s: float) -> tuple[np.ndarray, ...]:
         columns = [np.ascontiguousarray(self.rows[:, i]) for i in idx]

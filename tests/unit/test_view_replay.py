@@ -1,4 +1,4 @@
-"""The replay's plots of a whole stored run: every peak kept; the posture is the stored row."""
+"""The replay's plots of a whole stored run: every peak kept, y ranges as live, exact posture."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import pytest
 from server.sim.config import preset
 from server.sim.plant import DEFAULT_SCENE
 from server.store import RunStore
-from server.view.plots import PlotLayout
-from server.view.replay import plot_columns, replay_plot_rows
+from server.view.plots import PlotLayout, joint_view
+from server.view.replay import ReplayPlots, plot_columns, replay_plot_rows
 from server.view.stored import load_stored_run
 from tests.support.stored_runs import store_run
 
@@ -115,3 +115,47 @@ def test_the_replayed_posture_is_the_stored_row_of_its_cycle(
             row = stored[k]  # the store's row of that cycle
             np.testing.assert_array_equal(snap.theta_deg, row[theta])
             np.testing.assert_array_equal(snap.qpos[:7], np.radians(row[theta]))
+
+
+def test_replay_joint_plots_follow_the_motion_and_name_far_limits(
+    server: Any, store: RunStore, model: mujoco.MjModel
+) -> None:
+    run = load_stored_run(store, peaked_run(store, "arm7_pose"), max_rows=40)
+    layout, t, rows = replay_plot_rows(store, run, model, model.key("home").qpos, points=40)
+    plots = ReplayPlots(server.gui, layout, t, rows)
+    cols = layout.columns()
+    by_title = {spec.title.split()[0]: k for k, spec in enumerate(plots.specs) if spec.joint}
+    assert len(by_title) == 7
+    for a in ("S1", "S2", "W1"):
+        k = by_title[a]
+        handle, _, _ = plots.handles[k]
+        theta = rows[:, cols[f"theta_{a}"]]
+        view = joint_view(theta, rows[-1, cols[f"lo_{a}"]], rows[-1, cols[f"hi_{a}"]])
+        assert view is not None
+        assert plots.y_ranges[k] == (view.lo, view.hi)
+        assert handle.scales is not None and tuple(handle.scales["y"]["range"]) == (
+            view.lo,
+            view.hi,
+        )
+        lo, hi = plots.y_ranges[k] or (0.0, 0.0)
+        assert lo <= theta.min() and theta.max() <= hi  # the whole motion in view
+        if a != "W1":  # a far range is not in view
+            assert hi - lo < 0.5 * (rows[-1, cols[f"hi_{a}"]] - rows[-1, cols[f"lo_{a}"]])
+    # S1 stands still in its ±167° range: a narrow y range, both limits far (named)
+    s1, _, _ = plots.handles[by_title["S1"]]
+    labels = [s["label"] for s in s1.series[1:]]
+    assert labels[1].startswith("S1 min") and labels[1].endswith("(far)")
+    assert labels[2].startswith("S1 max") and labels[2].endswith("(far)")
+    lo, hi = plots.y_ranges[by_title["S1"]] or (0.0, 0.0)
+    assert hi - lo < 5.0
+    # W1 swings ±8° about 50° in [40°, 60°] (set at t = 1 s): both limits near, drawn
+    w1, _, _ = plots.handles[by_title["W1"]]
+    w1_labels = [s["label"] for s in w1.series[1:]]
+    assert w1_labels[1] == "W1 min 40°" and w1_labels[2] == "W1 max 60°"
+    lo, hi = plots.y_ranges[by_title["W1"]] or (0.0, 0.0)
+    assert lo < 40.0 and hi > 60.0
+    # the cursor series still rides on its own scale, and τ's plot holds the peak
+    tau = next(h for h, _, spec in plots.handles if spec.title.startswith("Torque"))
+    assert max(np.nanmax(np.asarray(s)) for s in tau.data[1:-1]) == 99.0
+    plots.set_cursor(1.0)
+    assert plots.cursor_of() == pytest.approx(1.0)
