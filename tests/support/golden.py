@@ -2,8 +2,9 @@
 
 They pin every exported number of the control cycle (the paper's method and each
 baseline, a 1×2 and a 6×7 problem, strict limits, feed-forward, the rls estimator,
-noise, latency and dropped frames) so that a change meant to be a pure speed-up can be
-shown to change nothing. ``tests/unit/test_golden_runs.py`` re-runs them.
+noise, latency and dropped frames, live changes of every live field while a run runs) so
+that a change meant to be a pure speed-up can be shown to change nothing.
+``tests/unit/test_golden_runs.py`` re-runs them.
 
 Refresh the files (only for a change that is *meant* to change the numbers)::
 
@@ -25,7 +26,9 @@ import numpy as np
 import server  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 from server.export import to_csv_bytes
 from server.sim.config import RunConfig, preset
-from server.workers import run_to_result
+from server.sim.types import Command
+from server.workers import RunHooks, build_run
+from server.workers.execute import thread_resources
 
 GOLDEN_DIR = Path(__file__).resolve().parents[1] / "golden"
 """Where the golden CSVs (gzip) and summaries (JSON) are kept."""
@@ -76,8 +79,36 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
     "case3_ibvs": ("case3", {**_CASE3, "duration_s": 5.0, "method": "calibrated_ibvs"}),
     # 7 joints on three marker corners (6×7): Ĵ(0) explored, Φ2 on every joint, + Φ3
     "arm7_pose": ("arm7_pose", {**_CASE3, "duration_s": 6.5}),
+    # live changes of every live field (LIVE_CHANGES), on 1 × 2 and, after its exploration,
+    # on 6 × 7
+    "case3_live": ("case3", {**_CASE3, "duration_s": 6.0}),
+    "arm7_pose_live": ("arm7_pose", {**_CASE3, "duration_s": 5.0}),
 }
 """name → (preset, overrides) of each golden run."""
+
+LIVE_CHANGES: dict[str, dict[int, dict[str, Any]]] = {
+    "case3_live": {
+        30: {"gain": 0.2},
+        60: {"alpha": [1.0, 1e-4, 0.5]},
+        90: {"joint_ranges_deg": {"w1": [40.0, 45.0]}},
+        110: {"strict_limits": True},
+        120: {
+            "target": {
+                "reference": "initial",
+                "schedule": {"kind": "constant", "offset_px": [15.0]},
+            }
+        },
+    },
+    "arm7_pose_live": {
+        40: {"gain": 0.15},
+        70: {"alpha": [0.0, 2.0, 0.5]},
+        100: {"joint_ranges_deg": {"s1": [-20.0, 20.0], "w1": [-60.0, 60.0]}},
+        120: {"strict_limits": True},
+    },
+}
+"""name → {k: change}: a golden run's live changes, each sent once cycle k − 1 has run and
+so applied at the start of cycle k (its ``set`` event at t = k·T). A run with live changes
+keeps its events in its summary file too."""
 
 
 def config(name: str) -> RunConfig:
@@ -88,11 +119,25 @@ def config(name: str) -> RunConfig:
 
 def run(name: str) -> tuple[list[str], np.ndarray, dict[str, Any]]:
     """Run golden case ``name`` now: its columns, rows and summary (wall-clock fields dropped)."""
-    result = run_to_result(config(name))
+    changes = LIVE_CHANGES.get(name, {})
+    sent: list[Any] = []
+
+    def progress(k: int, n_cycles: int) -> None:  # in the run's thread, after each cycle
+        if k in changes:
+            sent[0].submit(Command("set", changes[k]))
+
+    live_run = build_run(config(name), RunHooks(on_progress=progress), resources=thread_resources())
+    sent.append(live_run)
+    result = live_run.execute()
     summary = result.summary.model_dump(mode="json")
     kept = {k: v for k, v in summary.items() if k not in WALL_CLOCK_FIELDS}
     kept["status"] = str(result.status)
     kept["reason"] = result.reason
+    if changes:
+        kept["events"] = [
+            {"t_s": e.t_s, "kind": e.kind, "payload": json.loads(json.dumps(e.payload))}
+            for e in result.events
+        ]
     return list(result.columns), np.asarray(result.rows), kept
 
 
