@@ -8,16 +8,18 @@ frustum are its own nodes shadowing the live ones (`ArmOverlay`), posed from the
 joint angles; the hand image is rendered for that instant from the stored posture; the
 plots show the whole run with a cursor at that time.
 
-The posture comes from the *posture track* (`load_stored_run`: every stored cycle, every
-k-th of a long run), one stored row per held cycle, posed from memory at every frame; the
-plots from *every* stored row reduced to at most `PLOT_POINTS` (`replay_plot_rows`), so no
-peak is lost between the held cycles. Nothing here touches a run or the
-run manager: replays read the run store only, so the live run and every other browser
-(live or replaying another run) go on unchanged.
+The posture comes from the *posture track* (every stored cycle, every k-th of a long run),
+one stored row per held cycle, posed from memory at every frame; the plots from *every*
+stored row reduced to at most `PLOT_POINTS` (`replay_plot_rows`), so no peak is lost
+between the held cycles; `load_replay` reads the run once for both.
+
+Nothing here touches a run or the run manager: replays read the run store only, so the
+live run and every other browser (live or replaying another run) go on unchanged.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import threading
@@ -52,10 +54,12 @@ from server.view.plots import (
 )
 from server.view.scene import ArmOverlay, MarkInput, SceneLayout, ray_points
 from server.view.stored import (
+    MAX_REPLAY_ROWS,
     ReplayStore,
     StoredRun,
     load_stored_run,
     replayable_runs,
+    stored_run_of,
 )
 from server.view.widgets import set_value
 
@@ -68,6 +72,7 @@ __all__ = [
     "ReplaySession",
     "complete_points",
     "cursor_data",
+    "load_replay",
     "plot_columns",
     "replay_plot_rows",
     "speed_of",
@@ -230,24 +235,71 @@ def replay_plot_rows(
     ‖Ĵ−J‖/‖J‖ is drawn at its value; the posture is never read from these rows.
     """
     layout = PlotLayout.of(run.snapshot(0, model, home_qpos))
+    if run.stride == 1:  # the track holds every stored row
+        track = run.table.rows
+        stored: Iterable[np.ndarray] = (
+            track[k : k + BATCH_ROWS] for k in range(0, run.n, BATCH_ROWS)
+        )
+        return (layout, *_reduced(run, layout, stored, run.n, points))
+    stored = store.iter_sample_batches(run.run_id, BATCH_ROWS)
+    return (layout, *_reduced(run, layout, stored, run.n_stored, points))
+
+
+def _reduced(
+    run: StoredRun, layout: PlotLayout, stored: Iterable[np.ndarray], n_rows: int, points: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Times (R,) and plot rows (R, layout.width) of ``n_rows`` stored rows in batches."""
     time_idx = [run.table.columns.index(c) for c in TIME_COLUMNS]
     names = [*layout.columns(), *TIME_COLUMNS]
 
     def plotted(rows: np.ndarray) -> np.ndarray:
         return np.hstack([plot_columns(run, layout, rows), rows[:, time_idx]])
 
-    stored: Iterable[np.ndarray]
-    if run.stride == 1:  # the track holds every stored row
-        n_rows = run.n
-        stored = (run.table.rows[k : k + BATCH_ROWS] for k in range(0, n_rows, BATCH_ROWS))
-    else:
-        n_rows = run.n_stored
-        stored = store.iter_sample_batches(run.run_id, BATCH_ROWS)
-    batches = map(plotted, stored)
-    reduced = reduce_batches(names, batches, n_rows, buckets=max(1, points // ROWS_PER_BUCKET))
-    rows = reduced.rows
+    buckets = max(1, points // ROWS_PER_BUCKET)
+    rows = reduce_batches(names, map(plotted, stored), n_rows, buckets=buckets).rows
     t = np.ascontiguousarray(rows[:, names.index("t_s")])
-    return layout, t, np.ascontiguousarray(rows[:, : layout.width])
+    return t, np.ascontiguousarray(rows[:, : layout.width])
+
+
+def load_replay(
+    store: ReplayStore,
+    run_id: str,
+    model: mujoco.MjModel,
+    home_qpos: np.ndarray,
+    *,
+    points: int = PLOT_POINTS,
+    max_rows: int = MAX_REPLAY_ROWS,
+) -> tuple[StoredRun, PlotLayout, np.ndarray, np.ndarray]:
+    """A stored run for replay in one read of its rows: its posture track (as
+    `load_stored_run`: every cycle, or every k-th with ``k % stride == 0`` of a run of more
+    than ``max_rows``) and its plots' layout, times and rows (as `replay_plot_rows`), the
+    batches streamed from the store feeding both.
+
+    Raises:
+        KeyError: no such run (`server.store.RunNotFound` when deleted meanwhile).
+        ValueError: the run has no samples, or is still active.
+    """
+    run = stored_run_of(store, run_id, max_rows)
+    if run.stride == 1:
+        run = run.with_rows(*store.samples(run_id))
+        return (run, *replay_plot_rows(store, run, model, home_qpos, points))
+    columns = run.table.columns
+    k = columns.index("k")
+    batches = iter(store.iter_sample_batches(run_id, BATCH_ROWS))
+    first = next(batches, None)
+    if first is None or not len(first):
+        raise ValueError(f"run {run_id[:8]} has no stored samples")
+    probe = run.with_rows(columns, first[:1])  # the plot layout of the first cycle
+    layout = PlotLayout.of(probe.snapshot(0, model, home_qpos))
+    track: list[np.ndarray] = []
+
+    def keep(rows: np.ndarray) -> np.ndarray:
+        track.append(rows[rows[:, k] % run.stride == 0])
+        return rows
+
+    stored = map(keep, itertools.chain([first], batches))
+    t, rows = _reduced(probe, layout, stored, run.n_stored, points)
+    return run.with_rows(columns, np.concatenate(track)), layout, t, rows
 
 
 CURSOR_SCALE = "cursor"
@@ -590,8 +642,7 @@ class ReplaySession:
             self._say("⚠ no run store: nothing to replay")
             return
         try:
-            run = load_stored_run(store, run_id)
-            layout, t, rows = self.desk.plot_rows(store, run)
+            run, layout, t, rows = self.desk.load(store, run_id)
         except (KeyError, ValueError) as exc:  # RunNotFound (deleted meanwhile) is a KeyError
             self._say(f"⚠ {exc.args[0] if exc.args else exc}")
             return
@@ -886,21 +937,22 @@ class ReplayDesk:
         with self._lock:
             return self.sessions.get(client_id)
 
-    def plot_rows(
-        self, store: ReplayStore, run: StoredRun
-    ) -> tuple[PlotLayout, np.ndarray, np.ndarray]:
-        """The plots' layout, times and rows of a run (`replay_plot_rows`: at most
-        `PLOT_POINTS` rows, every peak kept; cached by run id)."""
+    def load(
+        self, store: ReplayStore, run_id: str
+    ) -> tuple[StoredRun, PlotLayout, np.ndarray, np.ndarray]:
+        """A run's posture track and its plots' layout, times and rows (`load_replay`: one
+        read; the plots' rows, at most `PLOT_POINTS`, cached by run id, then the track
+        alone is read: `load_stored_run`)."""
         with self._lock:
-            cached = self._plot_cache.get(run.run_id)
+            cached = self._plot_cache.get(run_id)
         if cached is not None:
-            return cached
-        out = replay_plot_rows(store, run, self.model, self.home_qpos)
+            return (load_stored_run(store, run_id), *cached)
+        run, layout, t, rows = load_replay(store, run_id, self.model, self.home_qpos)
         with self._lock:
             if len(self._plot_cache) > 16:
                 self._plot_cache.clear()
-            self._plot_cache[run.run_id] = out
-        return out
+            self._plot_cache[run_id] = (layout, t, rows)
+        return run, layout, t, rows
 
     def tick(self, now: float) -> None:
         """Advance and draw every replaying browser (view thread)."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import mujoco
@@ -30,6 +30,7 @@ __all__ = [
     "load_stored_run",
     "qpos_of",
     "replayable_runs",
+    "stored_run_of",
 ]
 
 MAX_REPLAY_ROWS = 20_000
@@ -184,6 +185,21 @@ class StoredRun:
         }
         return out
 
+    def with_rows(self, columns: Sequence[str], rows: np.ndarray) -> StoredRun:
+        """This run holding ``rows`` (its posture track, in ``columns``).
+
+        Raises:
+            ValueError: no rows.
+        """
+        table = SampleTable(columns, rows)
+        if table.n == 0:
+            raise ValueError(f"run {self.run_id[:8]} has no stored samples")
+        features = self.features
+        if len(features) != table.m:
+            features = tuple("v" if table.m == 1 else ("u", "v")[k % 2] for k in range(table.m))
+        t_s = np.asarray(table["t_s"], dtype=float)
+        return replace(self, table=table, t_s=t_s, features=features)
+
     def ranges_at(self, t_s: np.ndarray, joints: Sequence[int]) -> np.ndarray:
         """The Φ2 range of each of ``joints`` (1-based) in force at each time of ``t_s``
         [s] (`in_force`), shape (N, 2 · len(joints)): (min, max) [deg] per joint, NaN
@@ -258,8 +274,9 @@ class StoredRun:
         )
 
 
-def load_stored_run(store: ReplayStore, run_id: str, max_rows: int = MAX_REPLAY_ROWS) -> StoredRun:
-    """Read a stored run for replay (every k-th cycle when it has more than ``max_rows``).
+def stored_run_of(store: ReplayStore, run_id: str, max_rows: int = MAX_REPLAY_ROWS) -> StoredRun:
+    """A stored run's record, config and events, and the stride of its posture track (every
+    k-th cycle when it has more than ``max_rows``), without its rows yet (`with_rows`).
 
     Raises:
         KeyError: no such run.
@@ -274,11 +291,6 @@ def load_stored_run(store: ReplayStore, run_id: str, max_rows: int = MAX_REPLAY_
     n = int(rec.n_samples)
     if n == 0:
         raise ValueError(f"run {run_id[:8]} has no stored samples")
-    stride = max(1, math.ceil(n / max_rows))
-    columns, rows = store.samples(run_id, stride=stride)
-    table = SampleTable(columns, rows)
-    if table.n == 0:
-        raise ValueError(f"run {run_id[:8]} has no stored samples")
     try:
         config: RunConfig | None = RunConfig.model_validate(rec.config)
     except ValidationError:
@@ -286,8 +298,6 @@ def load_stored_run(store: ReplayStore, run_id: str, max_rows: int = MAX_REPLAY_
     features = tuple(
         str(f) for f in (config.features if config is not None else rec.config.get("features", []))
     )
-    if len(features) != table.m:
-        features = tuple("v" if table.m == 1 else ("u", "v")[k % 2] for k in range(table.m))
     marks, changes = [], []
     for e in store.events(run_id):
         if e.t_s is None:
@@ -298,19 +308,32 @@ def load_stored_run(store: ReplayStore, run_id: str, max_rows: int = MAX_REPLAY_
             changes.append((float(e.t_s), payload))
     marks.sort(key=lambda m: m.t_s)
     changes.sort(key=lambda c: c[0])
+    columns = list(getattr(rec, "columns", None) or ())
     return StoredRun(
         run_id=run_id,
         status=status,
         preset=rec.preset,
         config=config,
-        table=table,
-        t_s=np.asarray(table["t_s"], dtype=float),
+        table=SampleTable(columns, np.empty((0, len(columns)))),
+        t_s=np.empty(0),
         events=marks,
-        stride=stride,
+        stride=max(1, math.ceil(n / max_rows)),
         features=features,
         n_stored=n,
         _changes=changes,
     )
+
+
+def load_stored_run(store: ReplayStore, run_id: str, max_rows: int = MAX_REPLAY_ROWS) -> StoredRun:
+    """Read a stored run for replay: its posture track (every k-th cycle when it has more
+    than ``max_rows``; `stored_run_of`), the stride applied in SQL.
+
+    Raises:
+        KeyError: no such run.
+        ValueError: the run has no samples, or is still active.
+    """
+    run = stored_run_of(store, run_id, max_rows)
+    return run.with_rows(*store.samples(run_id, stride=run.stride))
 
 
 def replayable_runs(store: ReplayStore, limit: int = 50) -> list[Any]:

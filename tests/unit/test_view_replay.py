@@ -14,7 +14,7 @@ from server.sim.config import preset
 from server.sim.plant import DEFAULT_SCENE
 from server.store import RunStore
 from server.view.plots import PlotLayout, joint_view
-from server.view.replay import ReplayPlots, plot_columns, replay_plot_rows
+from server.view.replay import ReplayPlots, load_replay, plot_columns, replay_plot_rows
 from server.view.stored import load_stored_run
 from tests.support.stored_runs import store_run
 
@@ -95,6 +95,26 @@ def test_a_one_cycle_peak_of_a_long_run_is_in_the_replay_plots(
     )
     assert all_rows.shape[0] == run.n_stored
     np.testing.assert_array_equal(t_all, np.arange(run.n_stored) * period)
+
+
+@pytest.mark.parametrize("max_rows", [100_000, 40])
+def test_one_read_gives_the_posture_track_and_the_plots_of_two(
+    store: RunStore, model: mujoco.MjModel, max_rows: int
+) -> None:
+    run_id = peaked_run(store, "arm7_pose")
+    home = model.key("home").qpos
+    run, layout, t, rows = load_replay(store, run_id, model, home, points=40, max_rows=max_rows)
+    track = load_stored_run(store, run_id, max_rows=max_rows)
+    assert run.stride == track.stride and run.n_stored == track.n_stored == 59
+    assert run.table.columns == track.table.columns and run.features == track.features
+    np.testing.assert_array_equal(run.table.rows, track.table.rows)
+    np.testing.assert_array_equal(run.t_s, track.t_s)
+    assert run.events == track.events
+    want_layout, want_t, want_rows = replay_plot_rows(store, track, model, home, points=40)
+    assert layout == want_layout
+    np.testing.assert_array_equal(t, want_t)
+    np.testing.assert_array_equal(rows, want_rows)
+    assert rows[:, layout.columns()["tau_W1"]].max() == 99.0
 
 
 def test_the_replayed_posture_is_the_stored_row_of_its_cycle(
