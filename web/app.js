@@ -894,6 +894,7 @@ function openDetail(id) {
   $("d-exports").replaceChildren();
   $("d-stop").classList.add("hidden");
   $("d-again-msg").textContent = "";
+  detailActions(null); // until this run is loaded: else they would act on the run shown before
   for (const kind of KINDS) $(`d-fig-${kind}`).removeAttribute("src");
   $("d-fig-time").textContent = "";
   state.figureId = null;
@@ -909,9 +910,21 @@ function openDetail(id) {
   $("detail-card").scrollIntoView({ behavior: "smooth", block: "start" });
 }
 
+/**
+ * The run page's Start again and Edit buttons act on `run`; with null they are disabled
+ * (a run not loaded yet, or no such run).
+ */
+function detailActions(run) {
+  $("d-again").disabled = !run;
+  $("d-edit").disabled = !run;
+  $("d-again").onclick = run ? () => startAgain(run) : null;
+  $("d-edit").onclick = run ? () => editFromRun(run) : null;
+}
+
 /** The detail card of an id that names no run: a message, no figures. */
 function showMissing(id, why) {
   state.detailMissing = true;
+  detailActions(null);
   $("d-body").classList.add("hidden");
   $("d-copy").classList.add("hidden");
   $("d-status").className = "badge hidden";
@@ -1020,8 +1033,7 @@ async function refreshDetail() {
   ].filter(Boolean).join(" · ");
   $("d-exports").replaceChildren(exportLinks(run.id));
   $("d-stop").classList.toggle("hidden", !active);
-  $("d-again").onclick = () => startAgain(run);
-  $("d-edit").onclick = () => editFromRun(run);
+  detailActions(run);
   $("d-stop").onclick = () => stopRun(run.id);
   const ranges = Object.entries(cfg.joint_ranges_deg || {})
     .map(([j, [lo, hi]]) => `${j.toUpperCase()} ${num(lo)}–${num(hi)}`).join(", ") || "none";

@@ -3,7 +3,8 @@
 Every RunConfig field has a widget; a run started from the form with a non-default Ĵ(0) and
 a sine target gets exactly those; the server's own message appears at a bad field; a form
 saved as a preset survives a restart of the server (a new process on the same data
-directory); a run's page starts a new run with its settings. Needs Debian's Chromium.
+directory); a run's page starts a new run with its settings, once it has loaded that run
+(its buttons never act on the run shown before). Needs Debian's Chromium.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import pytest
 
 from server.sim.config import RunConfig
 from tests.support.browser import BROWSER_MARKS, chromium, form_page, start_from_form
-from tests.support.live_server import Server, wait_ended
+from tests.support.live_server import Server, wait_ended, wait_for
 
 SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())) / (
     "pa10-servo-start-form.png"
@@ -102,6 +103,59 @@ def test_a_run_from_the_form_gets_its_j0_and_sine_target(tmp_path: Path, browser
         assert again and again != run_id
         with httpx.Client(base_url=srv.url, timeout=10.0) as client:
             assert wait_ended(client, again)["config"] == cfg
+        assert not page.errors
+    finally:
+        srv.kill()
+
+
+def test_a_runs_page_acts_on_that_run_only_once_it_is_loaded(tmp_path: Path, browser: Any) -> None:
+    """Start again and Edit stay disabled until the run shown is loaded (and for no run).
+
+    Before, they kept the run shown before: opening another run's page and pressing Start
+    again before its GET came back started the previous run's settings once more.
+    """
+    srv = Server(tmp_path / "data")
+    try:
+        with httpx.Client(base_url=srv.url, timeout=60.0) as client:
+            ids = []
+            for gain in (0.05, 0.08):
+                overrides = {"pace": "fast", "feature_source": "projection", "duration_s": 1.0}
+                body = {"preset": "case3", "overrides": overrides | {"gain": gain}}
+                created = client.post("/api/runs", json=body)
+                assert created.status_code == 201, created.text
+                ids.append(created.json()["id"])
+            first, second = (wait_ended(client, run_id) for run_id in ids)
+        page = form_page(browser, f"{srv.url}/#run={first['id']}")
+        page.locator("#d-status.finished").wait_for()
+        assert page.is_enabled("#d-again") and page.is_enabled("#d-edit")
+
+        held: list[Any] = []  # the second run's GETs, answered only once the test says so
+        opened: list[bool] = []
+
+        def gate(route: Any) -> None:
+            if opened:
+                route.continue_()
+            else:
+                held.append(route)
+
+        page.route(f"**/api/runs/{second['id']}", gate)
+        page.evaluate(f"location.hash = 'run={second['id']}'")
+        page.locator("#d-id", has_text=second["id"]).wait_for()
+        wait_for(lambda: held or page.evaluate("() => false"), 90.0, "the run's GET")  # (pumps)
+        assert page.is_disabled("#d-again") and page.is_disabled("#d-edit")
+        opened.append(True)
+        for route in held:
+            route.continue_()
+        page.click("#d-again")  # waits until it is enabled: the second run loaded
+        page.wait_for_function("() => document.getElementById('d-again-msg').dataset.runId")
+        again = page.get_attribute("#d-again-msg", "data-run-id")
+        assert again and again not in ids
+        with httpx.Client(base_url=srv.url, timeout=60.0) as client:
+            assert wait_ended(client, again)["config"] == second["config"]
+
+        page.evaluate(f"location.hash = 'run={'0' * 32}'")  # no such run: nothing to act on
+        page.locator("#d-missing", has_text="0" * 32).wait_for()
+        assert page.is_disabled("#d-again") and page.is_disabled("#d-edit")
         assert not page.errors
     finally:
         srv.kill()

@@ -50,7 +50,7 @@ def form_page(browser: Any, url: str) -> Any:
     """A new page of the dashboard at ``url`` once its start form is built and lists the
     presets; ``page.errors`` gathers its JavaScript errors."""
     page = browser.new_page(viewport={"width": 1500, "height": 950})
-    page.set_default_timeout(20_000)
+    page.set_default_timeout(90_000)  # a safety bound: only a hang reaches it
     gather_errors(page)
     page.goto(url)
     page.wait_for_selector("#f-gain")
