@@ -236,8 +236,20 @@ def test_cancel_mid_study_stops_the_runs_under_way(tmp_path: Path) -> None:
 def test_shutdown_mid_study_then_resume_runs_only_what_is_missing(tmp_path: Path) -> None:
     db = tmp_path / "runs.sqlite3"
     first = Stack(db, max_parallel=1)
-    study_id, n = first.studies.create(spec(grid={"gain": [0.04, 0.05, 0.06, 0.07, 0.08]}))
-    wait_for(lambda: first.studies.progress(study_id)["finished"] >= 2, TIMEOUT_S, "two runs")
+    # two short points, then three of the preset's long runs: the server stops with two
+    # finished and the third running (with short runs only, those under way when it was
+    # told to stop could end first: on a loaded machine all of them)
+    save_preset(first.store, "p", LONG_S)
+    gains = [0.04, 0.05, 0.06, 0.07, 0.08]
+    points = [{"gain": g, **({"duration_s": 0.34} if i < 2 else {})} for i, g in enumerate(gains)]
+    raw = {"name": "t", "base": {"preset": "p"}, "runs": points}
+    study_id, n = first.studies.create(StudySpec.model_validate(raw))
+
+    def two_ended_one_running() -> bool:
+        progress = first.studies.progress(study_id)
+        return (progress["finished"], progress["running"]) == (2, 1)
+
+    wait_for(two_ended_one_running, TIMEOUT_S, "two runs finished and the third running")
     first.close()  # the server stops mid-study
     second = Stack(db, max_parallel=1)
     try:
@@ -248,7 +260,8 @@ def test_shutdown_mid_study_then_resume_runs_only_what_is_missing(tmp_path: Path
             for r in second.store.study_runs(study_id)
             if r.status is RunStatus.FINISHED
         }
-        assert 2 <= len(before) < n
+        assert sorted(before) == [0, 1]
+        save_preset(second.store, "p", 0.34)  # resume expands the spec again: short runs
         recorder = Recorder(second.manager)
         again = second.studies.resume(study_id)
         assert again == n - len(before)
