@@ -34,6 +34,7 @@ __all__ = [
     "JAC_PLOT_MAX_ENTRIES",
     "MAX_PLOT_POINTS",
     "PLOT_BUDGET_BYTES_S",
+    "TICK_SPACE_PX",
     "Y_INCRS",
     "History",
     "JointView",
@@ -67,6 +68,9 @@ Y_INCRS: tuple[float, ...] = tuple(
 )
 """Tick steps of a linear y axis: none finer than 0.001, the finest uPlot's default label
 format shows (3 decimals), so a small span is not labelled "30 30 30 30"."""
+TICK_SPACE_PX = 18.0
+"""Least distance between y-axis ticks [px] of the live and the replay plots (uPlot's
+default: 30)."""
 VIEW_HEADROOM = 0.25
 """A joint plot's y range, when it is set anew, reaches this share of the wanted span past
 the data on each side, so a moving joint does not make its plot anew at every refresh [-]."""
@@ -439,7 +443,7 @@ class LivePlots:
         container: viser.GuiFolderHandle | viser.GuiTabHandle,
         *,
         height_px: int = 200,
-        tick_space_px: float = 18.0,
+        tick_space_px: float = TICK_SPACE_PX,
     ) -> None:
         self._gui = gui
         self._container = container

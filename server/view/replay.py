@@ -44,6 +44,7 @@ from server.view.decor import pixel_of
 from server.view.geoms import BodyPoses, body_poses, camera_pose
 from server.view.jacobian import JacobianPanel, relative_errors
 from server.view.plots import (
+    TICK_SPACE_PX,
     PlotLayout,
     PlotSpec,
     plot_axes,
@@ -305,8 +306,6 @@ def load_replay(
 CURSOR_SCALE = "cursor"
 """The cursor series' own y scale, fixed to 0 … 1 (no axis): bottom to top of the plot."""
 CURSOR_RGB = "#111111"
-TICK_SPACE_PX = 18.0
-"""Least distance between y-axis ticks [px] (the live plots' too)."""
 
 
 class ReplayPlots:
