@@ -73,7 +73,7 @@ def test_without_a_browser_nothing_is_drawn_and_one_that_connects_gets_it_all(
 ) -> None:
     view, manager, calls, ticks = counted
     assert not view.server.get_clients()
-    run_id = manager.submit(quick_config(duration_s=600.0), preset="case3")
+    run_id = manager.submit(quick_config(), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
     wait_for(lambda: manager.image_snapshot(run_id) is not None, what="a hand image")
     # the view thread follows the run (its history fills) but draws none of it

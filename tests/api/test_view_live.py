@@ -134,7 +134,7 @@ def test_button_states() -> None:
 def test_the_view_follows_the_live_run_and_draws_its_poses(
     manager: FakeManager, view: LiveView
 ) -> None:
-    run_id = manager.submit(quick_config(duration_s=20.0), preset="case3")
+    run_id = manager.submit(quick_config(), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
     wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, what="an image")
     assert view.state.run_id == run_id and view.state.preset == "case3"
@@ -161,7 +161,7 @@ def test_the_scene_draws_a_ray_to_every_tracked_point(
     manager: FakeManager, view: LiveView, name: str, points: int
 ) -> None:
     """CASE 3 (1 × 2) tracks one point; arm7_pose (6 × 7) three marker corners."""
-    config = preset(name, {"pace": "realtime", "duration_s": 60.0, "feature_source": "projection"})
+    config = preset(name, {"pace": "realtime", "duration_s": 600.0, "feature_source": "projection"})
     run_id = manager.submit(config, preset=name)
     wait_for(lambda: view.state.status == "running", what="running")
     snap = wait_for(lambda: manager.snapshot(run_id), what="a snapshot")
@@ -389,7 +389,7 @@ def test_a_panel_adopts_gain_changed_elsewhere() -> None:
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         panel = ControlPanel(server.gui, m, RunCatalog(m))
-        run_id = m.submit(quick_config(feature_source="projection", duration_s=3.0))
+        run_id = m.submit(quick_config(feature_source="projection"))
         snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
         panel.sync(RunState(run_id, "running", snap))
         m.patch(run_id, {"gain": 0.3})  # e.g. from the REST API
@@ -418,7 +418,7 @@ def test_pausing_at_the_next_cycle_is_cleared_once_the_status_says_paused() -> N
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         panel = ControlPanel(server.gui, m, RunCatalog(m))
-        run_id = m.submit(quick_config(feature_source="projection", duration_s=30.0))
+        run_id = m.submit(quick_config(feature_source="projection"))
         snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
         panel.sync(RunState(run_id, "running", snap))
         user_clicks(panel.pause)

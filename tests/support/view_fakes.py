@@ -159,8 +159,9 @@ class FakeManager:
 
 
 def quick_config(**overrides: object) -> RunConfig:
-    """A real-time case-3 run, long enough to outlast any test that stops it (60 s)."""
-    base: dict[str, object] = {"pace": "realtime", "duration_s": 60.0}
+    """A real-time case-3 run, long enough to outlast any test on a busy machine (600 s):
+    the test stops it, or the manager's shutdown does."""
+    base: dict[str, object] = {"pace": "realtime", "duration_s": 600.0}
     base.update(overrides)
     return preset("case3", base)
 
