@@ -298,3 +298,30 @@ def test_a_study_figure_drawn_before_a_resume_that_ended_is_not_kept(client: Tes
     assert cache.size_bytes == 0
     r = client.get(f"/api/studies/{study_id}/figures/lines.png")  # drawn again, now kept
     assert r.status_code == 200 and cache.size_bytes > 0
+
+
+def test_a_study_figure_drawn_before_one_of_its_runs_was_deleted_is_not_kept(
+    client: TestClient,
+) -> None:
+    # one of the study's runs is deleted between the figure's table and its entry in the
+    # cache (the delete's forget found nothing to drop yet): the figure shows that run, so
+    # it must not be kept, or it would be served after the run is gone
+    study_id = create(client, grid={"gain": [0.05, 0.06]})["id"]
+    run_ids = [r["run_id"] for r in wait_ended(client, study_id)["runs"]]
+    cache = client.app.state.figures.cache  # type: ignore[attr-defined]
+    manager = client.app.state.manager  # type: ignore[attr-defined]
+    put = cache.put
+
+    def deleted_first(key: Any, png: bytes, ids: frozenset[str]) -> None:
+        manager.delete(run_ids[0])  # the store's forget hook: nothing of it cached yet
+        put(key, png, ids)
+
+    cache.put = deleted_first
+    try:
+        assert client.get(f"/api/studies/{study_id}/figures/lines.png").status_code == 200
+    finally:
+        cache.put = put
+    assert client.get(f"/api/runs/{run_ids[0]}").status_code == 404
+    assert study_id not in cache and cache.size_bytes == 0
+    r = client.get(f"/api/studies/{study_id}/figures/lines.png")  # drawn again, now kept
+    assert r.status_code == 200 and study_id in cache

@@ -314,10 +314,12 @@ async def study_figure(
     if cached is not None:
         return Response(cached, media_type="image/png", headers={"Cache-Control": "no-cache"})
     drawn_end: list[str | None] = []  # the study's end as load() saw it, before its table
+    drawn_runs: list[str] = []  # the runs the table shows (one per point)
 
     def load() -> StudyTable:
         drawn_end.append(studies.get(study_id).ended_at)  # a resume clears it, its end resets it
         table = studies.table(study_id)
+        drawn_runs.extend(r for r in table.column("run_id") if r)
         try:
             check(table, req)
         except PlotError as exc:
@@ -327,16 +329,18 @@ async def study_figure(
         return table
 
     def keep(png: bytes) -> None:
-        run_ids = frozenset(r.id for r in studies.store.study_runs(study_id)) | {study_id}
-        figures.cache.put(key, png, run_ids)
+        runs_now = {r.id for r in studies.store.study_runs(study_id)}
+        figures.cache.put(key, png, frozenset(runs_now | set(drawn_runs) | {study_id}))
         # kept first, then checked: a resume or delete meanwhile drops it (or this does),
-        # also one that has run the missing points and ended since load() (a new end)
+        # also one that has run the missing points and ended since load() (a new end), and
+        # a delete of a run it shows that came before the put (its forget found nothing)
         now = studies.store.get_study(study_id)
         if (
             now is None
             or now.status.active
             or studies.is_active(study_id)
             or now.ended_at != drawn_end[0]
+            or any(studies.store.get_run(run_id) is None for run_id in drawn_runs)
         ):
             figures.cache.drop_run(study_id)
 
