@@ -80,11 +80,25 @@ def test_a_taken_port_fails_clearly_and_never_drifts(manager: FakeManager) -> No
             LiveView(manager, ViewSettings(port=port))
 
 
+def ports_to_ask_for() -> Iterator[int]:
+    """Loopback ports free when probed, one after another: another process (an xdist
+    worker's server or client) may take one between the probe and the test's bind, and
+    then the test asks for the next."""
+    for _ in range(5):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = int(probe.getsockname()[1])
+        yield port
+    pytest.fail("every port probed free was taken before the view could bind it")
+
+
 def test_the_view_listens_on_exactly_the_requested_port(manager: FakeManager) -> None:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    v = LiveView(manager, ViewSettings(port=port))
+    for port in ports_to_ask_for():
+        try:
+            v = LiveView(manager, ViewSettings(port=port))
+        except ViewPortInUse:
+            continue  # taken since the probe, by another process
+        break
     try:
         assert v.port == port and v.url == f"http://127.0.0.1:{port}"
         assert not port_is_free("127.0.0.1", port)
@@ -292,12 +306,12 @@ def test_start_submits_a_realtime_run_of_the_preset_with_the_gui_values(
     user_sets(panel.preset, "case2")
     assert panel.alpha_boxes[2].value == "1" and panel.alpha_boxes[1].value == "0"
     user_sets(panel.rho, 0.25)
-    user_sets(panel.duration, 5.0)
+    user_sets(panel.duration, 600.0)  # outlasts the test on a busy machine: it stops it
     user_sets(panel.j0[0][0], -8.0)
     user_clicks(panel.start)
     kind, config = manager.calls[-1]
     assert kind == "submit"
-    assert config.pace == "realtime" and config.rho == 0.25 and config.duration_s == 5.0
+    assert config.pace == "realtime" and config.rho == 0.25 and config.duration_s == 600.0
     assert config.J0 == [[-8.0, -1.0]] and config.alpha == PRESETS["case2"][1].alpha
     run_id = manager.live_run_id()
     assert run_id is not None and manager.presets[run_id] == "case2"
@@ -449,7 +463,7 @@ def test_with_the_real_manager_gui_changes_are_stored_as_events(tmp_path: Any) -
     view = create_live_view(manager, ViewSettings(port=0))
     client = watcher(view.server)
     try:
-        user_sets(view.panel.duration, 20.0)
+        user_sets(view.panel.duration, 600.0)  # stopped by the test
         user_clicks(view.panel.start)
         wait_for(lambda: view.state.status == "running", 120.0, "running")
         run_id = view.state.run_id
@@ -479,15 +493,16 @@ def test_the_app_starts_and_closes_the_view(tmp_path: Any) -> None:
     from server.app import create_app
     from server.settings import Settings
 
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    settings = Settings(data_dir=tmp_path / "data", web_dir=None, view_port=port)
-    app = create_app(settings, view_factory=create_live_view)
-    with TestClient(app):
-        view = app.state.view
-        assert isinstance(view, LiveView) and view.port == port
-        assert not port_is_free("127.0.0.1", port)
+    for port in ports_to_ask_for():
+        settings = Settings(data_dir=tmp_path / "data", web_dir=None, view_port=port)
+        app = create_app(settings, view_factory=create_live_view)
+        with TestClient(app):
+            view = app.state.view
+            if view is None and not port_is_free("127.0.0.1", port):
+                continue  # taken since the probe (the app serves without its view then)
+            assert isinstance(view, LiveView) and view.port == port
+            assert not port_is_free("127.0.0.1", port)
+        break
     assert wait_for(lambda: port_is_free("127.0.0.1", port), 120.0, "the port to be released")
 
 
