@@ -169,7 +169,8 @@ def test_bad_run_id_shows_no_such_run(page: Any, base_url: str) -> None:
     """#run=<not an id> and an unknown 32-hex id: a message, no (broken) figures."""
     for bad in ("nope", "0" * 32):
         page.goto(f"{base_url}/#run={bad}")
-        page.wait_for_selector("#d-missing", state="visible")
+        # this id's message: the one before stays shown until the hash change is handled
+        page.locator("#d-missing", has_text=bad).wait_for()
         assert "no such run" in page.inner_text("#d-missing")
         assert not page.is_visible("#d-figures")
         assert not page.is_visible("#d-fig-joints")
@@ -200,6 +201,8 @@ def test_narrow_viewport_and_form_checks(page: Any, base_url: str) -> None:
         assert header is not None and header["width"] >= 799
 
         n_runs = page.locator("#runs-body tr").count()
+        # the presets' arrival loads case3 into the form: a gain typed before would be reset
+        page.wait_for_selector("#f-preset option[value=case3]", state="attached")
         page.fill("#f-gain", "0")
         page.click("#start-button")
         page.wait_for_function(
