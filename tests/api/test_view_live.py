@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import socket
 import time
@@ -29,6 +30,15 @@ def user_sets(handle: Any, value: Any) -> None:
     handle._impl.value = value
     for cb in list(handle._impl.update_cb):
         cb(viser.GuiEvent(client=None, client_id=7, target=handle))
+
+
+@contextlib.contextmanager
+def at_once(view: LiveView) -> Iterator[None]:
+    """Changes typed in the block reach the view thread together, as one change: it
+    cannot flush between them (a loaded machine could stall the test between two past
+    the panel's debounce, and two changes would be sent)."""
+    with view.panel._lock:
+        yield
 
 
 def user_clicks(button: Any) -> None:
@@ -270,8 +280,9 @@ def test_target_changes_live_and_invalid_values_are_reported(
 ) -> None:
     run_id = manager.submit(quick_config(feature_source="projection"), preset="case3")
     wait_for(lambda: view.state.status == "running", what="running")
-    user_sets(view.panel.schedule, "constant")
-    user_sets(view.panel.target_px, -20.0)
+    with at_once(view):
+        user_sets(view.panel.schedule, "constant")
+        user_sets(view.panel.target_px, -20.0)
     wait_for(lambda: set_events(manager, run_id), what="the target event")
     (payload,) = set_events(manager, run_id)
     assert payload["target"]["schedule"] == {"kind": "constant", "offset_px": [-20.0]}
