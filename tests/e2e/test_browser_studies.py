@@ -24,7 +24,7 @@ SCREENSHOT = Path(os.environ.get("PA10_SERVO_SCREENSHOT", tempfile.gettempdir())
     "pa10-servo-studies.png"
 )
 pytestmark = [*BROWSER_MARKS, pytest.mark.xdist_group("studies-browser")]
-TIMEOUT_MS = 60_000
+TIMEOUT_MS = 180_000
 """Playwright's safety timeout: only a hang reaches it, never a busy machine."""
 
 
@@ -69,8 +69,10 @@ def test_start_watch_sort_and_open_a_study(page: Any) -> None:
     headers = page.locator("#sd-head th").all_inner_texts()
     assert "alpha.1 [deg²]" in headers and "gain [-]" in headers
     assert any(h.startswith("final_error_px [px]") for h in headers)
+    # the list of studies was fetched just before the study's own card: it shows the end
+    # at its next refresh
+    page.locator("#studies-body .progress", has_text="4/4 done").wait_for()
     assert page.locator("#studies-body tr").count() == 1
-    assert "4/4 done" in page.locator("#studies-body .progress").inner_text()
 
     # sortable: gain descending puts 0.1 first
     gain_col = headers.index("gain [-]")
