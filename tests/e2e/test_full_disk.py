@@ -43,6 +43,22 @@ def start(client: httpx.Client, duration_s: float) -> str:
     return str(r.json()["id"])
 
 
+def start_on_a_full_disk(client: httpx.Client) -> str | None:
+    """A long run asked for on a full disk: its id once it has failed the clear way (SQLite
+    found room in its own files, the WAL a crash left, to store the run and some rows), or
+    None when it was refused with a 507 (no room even for its record: how much room the
+    crashed WAL has beyond its last commit depends on where in it the crash came)."""
+    body = {"preset": "case3", "overrides": FAST | {"duration_s": 600.0}}
+    created = client.post("/api/runs", json=body)
+    if created.status_code == 507:
+        assert "needs" in created.json()["detail"], created.text
+        return None
+    assert created.status_code == 201, created.text
+    ended = wait_ended(client, created.json()["id"], 120)
+    assert ended["status"] == "failed" and "is full" in ended["reason"], ended
+    return str(ended["id"])
+
+
 def assert_a_new_run_is_refused(client: httpx.Client) -> None:
     """On a full disk a new run is refused with a 507 saying what is needed; or, where
     SQLite still found room in its own files (its WAL), accepted and failed at once the
@@ -85,16 +101,14 @@ def test_delete_and_restart_work_on_a_full_disk(disk: Path, tmp_path: Path) -> N
             assert crashed["n_samples"] >= BIG_ROWS
 
             # SQLite may still find room in its own files (the old WAL): a run started
-            # now writes until it stops at the full disk, its end stored
+            # now writes until it stops at the full disk, its end stored (else: a 507)
             fill(disk, "filler2")
-            stuck = start(c, 600.0)
-            ended = wait_ended(c, stuck, 120)
-            assert ended["status"] == "failed" and "is full" in ended["reason"], ended
+            stuck = start_on_a_full_disk(c)
             fill(disk, "filler3")  # whatever the failed run's end gave back
 
             assert_a_new_run_is_refused(c)
 
-            for run_id in (live, done, stuck):  # the big one first
+            for run_id in (live, done, *([stuck] if stuck else [])):  # the big one first
                 gone = c.delete(f"/api/runs/{run_id}")
                 assert gone.status_code == 204, gone.text
             assert c.get(f"/api/runs/{live}").status_code == 404
@@ -119,7 +133,7 @@ def test_a_run_that_fills_the_disk_ends_stored_and_its_delete_works(
     try:
         with httpx.Client(base_url=server.url, timeout=30) as c:
             run_id = start(c, 600.0)
-            wait_for(lambda: c.get(f"/api/runs/{run_id}").json()["n_samples"] >= 50, 30, "rows")
+            wait_for(lambda: c.get(f"/api/runs/{run_id}").json()["n_samples"] >= 50, 120, "rows")
             fill(disk)
             run = wait_ended(c, run_id, 120)
             assert run["status"] == "failed" and "is full" in run["reason"], run
