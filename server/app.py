@@ -97,6 +97,7 @@ def create_app(
             ),
             ray_address=settings.ray_address,
             ray_cpus=settings.ray_cpus,
+            ray_object_store_mb=settings.ray_object_store_mb,
         )
         study_service.start()
         app.state.store = store

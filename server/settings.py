@@ -70,6 +70,14 @@ class Settings(BaseSettings):
     ray_cpus: int | None = Field(
         default=None, ge=1, le=1024, description="CPUs of a local Ray instance [-] (default: all)"
     )
+    ray_object_store_mb: int | None = Field(
+        default=None,
+        ge=80,
+        le=1_000_000,
+        description="Object store of a local Ray instance [MB] (default: half the free "
+        "/dev/shm, at most Ray's own 30 % of the RAM; 256 MB in files under the temp folder "
+        "when /dev/shm has less than 160 MB free)",
+    )
     max_request_bytes: int = Field(
         default=1_000_000, ge=1024, description="Largest accepted request body [bytes]"
     )

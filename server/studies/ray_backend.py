@@ -9,7 +9,8 @@ run with the reason (``max_retries=0``: a run is never silently repeated).
 
 Ray is an optional extra (``pip install 'pa10-servo[cluster]'``); nothing here imports it
 before :class:`RayBackend` is made. Connecting: ``address`` (``--ray-address``), else the
-usual ``RAY_ADDRESS``, else a local instance of ``num_cpus`` CPUs (no dashboard). The
+usual ``RAY_ADDRESS``, else a local instance of ``num_cpus`` CPUs (no dashboard), whose
+object store is sized to fit the free /dev/shm (:func:`local_store_options`). The
 cluster's workers need pa10-servo installed (the same image or venv, see the Dockerfile).
 """
 
@@ -19,7 +20,10 @@ import contextlib
 import logging
 import os
 import queue
+import shutil
 import signal
+import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -33,7 +37,7 @@ from server.sim.types import RunStatus
 from server.store import RunNotFound, RunStore
 from server.studies.spec import StudyPoint
 
-__all__ = ["RayBackend", "ray_run"]
+__all__ = ["RayBackend", "local_store_options", "ray_run"]
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +47,14 @@ WAIT_S = 0.5
 """How long the driver waits for a task to end before it looks at cancel/shutdown [s]."""
 AGENT_GRACE_S = 15.0
 """How long the local instance's agents get to exit after shutdown before they are killed [s]."""
+RAY_STORE_SHARE = 0.3
+"""Ray's default object store: this share of the RAM [-]."""
+STORE_MIN_BYTES = 80_000_000
+"""Smallest object store this backend asks for (Ray's least is 75 MiB) [bytes]."""
+STORE_IN_FILES_BYTES = 256_000_000
+"""Object store of a local instance when /dev/shm cannot hold one: files this large, at
+most, under the temp folder [bytes] (a result is at most ~100 MB: 200,000 rows of ~60
+columns; Ray spills what does not fit)."""
 CANCELLED_REASON = "stopped: its study was cancelled"
 SHUTDOWN_REASON = "stopped: the server shut down"
 
@@ -67,6 +79,54 @@ def ray_run(config_json: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def local_store_options(
+    object_store_mb: int | None, shm_free_bytes: int | None, ram_bytes: int
+) -> dict[str, Any]:
+    """The ``ray.init`` arguments of a local instance's object store.
+
+    Ray keeps the store in /dev/shm when it fits there, else (with a long warning) in files
+    under its temp folder; its default size is 30 % of the RAM, which a container's /dev/shm
+    (64 MB unless ``--shm-size``) never holds. So by default the store is half the free
+    /dev/shm (Ray's own size if that fits): in memory, with room left for the worker
+    processes' snapshot slots. A /dev/shm too small for the least store Ray accepts gets a
+    store of 256 MB in files under the temp folder, named (no warning: it is chosen).
+
+    Args:
+        object_store_mb: the setting ``ray_object_store_mb`` [MB]: that size, placed by Ray
+            (None: as above).
+        shm_free_bytes: free bytes of /dev/shm (None: no /dev/shm, e.g. not Linux: Ray's
+            defaults).
+        ram_bytes: the machine's RAM [bytes].
+    """
+    if object_store_mb is not None:
+        return {"object_store_memory": object_store_mb * 1_000_000}
+    if shm_free_bytes is None or shm_free_bytes >= RAY_STORE_SHARE * ram_bytes:
+        return {}
+    if shm_free_bytes // 2 >= STORE_MIN_BYTES:
+        return {"object_store_memory": shm_free_bytes // 2}
+    return {
+        "object_store_memory": STORE_IN_FILES_BYTES,
+        "_plasma_directory": tempfile.gettempdir(),
+    }
+
+
+def _shm_free_bytes() -> int | None:
+    """Free bytes of /dev/shm (None where there is none: Ray's defaults apply)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        return shutil.disk_usage("/dev/shm").free
+    except OSError:
+        return None
+
+
+def _ram_bytes() -> int:
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return 0
+
+
 class RayBackend:
     """A connection to Ray (made at construction) that runs studies' points as tasks.
 
@@ -74,9 +134,16 @@ class RayBackend:
         address: the cluster (``ray://…`` or ``host:port``); None: ``RAY_ADDRESS``, else
             a local instance.
         num_cpus: CPUs of a local instance (None: all of this machine's).
+        object_store_mb: object store of a local instance [MB] (None: sized to fit the
+            free /dev/shm, see :func:`local_store_options`).
     """
 
-    def __init__(self, address: str | None = None, num_cpus: int | None = None) -> None:
+    def __init__(
+        self,
+        address: str | None = None,
+        num_cpus: int | None = None,
+        object_store_mb: int | None = None,
+    ) -> None:
         import ray
 
         self._ray = ray
@@ -89,7 +156,10 @@ class RayBackend:
             # this backend starts them and lives until close(), not a study's thread
             ready: queue.SimpleQueue[BaseException | None] = queue.SimpleQueue()
             self._owner = threading.Thread(
-                target=self._own, args=(address, num_cpus, ready), name="ray-owner", daemon=True
+                target=self._own,
+                args=(address, num_cpus, object_store_mb, ready),
+                name="ray-owner",
+                daemon=True,
             )
             self._owner.start()
             failure = ready.get()
@@ -101,6 +171,7 @@ class RayBackend:
         self,
         address: str | None,
         num_cpus: int | None,
+        object_store_mb: int | None,
         ready: queue.SimpleQueue[BaseException | None],
     ) -> None:
         kwargs: dict[str, Any] = {
@@ -111,6 +182,16 @@ class RayBackend:
         target = address or os.environ.get("RAY_ADDRESS") or None
         if target is None:
             kwargs["num_cpus"] = num_cpus or os.cpu_count() or 1
+            store = local_store_options(object_store_mb, _shm_free_bytes(), _ram_bytes())
+            kwargs.update(store)
+            if "_plasma_directory" in store:
+                log.info(
+                    "Ray's object store: %d MB in files under %s (/dev/shm has %d MB free; "
+                    "a larger /dev/shm, e.g. docker run --shm-size=1g, keeps it in memory)",
+                    store["object_store_memory"] // 1_000_000,
+                    store["_plasma_directory"],
+                    (_shm_free_bytes() or 0) // 1_000_000,
+                )
         try:
             self._ray.init(address=target, **kwargs)
         except BaseException as exc:

@@ -133,7 +133,9 @@ class StudyService:
         manager: the run manager the local backend submits runs to.
         limits: what a study may ask for (runs, per-run and per-study samples).
         ray_address: the Ray cluster of the ``ray`` backend (None: ``RAY_ADDRESS``, else a
-            local instance); ``ray_cpus``: CPUs of a local instance (None: all).
+            local instance); ``ray_cpus``: CPUs of a local instance (None: all);
+            ``ray_object_store_mb``: its object store [MB] (None: see
+            :func:`server.studies.ray_backend.local_store_options`).
     """
 
     def __init__(
@@ -144,6 +146,7 @@ class StudyService:
         limits: StudyLimits | None = None,
         ray_address: str | None = None,
         ray_cpus: int | None = None,
+        ray_object_store_mb: int | None = None,
     ) -> None:
         self._store = store
         self._manager = manager
@@ -152,6 +155,7 @@ class StudyService:
         )
         self.ray_address = ray_address
         self.ray_cpus = ray_cpus
+        self.ray_object_store_mb = ray_object_store_mb
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._changes = 0  # runs ended and cancels so far (lock held): a wait looks at it
@@ -496,7 +500,11 @@ class StudyService:
             if self._ray is None:
                 from server.studies.ray_backend import RayBackend
 
-                self._ray = RayBackend(address=self.ray_address, num_cpus=self.ray_cpus)
+                self._ray = RayBackend(
+                    address=self.ray_address,
+                    num_cpus=self.ray_cpus,
+                    object_store_mb=self.ray_object_store_mb,
+                )
             backend = self._ray
         backend.run_study(
             self._store,
