@@ -16,6 +16,7 @@ server process has threads (uvicorn, viser, the readers).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import logging
 import multiprocessing as mp
@@ -96,9 +97,10 @@ def exit_reason(exitcode: int | None) -> str:
 class RunHandle:
     """A run submitted to a :class:`WorkerPool`: commands go down, state comes back.
 
-    Thread-safe. Commands sent before the run reaches a worker are kept and sent right
-    after it, so none is lost; each is applied at the next cycle boundary and recorded
-    as an event (``set``, ``pause``, ``resume``, ``stop``).
+    Thread-safe. Commands sent before the run reaches a worker are kept and sent with it
+    (in its inbox before its first cycle, so none is lost, however short the run); each
+    is applied at the next cycle boundary and recorded as an event (``set``, ``pause``,
+    ``resume``, ``stop``).
     """
 
     def __init__(self, job: int, run_id: str, config: RunConfig, hooks: RunHooks) -> None:
@@ -221,9 +223,9 @@ class RunHandle:
         assert self._job_message is not None
         with self._lock:
             self._worker = worker
-            worker.send(("job", self._job_message))
-            for command in self._pending:
-                worker.send(("command", self.job, command))
+            # the commands sent before: with the job, in the run's inbox before it starts
+            job = dataclasses.replace(self._job_message, commands=tuple(self._pending))
+            worker.send(("job", job))
             self._pending.clear()
             self._launched = True
 

@@ -40,7 +40,7 @@ from server.sim.cycle import CAMERA
 from server.sim.resources import SimResources
 from server.sim.run import ServoRun
 from server.sim.summary import RunSummary
-from server.sim.types import Event, RunResult, RunStatus
+from server.sim.types import Command, Event, RunResult, RunStatus
 from server.workers.execute import RunHooks, build_run
 from server.workers.slot import SlotPair
 
@@ -65,6 +65,9 @@ class RunJob:
         return_rows: send every row back with the result (else the result's rows are
             empty and the rows arrive only as sample batches).
         snapshot_interval_s: least wall time between two published snapshots [s].
+        commands: commands sent to the run before it was given to the worker; they are in
+            its inbox before its first cycle (sent as messages after the job, they could
+            reach it only after some cycles, or after the end of a short run).
     """
 
     job: int
@@ -74,6 +77,7 @@ class RunJob:
     flush_every_s: float = 0.5
     return_rows: bool = True
     snapshot_interval_s: float = 0.01
+    commands: tuple[Command, ...] = ()
 
 
 class _Sender:
@@ -239,6 +243,8 @@ class _Worker:
     def _accept(self, job: RunJob) -> None:
         # the resources are the main thread's, which executes the run
         run, publisher = prepare_job(job, self._out.put, self._slots, self._resources)
+        for command in job.commands:  # before the main thread can start it
+            run.submit(command)
         with self._runs_lock:
             self._runs[job.job] = run
         self._jobs.put((job, run, publisher))

@@ -129,8 +129,10 @@ def test_commands_reach_the_worker_and_act_at_a_cycle_boundary(pool: WorkerPool)
 
 
 def test_a_rejected_change_is_recorded_and_the_run_goes_on(pool: WorkerPool) -> None:
-    handle = pool.submit("x", _config(duration_s=0.5))
+    # given before the run reaches the worker: its 15 cycles cannot end before it arrives
+    handle = pool.prepare("x", _config(duration_s=0.5))
     handle.set({"gain": -1.0})
+    pool.start(handle)
     result = handle.result(TIMEOUT_S)
     assert result.status == "finished"
     assert [e.kind for e in result.events] == ["rejected"]
@@ -210,7 +212,31 @@ def test_a_pool_that_is_closed_refuses_runs() -> None:
 
 
 def test_commands_before_the_first_cycle_use_the_submitted_config(pool: WorkerPool) -> None:
-    handle = pool.submit("g", _config(duration_s=0.5))
+    handle = pool.prepare("g", _config(duration_s=0.5))
     handle.submit(Command("set", {"gain": 0.1}))
+    pool.start(handle)
     result = handle.result(TIMEOUT_S)
     assert [e.kind for e in result.events] == ["set"]
+
+
+def test_commands_given_before_the_run_reached_a_worker_act_at_its_first_cycle(
+    pool: WorkerPool,
+) -> None:
+    # they travel with the job: in the run's inbox before the worker's main thread starts
+    # it, so that even a run of one cycle applies them (sent after the job, the worker's
+    # command reader could hand them over only once the run had ended)
+    for _ in range(5):
+        handle = pool.prepare("one", _config(duration_s=0.034))  # one cycle
+        handle.set({"gain": 0.2})
+        handle.pause()
+        pool.start(handle)
+        _until(lambda h=handle: h.paused or h.done(), "the pause (or the end)")
+        assert handle.paused, "the run ended before its commands reached it"
+        handle.stop()
+        result = handle.result(TIMEOUT_S)
+        assert [(e.kind, e.t_s) for e in result.events] == [
+            ("set", 0.0),
+            ("pause", 0.0),
+            ("stop", 0.0),
+        ]
+        assert result.status == "stopped" and len(result.rows) == 0
