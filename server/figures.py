@@ -13,15 +13,19 @@ pass that measures each panel's decorations and sets the grid's margins and gaps
 (:func:`_fit_grid`); the major ticks of a linear axis drawn as three artists
 (:class:`_LightAxis`: marks, grid lines, labels) instead of a matplotlib ``Tick`` (five
 artists) per value; every series reduced to its first, lowest, highest and last sample per
-pixel column (:func:`_envelope`: peaks stay); the PNG encoded as RGB at zlib level 3.
+pixel column (:func:`_envelope`: peaks stay); each string laid out and measured once per
+process (:class:`_Renderer`), the garbage collector paused while a figure lives
+(:func:`_gc_paused`); the PNG encoded as RGB at zlib level 3.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import gc
 import io
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, cast, get_args
 
@@ -30,7 +34,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.axis import Axis
 from matplotlib.backend_bases import RendererBase
-from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg, get_hinting_flag
 from matplotlib.cbook import is_math_text
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
@@ -923,7 +927,91 @@ def _text_size(text: str, prop: FontProperties, dpi: float) -> tuple[float, floa
 @functools.lru_cache(maxsize=8)
 def _metrics_renderer(dpi: float) -> RendererAgg:
     """A 1 × 1 px Agg renderer: text metrics depend on the font and dpi only."""
-    return RendererAgg(1, 1, dpi)
+    return _Renderer(1, 1, dpi)
+
+
+TEXT_CACHE_SIZE = 8192
+"""Strings whose layout (glyphs and positions) and metrics the figures keep per process,
+each per font, size and dpi [-] (:class:`_Renderer`)."""
+
+
+@functools.lru_cache(maxsize=TEXT_CACHE_SIZE)
+def _glyphs(font: Any, size: float, dpi: float, text: str, flags: Any) -> tuple[Any, ...]:
+    """The glyphs of one line of ``text`` in ``font`` (as :meth:`_Renderer._font` set it
+    to ``size`` pt at ``dpi``), as Agg lays them out: (font, glyph, x, y) each."""
+    items = cast(Any, font)._layout(text, flags=flags, features=None, language=None)
+    return tuple((item.ft_object, item.glyph_index, item.x, item.y) for item in items)
+
+
+@functools.lru_cache(maxsize=TEXT_CACHE_SIZE)
+def _metrics(font: Any, size: float, dpi: float, text: str, flags: Any) -> tuple[float, ...]:
+    """(width, height, descent) [px] of one line of ``text`` in ``font`` (set to ``size``
+    pt at ``dpi``), as Agg measures it."""
+    font.set_text(text, 0.0, flags=flags)
+    w, h = font.get_width_height()
+    return w / 64.0, h / 64.0, font.get_descent() / 64.0
+
+
+class _Renderer(RendererAgg):
+    """Agg, but each plain string is laid out (FreeType and HarfBuzz via matplotlib's
+    ``FT2Font._layout``: ~1-2 ms a string in matplotlib 3.11) and measured once per font,
+    size and dpi in the process (:data:`TEXT_CACHE_SIZE`), not once per draw: a 6 × 7
+    figure draws ~260 strings, most of them (titles, units, tick values) again in the next
+    figure. The glyphs are rendered as Agg renders them (``_draw_text_glyphs_and_boxes``);
+    math text, font features or a language set on a Text, or a matplotlib without these
+    internals draw as Agg does."""
+
+    _FAST = hasattr(RendererAgg, "_draw_text_glyphs_and_boxes") and hasattr(
+        RendererAgg, "_prepare_font"
+    )
+
+    def _font(self, prop: FontProperties) -> Any:
+        return cast(Any, self)._prepare_font(prop)
+
+    def draw_text(
+        self,
+        gc: Any,
+        x: float,
+        y: float,
+        s: str,
+        prop: FontProperties,
+        angle: float,
+        ismath: bool | str = False,
+        mtext: Text | None = None,
+    ) -> None:
+        plain = self._FAST and ismath is False
+        if plain and mtext is not None:
+            plain = not cast(Any, mtext).get_fontfeatures() and not cast(Any, mtext).get_language()
+        font = self._font(prop) if plain else None
+        if font is None or not hasattr(font, "_layout"):
+            super().draw_text(gc, x, y, s, prop, angle, ismath=ismath, mtext=mtext)
+            return
+        size = prop.get_size_in_points()
+        glyphs = _glyphs(font, size, self.dpi, s, get_hinting_flag())
+        cast(Any, self)._draw_text_glyphs_and_boxes(
+            gc, x, y, angle, ((f, size, g, 0, 1, gx, gy) for f, g, gx, gy in glyphs), []
+        )
+
+    def get_text_width_height_descent(
+        self, s: str, prop: FontProperties, ismath: bool | Literal["TeX"]
+    ) -> tuple[float, float, float]:
+        if not self._FAST or ismath is not False:
+            return super().get_text_width_height_descent(s, prop, ismath)
+        size = prop.get_size_in_points()
+        w, h, d = _metrics(self._font(prop), size, self.dpi, s, get_hinting_flag())
+        return w, h, d
+
+
+class _Canvas(FigureCanvasAgg):
+    """Agg's canvas with :class:`_Renderer`."""
+
+    def get_renderer(self) -> RendererAgg:
+        w, h = self.get_width_height(physical=True)
+        key = w, h, self.figure.dpi
+        if getattr(self, "_lastKey", None) != key:
+            self.renderer = _Renderer(w, h, self.figure.dpi)
+            self._lastKey = key
+        return self.renderer
 
 
 def _lighten(panels: Sequence[Axes]) -> list[_LightAxis]:
@@ -1144,11 +1232,32 @@ def figure(
     if not (64 <= width_px <= 4096 and 64 <= height_px <= 4096 and 20 <= dpi <= 600):
         raise FigureError("width_px and height_px must be 64 … 4096, dpi 20 … 600")
     fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi)
-    FigureCanvasAgg(fig)
+    _Canvas(fig)
     draw(fig, runs)
     top = 1 - _PAD_PT / 72 * dpi / height_px
     _fit_grid(fig, fig.suptitle(title or _TITLES[kind], fontsize=11, y=top, va="top"))
     return fig
+
+
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector paused while a figure is built and drawn.
+
+    A 6 × 7 figure makes ~10⁵ objects that live until it is drawn; collected as they are
+    made, they are traversed again and again (~130 young and ~10 older collections and a
+    full one per figure, ~10 % of its CPU). Paused, they stay young and :func:`render`
+    frees them in one young collection after. The collector is process-wide: in the
+    figure processes nothing else runs; in a server that draws in its threads, the other
+    threads' cycles wait for the figure (a second at most); renders are serialised by
+    the drawing lock, so pauses never nest across threads.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def render(
@@ -1173,12 +1282,14 @@ def render(
     Raises:
         FigureError: Unknown kind, no runs or more than MAX_COMPARE, or a bad size.
     """
-    with _LOCK:
+    with _LOCK, _gc_paused():
         fig = figure(kind, runs, title=title, width_px=width_px, height_px=height_px, dpi=dpi)
         canvas = fig.canvas
         assert isinstance(canvas, FigureCanvasAgg)
         canvas.draw()
         rgba = np.asarray(canvas.buffer_rgba())
+    del fig, canvas
+    gc.collect(0)  # the figure's objects, all young (see _gc_paused): freed in one pass
     opaque = bool((rgba[..., 3] == 255).all())  # the figure's white background: RGB is enough
     image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else rgba)
     buf = io.BytesIO()

@@ -537,6 +537,45 @@ def test_a_six_by_seven_run_has_a_panel_for_every_joint_feature_and_entry(
     _assert_drawn(png, *figure_size_px("jacobian", 6, 7))
 
 
+@pytest.mark.parametrize("kind", FIGURE_KINDS)
+def test_the_kept_text_layouts_draw_what_agg_draws(
+    kind: str, pose: tuple[RunConfig, RunResult], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A figure drawn with the strings laid out and measured once per process is the very
+    PNG Agg draws laying each out again, from a cold and a warm cache alike."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    import server.figures as figures_module
+
+    config, result = pose
+    series = [RunSeries(result.columns, result.rows, config, summary=result.summary.model_dump())]
+    figures_module._glyphs.cache_clear()
+    figures_module._metrics.cache_clear()
+    cold = render(kind, series)
+    warm = render(kind, series)
+    assert figures_module._glyphs.cache_info().hits > 0
+    monkeypatch.setattr(figures_module, "_Canvas", FigureCanvasAgg)
+    assert render(kind, series) == cold == warm
+
+
+def test_a_render_leaves_the_garbage_collector_as_it_found_it(
+    case2: tuple[RunConfig, RunResult],
+) -> None:
+    import gc
+
+    config, result = case2
+    series = [RunSeries(result.columns, result.rows, config)]
+    assert gc.isenabled()
+    render("error", series, width_px=640, height_px=400)
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        render("error", series, width_px=640, height_px=400)
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+
+
 def test_a_far_limit_is_named_not_drawn(pose: tuple[RunConfig, RunResult]) -> None:
     """arm7's ranges are the PA10's less 5°: a joint that moves 1° is not squashed flat
     by a limit 100° away; the panel names the limit and how far it is."""
