@@ -58,6 +58,9 @@ StatusCallback = Callable[[str, RunStatus], None]
 WARM_TIMEOUT_S = 60.0
 """How long :meth:`RunManager.start` waits for the first warm worker [s]."""
 
+ENDING_WAIT_S = 30.0
+"""How long :meth:`RunManager.delete` waits for a run whose end is being stored [s]."""
+
 STOP_REASON = "stopped by request"
 SHUTDOWN_REASON = "stopped: the server shut down"
 QUEUED_STOP_REASON = "stopped before it started"
@@ -156,6 +159,7 @@ class _Active:
     paused: bool = False  #: as requested (the run applies it at its next cycle)
     stop_reason: str | None = None  #: reason to store if the run ends 'stopped'
     store_error: str | None = None  #: first storage failure; ends the run 'failed'
+    ending: bool = False  #: its end is being stored (it retires right after)
     done: threading.Event = field(default_factory=threading.Event)
 
     @property
@@ -448,9 +452,17 @@ class RunManager:
     def delete(self, run_id: str) -> None:
         """Delete an ended run with its samples and events.
 
+        A run whose end is being stored is waited for (up to ``ENDING_WAIT_S``): a client
+        that has read its end in the store may delete it at once.
+
         Raises:
             RunNotFound: unknown id. RunStillActive: the run is queued or running.
         """
+        with self._lock:
+            entry = self._active.get(run_id)
+            ending = (entry is not None and entry.ending) or run_id in self._ending
+        if ending:  # a client may already read its end in the store: wait for it to retire
+            self.wait(run_id, ENDING_WAIT_S)
         with self._lock:
             if self._is_active_locked(run_id):
                 raise RunStillActive(f"run {run_id} is still active: stop it first")
@@ -657,6 +669,8 @@ class RunManager:
         elif status is RunStatus.STOPPED and entry.stop_reason is not None:
             reason = entry.stop_reason
         starts: list[_Active] = []
+        with self._lock:
+            entry.ending = True
         try:
             self._finish_quietly(entry.run_id, status, reason, summary)
         finally:

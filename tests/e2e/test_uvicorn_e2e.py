@@ -1,8 +1,8 @@
 """Against a real ``pa10-servo serve`` (uvicorn) on a free loopback port.
 
 Start a run, change its gain, stop it, download the CSV; concurrent clients;
-SIGKILL mid-run and restart (runs ``interrupted``, data intact); the httpx
-example script.
+SIGKILL mid-run and restart (runs ``interrupted``, data intact); a run deleted as soon as
+its end can be read (before the manager has let go of it); the httpx example script.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def server(tmp_path: Path) -> Iterator[Server]:
 
 def test_start_change_gain_stop_and_download_the_csv(server: Server) -> None:
     overrides: dict[str, object] = FAST | {"duration_s": 600.0}
-    with httpx.Client(base_url=server.url, timeout=10.0) as client:
+    with httpx.Client(base_url=server.url, timeout=60.0) as client:
         created = client.post("/api/runs", json={"preset": "case3", "overrides": overrides})
         assert created.status_code == 201
         run_id = created.json()["id"]
@@ -62,7 +62,7 @@ def test_start_change_gain_stop_and_download_the_csv(server: Server) -> None:
     assert len(rows) - 1 == run["n_samples"] > 0
     assert [int(r[0]) for r in rows[1:]] == list(range(run["n_samples"]))
     # a client that disconnects mid-download disturbs nothing
-    with httpx.Client(base_url=server.url, timeout=10.0) as client:
+    with httpx.Client(base_url=server.url, timeout=60.0) as client:
         with client.stream("GET", f"/api/runs/{run_id}/export?format=csv") as resp:
             next(resp.iter_raw(64))
         assert client.get("/api/health").json()["status"] == "ok"
@@ -76,7 +76,7 @@ def test_concurrent_clients_leave_consistent_state(server: Server) -> None:
 
     def client_thread(seed: int) -> None:
         rng = random.Random(seed)
-        with httpx.Client(base_url=server.url, timeout=20.0) as client:
+        with httpx.Client(base_url=server.url, timeout=60.0) as client:
             for _ in range(10):
                 with lock:
                     known = list(ids)
@@ -110,12 +110,13 @@ def test_concurrent_clients_leave_consistent_state(server: Server) -> None:
     for t in threads:
         t.join()
     assert not bad, bad
-    with httpx.Client(base_url=server.url, timeout=20.0) as client:
+    with httpx.Client(base_url=server.url, timeout=60.0) as client:
         for run_id in ids:
             client.post(f"/api/runs/{run_id}/stop")
         runs = [wait_ended(client, run_id) for run_id in ids]
-        health = client.get("/api/health").json()
-        assert (health["queued"], health["running"]) == (0, 0)
+        # the manager lets go of a run just after the store holds its end
+        counts = lambda: (h := client.get("/api/health").json())["queued"] + h["running"]  # noqa: E731
+        wait_for(lambda: counts() == 0, 120.0, "no run queued or running")
         for run in runs:
             assert run["status"] in {"finished", "stopped"}, run
             page = client.get(f"/api/runs/{run['id']}/samples", params={"limit": 10000}).json()
@@ -130,7 +131,7 @@ def test_a_killed_server_restarts_with_runs_interrupted_and_data_intact(tmp_path
     data = tmp_path / "data"
     first = Server(data)
     try:
-        with httpx.Client(base_url=first.url, timeout=10.0) as client:
+        with httpx.Client(base_url=first.url, timeout=60.0) as client:
             body = {"preset": "case3", "overrides": {"pace": "realtime", "duration_s": 600.0}}
             run_id = client.post("/api/runs", json=body).json()["id"]
             client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.08})
@@ -147,7 +148,7 @@ def test_a_killed_server_restarts_with_runs_interrupted_and_data_intact(tmp_path
         assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     second = Server(data)
     try:
-        with httpx.Client(base_url=second.url, timeout=10.0) as client:
+        with httpx.Client(base_url=second.url, timeout=60.0) as client:
             run = client.get(f"/api/runs/{run_id}").json()
             assert run["status"] == "interrupted" and "server stopped" in run["reason"]
             assert run["n_samples"] >= seen
@@ -163,6 +164,52 @@ def test_a_killed_server_restarts_with_runs_interrupted_and_data_intact(tmp_path
             assert wait_ended(client, again)["status"] == "finished"
     finally:
         assert second.terminate() == 0
+
+
+RETIRE_HOOK = """
+import threading
+from server.manager import RunManager
+retire, wait, delete = RunManager._retire, RunManager.wait, RunManager.delete
+deleting = threading.Event()
+
+def held(self, entry, status):  # the run's end is stored: it retires once a delete came
+    deleting.wait(120)
+    return retire(self, entry, status)
+
+def waited(self, run_id, timeout_s=None):
+    deleting.set()
+    return wait(self, run_id, timeout_s)
+
+def deleted(self, run_id):
+    try:
+        return delete(self, run_id)
+    finally:
+        deleting.set()
+
+RunManager._retire, RunManager.wait, RunManager.delete = held, waited, deleted
+from server.cli import console
+console()
+"""
+
+
+def test_a_run_is_deleted_as_soon_as_its_end_can_be_read(tmp_path: Path) -> None:
+    """The store holds a run's end a moment before the manager lets go of it (a hook holds
+    that moment open): a DELETE then waits for it, instead of a 409 'still active' for a
+    run the client has just read as finished."""
+    srv = Server(tmp_path / "data", tmp_path / "hooked.log", code=RETIRE_HOOK)
+    try:
+        with httpx.Client(base_url=srv.url, timeout=60.0) as client:
+            body = {"preset": "case1", "overrides": FAST | {"duration_s": 0.5}}
+            run_id = client.post("/api/runs", json=body).json()["id"]
+            assert wait_ended(client, run_id)["status"] == "finished"
+            assert client.get("/api/health").json()["running"] == 1  # not let go of yet
+            deleted = client.delete(f"/api/runs/{run_id}")
+            assert deleted.status_code == 204, deleted.text
+            assert client.get(f"/api/runs/{run_id}").status_code == 404
+            assert client.get("/api/health").json()["running"] == 0
+        assert srv.terminate() == 0
+    finally:
+        srv.kill()
 
 
 def test_the_httpx_example_runs_the_three_cases(server: Server, tmp_path: Path) -> None:
