@@ -140,7 +140,11 @@ def test_replay_a_stored_run_from_the_page(stored: tuple[LiveView, Any, str]) ->
 
         page.get_by_role("button", name="▶ Play").click()
         wait_for(lambda: session.playing, 90, "playing")
-        time.sleep(6.0)  # the frame rate is averaged over 5 s
+        played = session.frames_total
+        # Play draws new poses and hand images, however few of them a busy machine gets to
+        wait_for(lambda: session.frames_total > played, 90, "a pose drawn while it plays")
+        wait_for(lambda: view.replay.renderer.rendered > 0, 90, "a hand image rendered")
+        time.sleep(6.0)  # the frame rate (averaged over 5 s) is measured, not asserted
         fps = session.frame_rate_hz()
         page.screenshot(path=str(SCREENSHOT))
         NUMBERS.write_text(
@@ -153,4 +157,3 @@ def test_replay_a_stored_run_from_the_page(stored: tuple[LiveView, Any, str]) ->
             )
         )
         print(f"\nreplay: {fps:.1f} frames/s with one browser; screenshot {SCREENSHOT}")
-        assert fps > 0 and view.replay.renderer.rendered > 0
