@@ -13,7 +13,6 @@ Needs Debian's Chromium.
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -131,7 +130,8 @@ def test_a_locked_browser_changes_nothing_until_it_unlocks(
             wait_for(lambda: view.message_filter.dropped > dropped, 90, "the refusal")
         finally:
             raw.close()
-        time.sleep(1.0)  # a change would be applied at the next cycle (34 ms)
+        k = manager.snapshot(run_id).k  # a change would be applied at the next cycle
+        wait_for(lambda: manager.snapshot(run_id).k > k + 2, 90, "cycles after the refusal")
         assert gain_events(manager, run_id) == []
         assert manager.snapshot(run_id).gain == 0.05
 
