@@ -3,10 +3,11 @@
 A figure is the most expensive read (loading a run's rows and drawing up to 2400 × 2400
 px). Its rows are loaded in a small thread pool of its own and it is drawn in worker
 processes (matplotlib holds the GIL for most of a render: drawn in a thread it would slow
-every other request of the server), so health and run control never queue behind a
-figure; at most ``max_renders`` are loaded or drawn at once, at most ``max_waiting`` more
-wait for their turn (on the event loop: no thread each), and a further request gets 429
-at once (no queue to pile up). Figures of ended runs never change: they are cached
+every other request of the server; they end with the server, even a killed one:
+`exit_with_parent`), so health and run control never queue behind a figure; at most
+``max_renders`` are loaded or drawn at once, at most ``max_waiting`` more wait for their
+turn (on the event loop: no thread each), and a further request gets 429 at once (no
+queue to pile up). Figures of ended runs never change: they are cached
 (LRU within a byte budget) under the run ids, kind and size, and dropped when the store
 forgets one of their runs (deleted, ended) or their study (`server.store.ForgetHook`).
 So are an ended run's rows as reduced for its figures (:class:`FigureRowsCache`): a run
@@ -17,7 +18,9 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing
+import os
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
@@ -254,6 +257,27 @@ class FigureRowsCache:
         return self._bytes
 
 
+PARENT_POLL_S = 1.0
+"""How often a drawing process checks that the server that started it is still there [s]."""
+
+
+def exit_with_parent(parent_pid: int) -> None:
+    """In a drawing process: end it as soon as the server process ``parent_pid`` is gone.
+
+    A server that is killed (SIGKILL, the OOM killer) never shuts its pool down, and the
+    pool's processes would wait for work forever (each holds a copy of its inherited call
+    queue's writing end, so they never see it close): ~160 MB each, left behind by every
+    killed server.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 class FigureService:
     """Renders figures in ``max_renders`` threads of its own; 429 beyond that.
 
@@ -299,7 +323,12 @@ class FigureService:
         with self._draw_lock:
             if self._draw_pool is None:  # spawned: the server has threads, never fork it
                 context = multiprocessing.get_context("spawn")
-                self._draw_pool = ProcessPoolExecutor(self.max_renders, mp_context=context)
+                self._draw_pool = ProcessPoolExecutor(
+                    self.max_renders,
+                    mp_context=context,
+                    initializer=exit_with_parent,
+                    initargs=(os.getpid(),),
+                )
             return self._draw_pool
 
     async def _enter(self) -> None:

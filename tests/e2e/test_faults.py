@@ -9,6 +9,8 @@
 - a server killed (kill -9) in the middle of a run's delete (a hook blocks it between
   two chunks): the run is never shown half deleted, the restarted server finishes the
   delete, and every other run, event, preset and study is intact;
+- a server killed (kill -9) after drawing a figure: every process it started ends too
+  (its figure processes waited for work forever, ~160 MB each);
 - a really full data disk (a 4 MB tmpfs mounted on the data directory, which
   needs root as in CI, filled by a file while a run writes): the run ends
   ``failed`` with a clear reason, a new run gets 507 (or fails the same way),
@@ -327,6 +329,50 @@ def test_a_server_killed_in_the_middle_of_a_delete_finishes_it_at_restart(
     assert raw(db, "SELECT COUNT(*) FROM runs") == [(2,)]  # the kept run and the study's
     assert raw(db, f"SELECT COUNT(*) FROM studies WHERE id = '{study}'") == [(1,)]
     assert integrity(db) == "ok"
+
+
+# --- kill -9 after a figure -----------------------------------------------------------------
+def descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (from /proc)."""
+    parents: dict[int, int] = {}
+    for entry in os.listdir("/proc"):
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            parents[int(entry)] = int(
+                Path(f"/proc/{entry}/stat").read_text().rsplit(")")[-1].split()[1]
+            )
+    found, frontier = set(), [pid]
+    while frontier:
+        parent = frontier.pop()
+        for child, ppid in parents.items():
+            if ppid == parent and child not in found:
+                found.add(child)
+                frontier.append(child)
+    return found
+
+
+def running(pid: int) -> bool:
+    """Whether process ``pid`` still runs (an exited one that nobody reaped does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_killed_servers_processes_end_with_it(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    with RunStore(data / DB_FILE) as store:
+        run_id, _ = seed_run(store, 500, 3)
+    server = Server(data, tmp_path / "figures.log")
+    try:
+        with httpx.Client(base_url=server.url, timeout=60.0) as client:
+            figure = client.get(f"/api/runs/{run_id}/figures/error.png")
+            assert figure.status_code == 200, figure.text  # drawn in a process of its own
+        started = descendants(server.pid)
+        assert started  # the run workers and the figure process
+    finally:
+        server.kill()
+    left = lambda: {pid for pid in started if running(pid)}  # noqa: E731
+    wait_for(lambda: not left(), 120.0, "the processes of the killed server to end")
 
 
 # --- a full data disk ---------------------------------------------------------------------
