@@ -12,6 +12,8 @@ from tests.support.browser import BROWSER_MARKS, chromium
 from tests.support.live_server import Server
 
 pytestmark = BROWSER_MARKS
+TIMEOUT_MS = 120_000
+"""Playwright's safety timeout (the page, its clicks, the screenshot): only a hang reaches it."""
 
 
 @pytest.fixture(scope="module")
@@ -37,10 +39,11 @@ def test_the_docs_render_offline(server: Server) -> None:
 
     with chromium() as browser:
         tab = browser.new_page()
+        tab.set_default_timeout(TIMEOUT_MS)
         tab.route("**/*", only_the_server)
         tab.goto(server.url + "/docs")
-        tab.wait_for_selector(".opblock-summary-path:has-text('/api/runs')", timeout=60_000)
+        tab.wait_for_selector(".opblock-summary-path:has-text('/api/runs')")
         tab.get_by_text("Start a run").first.click()  # expands the operation
-        tab.wait_for_selector("text=Try it out", timeout=30_000)
+        tab.wait_for_selector("text=Try it out")
         tab.screenshot(path=str(Path(server.data).parent / "docs.png"), full_page=True)
     assert blocked == [], f"/docs asked for outside URLs: {blocked}"

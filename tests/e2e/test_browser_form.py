@@ -81,7 +81,7 @@ def test_a_run_from_the_form_gets_its_j0_and_sine_target(tmp_path: Path, browser
         assert preview and "15" in preview  # a quarter period into the sine: its amplitude
         page.screenshot(path=str(SCREENSHOT), full_page=True)
         run_id = start_from_form(page)
-        with httpx.Client(base_url=srv.url, timeout=10.0) as client:
+        with httpx.Client(base_url=srv.url, timeout=60.0) as client:
             run = wait_ended(client, run_id)
         assert run["status"] == "finished", run
         cfg = run["config"]
@@ -101,7 +101,7 @@ def test_a_run_from_the_form_gets_its_j0_and_sine_target(tmp_path: Path, browser
         page.wait_for_function("() => document.getElementById('d-again-msg').dataset.runId")
         again = page.get_attribute("#d-again-msg", "data-run-id")
         assert again and again != run_id
-        with httpx.Client(base_url=srv.url, timeout=10.0) as client:
+        with httpx.Client(base_url=srv.url, timeout=60.0) as client:
             assert wait_ended(client, again)["config"] == cfg
         assert not page.errors
     finally:

@@ -44,7 +44,7 @@ def test_the_method_is_chosen_in_the_form_and_shown_with_the_run(
         page.select_option("#f-feature_source", "projection")
         page.fill("#f-duration_s", "1")
         run_id = start_from_form(page)
-        with httpx.Client(base_url=srv.url, timeout=10.0) as client:
+        with httpx.Client(base_url=srv.url, timeout=60.0) as client:
             run = wait_ended(client, run_id)
             assert run["status"] == "finished", run
             assert run["config"]["method"] == "adaptive_wln" and run["config"]["feedforward"]

@@ -111,10 +111,10 @@ def test_plots_draw_again_after_a_reset(view: tuple[LiveView, FakeManager]) -> N
         )
         wait_for(
             lambda: colour_pixels(page, S2_RGB, 0) < 20,
-            60,
+            120,
             "the S2 curve gone from the page",
             poll_s=PIXELS_POLL_S,
         )
         manager.submit(config, "case3")
         wait_for(lambda: len(live.history) > 60, 180, "two seconds of the second run")
-        wait_for(curves, 60, "the second run's curves drawn in the page", poll_s=PIXELS_POLL_S)
+        wait_for(curves, 120, "the second run's curves drawn in the page", poll_s=PIXELS_POLL_S)

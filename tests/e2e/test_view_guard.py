@@ -50,6 +50,11 @@ def locked_view(manager: FakeManager) -> Iterator[LiveView]:
     v.close()
 
 
+def get(url: str, host: str | None = None) -> httpx.Response:
+    """GET ``url`` (with the ``Host`` header ``host``), within the safety timeout."""
+    return httpx.get(url, headers={"Host": host} if host else None, timeout=TIMEOUT_S)
+
+
 def connected(view: LiveView) -> RawViserClient:
     """A same-origin client that viser counts as connected."""
     before = set(view.server.get_clients())
@@ -86,11 +91,11 @@ def test_a_configured_origin_is_accepted(manager: FakeManager) -> None:
 def test_a_foreign_host_header_is_refused(view: LiveView) -> None:
     port = view.port
     url = f"http://127.0.0.1:{port}/"
-    assert httpx.get(url, headers={"Host": "evil.example"}).status_code == 400
-    assert httpx.get(url, headers={"Host": f"evil.example:{port}"}).status_code == 400
-    assert httpx.get(url).status_code == 200
-    assert httpx.get(url, headers={"Host": f"localhost:{port}"}).status_code == 200
-    assert httpx.get(url, headers={"Host": f"[::1]:{port}"}).status_code == 200
+    assert get(url, "evil.example").status_code == 400
+    assert get(url, f"evil.example:{port}").status_code == 400
+    assert get(url).status_code == 200
+    assert get(url, f"localhost:{port}").status_code == 200
+    assert get(url, f"[::1]:{port}").status_code == 200
     # DNS rebinding: the page's origin matches its (foreign) Host, still refused
     rebound = f"http://evil.example:{port}"
     assert handshake_status(port, rebound, host=f"evil.example:{port}") == 400
@@ -100,8 +105,8 @@ def test_a_configured_host_is_answered(manager: FakeManager) -> None:
     v = _view(manager, allowed_hosts=("servo.lan",))
     try:
         url = f"http://127.0.0.1:{v.port}/"
-        assert httpx.get(url, headers={"Host": f"servo.lan:{v.port}"}).status_code == 200
-        assert httpx.get(url, headers={"Host": "evil.example"}).status_code == 400
+        assert get(url, f"servo.lan:{v.port}").status_code == 200
+        assert get(url, "evil.example").status_code == 400
     finally:
         v.close()
 

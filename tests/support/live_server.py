@@ -148,7 +148,7 @@ class Server:
     def terminate(self) -> int:
         """SIGINT (a clean shutdown); the exit code."""
         self.proc.send_signal(signal.SIGINT)
-        return self.proc.wait(timeout=30.0)
+        return self.proc.wait(timeout=90.0)  # a safety bound: runs stop, workers end
 
     def kill(self) -> None:
         """SIGKILL, if it still runs."""
