@@ -220,7 +220,8 @@ def _batch(client: Any, i: int, errors: list[str]) -> int:
         errors.append(f"PATCH {live.status_code}")
     if i % 2:
         long_id = run_ids[3]
-        deadline = time.monotonic() + 30.0
+        # it starts once a J7 run ends: a safety bound only a hang reaches, as for the ends
+        deadline = time.monotonic() + 120.0
         while client.get(f"/api/runs/{long_id}").json()["status"] == "queued":
             if time.monotonic() > deadline:
                 errors.append("the long run never started")
