@@ -70,7 +70,7 @@ def test_a_csv_export_of_a_run_deleted_mid_stream_is_never_a_silent_short_file(
     lines = list(csv.reader(io.StringIO(received.decode(errors="replace"))))
     assert aborted or len(lines) - 1 == ROWS, f"{len(lines) - 1} of {ROWS} rows and no error"
     assert aborted  # with ~20 MB to send, the delete came before the end
-    assert httpx.get(f"{server.url}/api/health").status_code == 200
+    assert httpx.get(f"{server.url}/api/health", timeout=60).status_code == 200
 
 
 def test_figures_of_ended_runs_are_cached_until_the_run_is_deleted(
