@@ -1246,10 +1246,11 @@ def _gc_paused() -> Iterator[None]:
     A 6 × 7 figure makes ~10⁵ objects that live until it is drawn; collected as they are
     made, they are traversed again and again (~130 young and ~10 older collections and a
     full one per figure, ~10 % of its CPU). Paused, they stay young and :func:`render`
-    frees them in one young collection after. The collector is process-wide: in the
-    figure processes nothing else runs; in a server that draws in its threads, the other
-    threads' cycles wait for the figure (a second at most); renders are serialised by
-    the drawing lock, so pauses never nest across threads.
+    frees them in one young collection after. The collector is process-wide: a figure
+    process runs nothing else (but a thread that sleeps until its server is gone); in a
+    server that draws in its threads, the other threads' cycles wait for the figure (a
+    second at most); renders are serialised by the drawing lock, so pauses never nest
+    across threads.
     """
     was = gc.isenabled()
     gc.disable()
