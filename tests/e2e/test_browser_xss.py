@@ -3,7 +3,6 @@ neither that browser nor a second one (real Chromium) runs it."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -41,6 +40,11 @@ def _frames(page: Any) -> int:
     return int(page.evaluate("() => document.querySelectorAll('iframe[srcdoc]').length"))
 
 
+def _handlers(page: Any) -> int:
+    """Elements with an inline onerror handler (none: the typed <img> was never made)."""
+    return int(page.evaluate("() => document.querySelectorAll('[onerror]').length"))
+
+
 @pytest.mark.parametrize("payload", PAYLOADS, ids=["img-onerror", "iframe-srcdoc"])
 def test_typed_html_is_shown_as_text_and_never_runs(view: LiveView, payload: str) -> None:
     with chromium() as browser:
@@ -58,7 +62,8 @@ def test_typed_html_is_shown_as_text_and_never_runs(view: LiveView, payload: str
                 TIMEOUT_S,
                 "the typed text shown literally",
             )
-        time.sleep(1.0)  # an onerror / srcdoc script would have run by now
+        # no element of the payload was made: nothing of it can run, now or later
         for page in (viewer, typist):
             assert _pwned(page) is None
             assert _frames(page) == 0
+            assert _handlers(page) == 0
