@@ -17,6 +17,7 @@ import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -136,11 +137,14 @@ def test_a_killed_server_restarts_with_runs_interrupted_and_data_intact(tmp_path
             run_id = client.post("/api/runs", json=body).json()["id"]
             client.patch(f"/api/runs/{run_id}/params", json={"gain": 0.08})
             queued = client.post("/api/runs", json=body).json()["id"]
-            seen = wait_for(
-                lambda: (n := client.get(f"/api/runs/{run_id}").json()["n_samples"]) >= 20 and n,
-                120.0,
-                "20 stored samples",
-            )
+
+            # the gain change is applied at the cycle the run has reached when it comes (on a
+            # busy machine, after the 20th): wait for its event too
+            def stored() -> dict[str, Any] | None:
+                run: dict[str, Any] = client.get(f"/api/runs/{run_id}").json()
+                return run if run["n_samples"] >= 20 and run["events"] else None
+
+            seen = wait_for(stored, 120.0, "20 stored samples and the gain change")["n_samples"]
     finally:
         first.proc.send_signal(signal.SIGKILL)
         first.proc.wait(timeout=10.0)
