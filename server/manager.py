@@ -59,7 +59,8 @@ WARM_TIMEOUT_S = 60.0
 """How long :meth:`RunManager.start` waits for the first warm worker [s]."""
 
 ENDING_WAIT_S = 30.0
-"""How long :meth:`RunManager.delete` waits for a run whose end is being stored [s]."""
+"""How long :meth:`RunManager.delete` waits for a run whose end is being stored, or that
+was asked to stop [s]."""
 
 STOP_REASON = "stopped by request"
 SHUTDOWN_REASON = "stopped: the server shut down"
@@ -452,19 +453,26 @@ class RunManager:
     def delete(self, run_id: str) -> None:
         """Delete an ended run with its samples and events.
 
-        A run whose end is being stored is waited for (up to ``ENDING_WAIT_S``): a client
-        that has read its end in the store may delete it at once.
+        A run whose end is being stored, or that was asked to stop and ends at its next
+        cycle, is waited for (up to ``ENDING_WAIT_S``): a client that has read its end in
+        the store, or has just stopped it, may delete it at once.
 
         Raises:
             RunNotFound: unknown id. RunStillActive: the run is queued or running.
         """
         with self._lock:
             entry = self._active.get(run_id)
+            stopping = entry is not None and entry.stop_reason is not None
             ending = (entry is not None and entry.ending) or run_id in self._ending
-        if ending:  # a client may already read its end in the store: wait for it to retire
+        if ending or stopping:  # its end is near or being stored: wait for it to retire
             self.wait(run_id, ENDING_WAIT_S)
         with self._lock:
             if self._is_active_locked(run_id):
+                if stopping:
+                    raise RunStillActive(
+                        f"run {run_id} was asked to stop but has not ended within "
+                        f"{ENDING_WAIT_S:g} s: try the delete again later"
+                    )
                 raise RunStillActive(f"run {run_id} is still active: stop it first")
         # An ended run never becomes active again, so the (possibly long) cascade delete
         # runs outside the lock: the live run and every other request keep going.

@@ -151,6 +151,19 @@ def test_queued_runs_stop_at_once_and_the_queue_is_bounded(store: RunStore) -> N
         manager.shutdown()
 
 
+def test_a_run_just_asked_to_stop_is_deleted_once_it_has_ended(
+    manager: RunManager, store: RunStore
+) -> None:
+    # a client's "stop, then delete": the delete waits for the stop (the next cycle) to end
+    # the run instead of a 409 'still active: stop it first' right after the stop
+    run_id = manager.submit(quick(600.0))
+    wait_for(lambda: manager.snapshot(run_id) is not None, TIMEOUT_S, "its first cycle")
+    manager.pause(run_id)  # a paused run ends at a stop too
+    manager.stop(run_id)
+    manager.delete(run_id)
+    assert store.get_run(run_id) is None and not manager.is_active(run_id)
+
+
 def test_limits_refuse_long_runs_naming_the_field(store: RunStore) -> None:
     manager = RunManager(store, max_duration_s=10.0, max_samples=100)
     manager.start()

@@ -543,7 +543,8 @@ def export_run(
     summary="Delete a run",
 )
 def delete_run(run_id: RunId, manager: ManagerDep) -> Response:
-    """Delete an ended run with its samples and events (409 while queued or running).
+    """Delete an ended run with its samples and events (409 while queued or running; a run
+    just stopped, or whose end is being stored, is waited for, up to 30 s).
 
     Works on a full disk (the store keeps space in reserve for deletes). The store's
     forget hook takes the run's cached figures and models along once it is hidden."""
