@@ -24,6 +24,7 @@ import logging
 import math
 import threading
 import time
+import weakref
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -66,6 +67,7 @@ from server.view.widgets import set_value
 
 __all__ = [
     "PLOT_POINTS",
+    "REPLAY_BUDGET_BYTES",
     "SPEEDS",
     "ReplayDesk",
     "ReplayPlots",
@@ -818,9 +820,11 @@ class ReplaySession:
         self.jacobian.show(run.features, joints, jhat, jtrue, t_s=float(run.t_s[i]))
 
     def _deliver(self, run: StoredRun) -> Callable[[np.ndarray], None]:
+        shown = weakref.ref(run)  # a render job kept by the renderer never holds a track
+
         def deliver(image: np.ndarray) -> None:
             with self._lock:
-                if self.run is not run or self.overlay is None:
+                if self.run is None or self.run is not shown() or self.overlay is None:
                     return  # another run (or none) meanwhile
                 self.image.image = image
                 self.overlay.set_camera_image(image)
@@ -853,6 +857,18 @@ class ReplaySession:
         """Frames (new poses) drawn per second over the last few seconds [Hz]."""
         with self._lock:
             return _rate(self.frames, time.monotonic() if now is None else now)
+
+
+REPLAY_BUDGET_BYTES = 256 * 2**20
+"""The posture tracks replayed at once, over all browsers, hold at most this much [bytes]."""
+
+
+def _track_bytes(run: StoredRun) -> int:
+    """Bytes of a run's posture track: held (rows read) or to be read (`stored_run_of`)."""
+    if run.n:
+        return int(run.table.rows.nbytes + run.t_s.nbytes)
+    rows = -(-run.n_stored // run.stride)
+    return rows * (len(run.table.columns) + 1) * 8
 
 
 class ReplayDesk:
@@ -892,6 +908,10 @@ class ReplayDesk:
         self._lock = threading.Lock()
         self.sessions: dict[int, ReplaySession] = {}
         self._plot_cache: dict[str, tuple[PlotLayout, np.ndarray, np.ndarray]] = {}
+        self._load_lock = threading.Lock()
+        self._tracks: weakref.WeakValueDictionary[str, StoredRun] = weakref.WeakValueDictionary()
+        self.budget_bytes = REPLAY_BUDGET_BYTES
+        """At most this many bytes of posture tracks held at once (`load`)."""
         server.on_client_connect(self._connect)
         server.on_client_disconnect(self._disconnect)
 
@@ -941,17 +961,50 @@ class ReplayDesk:
     ) -> tuple[StoredRun, PlotLayout, np.ndarray, np.ndarray]:
         """A run's posture track and its plots' layout, times and rows (`load_replay`: one
         read; the plots' rows, at most `PLOT_POINTS`, cached by run id, then the track
-        alone is read: `load_stored_run`)."""
-        with self._lock:
-            cached = self._plot_cache.get(run_id)
-        if cached is not None:
-            return (load_stored_run(store, run_id), *cached)
-        run, layout, t, rows = load_replay(store, run_id, self.model, self.home_qpos)
-        with self._lock:
-            if len(self._plot_cache) > 16:
-                self._plot_cache.clear()
-            self._plot_cache[run_id] = (layout, t, rows)
-        return run, layout, t, rows
+        alone is read: `load_stored_run`).
+
+        Browsers replaying the same run share one track (held while any of them replays
+        it), and the tracks held at once stay within ``budget_bytes``: one load at a time,
+        and a run whose track would exceed it is refused (ValueError) until a browser goes
+        back to live. Otherwise each browser (any page can open a websocket) would hold
+        its own copy, some 28 MB for a 6 × 7 run of `MAX_REPLAY_ROWS` rows.
+
+        Raises:
+            KeyError: no such run.
+            ValueError: the run has no samples, is still active, or its track does not fit.
+        """
+        with self._load_lock:
+            head = stored_run_of(store, run_id)  # the run still exists and has ended
+            shared = self._tracks.get(run_id)
+            if shared is None:
+                need = _track_bytes(head)
+                held = self.held_bytes()
+                if held + need > self.budget_bytes:
+                    raise ValueError(
+                        f"too much replayed at once: {len(self._tracks)} run(s) held "
+                        f"({held / 2**20:.1f} MB); this one needs {need / 2**20:.1f} MB more "
+                        f"of {self.budget_bytes / 2**20:.0f} MB. Try again when another "
+                        "browser is back to live."
+                    )
+            with self._lock:
+                cached = self._plot_cache.get(run_id)
+            if cached is not None:
+                run = shared if shared is not None else load_stored_run(store, run_id)
+                self._tracks[run_id] = run
+                return (run, *cached)
+            run, layout, t, rows = load_replay(store, run_id, self.model, self.home_qpos)
+            if shared is not None:
+                run = shared
+            self._tracks[run_id] = run
+            with self._lock:
+                if len(self._plot_cache) > 16:
+                    self._plot_cache.clear()
+                self._plot_cache[run_id] = (layout, t, rows)
+            return run, layout, t, rows
+
+    def held_bytes(self) -> int:
+        """Bytes of the posture tracks browsers replay now (each shared track once)."""
+        return sum(_track_bytes(r) for r in list(self._tracks.values()))
 
     def tick(self, now: float) -> None:
         """Advance and draw every replaying browser (view thread)."""

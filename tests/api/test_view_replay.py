@@ -7,6 +7,7 @@ manager are never touched; Back to live gives the browser the live arm again.
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -180,3 +181,40 @@ def test_a_stored_6_by_7_run_replays_with_its_table_plots_and_every_point(
         assert all(p.desired_px is not None for p in drawn)
     finally:
         client.close()
+
+
+def test_browsers_share_a_replayed_track_and_the_tracks_held_stay_within_the_budget(
+    setup: tuple[LiveView, FakeManager, RunStore],
+) -> None:
+    """Any page can open websockets to the view: N browsers replaying must not hold N
+    copies of a run's posture track, nor more tracks than the budget at once."""
+    view, _, store = setup
+    run_a = store_run(store, scale=1.0)
+    run_b = store_run(store, scale=-1.5)
+    client_1, one = browser(view)
+    client_2, two = browser(view)
+    client_3, three = browser(view)
+    try:
+        one.start(run_a)
+        two.start(run_a)
+        assert one.run is not None and two.run is one.run  # one track for both browsers
+        held = view.replay.held_bytes()
+        assert held == one.run.table.rows.nbytes + one.run.t_s.nbytes
+        view.replay.budget_bytes = held + 1  # room for run_a only
+        three.start(run_b)
+        assert three.run is None and "too much replayed at once" in three.message
+        one.stop()
+        three.start(run_b)
+        assert three.run is None  # the other browser still replays run_a
+        two.stop()
+        wait_for(lambda: gc.collect() >= 0 and view.replay.held_bytes() == 0, TIMEOUT_S, "free")
+        view.replay.budget_bytes = 2 * held
+        three.start(run_b)
+        assert three.run is not None and three.run.run_id == run_b
+        store.delete_run(run_a)
+        one.start(run_a)  # a deleted run is never replayed from a shared track
+        assert one.run is None
+    finally:
+        client_1.close()
+        client_2.close()
+        client_3.close()
