@@ -50,6 +50,7 @@ from server.hosts import HostAllowList, host_name
 __all__ = [
     "MAX_MESSAGE_BYTES",
     "MAX_TEXT_CHARS",
+    "MAX_VIEW_CONNECTIONS",
     "GuardUnavailable",
     "HandshakeGate",
     "MessageFilter",
@@ -67,6 +68,10 @@ SUPPORTED_VISER_MAJOR = 1
 """viser major version whose internals the hooks were written against (and tested on)."""
 MAX_MESSAGE_BYTES = 256 * 1024
 """Largest websocket message a browser may send [bytes] (viser's default is 50 MB)."""
+MAX_VIEW_CONNECTIONS = 64
+"""Connections the view's port holds at once (browsers, and requests being answered); a
+websocket beyond them is refused with 503. Each browser costs the view some 0.7 MB and a
+share of its thread, and any local process can open websockets."""
 MAX_TEXT_CHARS = 200
 """Longest text a browser may put into a text box [characters]."""
 MAX_UNLOCK_FAILURES = 5
@@ -149,10 +154,18 @@ class HandshakeGate:
         hosts: the ``Host`` names answered (loopback, the bind address, configured ones).
         origins: extra websocket ``Origin`` values allowed (``scheme://host[:port]``),
             besides the page's own (same scheme-less host and port as ``Host``).
+        max_connections: a websocket is refused (503) while the port holds this many
+            connections, the one asking included.
     """
 
-    def __init__(self, hosts: HostAllowList, origins: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        hosts: HostAllowList,
+        origins: Sequence[str] = (),
+        max_connections: int = MAX_VIEW_CONNECTIONS,
+    ) -> None:
         self.hosts = hosts
+        self.max_connections = max_connections
         self.origins = frozenset(o.strip().rstrip("/").lower() for o in origins if o.strip())
         self.accepting = False
         """False until the view is set up (its message filter in place): websockets get 503."""
@@ -169,8 +182,9 @@ class HandshakeGate:
             return False
         return parts.netloc == host.strip().lower()
 
-    def check(self, request: Request) -> Response | None:
-        """A refusal for ``request``, or None to let viser answer it."""
+    def check(self, request: Request, connections: int = 1) -> Response | None:
+        """A refusal for ``request``, or None to let viser answer it (``connections``: how
+        many the port holds, this one included)."""
         hosts = request.headers.get_all("Host")
         if len(hosts) != 1 or not self.hosts.allows(hosts[0]):
             name = host_name(hosts[0]) if len(hosts) == 1 else None
@@ -184,6 +198,13 @@ class HandshakeGate:
                 return _plain(403, "Forbidden", "websocket origin not allowed\n")
             if not self.accepting:
                 return _plain(503, "Service Unavailable", "the live view is starting\n")
+            if connections > self.max_connections:
+                log.warning("live view: refused a websocket: %d connections open", connections)
+                return _plain(
+                    503,
+                    "Service Unavailable",
+                    f"the live view serves at most {self.max_connections} connections\n",
+                )
         return None
 
 
@@ -209,7 +230,9 @@ def guarded_serve(gate: HandshakeGate) -> Iterator[Callable[[], int]]:
         inner = kwargs.get("process_request")
 
         async def process_request(connection: Any, request: Request) -> Response | None:
-            refused = gate.check(request)
+            # every connection of the port, from its accept on (handshakes under way too)
+            handlers = getattr(getattr(connection, "server", None), "handlers", None)
+            refused = gate.check(request, len(handlers) if handlers is not None else 1)
             if refused is not None:
                 return refused
             if inner is None:

@@ -30,7 +30,13 @@ from server.sim.run import CAMERA, Snapshot
 from server.sim.types import ACTIVE_STATUSES, RunStatus
 from server.view.decor import frame_view
 from server.view.geoms import body_poses
-from server.view.guard import HandshakeGate, MessageFilter, ViewAccess, install_message_filter
+from server.view.guard import (
+    MAX_VIEW_CONNECTIONS,
+    HandshakeGate,
+    MessageFilter,
+    ViewAccess,
+    install_message_filter,
+)
 from server.view.gui import ControlPanel
 from server.view.images import ImagePoint, annotate, image_points, placeholder_image
 from server.view.jacobian import JacobianPanel
@@ -91,6 +97,8 @@ class ViewSettings:
             is unlocked there with this token.
         read_token: the server wants the token for reads too: a locked browser then
             cannot replay stored runs either (the live run stays visible to all).
+        max_connections: connections the view's port holds at once (`MAX_VIEW_CONNECTIONS`);
+            a websocket beyond them is refused with 503.
     """
 
     host: str = "127.0.0.1"
@@ -105,6 +113,7 @@ class ViewSettings:
     origins: tuple[str, ...] = ()
     token: str | None = field(default=None, repr=False)
     read_token: bool = False
+    max_connections: int = MAX_VIEW_CONNECTIONS
 
     @classmethod
     def from_settings(cls, settings: Any) -> ViewSettings:
@@ -181,7 +190,9 @@ class LiveView:
             )
         self.settings = cfg
         self._manager = manager
-        self.gate = HandshakeGate(HostAllowList(cfg.host, cfg.allowed_hosts), cfg.origins)
+        self.gate = HandshakeGate(
+            HostAllowList(cfg.host, cfg.allowed_hosts), cfg.origins, cfg.max_connections
+        )
         self.access = ViewAccess(cfg.token)
         self.server = start_viser(cfg.host, cfg.port, self.gate)
         try:

@@ -195,3 +195,21 @@ def test_an_unlock_is_per_browser(locked_view: LiveView) -> None:
     finally:
         first.close()
         second.close()
+
+
+def test_websockets_beyond_the_connection_limit_are_refused_until_one_closes(
+    manager: FakeManager,
+) -> None:
+    """Any local process can open websockets to the view, each costing it memory and time:
+    beyond `max_connections` a handshake gets 503, and a closed one makes room again."""
+    v = _view(manager, max_connections=2)
+    clients = [RawViserClient(v.port), RawViserClient(v.port)]
+    try:
+        origin = f"http://127.0.0.1:{v.port}"
+        assert handshake_status(v.port, origin) == 503
+        clients.pop().close()
+        wait_for(lambda: handshake_status(v.port, origin) == 101, TIMEOUT_S, "room for one more")
+    finally:
+        for c in clients:
+            c.close()
+        v.close()
