@@ -416,6 +416,13 @@ def _draw_joints(fig: Figure, runs: Sequence[RunSeries]) -> None:
         _run_legend(fig, runs)
 
 
+def _feature_label(runs: Sequence[RunSeries], i: int) -> str:
+    """Name of feature row i (1-based) in every run that has it: 'v', or 'v | c0.u' when
+    overlaid runs track different features in that row (a row is the runs' i-th feature)."""
+    names = [r.feature_name(i) for r in runs if i <= r.n_features()]
+    return " | ".join(dict.fromkeys(names)) or runs[0].feature_name(i)
+
+
 def _draw_error(fig: Figure, runs: Sequence[RunSeries]) -> None:
     n_feat = max([r.n_features() for r in runs] + [1])
     axes = fig.subplots(n_feat, 2, sharex="col", squeeze=False)
@@ -423,7 +430,7 @@ def _draw_error(fig: Figure, runs: Sequence[RunSeries]) -> None:
     columns = _columns(fig, 2)
     for i in range(1, n_feat + 1):
         ax_x, ax_e = axes[i - 1, 0], axes[i - 1, 1]
-        name = runs[0].feature_name(i)
+        name = _feature_label(runs, i)
         any_data = False
         for idx, run in enumerate(runs):
             color = _COLORS[idx % len(_COLORS)]
@@ -506,7 +513,7 @@ def _draw_jacobian(fig: Figure, runs: Sequence[RunSeries]) -> None:
                     )
             if not any_data:
                 _no_data(ax)
-            feature = runs[0].feature_name(i)
+            feature = _feature_label(runs, i)
             ax.set_title(f"∂{feature}/∂θ {JOINT_NAMES[j - 1].upper()}", fontsize=8 if big else 10)
             ax.set_ylabel(f"{feature} [px/deg]" if col == 0 else "[px/deg]", fontsize="small")
             ax.grid(True, alpha=0.3)

@@ -497,6 +497,20 @@ def _assert_units(fig: Figure) -> None:
             assert "[" in label, f"x axis without a unit: {label!r} ({ax.get_title()!r})"
 
 
+def test_a_comparison_names_each_feature_row_by_every_runs_feature(
+    case2: tuple[RunConfig, RunResult], pose: tuple[RunConfig, RunResult]
+) -> None:
+    # case2 tracks v; arm7_pose c0.u … c2.v: row 1 holds case2's v and pose's c0.u, the
+    # others pose's alone, named as pose names them (not 'v' for both, nor 'f2' …)
+    runs = [RunSeries(result.columns, result.rows, config) for config, result in (case2, pose)]
+    features = pose[0].features
+    rows = [f"v | {features[0]}", *features[1:]]
+    error_axes = figure("error", runs).axes
+    assert [ax.get_ylabel() for ax in error_axes[::2]] == [f"{f} [px]" for f in rows]
+    titles = [ax.get_title() for ax in figure("jacobian", runs).axes]
+    assert titles[::7] == [f"∂{f}/∂θ S1" for f in rows]
+
+
 @pytest.mark.parametrize("kind", FIGURE_KINDS)
 def test_every_axis_has_its_unit(
     kind: str, case2: tuple[RunConfig, RunResult], pose: tuple[RunConfig, RunResult]
