@@ -13,7 +13,6 @@ from __future__ import annotations
 import http.server
 import threading
 from collections.abc import Iterator
-from pathlib import Path
 
 import httpx
 import pytest
@@ -71,7 +70,7 @@ def hostile_page(server: Server) -> Iterator[str]:
     html = PAGE.replace("API", server.url).replace("WS", f"ws://127.0.0.1:{server.view_port}")
 
     class Handler(http.server.BaseHTTPRequestHandler):
-        def do_GET(self) -> None:  # noqa: N802 - http.server's name
+        def do_GET(self) -> None:
             data = html.replace("RUN", self.path.strip("/").split("?")[0]).encode()
             self.send_response(200)
             self.send_header("Content-Type", "text/html; charset=utf-8")
