@@ -74,9 +74,9 @@ class Settings(BaseSettings):
         default=None,
         ge=80,
         le=1_000_000,
-        description="Object store of a local Ray instance [MB] (default: half the free "
-        "/dev/shm, at most Ray's own 30 % of the RAM; 256 MB in files under the temp folder "
-        "when /dev/shm has less than 160 MB free)",
+        description="Object store of a local Ray instance [MB] (default: Ray's own 30 % of "
+        "the RAM when the free /dev/shm holds that, else half the free /dev/shm; 256 MB in "
+        "files under the temp folder when /dev/shm has less than 160 MB free)",
     )
     max_request_bytes: int = Field(
         default=1_000_000, ge=1024, description="Largest accepted request body [bytes]"
