@@ -130,6 +130,13 @@ class Settings(BaseSettings):
         le=300.0,
         description="Time a client has to send a whole request (headers and body) [s]",
     )
+    export_send_timeout_s: float = Field(
+        default=60.0,
+        gt=0.0,
+        le=3600.0,
+        description="Time a download may wait for its client to take the next chunk [s]; a "
+        "client that stops reading is cut off then, so it never holds an export slot forever",
+    )
     max_connections: int = Field(
         default=200, ge=4, description="Open HTTP connections at most (more: 503) [-]"
     )

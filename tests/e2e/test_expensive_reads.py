@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import socket
 from collections.abc import Iterator
 
 import httpx
@@ -15,7 +16,7 @@ from server.settings import DB_FILE
 from server.sim.columns import sample_columns
 from server.sim.config import preset
 from server.store import RunStore
-from tests.support.live_server import Server
+from tests.support.live_server import Server, wait_for
 
 ROWS = 30_000  #: a ~20 MB CSV: far more than the loopback socket buffers hold
 FAST = {"feature_source": "projection", "pace": "fast"}
@@ -88,3 +89,44 @@ def test_figures_of_ended_runs_are_cached_until_the_run_is_deleted(
         assert c.get(f"/api/runs/{a}/figures/error.png").status_code == 200
         bad = c.get("/api/compare.png?ids=" + ",".join(["x" * 5000, a]))
         assert bad.status_code == 422 and len(bad.content) < 2000
+
+
+def test_clients_that_stop_reading_downloads_give_their_export_slots_back(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> None:
+    """Four clients that ask for a CSV export and then read nothing (a zero TCP window)
+    held every CSV slot for as long as they kept their connections: past the send timeout
+    they are cut off and the slots are free again."""
+    root = tmp_path_factory.mktemp("stalled")
+    with RunStore(root / "data" / DB_FILE) as store:
+        run_id = _seed(store, ROWS)
+    server = Server(
+        root / "data", root / "server.log", env={"PA10_SERVO_EXPORT_SEND_TIMEOUT_S": "2"}
+    )
+    stalled: list[socket.socket] = []
+    try:
+        request = (
+            f"GET /api/runs/{run_id}/export HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n\r\n"
+        ).encode()
+        for _ in range(4):
+            s = socket.socket()
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+            s.settimeout(60)
+            s.connect(("127.0.0.1", server.port))
+            s.sendall(request)
+            assert s.recv(12) == b"HTTP/1.1 200"  # then it reads nothing more
+            stalled.append(s)
+
+        def export_status() -> int:
+            with (
+                httpx.Client(base_url=server.url, timeout=60) as c,
+                c.stream("GET", f"/api/runs/{run_id}/export") as r,
+            ):
+                return r.status_code
+
+        wait_for(lambda: export_status() == 200, 120, "a CSV slot given back by a stalled client")
+        assert httpx.get(f"{server.url}/api/health", timeout=60).status_code == 200
+    finally:
+        for s in stalled:
+            s.close()
+        server.terminate()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import threading
@@ -14,8 +15,9 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, TypeAdapter, ValidationError
 from starlette.background import BackgroundTask
+from starlette.types import Message, Send
 
-from server.api.deps import ManagerDep, Mutating, RunId, StoreDep
+from server.api.deps import ManagerDep, Mutating, RunId, SettingsDep, StoreDep
 from server.api.errors import unprocessable
 from server.api.responses import BODY, E401, E422, E503, error
 from server.api.routes.presets import resolve_config
@@ -66,13 +68,47 @@ MAX_CSV_STREAMS = 4
 _CSV_STREAMS = threading.BoundedSemaphore(MAX_CSV_STREAMS)
 
 
+class ClientStalled(Exception):  # noqa: N818 - reads as the condition
+    """A download's client took no chunk within the send timeout."""
+
+
+class _TimedStreamingResponse(StreamingResponse):
+    """A StreamingResponse whose every send must complete within ``send_timeout_s``.
+
+    uvicorn waits for a client's socket to drain before it sends more, without end: a
+    client that stops reading (a zero TCP window) would hold its export slot forever, and
+    four of them every CSV slot. Past the timeout the response gives its slot back
+    (``background``) and raises `ClientStalled`, so uvicorn closes the connection (the
+    client sees an incomplete body, never a short file)."""
+
+    send_timeout_s = 60.0
+
+    async def stream_response(self, send: Send) -> None:
+        timeout = self.send_timeout_s
+
+        async def timed(message: Message) -> None:
+            try:
+                await asyncio.wait_for(send(message), timeout)
+            except TimeoutError:
+                raise ClientStalled(f"the client took no data for {timeout:g} s") from None
+
+        try:
+            await super().stream_response(timed)
+        except ClientStalled:
+            if self.background is not None:
+                await self.background()
+            raise
+
+
 def _streamed(
     chunks: Iterator[bytes],
     slot: threading.BoundedSemaphore,
     media_type: str,
     headers: dict[str, str],
+    send_timeout_s: float = 60.0,
 ) -> StreamingResponse:
-    """Stream ``chunks``, giving ``slot`` back once when they end, fail or the client goes.
+    """Stream ``chunks``, giving ``slot`` back once when they end, fail or the client goes
+    (or stops reading for ``send_timeout_s``: `_TimedStreamingResponse`).
 
     Starlette stops iterating when the client disconnects but never closes the iterator,
     so a ``finally`` in it would run only when the generator is garbage-collected; the
@@ -103,9 +139,11 @@ def _streamed(
             return
         give_back()
 
-    return StreamingResponse(
+    response = _TimedStreamingResponse(
         stream, media_type=media_type, headers=headers, background=BackgroundTask(finish)
     )
+    response.send_timeout_s = send_timeout_s
+    return response
 
 
 def _record(store: RunStore, run_id: str) -> RunRecord:
@@ -486,6 +524,7 @@ _EXPORT_TYPES = {
 def export_run(
     run_id: RunId,
     store: StoreDep,
+    settings: SettingsDep,
     format: Annotated[
         Literal["csv", "json", "npz"], Query(description="csv (streamed) | json | npz")
     ] = "csv",
@@ -514,7 +553,8 @@ def export_run(
             _CSV_STREAMS.release()
             raise
         chunks = iter_csv_chunks(columns, batches)
-        return _streamed(chunks, _CSV_STREAMS, _EXPORT_TYPES["csv"], headers)
+        timeout = settings.export_send_timeout_s
+        return _streamed(chunks, _CSV_STREAMS, _EXPORT_TYPES["csv"], headers, timeout)
     # JSON and NPZ are streamed too: the rows present now go through a column-major
     # temporary file beside the database (memory: a batch and a chunk, whatever the run's
     # length); at most MAX_BUILT_EXPORTS at a time, as each one keeps a core busy
@@ -532,7 +572,9 @@ def export_run(
     except BaseException:
         _BUILT_EXPORTS.release()
         raise
-    return _streamed(chunks, _BUILT_EXPORTS, _EXPORT_TYPES[format], headers)
+    return _streamed(
+        chunks, _BUILT_EXPORTS, _EXPORT_TYPES[format], headers, settings.export_send_timeout_s
+    )
 
 
 @router.delete(
