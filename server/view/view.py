@@ -25,6 +25,7 @@ import numpy as np
 
 from server.hosts import HostAllowList
 from server.settings import is_loopback
+from server.sim.config import RunConfig
 from server.sim.plant import DEFAULT_SCENE
 from server.sim.run import CAMERA, Snapshot
 from server.sim.types import ACTIVE_STATUSES, RunStatus
@@ -165,6 +166,13 @@ class RateMeter:
         with self._lock:
             self._trim(now)
             return sum(a for _, a in self._times) / self.window_s
+
+
+def no_image_text(config: RunConfig | None) -> str:
+    """What the hand-camera panel says before (or instead of) a run's first image."""
+    if config is not None and config.feature_source == "projection":
+        return "projection: no image"  # the exact projection renders nothing
+    return "waiting for an image"
 
 
 class LiveView:
@@ -403,7 +411,8 @@ class LiveView:
         m = self._manager
         live = m.live_run_id()
         run_id = live if live is not None and live not in self._dismissed else self._followed
-        if run_id != self._followed:
+        changed = run_id != self._followed
+        if changed:
             self._followed = run_id
             self._last_snap = self._last_image_snap = None
             self.history.clear()
@@ -415,6 +424,8 @@ class LiveView:
         snap = m.snapshot(run_id) or self._last_snap
         preset, config = self.catalog.lookup(run_id)
         config = m.current_config(run_id) or config
+        if changed:  # never the last run's picture under this one
+            self.image.image = placeholder_image(*self._image_wh, text=no_image_text(config))
         try:
             active = m.is_active(run_id)
         except Exception:  # unknown to the manager (deleted): show it as ended

@@ -19,6 +19,7 @@ from server.view.fields import ALPHA_LOG_OFF, slider_to_alpha
 from server.view.gui import ControlPanel
 from server.view.runs import RunCatalog, RunState, button_states
 from server.view.server import port_is_free, start_viser
+from server.view.images import placeholder_image
 from server.view.view import RateMeter
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager, pose_drawn, quick_config
@@ -178,6 +179,21 @@ def test_the_view_follows_the_live_run_and_draws_its_poses(
     manager.stop(run_id)
     wait_for(lambda: view.state.status == "stopped", what="stopped")
     wait_for(lambda: not view.panel.start.disabled, what="Start enabled")
+
+
+def test_a_run_without_images_never_shows_the_last_runs_picture(
+    manager: FakeManager, view: LiveView
+) -> None:
+    first = manager.submit(quick_config(), preset="case3")  # vision: rendered images
+    wait_for(lambda: view.image_rate.rate_hz(time.monotonic()) > 0, what="an image")
+    manager.stop(first)
+    wait_for(lambda: view.state.status == "stopped", what="stopped")
+    second = manager.submit(quick_config(feature_source="projection"), preset="case3")
+    wait_for(lambda: view.state.run_id == second, what="the projection run followed")
+    # the projection source renders nothing: the panel says so, not the vision run's image
+    wanted = placeholder_image(320, 240, "projection: no image")
+    wait_for(lambda: np.array_equal(view.image.image, wanted), what="the placeholder")
+    manager.stop(second)
 
 
 @pytest.mark.parametrize(("name", "points"), [("case3", 1), ("arm7_pose", 3)])
