@@ -17,9 +17,9 @@ from server.sim.config import PRESETS, preset
 from server.view import LiveView, ViewError, ViewPortInUse, ViewSettings, create_live_view
 from server.view.fields import ALPHA_LOG_OFF, slider_to_alpha
 from server.view.gui import ControlPanel
+from server.view.images import placeholder_image
 from server.view.runs import RunCatalog, RunState, button_states
 from server.view.server import port_is_free, start_viser
-from server.view.images import placeholder_image
 from server.view.view import RateMeter
 from tests.support.live_server import wait_for
 from tests.support.view_fakes import FakeManager, pose_drawn, quick_config
