@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from server import manager as manager_module
 from server.manager import (
     LimitExceeded,
     QueueFull,
@@ -582,7 +583,12 @@ def test_a_slow_submit_blocks_no_other_caller_and_its_run_is_active(tmp_path: Pa
         store.close()
 
 
-def test_a_run_whose_end_is_being_stored_cannot_be_deleted(tmp_path: Path) -> None:
+def test_a_run_whose_end_is_being_stored_cannot_be_deleted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the delete waits for an end being stored; the held store never lets it end, so the
+    # wait is cut short (the real 30 s would only make this test 30 s long)
+    monkeypatch.setattr(manager_module, "ENDING_WAIT_S", 0.2)
     store = _BlockingStore(tmp_path / "runs.sqlite3", "finish_run")
     manager = RunManager(store, max_parallel=1, max_queue=2)
     manager.start()
