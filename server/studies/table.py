@@ -80,7 +80,10 @@ def metric_unit(name: str) -> str:
 
 
 def metric_value(summary: Mapping[str, Any] | None, name: str) -> float | None:
-    """The metric ``name`` of a stored summary, None when absent or not a finite number."""
+    """The metric ``name`` of a stored summary, None when absent or not a finite number.
+
+    A count (``n_samples``, ``samples_outside``, ``dropped_cycles`` …) stays an int, so
+    that the table says ``40``, not ``40.0``."""
     node: Any = summary
     for part in name.split("."):
         if not isinstance(node, Mapping) or part not in node:
@@ -88,6 +91,8 @@ def metric_value(summary: Mapping[str, Any] | None, name: str) -> float | None:
         node = node[part]
     if isinstance(node, bool) or not isinstance(node, int | float):
         return None
+    if isinstance(node, int):
+        return node
     value = float(node)
     return value if math.isfinite(value) else None
 

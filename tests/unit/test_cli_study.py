@@ -37,6 +37,8 @@ def test_a_study_writes_its_table_figures_and_runs(
         ("0.0002", "0.1"),
     ]
     assert all(r["status"] == "finished" and r["motion_share.s2 [-]"] for r in rows)
+    # counts are written as counts (40 cycles, not 40.0)
+    assert {(r["n_samples [-]"], r["dropped_cycles [-]"]) for r in rows} == {("40", "0")}
     doc = json.loads((out / "study.json").read_text(encoding="utf-8"))
     assert doc["format"] == "pa10-servo.study.v1" and doc["status"] == "finished"
     assert len(doc["figures"]) == 2 and not doc["figure_problems"]
