@@ -136,7 +136,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     view = f", live view on http://{settings.view_host}:{settings.view_port}/" if factory else ""
     print(
         f"pa10-servo: dashboard on http://{settings.host}:{settings.port}/ "
-        f"(REST API under /api{view}); data in {settings.data_dir}",
+        f"(REST API under /api{view}); runs stored in {settings.db_path}",
         file=sys.stderr,
     )
     from server.api.guard import guarded_h11

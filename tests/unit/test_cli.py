@@ -6,6 +6,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from server.cli import main
 from server.sim.columns import sample_columns
 from server.sim.config import PRESETS, preset
 
@@ -79,6 +82,24 @@ def test_serve_refuses_a_taken_port_and_names_it(tmp_path: Path) -> None:
             assert out.returncode == 2
             assert f"127.0.0.1:{port} is not free" in out.stderr
             assert ("live view" in out.stderr) == (flag == "--viser-port")
+
+
+def test_serve_says_where_it_listens_and_stores_its_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import uvicorn
+
+    import server.app
+
+    served: list[object] = []
+    monkeypatch.setattr(server.app, "create_app", lambda settings, view_factory: "app")
+    monkeypatch.setattr(uvicorn, "run", lambda app, **kwargs: served.append(app))
+    data = tmp_path / "store"
+    assert main(["serve", "--port", "0", "--no-view", "--data", str(data)]) == 0
+    assert served == ["app"]
+    err = capsys.readouterr().err
+    assert "dashboard on http://127.0.0.1:0/" in err
+    assert f"runs stored in {data / 'runs.sqlite3'}" in err
 
 
 def test_run_with_a_baseline_method_says_which_ran(tmp_path: Path) -> None:
