@@ -44,6 +44,7 @@ from server.sim.types import Snapshot
 from server.view.decor import pixel_of
 from server.view.geoms import BodyPoses, body_poses, camera_pose
 from server.view.jacobian import JacobianPanel, relative_errors
+from server.view.markup import md_escape
 from server.view.plots import (
     TICK_SPACE_PX,
     PlotLayout,
@@ -835,7 +836,8 @@ class ReplaySession:
         state = "playing" if self.playing else "paused"
         speed = f"{self.speed:g}×"
         text = (
-            f"**REPLAY** of run `{run.run_id[:8]}` ({run.preset or 'custom'}, {run.status}) · "
+            f"**REPLAY** of run `{run.run_id[:8]}` ({md_escape(run.preset or 'custom')}, "
+            f"{run.status}) · "
             f"t = {run.t_s[i]:.2f} of {run.duration_s:.2f} s · {state} at {speed}"
             + (f" · posed every {run.stride}th cycle" if run.stride > 1 else "")
             + "<br/><sub>Only this browser replays; the live run goes on (Back to live).</sub>"

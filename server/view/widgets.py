@@ -27,6 +27,7 @@ from server.view.fields import (
     alpha_to_slider,
     format_number,
 )
+from server.view.markup import md_escape
 from server.view.runs import RunState, button_states
 
 __all__ = [
@@ -343,8 +344,8 @@ class Widgets:
             text = "**no run** — pick a preset and press Start"
         else:
             text = f"**{state.status}** · run `{state.run_id[:8]}`"
-            if state.preset:
-                text += f" ({state.preset})"
+            if state.preset:  # a saved preset's name: typed by a client
+                text += f" ({md_escape(state.preset)})"
             method: str | None = state.config.method if state.config is not None else None
             if method is None and state.snapshot is not None:
                 method = state.snapshot.method

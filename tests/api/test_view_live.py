@@ -690,3 +690,13 @@ def test_a_preset_that_measures_j0_shows_no_j0_fields_and_starts_so(
     assert config.features == ["c0.u", "c0.v", "c1.u", "c1.v", "c2.u", "c2.v"]
     user_sets(panel.preset, "case3")
     assert len(panel.j0) == 1 and len(panel.j0[0]) == 2 and not panel.j0_note.visible
+
+
+def test_a_saved_presets_name_in_the_status_is_escaped(
+    manager: FakeManager, view: LiveView
+) -> None:
+    """A saved preset's name is typed by a client: it shows as typed, never as markdown."""
+    run_id = manager.submit(quick_config(feature_source="projection"), preset="my__bold__ 1.")
+    wait_for(lambda: view.state.status == "running", what="running")
+    wait_for(lambda: r"(my\_\_bold\_\_ 1\.)" in view.panel.status_md.content, what="escaped")
+    manager.stop(run_id)

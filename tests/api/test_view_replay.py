@@ -218,3 +218,20 @@ def test_browsers_share_a_replayed_track_and_the_tracks_held_stay_within_the_bud
         client_1.close()
         client_2.close()
         client_3.close()
+
+
+def test_a_saved_presets_name_in_the_replay_status_is_escaped(
+    setup: tuple[LiveView, FakeManager, RunStore],
+) -> None:
+    view, _, store = setup
+    run_id = store_run(store, preset_name="my__bold__ 1.")
+    client, session = browser(view)
+    try:
+        session.start(run_id)
+        wait_for(
+            lambda: r"(my\_\_bold\_\_ 1\., finished)" in session.status.content,
+            TIMEOUT_S,
+            "the escaped preset name",
+        )
+    finally:
+        client.close()
