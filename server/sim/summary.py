@@ -234,7 +234,8 @@ def summarize(config: RunConfig, columns: Sequence[str], rows: np.ndarray) -> Ru
         n_samples=s.n,
         features=features,
         joints=joints,
-        sim_time_s=float(t[-1] + config.control_period_s),
+        # to the nanosecond: k · T in floats is 4.0120000000000005 s, not 4.012 s
+        sim_time_s=round(float(t[-1] + config.control_period_s), 9),
         final_error_px=float(err[-1]),
         final_abs_error_px={f: float(v) for f, v in zip(config.features, e[-1], strict=True)},
         settle_time_s=settle_time_s(

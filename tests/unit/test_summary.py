@@ -30,6 +30,10 @@ def test_summary_from_synthetic_rows() -> None:
     s = summarize(cfg, cols, rows)
     assert s.final_error_px == 0.25
     assert s.final_abs_error_px == {"v": 0.25}
+    assert s.sim_time_s == 0.136  # 4 × 34 ms
+    longer = np.zeros((118, len(cols)))
+    longer[:, cols.index("t_s")] = np.arange(118) * 0.034  # 117 · 0.034 + 0.034 = 4.01…05
+    assert summarize(cfg, cols, longer).sim_time_s == 4.012  # without the float noise
     assert (s.features, s.joints) == (["v"], ["s2", "w1"])
     assert s.motion_share == pytest.approx({"s2": 0.25, "w1": 0.75})
     # measured: θ6 moves 2 + 1.5 + 7.5 = 11°, θ2 not at all
