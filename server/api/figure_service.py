@@ -29,6 +29,7 @@ from typing import TypeVar
 import numpy as np
 from fastapi import HTTPException, status
 
+from server.api.forget_log import ForgetLog
 from server.figure_rows import FigureRows
 
 __all__ = [
@@ -155,18 +156,14 @@ class FigureRowsCache:
         self._items: OrderedDict[str, tuple[Hashable, FigureRows, int]] = OrderedDict()
         self._bytes = 0
         self._reading: dict[str, tuple[threading.Lock, list[int]]] = {}  # run id -> (lock, users)
-        self._forgets = 0  # drops so far
-        # the latest drops (run id -> the drop's number) and the newest drop no longer listed
-        self._forgotten: OrderedDict[str, int] = OrderedDict()
-        self._forgotten_size = forgotten
-        self._unlisted = 0
+        self._forgotten = ForgetLog(forgotten)
         self.hits = 0
         self.misses = 0
 
     def mark(self) -> int:
         """The drops so far: take it before reading the record whose rows :meth:`load` reads."""
         with self._lock:
-            return self._forgets
+            return self._forgotten.count
 
     def _hit(self, run_id: str, version: Hashable) -> FigureRows | None:
         item = self._items.get(run_id)  # under self._lock
@@ -215,7 +212,7 @@ class FigureRowsCache:
     def _put(self, run_id: str, version: Hashable, found: FigureRows, since: int) -> None:
         size = _rows_bytes(found)
         with self._lock:
-            if since < self._unlisted or self._forgotten.get(run_id, 0) > since:
+            if self._forgotten.since(run_id, since):
                 return  # forgotten since its record was read: not kept
             if size > self.max_bytes or not self.max_entries:
                 return
@@ -236,11 +233,7 @@ class FigureRowsCache:
             old = self._items.pop(run_id, None)
             if old is not None:
                 self._bytes -= old[2]
-            self._forgets += 1
-            self._forgotten[run_id] = self._forgets
-            self._forgotten.move_to_end(run_id)
-            while len(self._forgotten) > self._forgotten_size:
-                _, self._unlisted = self._forgotten.popitem(last=False)
+            self._forgotten.record(run_id)
 
     def __contains__(self, run_id: object) -> bool:
         """Whether rows of run ``run_id`` are kept."""

@@ -19,6 +19,7 @@ from starlette.types import Message, Send
 
 from server.api.deps import ManagerDep, Mutating, RunId, SettingsDep, StoreDep
 from server.api.errors import unprocessable
+from server.api.forget_log import ForgetLog
 from server.api.responses import BODY, E401, E422, E503, error
 from server.api.routes.presets import resolve_config
 from server.api.schemas import (
@@ -191,17 +192,12 @@ class _StoredModels:
         self._size = size  # a page of GET /api/runs: at most 1000
         self._lock = threading.Lock()
         self._items: OrderedDict[str, tuple[str | None, _Models]] = OrderedDict()
-        self._forgets = 0  # drops so far
-        # the latest drops: run id -> the drop's number; and the number of the newest drop
-        # no longer listed (an entry made since before it is not kept: it cannot be told)
-        self._forgotten: OrderedDict[str, int] = OrderedDict()
-        self._forgotten_size = forgotten
-        self._unlisted = 0
+        self._forgotten = ForgetLog(forgotten)
 
     def mark(self) -> int:
         """The drops so far: take it before reading the records handed to :meth:`get`."""
         with self._lock:
-            return self._forgets
+            return self._forgotten.count
 
     def get(self, rec: RunRecord, since: int) -> _Models:
         """The run's models (validated now if not cached); kept unless the run was
@@ -213,7 +209,7 @@ class _StoredModels:
                 return hit[1]
         models = (_stored_config(rec), _stored_summary(rec))  # outside the lock
         with self._lock:
-            if since < self._unlisted or self._forgotten.get(rec.id, 0) > since:
+            if self._forgotten.since(rec.id, since):
                 return models  # forgotten since the record was read: not kept
             self._items[rec.id] = (rec.ended_at, models)
             self._items.move_to_end(rec.id)
@@ -225,11 +221,7 @@ class _StoredModels:
         """Forget a run's entry (the store's forget hook: deleted, or ended)."""
         with self._lock:
             self._items.pop(run_id, None)
-            self._forgets += 1
-            self._forgotten[run_id] = self._forgets
-            self._forgotten.move_to_end(run_id)
-            while len(self._forgotten) > self._forgotten_size:
-                _, self._unlisted = self._forgotten.popitem(last=False)
+            self._forgotten.record(run_id)
 
     def __contains__(self, run_id: object) -> bool:
         with self._lock:
