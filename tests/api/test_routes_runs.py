@@ -57,7 +57,8 @@ def test_a_preset_run_finishes_and_its_csv_equals_the_clis(
     assert r.status_code == 201
     run_id = r.json()["id"]
     assert r.headers["location"] == f"/api/runs/{run_id}"
-    assert r.json()["status"] in {"queued", "running"}
+    # as the store has it when the answer is made: a 29-cycle run may be over already
+    assert r.json()["status"] in {"queued", "running", "finished"}
     run = wait_ended(client, run_id, TIMEOUT_S)
     config = preset("case3", FAST | {"duration_s": 1})
     assert run["status"] == "finished" and run["reason"] is None
