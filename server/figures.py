@@ -37,9 +37,11 @@ from matplotlib.backend_bases import RendererBase
 from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg, get_hinting_flag
 from matplotlib.cbook import is_math_text
 from matplotlib.collections import LineCollection
+from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
 from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 from matplotlib.text import Text
 from matplotlib.ticker import (
     Formatter,
@@ -539,19 +541,47 @@ def _draw_jacobian(fig: Figure, runs: Sequence[RunSeries]) -> None:
         )
 
 
+def _joint_color(j: int) -> str:
+    """The colour of PA10 joint ``j`` (1 … 7) in every figure."""
+    return _JOINT_COLORS[(j - 1) % len(_JOINT_COLORS)]
+
+
+_PEAK_STYLE: dict[str, Any] = {"alpha": 0.4, "hatch": "///", "linewidth": 0.8}
+"""A single run's peak-torque bar beside its RMS bar: the joint's colour, lighter and hatched
+(the bars' colours are the joints', as in the lines below them)."""
+
+
 def _bars(
     ax: Axes,
     joints: Sequence[int],
     values: Sequence[Sequence[float]],
     labels: Sequence[str],
-    colors: Sequence[str],
+    colors: Sequence[str | Sequence[str]],
+    styles: Sequence[Mapping[str, Any]] | None = None,
 ) -> None:
-    """Grouped bars: one group per joint, one bar per series (NaN: no bar)."""
+    """Grouped bars: one group per joint, one bar per series (NaN: no bar).
+
+    A series' colour is one colour (its run's) or one per joint; ``styles`` (one per series)
+    add bar properties: a hatch, an alpha (of the fill, the edge stays opaque).
+    """
     x = np.arange(len(joints), dtype=float)
     k = max(1, len(values))
     width = 0.8 / k
     for idx, (vals, label, color) in enumerate(zip(values, labels, colors, strict=True)):
-        ax.bar(x - 0.4 + width * (idx + 0.5), vals, width, color=color, label=label)
+        style = dict(styles[idx]) if styles is not None else {}
+        alpha = style.pop("alpha", 1.0)
+        base = [color] if isinstance(color, str) else list(color)
+        face = [to_rgba(c, alpha) for c in base]
+        edge = [to_rgba(c) for c in base] if style else None  # a hatch is drawn in the edge's
+        ax.bar(
+            x - 0.4 + width * (idx + 0.5),
+            vals,
+            width,
+            color=face,
+            edgecolor=edge,
+            label=label,
+            **style,
+        )
     ax.set_xticks(x, [JOINT_NAMES[j - 1].upper() for j in joints])
     ax.set_xlabel("active joint")
     ax.grid(True, axis="y", alpha=0.3)
@@ -575,9 +605,30 @@ def _draw_effort(fig: Figure, runs: Sequence[RunSeries]) -> None:
         labels.append(run.label or f"run {idx + 1}")
         colors.append(_COLORS[idx % len(_COLORS)])
     if single:
-        _bars(share_ax, joints, shares, ["Σ|u| share"], ["#1f77b4"])
-        _bars(tau_ax, joints, [rms[0], peak[0]], ["RMS τ", "peak |τ|"], ["#ff7f0e", "#8c564b"])
-        tau_ax.legend(loc="best", fontsize="x-small")
+        per_joint = [_joint_color(j) for j in joints]
+        _bars(share_ax, joints, shares, ["Σ|u| share"], [per_joint])
+        _bars(
+            tau_ax,
+            joints,
+            [rms[0], peak[0]],
+            ["RMS τ", "peak |τ|"],
+            [per_joint, per_joint],
+            [{}, _PEAK_STYLE],
+        )
+        key = "#777777"  # the legend tells RMS from peak by fill, not by a joint's colour
+        tau_ax.legend(
+            handles=[
+                Patch(facecolor=key, label="RMS τ"),
+                Patch(
+                    facecolor=to_rgba(key, _PEAK_STYLE["alpha"]),
+                    edgecolor=key,
+                    hatch=_PEAK_STYLE["hatch"],
+                    label="peak |τ|",
+                ),
+            ],
+            loc="best",
+            fontsize="x-small",
+        )
     else:
         _bars(share_ax, joints, shares, labels, colors)
         _bars(tau_ax, joints, rms, labels, colors)
@@ -597,7 +648,7 @@ def _draw_effort(fig: Figure, runs: Sequence[RunSeries]) -> None:
     t = run.column("t_s")
     columns = _columns(fig, 2)
     for j in joints:
-        color = _JOINT_COLORS[(j - 1) % len(_JOINT_COLORS)]
+        color = _joint_color(j)
         motion, tau_t = run.motion_so_far_deg(j), run.column(f"tau_{j}_Nm")
         name = JOINT_NAMES[j - 1].upper()
         if t is not None and motion is not None:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
+from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 from matplotlib.text import Text
@@ -528,6 +529,40 @@ def test_figures_grow_with_features_and_joints() -> None:
         assert big != small or kind == "effort", kind
     w, h = figure_size_px("jacobian", 6, 7)
     assert w / 7 >= 180 and h / 6 >= 150  # each of the 42 panels gets room enough to read
+
+
+@pytest.mark.parametrize("run", ["case2", "pose"])
+def test_an_effort_figures_bars_take_each_joints_line_colour(
+    run: str, request: pytest.FixtureRequest
+) -> None:
+    """One colour, one joint: a run's share bar, RMS and peak torque bars of a joint are
+    the colour of its lines over time (RMS and peak told apart by fill and hatch, and the
+    legend's keys are no joint's colour), for 1 × 2 and 6 × 7 runs alike."""
+    config, result = request.getfixturevalue(run)
+    series = [RunSeries(result.columns, result.rows, config, summary=result.summary.model_dump())]
+    axes = {ax.get_title(): ax for ax in figure("effort", series).axes}
+    names = [t.get_text() for t in axes["motion share per joint"].get_xticklabels()]
+    assert len(names) == (2 if run == "case2" else 7)
+    for title in ("cumulative motion per joint", "servo torque per joint"):
+        drawn = [line for line in axes[title].get_lines() if line.get_label() in names]
+        lines = {str(line.get_label()): to_hex(line.get_color()) for line in drawn}
+        assert list(lines) == names
+    share = axes["motion share per joint"].patches
+    torque = axes["torque per joint (gravity load included)"].patches
+    assert len(share) == len(names) and len(torque) == 2 * len(names)
+    rms, peak = torque[: len(names)], torque[len(names) :]
+    for i, name in enumerate(names):
+        colour = lines[name]
+        assert to_hex(share[i].get_facecolor()) == colour, name
+        assert to_hex(rms[i].get_facecolor()) == colour and not rms[i].get_hatch(), name
+        assert to_hex(peak[i].get_facecolor()) == colour and peak[i].get_hatch(), name
+        assert to_hex(peak[i].get_edgecolor()) == colour, name
+        assert peak[i].get_facecolor()[3] < rms[i].get_facecolor()[3] == 1.0, name
+    assert len(set(lines.values())) == len(names)  # no two joints share a colour
+    legend = axes["torque per joint (gravity load included)"].get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["RMS τ", "peak |τ|"]
+    keys = [to_hex(h.get_facecolor()) for h in legend.legend_handles]
+    assert not set(keys) & set(lines.values())
 
 
 def test_a_six_by_seven_run_has_a_panel_for_every_joint_feature_and_entry(
