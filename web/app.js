@@ -817,14 +817,19 @@ function loadImage(img, url, onDone) {
   });
 }
 
-/** A detail figure: the server sizes it for the run's features × joints (no size given). */
-function figureUrl(id, kind, stamp) {
-  return `/api/runs/${encodeURIComponent(id)}/figures/${kind}.png?t=${stamp}`;
+/**
+ * A detail figure: the server sizes it for the run's features × joints (no size given);
+ * `n`: only the run's first n samples (a running run's figures, fetched one after another,
+ * all end where the caption says), null: all of them.
+ */
+function figureUrl(id, kind, stamp, n) {
+  const upto = n === null ? "" : `&n=${n}`;
+  return `/api/runs/${encodeURIComponent(id)}/figures/${kind}.png?t=${stamp}${upto}`;
 }
 
 /**
- * Load the detail figures of `run` (KINDS) as one batch (the same request time, so the same
- * stored samples) and show them together once all are in, with the simulated time they
+ * Load the detail figures of `run` (KINDS) as one batch (of a running run, the same first
+ * n_samples rows) and show them together once all are in, with the simulated time they
  * reach. While a batch loads, a further request waits for it (no pile-up on a slow server).
  */
 async function loadFigures(run) {
@@ -839,7 +844,7 @@ async function loadFigures(run) {
   const n = Number(run.n_samples) || 0;
   const active = ACTIVE.has(run.status);
   try {
-    const urls = KINDS.map((kind) => figureUrl(id, kind, stamp));
+    const urls = KINDS.map((kind) => figureUrl(id, kind, stamp, active ? n : null));
     const blobs = await Promise.all(urls.map(fetchFigure));
     state.figureCostMs = Date.now() - stamp;
     if (state.detailId !== id) {

@@ -478,6 +478,40 @@ def test_a_running_runs_figures_read_it_every_time_until_it_ends(
     assert store.sample_reads == [run_id] * 4 and run_id in service.rows
 
 
+def test_a_running_runs_figures_asked_for_n_rows_end_at_the_same_cycle(
+    counted: tuple[TestClient, _CountingStore], case2: tuple[RunConfig, RunResult]
+) -> None:
+    """With ``n`` every figure of a running run draws its first n rows, even once the run
+    has grown between two of them (the dashboard's one caption time holds for all four);
+    an ended run's figure of part of it is drawn without the whole run's summary."""
+    import server.api.routes.figures as figures_route
+
+    c, store = counted
+    run_id, columns, rows = _store_long(store, case2, 6_000, ended=False)
+    first = c.get(f"/api/runs/{run_id}/figures/joints.png", params={"n": 5_000})
+    assert first.status_code == 200
+    more = rows[:3_000].copy()
+    more[:, columns.index("k")] += 6_000
+    more[:, columns.index("t_s")] += 0.034 * 6_000
+    store.append_samples(run_id, 6_000, more)
+    part = figures_route._series(store, run_id, None, 5_000)
+    t = part.column("t_s")
+    assert t is not None and t.max() == pytest.approx(0.034 * 4_999)
+    for kind in FIGURE_KINDS:
+        r = c.get(f"/api/runs/{run_id}/figures/{kind}.png", params={"n": 5_000})
+        assert r.status_code == 200
+        drawn = figures_route._draw(kind, figures_route.RUN_TITLES[kind], None, None, [part])
+        assert r.content == drawn, kind
+    whole = c.get(f"/api/runs/{run_id}/figures/joints.png")
+    assert whole.content != first.content  # without n: every stored row (9000)
+    _, result = case2
+    store.finish_run(run_id, "finished", summary=result.summary)
+    ended = figures_route._series(store, run_id, None, 5_000)
+    assert ended.summary is None and len(ended.rows) == len(part.rows)
+    assert figures_route._series(store, run_id, None, 10**9).summary is not None
+    assert c.get(f"/api/runs/{run_id}/figures/joints.png", params={"n": -1}).status_code == 422
+
+
 @pytest.fixture(scope="module")
 def pose() -> tuple[RunConfig, RunResult]:
     """A short arm7_pose run (6 features × 7 joints, projection source)."""

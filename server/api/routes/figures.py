@@ -62,29 +62,37 @@ RUN_TITLES: dict[str, str] = {
 """Title of a run's figure by kind (after the run's label)."""
 
 
-def _series(store: RunStore, run_id: str, kept: FigureRowsCache | None = None) -> RunSeries:
+def _series(
+    store: RunStore,
+    run_id: str,
+    kept: FigureRowsCache | None = None,
+    n_rows: int | None = None,
+) -> RunSeries:
     """The stored samples of ``run_id``; HTTP 404 if no run has this id.
 
     ``kept``: where an ended run's rows are kept once read from the store, for its other
-    figures (None: read them every time)."""
+    figures (None: read them every time). ``n_rows``: only the first this many rows (None:
+    every stored row), so that figures asked for one after another show the same cycles
+    of a running run."""
     since = kept.mark() if kept is not None else 0  # before the record: a forget after it
     found_run = store.run_with_events(run_id)
     if found_run is None:
         raise HTTPException(status_code=404, detail=f"unknown run id {run_id!r}")
     run, events = found_run
     changes = [e.payload for e in events if e.kind == "set"]  # live changes of α, K, …
+    n = run.n_samples if n_rows is None else min(n_rows, run.n_samples)
 
     def read() -> FigureRows:
         # a long run streamed into buckets of cycles, each bucket's extremes kept: at most
         # MAX_FIGURE_ROWS rows and one batch held, and no one-cycle peak lost before drawing
-        return figure_rows(store, run_id, run.columns, run.n_samples)
+        return figure_rows(store, run_id, run.columns, n)
 
-    if kept is None:
+    if kept is None or n < run.n_samples:  # a part of the run: never kept
         found = read()
     else:  # a running run's rows grow: read again each time, never kept
         version = (run.ended_at, run.n_samples, tuple(run.columns or ()))
         found = kept.load(run_id, version, read, ended=not run.status.active, since=since)
-    summary = run.summary if not run.status.active else None
+    summary = run.summary if not run.status.active and n == run.n_samples else None
     return RunSeries(
         columns=found.columns,
         rows=found.rows,
@@ -130,8 +138,10 @@ async def _png(
     run_ids: list[str],
     key: tuple[Any, ...],
     draw: Callable[[list[RunSeries]], bytes],
+    n_rows: int | None = None,
 ) -> Response:
-    """The figure of ``run_ids`` (cached once every run has ended), drawn off the loop."""
+    """The figure of ``run_ids`` (cached once every run has ended), drawn off the loop;
+    ``n_rows``: only each run's first this many rows (see :func:`_series`)."""
     cached = service.cache.get(key)
     if cached is not None:
         return Response(content=cached, media_type="image/png", headers=_HEADERS)
@@ -140,7 +150,7 @@ async def _png(
     def load() -> list[RunSeries]:
         nonlocal ended
         records = [store.get_run(run_id) for run_id in run_ids]
-        series = [_series(store, run_id, service.rows) for run_id in run_ids]
+        series = [_series(store, run_id, service.rows, n_rows) for run_id in run_ids]
         ended = all(r is not None and not r.status.active for r in records)
         return series
 
@@ -171,6 +181,15 @@ async def run_figure_png(
     figures: FiguresDep,
     width_px: WidthQuery = None,
     height_px: HeightQuery = None,
+    n: Annotated[
+        int | None,
+        Query(
+            ge=0,
+            description="Draw only the run's first n samples (cycles); default: every "
+            "stored one. The dashboard gives a running run's n_samples, so that its four "
+            "figures, asked for one after another, end at the same time",
+        ),
+    ] = None,
 ) -> Response:
     """PNG figure ``kind`` of one run from its stored samples (so far, if it still runs).
 
@@ -183,9 +202,9 @@ async def run_figure_png(
     ended runs are cached.
     """
     title = RUN_TITLES[kind]
-    key = ("run", kind, run_id, width_px, height_px)
+    key = ("run", kind, run_id, width_px, height_px, n)
     draw = functools.partial(_draw, kind, title, width_px, height_px)
-    return await _png(figures, store, [run_id], key, draw)
+    return await _png(figures, store, [run_id], key, draw, n_rows=n)
 
 
 @router.get(
