@@ -266,22 +266,25 @@ function fmtMethod(cfg) {
   const m = METHODS.get(name);
   const oracle = m ? m.oracle : name === "calibrated_ibvs";
   const title = m ? `${m.title}; ${m.reference}` : name;
+  const parts = String(name).split("_"); // a long name may break after an underscore (<wbr>)
+  const words = parts.flatMap((part, i) => (i < parts.length - 1 ? [`${part}_`, el("wbr")] : [part]));
   return el("span", { class: `method${oracle ? " oracle" : ""}`, title },
-    name, oracle ? " (oracle)" : null, cfg && cfg.feedforward ? " + FF" : null);
+    ...words, oracle ? " (oracle)" : null, cfg && cfg.feedforward ? " + FF" : null);
 }
 
 function fmtJ0(cfg) {
   const j0 = cfg && cfg.J0;
   if (!Array.isArray(j0)) return cfg && cfg.J0_init && cfg.J0_init.kind === "explore" ? "measured at t = 0" : "—";
-  return j0.map((row) => `[${row.map((v) => num(v)).join(", ")}]`).join(" ");
+  // no break inside a row (non-breaking spaces): a narrow cell wraps between rows only
+  return j0.map((row) => `[${row.map((v) => num(v)).join(",\u00a0")}]`).join(" ");
 }
 
 function fmtShare(summary) {
   const share = summary && summary.motion_share;
   if (!share) return "—";
   return Object.entries(share) // null: nothing moved, the share is undefined
-    .map(([name, v]) => `${name.toUpperCase()} ${v === null || v === undefined ? "—" : Math.round(100 * v)}`)
-    .join(" · ");
+    .map(([name, v]) => `${name.toUpperCase()}\u00a0${v === null || v === undefined ? "—" : Math.round(100 * v)}`)
+    .join("\u00a0· "); // a narrow cell wraps between joints only
 }
 
 /**
@@ -297,7 +300,7 @@ function rangeCell(run) {
   if (onlyW1(names) || (!names.length && onlyW1(configured))) {
     const s = uses.w1;
     if (s) {
-      const text = `W1 ${num(s.min_reached_deg, 4)}–${num(s.max_reached_deg, 4)}`;
+      const text = `W1\u00a0${num(s.min_reached_deg, 4)}–${num(s.max_reached_deg, 4)}`;
       const range = s.range_deg ? ` [${num(s.range_deg[0])}–${num(s.range_deg[1])}]` : "";
       return { text: text + range, bad: s.samples_outside > 0, title: `${s.samples_outside} samples outside the range, largest excursion ${num(s.max_excursion_deg)} deg` };
     }
@@ -699,14 +702,14 @@ function fillRow(tr, run) {
     el("td", { class: "nowrap" }, fmtTime(run.created_at)),
     el("td", { class: "progress-cell" }, progress),
     usesAlpha(cfg)
-      ? el("td", { class: "nowrap alpha" }, fmtAlpha({ alpha: now.alpha }), changeNote(alphaChanges, fmtAlpha(cfg)))
-      : el("td", { class: "nowrap alpha", title: `${methodOf(cfg)} has no α` }, "—"),
+      ? el("td", { class: "alpha" }, fmtAlpha({ alpha: now.alpha }), changeNote(alphaChanges, fmtAlpha(cfg)))
+      : el("td", { class: "alpha", title: `${methodOf(cfg)} has no α` }, "—"),
     el("td", { class: "num gain" }, num(now.gain), changeNote(gainChanges, `K = ${num(cfg.gain)}`)),
-    el("td", { class: "nowrap" }, fmtJ0(cfg)),
+    el("td", { class: "j0" }, fmtJ0(cfg)),
     el("td", { class: "num" }, active ? "…" : sig3(s.final_error_px)),
     el("td", { class: "num" }, active ? "…" : (s.settle_time_s === null ? "not settled" : num(s.settle_time_s))),
-    el("td", { class: "nowrap" }, active ? "…" : fmtShare(s)),
-    el("td", { class: `nowrap${w1.bad ? " outside" : ""}`, title: w1.title }, active ? "…" : w1.text),
+    el("td", { class: "share" }, active ? "…" : fmtShare(s)),
+    el("td", { class: `range${w1.bad ? " outside" : ""}`, title: w1.title }, active ? "…" : w1.text),
     el("td", {}, run.n_samples > 0 || (run.n_samples === undefined && !ACTIVE.has(run.status)) ? exportLinks(run.id) : "—"),
     el("td", {}, actions),
   ];

@@ -239,3 +239,41 @@ def test_a_runs_detail_tables_show_every_column_at_laptop_width(page: Any, base_
         assert all(scroll <= client for scroll, client in widths), widths
     finally:
         page.set_viewport_size({"width": 1500, "height": 900})
+
+
+def test_every_column_of_the_runs_table_fits_from_1100_to_1600_px(page: Any, base_url: str) -> None:
+    """At 1100, 1400 and 1600 px the runs table needs no sideways scroll and every row's
+    export links and actions are inside the viewport, with a seven-joint run (its motion
+    shares) and a long method name among the runs.
+
+    Before, at 1400 px the Export column was cut off (JSON half shown, NPZ hidden)."""
+    with httpx.Client(base_url=base_url, timeout=30.0) as client:
+        fast = {"feature_source": "projection", "pace": "fast", "duration_s": 1}
+        long_name = {"method": "adaptive_gradient_projection", "feedforward": True}
+        for name, overrides in (("arm7_pose", fast), ("case3", {**fast, **long_name})):
+            created = client.post("/api/runs", json={"preset": name, "overrides": overrides})
+            assert created.status_code == 201, created.text
+            assert wait_ended(client, created.json()["id"])["status"] == "finished"
+        n_runs = len(client.get("/api/runs").json()["runs"])
+    try:
+        for width in (1100, 1400, 1600):
+            page.set_viewport_size({"width": width, "height": 900})
+            page.goto(base_url)
+            page.wait_for_function(
+                "n => document.querySelectorAll('#runs-body tr a.export-npz').length >= n"
+                " && [...document.querySelectorAll('#runs-body tr')]"
+                ".some(tr => tr.textContent.includes('W2'))",  # the shares are in
+                arg=n_runs,
+            )
+            wrap = page.eval_on_selector(
+                ".table-wrap:has(#runs-table)", "e => [e.scrollWidth, e.clientWidth]"
+            )
+            assert wrap[0] <= wrap[1], f"the runs table scrolls at {width} px: {wrap}"
+            for selector in ("a.export-csv", "a.export-json", "a.export-npz", ".actions button"):
+                rights = page.eval_on_selector_all(
+                    f"#runs-body tr {selector}",
+                    "els => els.map(e => e.getBoundingClientRect().right)",
+                )
+                assert rights and max(rights) <= width, (width, selector, rights)
+    finally:
+        page.set_viewport_size({"width": 1500, "height": 900})
