@@ -14,6 +14,7 @@ import pytest
 import viser
 
 from server.sim.config import PRESETS, preset
+from server.sim.types import Snapshot
 from server.view import LiveView, ViewError, ViewPortInUse, ViewSettings, create_live_view
 from server.view.fields import ALPHA_LOG_OFF, slider_to_alpha
 from server.view.gui import ControlPanel
@@ -45,6 +46,21 @@ def at_once(view: LiveView) -> Iterator[None]:
 def user_clicks(button: Any) -> None:
     for cb in list(button._impl.update_cb):
         cb(viser.GuiEvent(client=None, client_id=7, target=button))
+
+
+@contextlib.contextmanager
+def panel_on_a_run(m: FakeManager) -> Iterator[tuple[ControlPanel, str, Snapshot]]:
+    """A control panel on a viser server of its own, synced to a running projection run
+    of ``m``: ``(panel, run_id, the run's first snapshot)``; the server stops after."""
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        panel = ControlPanel(server.gui, m, RunCatalog(m))
+        run_id = m.submit(quick_config(feature_source="projection"))
+        snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
+        panel.sync(RunState(run_id, "running", snap))
+        yield panel, run_id, snap
+    finally:
+        server.stop()
 
 
 @pytest.fixture
@@ -238,20 +254,17 @@ class PanelClock:
         return self.now
 
 
-def test_a_drag_is_debounced_into_one_change(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_drag_is_debounced_into_one_change(
+    monkeypatch: pytest.MonkeyPatch, manager: FakeManager
+) -> None:
     """On the panel's own clock (never this machine's speed): a change is sent once it has
     been still for 0.15 s, or 0.5 s after it began, whichever comes first (the defaults)."""
     from server.view import gui as gui_module
 
     clock = PanelClock()
     monkeypatch.setattr(gui_module, "time", clock)
-    m = FakeManager()
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        panel = ControlPanel(server.gui, m, RunCatalog(m))
-        run_id = m.submit(quick_config(feature_source="projection"))
-        snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
-        panel.sync(RunState(run_id, "running", snap))
+    m = manager
+    with panel_on_a_run(m) as (panel, _, _):
         # (times in binary fractions of a second, so that the sums are exact)
         for value in (0.08, 0.09, 0.1, 0.11, 0.12):  # a drag, a value every 1/16 s
             user_sets(panel.gain_slider, value)
@@ -270,9 +283,6 @@ def test_a_drag_is_debounced_into_one_change(monkeypatch: pytest.MonkeyPatch) ->
             assert sent == ([{"gain": 0.24}] if i == 4 else []), (i, sent)
         assert panel.flush(clock.now + 0.1875) == [{"gain": 0.27}]
         assert patches(m) == [{"gain": 0.12}, {"gain": 0.24}, {"gain": 0.27}]
-    finally:
-        server.stop()
-        m.shutdown()
 
 
 def test_alpha_slider_is_log_scale_and_its_number_follows(
@@ -422,17 +432,9 @@ def test_a_state_synced_after_reset_does_not_bring_the_run_values_back(
     assert view.state.run_id is None and ("stop", run_id) in manager.calls
 
 
-def test_a_panel_adopts_gain_changed_elsewhere() -> None:
-    class Manager(FakeManager):
-        pass
-
-    m = Manager()
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        panel = ControlPanel(server.gui, m, RunCatalog(m))
-        run_id = m.submit(quick_config(feature_source="projection"))
-        snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
-        panel.sync(RunState(run_id, "running", snap))
+def test_a_panel_adopts_gain_changed_elsewhere(manager: FakeManager) -> None:
+    m = manager
+    with panel_on_a_run(m) as (panel, run_id, _):
         m.patch(run_id, {"gain": 0.3})  # e.g. from the REST API
         wait_for(lambda: (s := m.snapshot(run_id)) is not None and s.gain == 0.3, what="K")
         panel.sync(RunState(run_id, "running", m.snapshot(run_id)))
@@ -449,19 +451,13 @@ def test_a_panel_adopts_gain_changed_elsewhere() -> None:
             4.0,
         )
         assert panel.period.visible
-    finally:
-        server.stop()
-        m.shutdown()
 
 
-def test_pausing_at_the_next_cycle_is_cleared_once_the_status_says_paused() -> None:
-    m = FakeManager()
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        panel = ControlPanel(server.gui, m, RunCatalog(m))
-        run_id = m.submit(quick_config(feature_source="projection"))
-        snap = wait_for(lambda: m.snapshot(run_id), what="a snapshot")
-        panel.sync(RunState(run_id, "running", snap))
+def test_pausing_at_the_next_cycle_is_cleared_once_the_status_says_paused(
+    manager: FakeManager,
+) -> None:
+    m = manager
+    with panel_on_a_run(m) as (panel, run_id, snap):
         user_clicks(panel.pause)
         assert panel.message_text == "pausing at the next cycle"
         panel.sync(RunState(run_id, "running", snap))  # not yet paused: still said
@@ -474,9 +470,6 @@ def test_pausing_at_the_next_cycle_is_cleared_once_the_status_says_paused() -> N
         assert panel.message_text == "resuming at the next cycle"
         panel.sync(RunState(run_id, "running", snap))
         assert panel.message_text == ""
-    finally:
-        server.stop()
-        m.shutdown()
 
 
 # --- with the real run manager and app --------------------------------------------------
