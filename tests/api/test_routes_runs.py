@@ -22,7 +22,7 @@ from server.export import to_csv_bytes
 from server.settings import Settings
 from server.sim.columns import sample_columns
 from server.sim.config import preset
-from tests.support.app import app_settings
+from tests.support.app import NOTHING, app_settings, cached
 from tests.support.live_server import wait_ended, wait_for
 
 FAST = {"feature_source": "projection", "pace": "fast"}
@@ -412,28 +412,12 @@ def test_run_bodies_are_the_response_models_bodies(client: TestClient) -> None:
     assert {r["id"] for r in listed} >= {run_id} and len(listed) == 2
 
 
-def _cached(client: TestClient, run_id: str) -> dict[str, bool]:
-    """Which of the process's caches of stored runs hold something of ``run_id`` (the
-    figures' PNGs and rows, the validated models)."""
-    from server.api.routes import runs as runs_routes
-
-    figures = client.app.state.figures  # type: ignore[attr-defined]
-    return {
-        "figure": run_id in figures.cache,
-        "rows": run_id in figures.rows,
-        "models": run_id in runs_routes._MODELS,
-    }
-
-
-NOTHING = {"figure": False, "rows": False, "models": False}
-
-
 def _cache_both(client: TestClient, run_id: str) -> None:
     """Draw a figure of the ended run and read it: every cache holds it."""
     figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
     assert client.get(figure).status_code == 200
     assert client.get(f"/api/runs/{run_id}").status_code == 200
-    assert _cached(client, run_id) == {"figure": True, "rows": True, "models": True}
+    assert cached(client, run_id) == {"figure": True, "rows": True, "models": True}
 
 
 def test_a_list_body_is_the_one_the_records_give_from_a_cold_and_a_warm_cache(
@@ -507,7 +491,7 @@ def test_a_delete_cut_short_leaves_nothing_of_the_run_in_the_caches(
 
         monkeypatch.setattr(store, "_purge", purge)
         assert c.delete(f"/api/runs/{run_id}").status_code >= 500
-        assert _cached(c, run_id) == NOTHING
+        assert cached(c, run_id) == NOTHING
         assert c.get(f"/api/runs/{run_id}").status_code == 404  # marked deleting: hidden
         assert c.get(figure).status_code == 404  # not served from the cache either
 
@@ -525,13 +509,13 @@ def test_a_run_being_deleted_has_no_figure_in_the_cache(
     purge, cached_meanwhile = store._purge, []
 
     def watched(run_id: str) -> None:
-        cached_meanwhile.append(_cached(client, run_id))
+        cached_meanwhile.append(cached(client, run_id))
         purge(run_id)
 
     monkeypatch.setattr(store, "_purge", watched)
     assert client.delete(f"/api/runs/{run_id}").status_code == 204
     assert cached_meanwhile == [NOTHING]
-    assert _cached(client, run_id) == NOTHING
+    assert cached(client, run_id) == NOTHING
     assert client.get(figure).status_code == 404
 
 
@@ -548,7 +532,7 @@ def test_a_delete_the_next_start_up_finishes_leaves_nothing_in_the_caches(
     with sqlite3.connect(settings(tmp_path).db_path) as db:  # what the crashed delete wrote
         db.execute("UPDATE runs SET deleting_at = '2025-01-01T00:00:00.000000Z'")
     with TestClient(create_app(settings(tmp_path))) as c:
-        assert _cached(c, run_id) == NOTHING
+        assert cached(c, run_id) == NOTHING
         assert c.get(f"/api/runs/{run_id}").status_code == 404
 
 
@@ -572,7 +556,7 @@ def test_models_read_before_their_run_was_deleted_are_not_kept(
 
     monkeypatch.setattr(runs_routes, "_stored_config", deleted_meanwhile)
     assert client.get(f"/api/runs/{run_id}").status_code == 200  # read before the delete
-    assert _cached(client, run_id) == NOTHING
+    assert cached(client, run_id) == NOTHING
     monkeypatch.setattr(runs_routes, "_stored_config", validate)
     assert client.get(f"/api/runs/{run_id}").status_code == 404
 
@@ -584,4 +568,4 @@ def test_a_deleted_run_leaves_nothing_in_the_caches(client: TestClient) -> None:
     wait_ended(client, run_id, TIMEOUT_S)
     _cache_both(client, run_id)
     assert client.delete(f"/api/runs/{run_id}").status_code == 204
-    assert _cached(client, run_id) == NOTHING
+    assert cached(client, run_id) == NOTHING

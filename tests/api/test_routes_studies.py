@@ -16,7 +16,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
-from tests.support.app import app_settings
+from tests.support.app import NOTHING, app_settings, cached
 
 UNKNOWN = "0" * 32
 BASE = {"preset": "case3", "overrides": {"feature_source": "projection", "duration_s": 0.34}}
@@ -179,22 +179,6 @@ def test_the_token_guards_every_change(tmp_path: Path) -> None:
         assert c.get("/api/studies").status_code == 200  # reads stay open by default
 
 
-def _cached(client: TestClient, run_id: str) -> dict[str, bool]:
-    """Which of the process's caches of stored runs hold something of ``run_id`` (the
-    figures' PNGs and rows, the validated models)."""
-    from server.api.routes import runs as runs_routes
-
-    figures = client.app.state.figures  # type: ignore[attr-defined]
-    return {
-        "figure": run_id in figures.cache,
-        "rows": run_id in figures.rows,
-        "models": run_id in runs_routes._MODELS,
-    }
-
-
-NOTHING = {"figure": False, "rows": False, "models": False}
-
-
 def test_a_deleted_study_leaves_nothing_of_it_or_its_runs_in_the_caches(
     client: TestClient,
 ) -> None:
@@ -205,12 +189,12 @@ def test_a_deleted_study_leaves_nothing_of_it_or_its_runs_in_the_caches(
         figure = f"/api/runs/{run_id}/figures/error.png?width_px=640&height_px=400"
         assert client.get(figure).status_code == 200
         assert client.get(f"/api/runs/{run_id}").status_code == 200
-        assert _cached(client, run_id) == {"figure": True, "rows": True, "models": True}
+        assert cached(client, run_id) == {"figure": True, "rows": True, "models": True}
     assert client.get(f"/api/studies/{study_id}/figures/lines.png").status_code == 200
-    assert _cached(client, study_id)["figure"]
+    assert cached(client, study_id)["figure"]
     assert client.delete(f"/api/studies/{study_id}").status_code == 204
     for any_id in (study_id, *run_ids):
-        assert _cached(client, any_id) == NOTHING
+        assert cached(client, any_id) == NOTHING
     assert client.app.state.figures.cache.size_bytes == 0  # type: ignore[attr-defined]
 
 
@@ -234,10 +218,10 @@ def test_a_resume_leaves_nothing_of_the_runs_it_deleted_in_the_caches(client: Te
     assert client.get(figure).status_code == 200  # drawn and cached (the run has ended)
     lines = client.get(f"/api/studies/{study_id}/figures/lines.png")
     assert lines.status_code == 200  # cached too (the study has ended)
-    assert _cached(client, run_id) == {"figure": True, "rows": True, "models": True}
+    assert cached(client, run_id) == {"figure": True, "rows": True, "models": True}
     assert client.post(f"/api/studies/{study_id}/resume").status_code == 202
-    assert _cached(client, run_id) == NOTHING
-    assert not _cached(client, study_id)["figure"]
+    assert cached(client, run_id) == NOTHING
+    assert not cached(client, study_id)["figure"]
     assert client.app.state.figures.cache.size_bytes == 0  # type: ignore[attr-defined]
     assert client.get(f"/api/runs/{run_id}").status_code == 404  # replaced by a new run
     assert client.get(figure).status_code == 404  # and not served from the cache

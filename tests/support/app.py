@@ -1,9 +1,11 @@
-"""The API tests' app in process: its settings."""
+"""The API tests' app in process: its settings, and what its caches hold."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
+
+from fastapi.testclient import TestClient
 
 from server.settings import Settings
 
@@ -22,3 +24,20 @@ def app_settings(tmp_path: Path, **fields: Any) -> Settings:
         "shutdown_timeout_s": 120.0,
     }
     return Settings(**(base | fields))
+
+
+NOTHING = {"figure": False, "rows": False, "models": False}
+"""What :func:`cached` says of a run no cache holds anything of."""
+
+
+def cached(client: TestClient, run_id: str) -> dict[str, bool]:
+    """Which of the app process's caches of stored runs hold something of ``run_id`` (the
+    figures' PNGs and rows, the validated models)."""
+    from server.api.routes import runs as runs_routes
+
+    figures = client.app.state.figures  # type: ignore[attr-defined]
+    return {
+        "figure": run_id in figures.cache,
+        "rows": run_id in figures.rows,
+        "models": run_id in runs_routes._MODELS,
+    }
