@@ -53,13 +53,6 @@ def quick(duration_s: float = 1.0, **overrides: Any) -> RunConfig:
 
 
 @pytest.fixture
-def store(tmp_path: Path) -> Iterator[RunStore]:
-    s = RunStore(tmp_path / "runs.sqlite3")
-    yield s
-    s.close()
-
-
-@pytest.fixture
 def manager(store: RunStore) -> Iterator[RunManager]:
     m = RunManager(store, max_parallel=2, max_queue=4, flush_every_s=0.1)
     m.start()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -10,15 +9,6 @@ import pytest
 from server.view.lock import locked_window
 
 viser = pytest.importorskip("viser")
-
-
-@pytest.fixture
-def server() -> Iterator[Any]:
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        yield s
-    finally:
-        s.stop()
 
 
 def broadcast(server: Any) -> list[Any]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -18,17 +17,6 @@ from server.view.plots import (
     series_labels,
 )
 from tests.support.snapshots import snap
-
-
-@pytest.fixture
-def server() -> Iterator[Any]:
-    """A viser server on a free port (the plots' GUI)."""
-    viser = pytest.importorskip("viser")
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        yield s
-    finally:
-        s.stop()
 
 
 def test_row_holds_the_plotted_values_by_name() -> None:

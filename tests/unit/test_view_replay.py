@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -11,7 +9,6 @@ import numpy as np
 import pytest
 
 from server.sim.config import preset
-from server.sim.plant import DEFAULT_SCENE
 from server.store import RunStore
 from server.view.plots import PlotLayout, joint_view
 from server.view.replay import ReplayPlots, load_replay, plot_columns, replay_plot_rows
@@ -20,29 +17,6 @@ from tests.support.stored_runs import store_run
 
 PEAK_K = 37
 """The cycle of the runs' one-cycle peaks: no multiple of the strides here (2, 3)."""
-
-
-@pytest.fixture
-def store(tmp_path: Path) -> Iterator[RunStore]:
-    s = RunStore(tmp_path / "runs.sqlite3")
-    yield s
-    s.close()
-
-
-@pytest.fixture(scope="module")
-def model() -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_path(str(DEFAULT_SCENE))
-
-
-@pytest.fixture
-def server() -> Iterator[Any]:
-    """A viser server on a free port (the plots' GUI)."""
-    viser = pytest.importorskip("viser")
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        yield s
-    finally:
-        s.stop()
 
 
 def peaked_run(store: RunStore, name: str) -> str:

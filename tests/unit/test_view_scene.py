@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import mujoco
 import numpy as np
 import pytest
 
 from server.sim.camera import project_point
-from server.sim.plant import DEFAULT_SCENE, MODELS_DIR, Plant
+from server.sim.plant import MODELS_DIR, Plant
 from server.view.geoms import (
     VISIBLE_GROUPS,
     BodyPoses,
@@ -24,11 +26,6 @@ def quat_mat(q: np.ndarray | tuple[float, ...]) -> np.ndarray:
     out = np.zeros(9)
     mujoco.mju_quat2Mat(out, np.asarray(q, dtype=float))
     return out.reshape(3, 3)
-
-
-@pytest.fixture(scope="module")
-def model() -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_path(str(DEFAULT_SCENE))
 
 
 def moved_plant() -> Plant:
@@ -142,166 +139,145 @@ TINY = """
 """
 
 
-def test_every_primitive_kind_is_drawn() -> None:
-    viser = pytest.importorskip("viser")
+def test_every_primitive_kind_is_drawn(server: Any) -> None:
     m = mujoco.MjModel.from_xml_string(TINY)
     specs = visual_geoms(m)
     assert [s.kind for s in specs] == ["plane", "capsule", "ellipsoid", "sphere", "mesh"]
     mesh = specs[-1]
     assert mesh.mesh_vertices_m is not None and mesh.mesh_faces is not None
     assert mesh.mesh_faces.shape == (4, 3)
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        scene = ArmScene(server, m, camera="cam", image_size_px=(64, 48))
-        d = mujoco.MjData(m)
-        poses = body_poses(m, d, np.array([0.3]))
-        assert scene.set_poses(poses) == 2  # world + body a, first time
-        assert scene.set_poses(poses) == 0  # nothing moved
-        poses2 = body_poses(m, d, np.array([0.4]))
-        assert scene.set_poses(poses2) == 1
-        scene.set_camera_image(np.zeros((48, 64, 3), dtype=np.uint8))
-    finally:
-        server.stop()
+    scene = ArmScene(server, m, camera="cam", image_size_px=(64, 48))
+    d = mujoco.MjData(m)
+    poses = body_poses(m, d, np.array([0.3]))
+    assert scene.set_poses(poses) == 2  # world + body a, first time
+    assert scene.set_poses(poses) == 0  # nothing moved
+    poses2 = body_poses(m, d, np.array([0.4]))
+    assert scene.set_poses(poses2) == 1
+    scene.set_camera_image(np.zeros((48, 64, 3), dtype=np.uint8))
 
 
 def test_frames_hold_every_pose_within_visers_rule_however_it_creeps(
     model: mujoco.MjModel,
+    server: Any,
 ) -> None:
     # viser keeps a frame's position (or orientation) when the new one is within
     # np.allclose of it and sends only the other part: the frames must compare the next
     # pose with what viser holds, or two small steps, each within the tolerance, leave
     # the frame more than the tolerance away from the pose drawn last (a paused run then
     # shows a pose it never reaches)
-    viser = pytest.importorskip("viser")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        scene = ArmScene(server, model)
-        poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos.copy())
-        scene.set_poses(poses)
-        step = 0.7e-5 * np.abs(poses.pos_m) + 1e-9  # within viser's tolerance each
-        turn = np.zeros_like(poses.wxyz)
-        turn[:, 0] = 3e-5  # beyond it: the body is sent, its position kept by viser
-        for i, q in enumerate((poses.wxyz + turn, poses.wxyz + turn), start=1):
-            target = BodyPoses(poses.pos_m + i * step, q)
-            scene.set_poses(target)
-            for b, frame in enumerate(scene.frames.handles):
-                assert np.allclose(target.pos_m[b], frame.position), (i, b)
-                assert np.allclose(target.wxyz[b], frame.wxyz), (i, b)
-    finally:
-        server.stop()
+    scene = ArmScene(server, model)
+    poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos.copy())
+    scene.set_poses(poses)
+    step = 0.7e-5 * np.abs(poses.pos_m) + 1e-9  # within viser's tolerance each
+    turn = np.zeros_like(poses.wxyz)
+    turn[:, 0] = 3e-5  # beyond it: the body is sent, its position kept by viser
+    for i, q in enumerate((poses.wxyz + turn, poses.wxyz + turn), start=1):
+        target = BodyPoses(poses.pos_m + i * step, q)
+        scene.set_poses(target)
+        for b, frame in enumerate(scene.frames.handles):
+            assert np.allclose(target.pos_m[b], frame.position), (i, b)
+            assert np.allclose(target.wxyz[b], frame.wxyz), (i, b)
 
 
-def test_the_pa10_scene_builds_one_frame_per_body(model: mujoco.MjModel) -> None:
-    viser = pytest.importorskip("viser")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        scene = ArmScene(server, model)
-        assert scene.body_names[:3] == ["world", "base", "s1_link"]
-        assert "target" in scene.body_names
-        poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos.copy())
-        assert scene.set_poses(poses) == model.nbody
-    finally:
-        server.stop()
+def test_the_pa10_scene_builds_one_frame_per_body(model: mujoco.MjModel, server: Any) -> None:
+    scene = ArmScene(server, model)
+    assert scene.body_names[:3] == ["world", "base", "s1_link"]
+    assert "target" in scene.body_names
+    poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos.copy())
+    assert scene.set_poses(poses) == model.nbody
 
 
 def test_active_joints_get_coloured_bands_labels_and_rays_to_the_board(
     model: mujoco.MjModel,
+    server: Any,
 ) -> None:
     from server.view.decor import ACTIVE_RGB, BEYOND_RGB, HOUSING_RGB, LINK_RGB, NEAR_RGB
     from server.view.geoms import camera_pose
     from server.view.scene import MarkInput
 
-    viser = pytest.importorskip("viser")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        scene = ArmScene(server, model)
-        # the white links and dark housings are drawn in the arm's colours
-        housing = scene.layout.housings[1]  # S2's
-        assert housing.name == "s2" and housing.body_id == model.body("s2_link").id
-        s2_geoms = [g for g in scene.geoms if g.body_id == housing.body_id]
-        colours = {g.geom_id: scene._colour(g) for g in s2_geoms}
-        assert colours.pop(housing.geom_id) == HOUSING_RGB
-        assert set(colours.values()) == {LINK_RGB}
-        qpos = model.key("home").qpos.copy()
-        poses = body_poses(model, mujoco.MjData(model), qpos)
-        theta = np.degrees(qpos)
-        marks = scene.marks
-        scene.show_marks(
-            poses,
-            MarkInput(
-                theta,
-                (2, 6),
-                {"w1": (47.0, 53.0)},
-                np.array([160.0, 120.0]),
-                np.array([160.0, 100.0]),
-            ),
-        )
-        assert marks.bands[2].visible and tuple(marks.bands[2].color) == ACTIVE_RGB
-        assert marks.bands[6].visible and tuple(marks.bands[6].color) == ACTIVE_RGB
-        assert not marks.bands[1].visible and not marks.bands[4].visible
-        assert marks.labels[2].text == "S2 30.0°" and marks.labels[1].text == "S1"
-        theta[5] = 52.8  # W1 near its upper limit, then beyond it
-        scene.show_marks(poses, MarkInput(theta, (2, 6), {"w1": (47.0, 53.0)}))
-        assert tuple(marks.bands[6].color) == NEAR_RGB
-        theta[5] = 53.5
-        scene.show_marks(
-            poses,
-            MarkInput(theta, (2, 6), {"w1": (47.0, 53.0)}, None, np.array([160.0, 100.0])),
-        )
-        assert tuple(marks.bands[6].color) == BEYOND_RGB
-        assert marks.labels[6].text == "W1 53.5° beyond 47–53°"
-        # the desired ray ends on the board's marker face; no tracked point: no ray
-        desired = marks.rays["desired"]
-        assert desired.count == 1 and marks.rays["tracked"].count == 0
-        assert desired.ends.visible and not marks.rays["tracked"].ends.visible
-        origin, rot = camera_pose(scene.layout.camera, poses)
-        tip = origin + rot @ np.asarray(desired.ends.points[0], dtype=float)
-        face_x = poses.pos_m[model.body("target").id][0] + scene.layout.board.face_point_m[0]
-        assert tip[0] == pytest.approx(face_x, abs=1e-6)
-        assert tip[2] > origin[2]  # v = 100 < 120: above the optical axis
-    finally:
-        server.stop()
+    scene = ArmScene(server, model)
+    # the white links and dark housings are drawn in the arm's colours
+    housing = scene.layout.housings[1]  # S2's
+    assert housing.name == "s2" and housing.body_id == model.body("s2_link").id
+    s2_geoms = [g for g in scene.geoms if g.body_id == housing.body_id]
+    colours = {g.geom_id: scene._colour(g) for g in s2_geoms}
+    assert colours.pop(housing.geom_id) == HOUSING_RGB
+    assert set(colours.values()) == {LINK_RGB}
+    qpos = model.key("home").qpos.copy()
+    poses = body_poses(model, mujoco.MjData(model), qpos)
+    theta = np.degrees(qpos)
+    marks = scene.marks
+    scene.show_marks(
+        poses,
+        MarkInput(
+            theta,
+            (2, 6),
+            {"w1": (47.0, 53.0)},
+            np.array([160.0, 120.0]),
+            np.array([160.0, 100.0]),
+        ),
+    )
+    assert marks.bands[2].visible and tuple(marks.bands[2].color) == ACTIVE_RGB
+    assert marks.bands[6].visible and tuple(marks.bands[6].color) == ACTIVE_RGB
+    assert not marks.bands[1].visible and not marks.bands[4].visible
+    assert marks.labels[2].text == "S2 30.0°" and marks.labels[1].text == "S1"
+    theta[5] = 52.8  # W1 near its upper limit, then beyond it
+    scene.show_marks(poses, MarkInput(theta, (2, 6), {"w1": (47.0, 53.0)}))
+    assert tuple(marks.bands[6].color) == NEAR_RGB
+    theta[5] = 53.5
+    scene.show_marks(
+        poses,
+        MarkInput(theta, (2, 6), {"w1": (47.0, 53.0)}, None, np.array([160.0, 100.0])),
+    )
+    assert tuple(marks.bands[6].color) == BEYOND_RGB
+    assert marks.labels[6].text == "W1 53.5° beyond 47–53°"
+    # the desired ray ends on the board's marker face; no tracked point: no ray
+    desired = marks.rays["desired"]
+    assert desired.count == 1 and marks.rays["tracked"].count == 0
+    assert desired.ends.visible and not marks.rays["tracked"].ends.visible
+    origin, rot = camera_pose(scene.layout.camera, poses)
+    tip = origin + rot @ np.asarray(desired.ends.points[0], dtype=float)
+    face_x = poses.pos_m[model.body("target").id][0] + scene.layout.board.face_point_m[0]
+    assert tip[0] == pytest.approx(face_x, abs=1e-6)
+    assert tip[2] > origin[2]  # v = 100 < 120: above the optical axis
 
 
-def test_every_tracked_point_gets_its_rays_in_one_batch_per_kind(model: mujoco.MjModel) -> None:
+def test_every_tracked_point_gets_its_rays_in_one_batch_per_kind(
+    model: mujoco.MjModel, server: Any
+) -> None:
     from server.view.decor import pixel_of
     from server.view.geoms import camera_pose
     from server.view.scene import MarkInput
 
-    viser = pytest.importorskip("viser")
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        scene = ArmScene(server, model)
-        marks, cam = scene.marks, scene.layout.camera
-        assert cam is not None
-        poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos)
-        theta = np.degrees(model.key("home").qpos[:7])
-        tracked = np.array([[150.0, 110.0], [190.0, 112.0], [np.nan, np.nan], [152.0, 150.0]])
-        desired = np.array([[140.0, 100.0], [180.0, 100.0], [145.0, 140.0]])
-        nodes = len(server.scene._handle_from_node_name)
-        scene.show_marks(poses, MarkInput(theta, (2, 6), {}, tracked, desired))
-        assert len(server.scene._handle_from_node_name) == nodes  # no node per ray
-        # a ray to each point (the lost one has none), two nodes per kind
-        assert marks.rays["tracked"].count == 3 and marks.rays["desired"].count == 3
-        assert marks.ray_bytes == 6 * 36  # (k, 2, 3) + (k, 3) float32 for each kind
-        origin, rot = camera_pose(cam, poses)
-        for key, uv in (("tracked", tracked[[0, 1, 3]]), ("desired", desired)):
-            batch = marks.rays[key]
-            np.testing.assert_array_equal(batch.line.points[:, 0], 0.0)  # from the camera
-            np.testing.assert_allclose(batch.line.points[:, 1], batch.ends.points)
-            for tip, want in zip(batch.ends.points, uv, strict=True):
-                world = origin + rot @ np.asarray(tip, dtype=float)
-                got = pixel_of(world, origin, rot, 320, 240, cam.fovy_rad)
-                np.testing.assert_allclose(got, want, atol=1e-3)  # through its pixel
-        sent = marks.ray_bytes
-        scene.show_marks(poses, MarkInput(theta, (2, 6), {}, tracked, desired))
-        assert marks.ray_bytes == sent  # nothing moved: nothing sent
-        one = MarkInput(theta, (2, 6), {}, np.array([160.0, 120.0]), np.array([160.0, 100.0]))
-        scene.show_marks(poses, one)  # a one-point run: one ray of each kind
-        assert marks.rays["tracked"].count == 1 and marks.rays["desired"].count == 1
-        assert marks.ray_bytes == sent + 2 * 36
-    finally:
-        server.stop()
+    scene = ArmScene(server, model)
+    marks, cam = scene.marks, scene.layout.camera
+    assert cam is not None
+    poses = body_poses(model, mujoco.MjData(model), model.key("home").qpos)
+    theta = np.degrees(model.key("home").qpos[:7])
+    tracked = np.array([[150.0, 110.0], [190.0, 112.0], [np.nan, np.nan], [152.0, 150.0]])
+    desired = np.array([[140.0, 100.0], [180.0, 100.0], [145.0, 140.0]])
+    nodes = len(server.scene._handle_from_node_name)
+    scene.show_marks(poses, MarkInput(theta, (2, 6), {}, tracked, desired))
+    assert len(server.scene._handle_from_node_name) == nodes  # no node per ray
+    # a ray to each point (the lost one has none), two nodes per kind
+    assert marks.rays["tracked"].count == 3 and marks.rays["desired"].count == 3
+    assert marks.ray_bytes == 6 * 36  # (k, 2, 3) + (k, 3) float32 for each kind
+    origin, rot = camera_pose(cam, poses)
+    for key, uv in (("tracked", tracked[[0, 1, 3]]), ("desired", desired)):
+        batch = marks.rays[key]
+        np.testing.assert_array_equal(batch.line.points[:, 0], 0.0)  # from the camera
+        np.testing.assert_allclose(batch.line.points[:, 1], batch.ends.points)
+        for tip, want in zip(batch.ends.points, uv, strict=True):
+            world = origin + rot @ np.asarray(tip, dtype=float)
+            got = pixel_of(world, origin, rot, 320, 240, cam.fovy_rad)
+            np.testing.assert_allclose(got, want, atol=1e-3)  # through its pixel
+    sent = marks.ray_bytes
+    scene.show_marks(poses, MarkInput(theta, (2, 6), {}, tracked, desired))
+    assert marks.ray_bytes == sent  # nothing moved: nothing sent
+    one = MarkInput(theta, (2, 6), {}, np.array([160.0, 120.0]), np.array([160.0, 100.0]))
+    scene.show_marks(poses, one)  # a one-point run: one ray of each kind
+    assert marks.rays["tracked"].count == 1 and marks.rays["desired"].count == 1
+    assert marks.ray_bytes == sent + 2 * 36
 
 
 def test_labels_of_neighbouring_active_joints_alternate_sides() -> None:

@@ -3,32 +3,17 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
 from server.sim.config import preset
-from server.sim.plant import DEFAULT_SCENE
 from server.store import RunStore
 from server.view.plots import PlotLayout
 from server.view.replay import cursor_data, speed_of
 from server.view.stored import event_label, load_stored_run, qpos_of, replayable_runs
 from tests.support.stored_runs import HOME_DEG, store_run, swing_deg
-
-
-@pytest.fixture
-def store(tmp_path: Path) -> Iterator[RunStore]:
-    s = RunStore(tmp_path / "runs.sqlite3")
-    yield s
-    s.close()
-
-
-@pytest.fixture(scope="module")
-def model() -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_path(str(DEFAULT_SCENE))
 
 
 def test_a_stored_run_gives_the_stored_angles_at_any_time(
