@@ -46,6 +46,13 @@ class Stack:
         return self.studies.get(study_id).status
 
 
+def three_gains_of_p() -> StudySpec:
+    """A study of three gains on the saved preset ``p`` (its length set by the test)."""
+    return StudySpec.model_validate(
+        {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
+    )
+
+
 def wait_fed(s: Stack, study_id: str, *, running: int, queued: int) -> None:
     """Wait until the store holds ``running`` running and ``queued`` queued runs of the
     study (a run is queued in the store from its submission until a worker takes it, so
@@ -138,8 +145,7 @@ def test_a_study_keeps_one_run_queued_behind_its_workers(tmp_path: Path) -> None
     s = Stack(tmp_path / "runs.sqlite3", max_parallel=1)
     try:
         save_preset(s.store, "p", LONG_S)
-        raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
-        study_id, n = s.studies.create(StudySpec.model_validate(raw))
+        study_id, n = s.studies.create(three_gains_of_p())
         # one run on the one worker, the next waiting in the manager's queue, no third
         wait_fed(s, study_id, running=1, queued=1)
         assert s.manager.counts() == {"queued": 1, "running": 1, "running_realtime": 0}
@@ -186,10 +192,9 @@ def test_two_studies_take_turns_at_the_queue(tmp_path: Path) -> None:
     s = Stack(tmp_path / "runs.sqlite3", max_parallel=1)
     try:
         save_preset(s.store, "p", LONG_S)
-        raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
-        first, _ = s.studies.create(StudySpec.model_validate(raw))
+        first, _ = s.studies.create(three_gains_of_p())
         wait_fed(s, first, running=1, queued=1)
-        second, _ = s.studies.create(StudySpec.model_validate(raw))
+        second, _ = s.studies.create(three_gains_of_p())
         wait_fed(s, second, running=0, queued=2)
         assert s.manager.counts() == {"queued": 3, "running": 1, "running_realtime": 0}
         a, b = by_index(s.store, first), by_index(s.store, second)
@@ -281,8 +286,7 @@ def test_shutdown_stops_the_queued_run_too_and_resume_runs_its_point(tmp_path: P
     db = tmp_path / "runs.sqlite3"
     first = Stack(db, max_parallel=1)
     save_preset(first.store, "p", LONG_S)
-    raw = {"name": "t", "base": {"preset": "p"}, "grid": {"gain": [0.05, 0.06, 0.07]}}
-    study_id, n = first.studies.create(StudySpec.model_validate(raw))
+    study_id, n = first.studies.create(three_gains_of_p())
     wait_fed(first, study_id, running=1, queued=1)
     first.close()
     second = Stack(db, max_parallel=1)
